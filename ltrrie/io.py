@@ -1,0 +1,99 @@
+"""Small file helpers shared by every stage: atomic writes and JSONL reading with file:line errors."""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterable, Iterator, Optional, TypeVar
+
+from pydantic import BaseModel, ValidationError
+
+from .errors import InputError
+
+T = TypeVar("T", bound=BaseModel)
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write to a temporary file in the same folder, fsync, then rename over ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def atomic_write_text(path, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_json(path, obj, indent: int = 2) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=indent, ensure_ascii=False) + "\n")
+
+
+def _to_dict(r) -> dict:
+    if isinstance(r, BaseModel):
+        return r.model_dump(mode="json", by_alias=True)
+    return r
+
+
+def write_jsonl(path, records: Iterable) -> int:
+    """Atomically write records (pydantic models or dicts) one JSON object per line; returns the count."""
+    lines = [json.dumps(_to_dict(r), ensure_ascii=False, separators=(",", ":")) for r in records]
+    atomic_write_text(path, "".join(line + "\n" for line in lines))
+    return len(lines)
+
+
+def iter_jsonl(path, model: Optional[type[T]] = None) -> Iterator:
+    """Yield the records of a JSONL file; a bad line raises InputError naming file and line."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "file not found")
+    with open(path, encoding="utf-8") as f:
+        for lineno, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                obj = json.loads(line)
+            except json.JSONDecodeError as e:
+                raise InputError(path, f"not valid JSON ({e.msg})", lineno) from None
+            if model is not None:
+                try:
+                    obj = model.model_validate(obj)
+                except ValidationError as e:
+                    first = e.errors()[0]
+                    loc = ".".join(str(x) for x in first["loc"])
+                    raise InputError(path, f"not a valid {model.__name__}: {loc}: {first['msg']}", lineno) from None
+            yield obj
+
+
+def read_jsonl(path, model: Optional[type[T]] = None) -> list:
+    return list(iter_jsonl(path, model))
+
+
+def read_json(path, model: Optional[type[T]] = None):
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "file not found")
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise InputError(path, f"not valid JSON ({e.msg})", e.lineno) from None
+    if model is not None:
+        try:
+            obj = model.model_validate(obj)
+        except ValidationError as e:
+            first = e.errors()[0]
+            loc = ".".join(str(x) for x in first["loc"])
+            raise InputError(path, f"not a valid {model.__name__}: {loc}: {first['msg']}") from None
+    return obj
