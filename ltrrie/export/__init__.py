@@ -1,0 +1,1 @@
+"""Exporters: dataset formats (jsonl, lab, hf, webdataset, croissant), COCO, MCAP, COLMAP."""
