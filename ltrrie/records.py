@@ -129,6 +129,9 @@ class Detection(Record):
     truncated: Optional[bool] = None
     detector: Optional[str] = None
     area_px: Optional[int] = None
+    visible_method: Optional[Literal["mesh", "aabb"]] = Field(
+        None, description="how visible_fraction was measured: mesh = ray-cast projection of the instance's own "
+        "triangles; aabb = estimate from the projected 3D box (an upper bound of the projection, so a lower bound)")
 
 
 class DroppedDetection(Detection):
