@@ -1,0 +1,88 @@
+"""Where a build's environments come from: demo homes generated into BUILD/raw/demo, and scanned scene roots."""
+from __future__ import annotations
+
+import hashlib
+import shutil
+from pathlib import Path
+
+from ..config import BuildConfig, canonical_hash
+from ..io import read_json, write_json
+
+DEMO_MARKER = ".ltrrie-demo.json"
+
+
+def ensure_demo(cfg: BuildConfig, build: Path, log=print) -> Path | None:
+    """Generate the config's demo homes once (regenerated only when the demo settings change)."""
+    if cfg.demo is None:
+        return None
+    from ..scenes import demo
+
+    settings = cfg.demo.model_dump()
+    settings["seed"] = cfg.seed if cfg.demo.seed is None else cfg.demo.seed
+    want = canonical_hash(settings)
+    root = build / "raw" / "demo"
+    marker = root / DEMO_MARKER
+    if marker.exists() and read_json(marker).get("hash") == want:
+        return root
+    tmp = build / "raw" / ".demo-tmp"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    log(f"generating demo homes: {settings}")
+    demo.generate(tmp, hm3d=settings["hm3d"], mp3d=settings["mp3d"], seed=settings["seed"], size=settings["size"])
+    write_json(tmp / DEMO_MARKER, {"hash": want, "settings": settings})
+    if root.exists():
+        shutil.rmtree(root)
+    tmp.rename(root)
+    return root
+
+
+def ref_to_dict(ref) -> dict:
+    return {"env_id": ref.env_id, "source": ref.source, "path": str(ref.path),
+            "files": {k: str(v) for k, v in (ref.files or {}).items()}, "split_hint": ref.split_hint}
+
+
+def discover(cfg: BuildConfig, build: Path, log=print) -> tuple[list[dict], list[dict]]:
+    """All scene references of the build (sorted by env id) and the roots/scenes that could not be read."""
+    from ..scenes import discover as discover_root
+
+    roots: list[tuple[str, str, list[str], int | None]] = []
+    demo_root = ensure_demo(cfg, build, log)
+    if demo_root is not None:
+        roots.append((str(demo_root), "auto", [], None))
+    for s in cfg.scenes:
+        roots.append((s.root, s.source, s.only, s.limit))
+    refs: dict[str, dict] = {}
+    problems: list[dict] = []
+    for root, source, only, limit in roots:
+        if not Path(root).exists():
+            problems.append({"env_id": None, "status": "error", "stage": "discover", "error": f"{root}: scene root not found"})
+            continue
+        found = sorted((ref_to_dict(r) for r in discover_root(Path(root), source=source)), key=lambda r: r["env_id"])
+        if only:
+            found = [r for r in found if r["env_id"] in set(only)]
+        if limit:
+            found = found[:limit]
+        for r in found:
+            if r["env_id"] in refs:
+                problems.append({"env_id": r["env_id"], "status": "error", "stage": "discover",
+                                 "error": f"{r['path']}: env id also found at {refs[r['env_id']]['path']}"})
+                continue
+            refs[r["env_id"]] = r
+    return [refs[k] for k in sorted(refs)], problems
+
+
+def fingerprint(ref: dict) -> str:
+    """Changes when a source file of the scene changes (name, size, modification time)."""
+    h = hashlib.sha256()
+    for role, path in sorted(ref["files"].items()):
+        p = Path(path)
+        st = p.stat() if p.exists() else None
+        h.update(f"{role}={p.name}:{st.st_size if st else -1}:{st.st_mtime_ns if st else -1};".encode())
+    return h.hexdigest()[:16]
+
+
+def scan_into(ref: dict, build: Path) -> None:
+    """Load one scene and write BUILD/scenes/<env>/scene.json (the scan stage for one environment)."""
+    from ..scan import scan_ref_dict
+
+    scan_ref_dict(ref, build)

@@ -1,0 +1,63 @@
+"""The per-environment stages the build runs, in order, and how a config section maps to each.
+
+A stage is a plain function ``f(build: Path, env_id: str, opts, seed: int) -> dict`` from the stage's own module
+(written by the stage command too), with a pydantic options model. Outputs are globs relative to the environment
+folder; they are removed before the stage reruns, so a rerun never mixes old and new files.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from ..errors import InputError
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str  # also the config key
+    func: str  # "module:function"
+    options: str  # "module:OptionsModel"
+    outputs: tuple[str, ...]
+
+    def load_func(self):
+        mod, attr = self.func.split(":")
+        return getattr(importlib.import_module(mod), attr)
+
+    def load_options_model(self):
+        mod, attr = self.options.split(":")
+        return getattr(importlib.import_module(mod), attr)
+
+    def make_options(self, section: dict):
+        return self.load_options_model().model_validate(section or {})
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage("viewpoints", "ltrrie.viewpoints:viewpoints_env", "ltrrie.viewpoints:ViewpointOptions",
+          ("viewpoints.jsonl", "topdown_floor*.png")),
+    Stage("render", "ltrrie.render:render_env", "ltrrie.render:RenderOptions",
+          ("views.jsonl", "images/*", "depth/*", "instances/*")),
+    Stage("detect", "ltrrie.detect:detect_env", "ltrrie.detect:DetectOptions", ("detections.jsonl",)),
+    Stage("filter", "ltrrie.filters:filter_env", "ltrrie.filters:FilterOptions", ("candidates.jsonl", "dropped.jsonl")),
+    Stage("pair", "ltrrie.pairing:pair_env", "ltrrie.pairing:PairOptions", ("pairs.jsonl",)),
+)
+
+
+def validate_stage_options(cfg, path) -> None:
+    """Validate every stage section with its options model; errors name the full key."""
+    for stage in STAGES:
+        section = getattr(cfg, stage.name)
+        try:
+            stage.make_options(section)
+        except ValidationError as e:
+            msgs = [f"key '{stage.name}.{'.'.join(str(x) for x in err['loc'])}': {err['msg']}" for err in e.errors()]
+            raise InputError(path, "; ".join(msgs)) from None
+
+
+def clear_outputs(env_dir: Path, stage: Stage) -> None:
+    for pattern in stage.outputs:
+        for p in env_dir.glob(pattern):
+            if p.is_file() or p.is_symlink():
+                p.unlink()

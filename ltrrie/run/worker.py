@@ -1,0 +1,167 @@
+"""What one worker does for one environment: scan -> stages, inside a private temporary build folder.
+
+The worker never touches the environment's final folder: the parent moves the finished temporary folder into place
+(atomically, marker included), so a kill at any moment leaves either the old complete result or nothing.
+"""
+from __future__ import annotations
+
+import collections
+import json
+import os
+import resource
+import shutil
+import sys
+import time
+import traceback
+from pathlib import Path
+
+from .. import layout
+from ..io import write_json
+from .stages import STAGES, clear_outputs
+
+MARKER = ".ltrrie-done.json"
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS", "LTRRIE_THREADS")
+
+
+def set_thread_limits(threads: int) -> None:
+    for var in THREAD_VARS:
+        os.environ[var] = str(threads)
+    try:
+        import cv2
+
+        cv2.setNumThreads(threads)
+    except Exception:  # pragma: no cover
+        pass
+
+
+def _die_with_parent() -> None:
+    """Linux: get SIGKILL when the parent dies, so no orphan keeps working after the runner was killed."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except Exception:  # pragma: no cover - non-Linux
+        pass
+
+
+def _hardlink_tree(src: Path, dst: Path) -> None:
+    for root, dirs, files in os.walk(src):
+        rel = Path(root).relative_to(src)
+        (dst / rel).mkdir(parents=True, exist_ok=True)
+        for f in files:
+            if rel == Path(".") and f == MARKER:
+                continue
+            try:
+                os.link(Path(root) / f, dst / rel / f)
+            except OSError:
+                shutil.copy2(Path(root) / f, dst / rel / f)
+
+
+def _count_lines(p: Path) -> int:
+    if not p.exists():
+        return 0
+    with open(p, "rb") as f:
+        return sum(1 for line in f if line.strip())
+
+
+def env_counts(env_dir: Path) -> dict:
+    counts: dict = {}
+    scene_path = env_dir / layout.SCENE_JSON
+    if scene_path.exists():
+        scene = json.loads(scene_path.read_text())
+        counts["floors"] = len(scene.get("floors") or [])
+        counts["objects"] = len(scene.get("objects") or [])
+        counts["triangles"] = scene.get("triangle_count", 0)
+    counts["viewpoints"] = _count_lines(env_dir / layout.VIEWPOINTS)
+    counts["views"] = _count_lines(env_dir / layout.VIEWS)
+    counts["detections"] = _count_lines(env_dir / layout.DETECTIONS)
+    counts["candidates"] = _count_lines(env_dir / layout.CANDIDATES)
+    reasons: collections.Counter = collections.Counter()
+    dropped = env_dir / layout.DROPPED
+    if dropped.exists():
+        for line in dropped.read_text().splitlines():
+            if line.strip():
+                reasons[json.loads(line).get("reason", "?")] += 1
+    counts["dropped"] = dict(sorted(reasons.items()))
+    counts["pairs"] = _count_lines(env_dir / layout.PAIRS)
+    return counts
+
+
+def peak_rss_mb() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    return round(r / 1024.0, 1)
+
+
+def run_env_task(task: dict) -> dict:
+    """Run scan (when needed) and the stages from ``task['first_stage']`` for one environment."""
+    t_start = time.time()
+    env_id = task["env_id"]
+    build = Path(task["build"])
+    tmp_build = Path(task["tmp_build"])
+    tmp_env = layout.env_dir(tmp_build, env_id)
+    stage_seconds: dict = {}
+    current = "setup"
+    try:
+        if task.get("threads"):
+            set_thread_limits(int(task["threads"]))
+        if task.get("max_memory_gb"):
+            lim = int(task["max_memory_gb"] * 1024**3)
+            resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
+        if tmp_build.exists():
+            shutil.rmtree(tmp_build)
+        tmp_env.mkdir(parents=True)
+        first = int(task["first_stage"])  # 0 = scan, i = STAGES[i-1]
+        if first > 0:
+            _hardlink_tree(layout.env_dir(build, env_id), tmp_env)
+            for stage in STAGES[first - 1:]:
+                clear_outputs(tmp_env, stage)
+        else:
+            current = "scan"
+            t0 = time.time()
+            from .sources import scan_into
+
+            scan_into(task["ref"], tmp_build)
+            stage_seconds["scan"] = round(time.time() - t0, 3)
+        for stage in STAGES[max(first, 1) - 1:]:
+            current = stage.name
+            t0 = time.time()
+            opts = stage.make_options(task["options"].get(stage.name) or {})
+            stage.load_func()(tmp_build, env_id, opts, int(task["seed"]))
+            stage_seconds[stage.name] = round(time.time() - t0, 3)
+        current = "marker"
+        counts = env_counts(tmp_env)
+        marker = {
+            "env_id": env_id,
+            "config_hash": task["config_hash"],
+            "stage_hashes": task["stage_hashes"],
+            "code_version": task["code_version"],
+            "seed": task["seed"],
+            "counts": counts,
+            "stage_seconds": stage_seconds,
+            "reused_stages": [s.name for s in STAGES[: max(first, 1) - 1]],
+        }
+        write_json(tmp_env / MARKER, marker)
+        return {"env_id": env_id, "status": "ok", "counts": counts, "stage_seconds": stage_seconds,
+                "seconds": round(time.time() - t_start, 3), "peak_rss_mb": peak_rss_mb(), "tmp_env": str(tmp_env)}
+    except BaseException as e:  # one bad scene never stops the run: report it
+        if isinstance(e, KeyboardInterrupt):
+            raise
+        tb = traceback.format_exc(limit=6)
+        kind = "out of memory" if isinstance(e, MemoryError) else type(e).__name__
+        return {"env_id": env_id, "status": "error", "stage": current, "error": f"{kind}: {e}", "traceback": tb,
+                "seconds": round(time.time() - t_start, 3), "peak_rss_mb": peak_rss_mb(), "tmp_env": str(tmp_env)}
+
+
+def child_main(task: dict, conn) -> None:
+    """Entry point of a local worker process: run one task, send the result through the pipe."""
+    _die_with_parent()
+    try:
+        result = run_env_task(task)
+    except BaseException as e:  # pragma: no cover
+        result = {"env_id": task["env_id"], "status": "error", "stage": "worker", "error": repr(e)}
+    try:
+        conn.send(result)
+    finally:
+        conn.close()
+        sys.stdout.flush()

@@ -1,0 +1,18 @@
+# The demo build: runs anywhere (no download, no licence, no GPU).
+# Generates HM3D- and MP3D-format demo homes into BUILD/raw/demo, then scan -> viewpoints -> render -> detect ->
+# filter -> pair for each. `ltrrie build pipelines/demo.yaml --out demo-build`
+seed: 0
+demo:
+  hm3d: 2        # HM3D v0.2 layout homes (.glb, .semantic.glb, .semantic.txt)
+  mp3d: 1        # MP3D habitat layout homes (.glb, .house, _semantic.ply)
+  size: small
+scenes: []       # add real scan roots here, e.g. - {root: /data/hm3d/val, source: hm3d}
+viewpoints: {}   # defaults: 0.5 m grid, robot radius 0.25 m, camera 1.0 m above the floor, -60/0/+60 views
+render:
+  backend: raycast
+detect:
+  detector: semantic
+filter: {}       # defaults: tiny (20 px, 20 px, 200 px^2 at 640x480), clipped, occluded, artifact
+pair: {}
+executor:
+  kind: local    # or ray (pip install 'ltrrie[ray]'); workers default to the number of cores

@@ -1,0 +1,15 @@
+# HM3D v0.2 with HM3D-Semantics (the 216 annotated scenes). Set the root to your copy:
+#   ltrrie build pipelines/hm3d.yaml --out build-hm3d --set scenes.0.root=/data/hm3d-v0.2/val
+seed: 0
+scenes:
+  - root: /data/hm3d-v0.2/train   # a split folder (or the root holding train/ val/ test/ minival/)
+    source: hm3d
+viewpoints: {}
+render:
+  backend: raycast
+detect:
+  detector: semantic
+filter: {}
+pair: {}
+executor:
+  kind: local
