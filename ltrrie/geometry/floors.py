@@ -1,0 +1,236 @@
+"""Floors of a scene, found from its geometry (or taken from a ``.house`` file's levels where there is one).
+
+Walkable floors are upward-facing surfaces. Candidate heights are the peaks of an area-weighted histogram of the
+heights of the upward-facing faces; each candidate is then checked on an XY raster made by casting rays down just
+above that height: a floor has one connected walkable region of at least ``min_area_m2`` (tables, beds, counters
+and stair treads are smaller or broken up), most of it has something above it within a storey's height (a flat roof
+does not), and storeys are at least ``min_storey_height`` apart (a bed or a sofa seat is not a storey).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from ..records import Floor
+from .raycast import Caster, face_normals_areas
+
+FLOOR_BAND_BELOW = 0.3  # a storey's band starts this far below its floor surface (objects on the floor, uneven scans)
+
+
+@dataclass
+class FloorParams:
+    normal_z_min: float = 0.9  # faces whose unit normal has z above this are "upward-facing"
+    bin_size: float = 0.05  # histogram bin (m)
+    merge_dist: float = 0.3  # heights closer than this are one floor (noisy scans, small steps)
+    min_area_m2: float = 5.0  # the largest connected walkable region of a floor is at least this big
+    min_storey_height: float = 1.8  # two floors are at least this far apart
+    cell: float = 0.2  # raster cell (m) of the ray-cast checks
+    probe_above: float = 0.15  # rays start this far above a candidate height
+    tolerance: float = 0.12  # a hit within this of the candidate height belongs to it
+    max_ceiling: float = 6.0  # something above within this distance covers a floor cell
+    min_covered: float = 0.5  # fraction of a floor's cells that must have something above
+
+
+@dataclass
+class FloorMap:
+    """Raster of where a floor surface is (for one candidate height)."""
+
+    height: float
+    origin: np.ndarray  # xy of cell (0, 0)'s centre
+    cell: float
+    mask: np.ndarray  # (ny, nx) bool: walkable floor surface at this height
+    z: np.ndarray  # (ny, nx) float32 hit height (nan elsewhere)
+    largest: np.ndarray  # (ny, nx) bool: the largest 8-connected region of mask
+
+    @property
+    def area_m2(self) -> float:
+        return float(self.mask.sum()) * self.cell**2
+
+    @property
+    def largest_area_m2(self) -> float:
+        return float(self.largest.sum()) * self.cell**2
+
+
+def _xy_grid(bounds: np.ndarray, cell: float):
+    lo = bounds[0, :2]
+    n = np.maximum(np.ceil((bounds[1, :2] - lo) / cell).astype(int), 1)
+    xs = lo[0] + (np.arange(n[0]) + 0.5) * cell
+    ys = lo[1] + (np.arange(n[1]) + 0.5) * cell
+    return lo + 0.5 * cell, np.meshgrid(xs, ys)  # (ny, nx) each
+
+
+def floor_map(caster: Caster, bounds: np.ndarray, height: float, p: FloorParams = FloorParams()) -> FloorMap:
+    """Cast down from just above ``height`` on an XY raster; cells whose first hit is an upward-facing surface
+    within ``tolerance`` of ``height`` are floor."""
+    from scipy import ndimage
+
+    origin, (gx, gy) = _xy_grid(bounds, p.cell)
+    z0 = height + p.probe_above
+    o = np.stack([gx, gy, np.full_like(gx, z0)], axis=-1)
+    hits = caster.cast(o, np.array([0.0, 0.0, -1.0]))
+    hz = z0 - hits.t
+    mask = hits.hit & (np.abs(hz - height) <= p.tolerance) & (hits.normal[..., 2] > p.normal_z_min)
+    labels, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    if n:
+        sizes = np.bincount(labels.ravel())[1:]
+        largest = labels == (1 + int(np.argmax(sizes)))
+    else:
+        largest = np.zeros_like(mask)
+    return FloorMap(height, origin, p.cell, mask, np.where(mask, hz, np.nan).astype(np.float32), largest)
+
+
+def covered_fraction(caster: Caster, fm: FloorMap, p: FloorParams = FloorParams()) -> float:
+    """Fraction of the floor's largest region with something above it within ``max_ceiling`` (a ceiling, a roof,
+    the storey above, furniture)."""
+    iy, ix = np.nonzero(fm.largest)
+    if len(ix) == 0:
+        return 0.0
+    o = np.stack([fm.origin[0] + ix * fm.cell, fm.origin[1] + iy * fm.cell, fm.z[iy, ix] + 0.05], axis=-1)
+    hits = caster.cast(o, np.array([0.0, 0.0, 1.0]))
+    return float(np.mean(hits.t <= p.max_ceiling))
+
+
+def height_candidates(vertices, faces, p: FloorParams = FloorParams()) -> list[tuple[float, float]]:
+    """(height, area) of the peaks of the area-weighted histogram of upward-facing face heights, merged within
+    ``merge_dist``, largest first. Heights are the area-weighted median of the faces near the peak."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    if len(f) == 0:
+        return []
+    n, area = face_normals_areas(v, f)
+    up = (n[:, 2] > p.normal_z_min) & (area > 0)
+    if not up.any():
+        return []
+    z = v[f[up]].mean(axis=1)[:, 2]
+    a = area[up]
+    lo = z.min() - p.bin_size
+    nb = int(np.ceil((z.max() - lo) / p.bin_size)) + 2
+    idx = np.clip(((z - lo) / p.bin_size).astype(int), 0, nb - 1)
+    hist = np.bincount(idx, weights=a, minlength=nb)
+    half = max(1, int(round(p.merge_dist / p.bin_size)))
+    remaining = hist.copy()
+    out = []
+    while True:
+        b = int(np.argmax(remaining))
+        if remaining[b] <= 0:
+            break
+        lo_b, hi_b = max(0, b - half), min(nb, b + half + 1)
+        cluster_area = float(remaining[lo_b:hi_b].sum())
+        remaining[lo_b:hi_b] = 0
+        if cluster_area < 0.5 * p.min_area_m2:
+            continue
+        near = np.abs(idx - b) <= 2
+        out.append((_weighted_median(z[near], a[near]), cluster_area))
+    return out
+
+
+def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
+    o = np.argsort(x)
+    cw = np.cumsum(w[o])
+    return float(x[o][np.searchsorted(cw, 0.5 * cw[-1])])
+
+
+def detect_floors(scene, params: Optional[FloorParams] = None, caster: Optional[Caster] = None,
+                  use_house: bool = True, **overrides) -> list[Floor]:
+    """Floors of a :class:`ltrrie.scenes.base.LoadedScene`, lowest first, indexed from 0.
+
+    Uses the ``.house`` levels when the scene carries a parsed house (``extras["house"]``) with levels; otherwise
+    the geometry. ``overrides`` set :class:`FloorParams` fields (e.g. ``min_area_m2=3``). A caster built for the
+    scene's colour mesh can be passed in to save building one.
+    """
+    p = params or FloorParams()
+    if overrides:
+        p = FloorParams(**{**p.__dict__, **overrides})
+    mesh = scene.color
+    if mesh is None or len(mesh.faces) == 0:
+        return []
+    bounds = np.stack([np.nanmin(mesh.vertices, axis=0), np.nanmax(mesh.vertices, axis=0)])
+    if use_house:
+        levels = house_levels(getattr(scene, "extras", {}) or {})
+        if levels:
+            return floors_from_levels(levels, mesh, bounds, p)
+    caster = caster or Caster(mesh)
+    accepted: list[tuple[float, FloorMap]] = []
+    for h, _ in sorted(height_candidates(mesh.vertices, mesh.faces, p)):
+        fm = floor_map(caster, bounds, h, p)
+        if fm.largest_area_m2 < p.min_area_m2:
+            continue
+        if covered_fraction(caster, fm, p) < p.min_covered:
+            continue
+        if accepted and h - accepted[-1][0] < p.min_storey_height:
+            if fm.largest_area_m2 > accepted[-1][1].largest_area_m2:
+                accepted[-1] = (h, fm)
+            continue
+        accepted.append((h, fm))
+    heights = [h for h, _ in accepted]
+    areas = [fm.area_m2 for _, fm in accepted]
+    return _with_bands(heights, areas, bounds, "geometry")
+
+
+def _with_bands(heights, areas, bounds, source: str, bands=None, labels=None) -> list[Floor]:
+    floors = []
+    for i, h in enumerate(heights):
+        if bands is not None:
+            z_min, z_max = bands[i]
+        else:
+            z_min = min(float(bounds[0, 2]), h - FLOOR_BAND_BELOW) if i == 0 else heights[i] - FLOOR_BAND_BELOW
+            z_max = heights[i + 1] - FLOOR_BAND_BELOW if i + 1 < len(heights) else max(float(bounds[1, 2]), h) + 0.01
+        floors.append(Floor(index=i, height=round(float(h), 4), z_min=round(float(z_min), 4),
+                            z_max=round(float(z_max), 4), source=source,
+                            area_m2=None if areas[i] is None else round(float(areas[i]), 3),
+                            label=None if labels is None else labels[i]))
+    return floors
+
+
+def house_levels(extras: dict) -> list[dict]:
+    """Levels of a parsed ``.house`` in ``extras["house"]`` as dicts ``{"zlo", "zhi", "label"}``, lowest first.
+
+    Accepts a house object or dict whose ``levels`` items have a ``bbox``/``box`` (``[[xlo,ylo,zlo],[xhi,yhi,zhi]]``
+    or six numbers) or ``zlo``/``zhi`` fields, as attributes or keys."""
+    house = extras.get("house")
+    if house is None:
+        return []
+    levels = house.get("levels") if isinstance(house, dict) else getattr(house, "levels", None)
+    out = []
+    for lv in levels or []:
+        get = (lambda k: lv.get(k)) if isinstance(lv, dict) else (lambda k: getattr(lv, k, None))
+        box = get("bbox") if get("bbox") is not None else get("box")
+        if box is not None:
+            b = np.asarray(box, dtype=float).reshape(-1)
+            zlo, zhi = (b[2], b[5]) if b.size == 6 else (None, None)
+        else:
+            zlo, zhi = get("zlo"), get("zhi")
+        if zlo is None or zhi is None:
+            continue
+        out.append({"zlo": float(zlo), "zhi": float(zhi), "label": get("label")})
+    return sorted(out, key=lambda d: d["zlo"])
+
+
+def floors_from_levels(levels: list[dict], mesh, bounds, p: FloorParams) -> list[Floor]:
+    """One floor per level; its height is the largest upward-facing peak near the bottom of the level's box (the
+    box's bottom when the geometry has none), its band the level's z extent."""
+    heights, areas = [], []
+    cands = height_candidates(mesh.vertices, mesh.faces, FloorParams(**{**p.__dict__, "min_area_m2": 0.0}))
+    for lv in levels:
+        near = [(a, h) for h, a in cands if lv["zlo"] - 0.3 <= h <= lv["zlo"] + 1.0]
+        if near:
+            a, h = max(near)
+            heights.append(h)
+            areas.append(a)
+        else:
+            heights.append(lv["zlo"])
+            areas.append(None)
+    bands = [(lv["zlo"], lv["zhi"]) for lv in levels]
+    labels = [None if lv["label"] in (None, "-") else str(lv["label"]) for lv in levels]
+    return _with_bands(heights, areas, bounds, "house", bands=bands, labels=labels)
+
+
+def floor_of_height(floors: list[Floor], z: float) -> Optional[int]:
+    """Index of the floor whose band holds height ``z`` (the nearest floor below when bands are missing)."""
+    for f in floors:
+        if f.z_min is not None and f.z_max is not None and f.z_min <= z < f.z_max:
+            return f.index
+    below = [f for f in floors if f.height <= z + FLOOR_BAND_BELOW]
+    return max(below, key=lambda f: f.height).index if below else (floors[0].index if floors else None)

@@ -1,0 +1,96 @@
+"""Ray casting against scene meshes with open3d's Embree-backed ``RaycastingScene`` (CPU, no display).
+
+One :class:`Caster` is built per environment and reused by floor detection, the navigable grid, the viewpoint
+line-of-sight checks and the ``raycast`` renderer. Several meshes can share one caster (e.g. HM3D's colour mesh and
+its separate semantic mesh); each hit says which one by its geometry id.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Hits:
+    """First hits of a batch of rays (numpy views of open3d's buffers, shaped like the rays less the last axis)."""
+
+    t: np.ndarray  # float32, inf where nothing was hit; in units of the direction's length
+    geometry: np.ndarray  # uint32, Caster.INVALID where nothing was hit
+    primitive: np.ndarray  # uint32 triangle index within its geometry
+    uv: np.ndarray  # float32 (..., 2) barycentric coordinates (weights of vertex 1 and vertex 2)
+    normal: np.ndarray  # float32 (..., 3) normal of the hit triangle (from its winding)
+
+    @property
+    def hit(self) -> np.ndarray:
+        return np.isfinite(self.t)
+
+
+class Caster:
+    INVALID = 0xFFFFFFFF
+
+    def __init__(self, *meshes, nthreads: int = 0):
+        """``meshes``: objects with ``vertices`` (N, 3) and ``faces`` (M, 3) (TexturedMesh, trimesh.Trimesh, ...);
+        geometry id i is the i-th mesh."""
+        import open3d as o3d
+
+        self._o3d = o3d
+        self.nthreads = int(nthreads)
+        self.scene = o3d.t.geometry.RaycastingScene(nthreads=self.nthreads)
+        self.triangles = 0
+        self.geometry_ids: list[int] = []
+        for m in meshes:
+            self.geometry_ids.append(self.add(m.vertices, m.faces))
+
+    def add(self, vertices, faces) -> int:
+        o3d = self._o3d
+        v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float32).reshape(-1, 3))
+        f = np.ascontiguousarray(np.asarray(faces, dtype=np.uint32).reshape(-1, 3))
+        self.triangles += len(f)
+        return int(self.scene.add_triangles(o3d.core.Tensor.from_numpy(v), o3d.core.Tensor.from_numpy(f)))
+
+    def cast_rays(self, rays: np.ndarray) -> dict:
+        """Raw open3d result for a float32 (..., 6) ray array (origin, direction); values stay open3d tensors."""
+        rays = np.ascontiguousarray(rays, dtype=np.float32)
+        return self.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.nthreads)
+
+    def cast(self, origins, directions) -> Hits:
+        origins = np.asarray(origins, dtype=np.float32)
+        directions = np.asarray(directions, dtype=np.float32)
+        shape = np.broadcast_shapes(origins.shape, directions.shape)
+        rays = np.empty(shape[:-1] + (6,), dtype=np.float32)
+        rays[..., :3] = origins
+        rays[..., 3:] = directions
+        r = self.cast_rays(rays)
+        return Hits(
+            t=r["t_hit"].numpy(),
+            geometry=r["geometry_ids"].numpy(),
+            primitive=r["primitive_ids"].numpy(),
+            uv=r["primitive_uvs"].numpy(),
+            normal=r["primitive_normals"].numpy(),
+        )
+
+    def occluded(self, origins, directions, tfar) -> np.ndarray:
+        """True where something lies on the ray between t=0 and t=tfar (directions need not be unit)."""
+        o3d = self._o3d
+        origins = np.asarray(origins, dtype=np.float32)
+        directions = np.asarray(directions, dtype=np.float32)
+        shape = np.broadcast_shapes(origins.shape, directions.shape)
+        rays = np.empty(shape[:-1] + (6,), dtype=np.float32)
+        rays[..., :3] = origins
+        rays[..., 3:] = directions
+        tfar = np.broadcast_to(np.asarray(tfar, dtype=np.float32), shape[:-1])
+        # test_occlusions takes one scalar tfar: cast instead and compare, which handles per-ray limits
+        t = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.nthreads)["t_hit"].numpy()
+        return t < tfar
+
+
+def face_normals_areas(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (from the winding, zero for degenerate faces) and areas of the faces, vectorised."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    norm = np.linalg.norm(cross, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = np.where(norm[:, None] > 0, cross / norm[:, None], 0.0)
+    return n, 0.5 * norm
