@@ -34,7 +34,7 @@ demo: setup
 	$(BIN)/ltrrie scan $(DEMO_OUT)/raw --out $(DEMO_OUT)
 
 test: setup
-	$(BIN)/python -m pytest -n 2 $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n 2 --dist loadfile $(PYTEST_ARGS)
 
 schemas: setup
 	$(BIN)/ltrrie schemas --write

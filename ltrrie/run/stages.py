@@ -30,7 +30,15 @@ class Stage:
         mod, attr = self.options.split(":")
         return getattr(importlib.import_module(mod), attr)
 
+    def known_options(self) -> set:
+        model = self.load_options_model()
+        return set(model.model_fields) | {f.alias for f in model.model_fields.values() if f.alias}
+
     def make_options(self, section: dict):
+        """Validate a config section; unknown keys are errors even where the model itself would ignore them."""
+        unknown = sorted(set(section or {}) - self.known_options())
+        if unknown:
+            raise InputError(self.name, f"unknown option(s) {unknown}; known: {sorted(self.known_options())}")
         return self.load_options_model().model_validate(section or {})
 
 
@@ -48,12 +56,16 @@ STAGES: tuple[Stage, ...] = (
 def validate_stage_options(cfg, path) -> None:
     """Validate every stage section with its options model; errors name the full key."""
     for stage in STAGES:
-        section = getattr(cfg, stage.name)
-        try:
-            stage.make_options(section)
-        except ValidationError as e:
-            msgs = [f"key '{stage.name}.{'.'.join(str(x) for x in err['loc'])}': {err['msg']}" for err in e.errors()]
-            raise InputError(path, "; ".join(msgs)) from None
+        section = getattr(cfg, stage.name) or {}
+        msgs = [f"key '{stage.name}.{k}': unknown option (known: {', '.join(sorted(stage.known_options()))})"
+                for k in sorted(set(section) - stage.known_options())]
+        if not msgs:
+            try:
+                stage.make_options(section)
+            except ValidationError as e:
+                msgs = [f"key '{stage.name}.{'.'.join(str(x) for x in err['loc'])}': {err['msg']}" for err in e.errors()]
+        if msgs:
+            raise InputError(path, "; ".join(msgs))
 
 
 def clear_outputs(env_dir: Path, stage: Stage) -> None:
@@ -61,3 +73,4 @@ def clear_outputs(env_dir: Path, stage: Stage) -> None:
         for p in env_dir.glob(pattern):
             if p.is_file() or p.is_symlink():
                 p.unlink()
+

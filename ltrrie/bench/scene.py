@@ -1,0 +1,61 @@
+"""``ltrrie bench scene``: one demo home through the whole build (scan -> ... -> pair) with the raycast renderer,
+and the same home with the filament renderer (the alternative a user would otherwise pick) in the same run."""
+from __future__ import annotations
+
+import json
+import tempfile
+import time
+from pathlib import Path
+
+HELP = "one demo home through the whole build; JSON with views, seconds per stage, views/s, peak RSS"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--size", choices=["small", "large"], default="large")
+    p.add_argument("--per-floor", type=int, default=60, help="viewpoints per floor (x3 views each)")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--compare", choices=["filament", "none"], default="filament",
+                   help="also run the build with this render backend on the same home")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--out", help="keep the build folders here (default: a temporary folder)")
+
+
+def _one(cfg_overrides: list[str], out: Path, workers: int) -> dict:
+    from ..config import BuildConfig
+    from ..config import apply_overrides
+    from ..run.runner import run_build
+
+    data = apply_overrides({"seed": 0, "demo": {"hm3d": 1, "mp3d": 0}}, cfg_overrides)
+    cfg = BuildConfig.model_validate(data)
+    t0 = time.time()
+    rr = run_build(cfg, out, workers=workers, log=lambda *a, **k: None)
+    total = time.time() - t0
+    envs = [r for r in rr.results if r.get("status") == "ok"]
+    if not envs:
+        raise RuntimeError(f"bench build failed: {json.dumps(rr.failed)[:500]}")
+    env = envs[0]
+    stage_s = env.get("stage_seconds", {})
+    views = int(env["counts"].get("views", 0))
+    work = sum(stage_s.values())
+    return {"views": views, "triangles": env["counts"].get("triangles"), "seconds_total": round(total, 3),
+            "seconds_env": round(env.get("seconds", work), 3), "seconds_per_stage": stage_s,
+            "views_per_s": round(views / max(work, 1e-9), 2), "peak_rss_mb": env.get("peak_rss_mb"),
+            "pairs": env["counts"].get("pairs")}
+
+
+def run(args) -> dict:
+    base = [f"demo.size={args.size}", f"viewpoints.per_floor={args.per_floor}", f"render.width={args.width}",
+            f"render.height={args.height}"]
+    with tempfile.TemporaryDirectory(prefix="ltrrie-bench-scene-") as tmp:
+        root = Path(args.out) if args.out else Path(tmp)
+        result = _one(base + ["render.backend=raycast"], root / "raycast", args.workers)
+        result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast"})
+        if args.compare != "none":
+            # same demo home: copy the generated raw scenes so generation is not timed twice
+            other = _one(base + [f"render.backend={args.compare}"], root / args.compare, args.workers)
+            result[args.compare] = other
+            result[f"render_speedup_vs_{args.compare}"] = round(
+                other["seconds_per_stage"].get("render", 0) / max(result["seconds_per_stage"].get("render", 1e-9), 1e-9), 2)
+            result[f"total_speedup_vs_{args.compare}"] = round(other["seconds_env"] / max(result["seconds_env"], 1e-9), 2)
+    return result

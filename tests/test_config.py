@@ -1,0 +1,45 @@
+import pytest
+
+from ltrrie.config import apply_overrides, load_config
+from ltrrie.errors import InputError
+
+
+def write(tmp_path, text):
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    return p
+
+
+def test_demo_config_loads():
+    cfg = load_config("pipelines/demo.yaml")
+    assert cfg.demo is not None and cfg.demo.hm3d >= 1 and cfg.demo.mp3d >= 1
+    for name in ("hm3d", "mp3d"):
+        assert load_config(f"pipelines/{name}.yaml").scenes[0].source == name
+
+
+def test_unknown_key_is_named(tmp_path):
+    with pytest.raises(InputError) as e:
+        load_config(write(tmp_path, "seed: 1\nexecutor: {kind: local, wrokers: 2}\n"))
+    assert "executor.wrokers" in str(e.value) and "c.yaml" in str(e.value)
+
+
+def test_bad_stage_option_is_named(tmp_path):
+    with pytest.raises(InputError) as e:
+        load_config(write(tmp_path, "render: {no_such_option: 3}\n"))
+    assert "render.no_such_option" in str(e.value)
+
+
+def test_bad_yaml_names_file_and_line(tmp_path):
+    with pytest.raises(InputError) as e:
+        load_config(write(tmp_path, "seed: 1\nscenes: [\n"))
+    assert "c.yaml" in str(e.value)
+
+
+def test_overrides_and_relative_roots(tmp_path):
+    p = write(tmp_path, "scenes:\n  - {root: data/hm3d, source: hm3d}\n")
+    cfg = load_config(p, ["scenes.0.root=other", "seed=7", "executor.workers=3"])
+    assert cfg.seed == 7 and cfg.executor.workers == 3
+    assert cfg.scenes[0].root == str((tmp_path / "other").resolve())
+    assert apply_overrides({}, ["a.0.b=1"]) == {"a": [{"b": 1}]}
+    with pytest.raises(InputError):
+        apply_overrides({}, ["novalue"])
