@@ -69,7 +69,7 @@ TARGETS: dict[str, list[str]] = {
     "jacket": ["jacket", "coat", "stack of jackets"],
     "bathrobe": ["bathrobe", "robe"],
     "hat": ["hat", "hats", "cap", "baseball cap", "sombrero", "helmet", "bicycle helmet", "bicycle helmets"],
-    "toy": ["toy", "toys", "dog toy", "ship toy", "car model", "boat model", "ship model", "puppet", "model",
+    "toy": ["toy", "toys", "dog toy", "ship toy", "car model", "boat model", "ship model", "puppet", "model", "rocking horse",
             "toy car", "hoverboard"],
     "stuffed animal": ["stuffed animal", "plush toy", "cuddly toy", "teddy bear", "ragdoll", "ragdoll cat",
                        "mascot", "mascots", "stuffed toy"],
@@ -142,7 +142,7 @@ TARGETS: dict[str, list[str]] = {
     "remote control": ["remote control", "tv remote", "remote", "controller", "console pad", "game controller",
                        "remote controller"],
     "laptop": ["laptop", "notebook computer", "laptop computer"],
-    "broom": ["broom", "broomstick", "dustpan", "fireplace brush"],
+    "broom": ["broom", "broomstick", "dustpan", "fireplace brush", "fireplace tool set", "fireplace utensil"],
     "mop": ["mop"],
     "vacuum cleaner": ["vacuum cleaner", "vacuum", "roomba", "hoover", "robot vacuum"],
     "kettle": ["kettle", "electric kettle", "water kettle"],
@@ -150,7 +150,7 @@ TARGETS: dict[str, list[str]] = {
     "statue": ["statue", "sculpture", "figure", "figurine", "statue/art", "art/statue", "elephant sculpture", "bust",
                "figurines", "statuette"],
     "trophy": ["trophy", "medal", "medal collection", "trophies", "award"],
-    "guitar": ["guitar", "electric guitar", "ukulele", "acoustic guitar", "bass guitar", "violin"],
+    "guitar": ["guitar", "electric guitar", "ukulele", "acoustic guitar", "bass guitar"],
     "toaster": ["toaster", "toaster oven"],
     "fire extinguisher": ["fire extinguisher", "extinguisher"],
     "cutting board": ["cutting board", "chopping board"],
@@ -200,8 +200,7 @@ TARGETS: dict[str, list[str]] = {
                        "cable", "cables", "audio cable", "audio cables", "electric cord"],
     "flashlight": ["flashlight", "torch"],
     "ashtray": ["ashtray"],
-    "tennis racket": ["tennis racket", "baseball bat", "billiard cue", "billiard cues", "pool stick", "golf sticks",
-                      "racket", "bat"],
+    "tablecloth": ["tablecloth", "table cloth", "table runner"],
     "skateboard": ["skateboard", "skates", "ski", "surfboard"],
     "gloves": ["gloves", "kitchen gloves", "glove", "oven mitt"],
     "game console": ["game console", "console", "video game console"],
@@ -260,11 +259,11 @@ RECEPTACLES: dict[str, list[str]] = {
     "dresser": ["dresser", "dressing table", "vanity table", "bureau", "makeup table"],
     "chest of drawers": ["chest of drawers", "chest of drawer", "drawers for clothes", "drawer chest"],
     "wardrobe": ["wardrobe", "armoire", "wardrobe closet"],
-    "closet": ["closet", "closet area for hanging clothes", "walk in closet", "closet shelving", "closet shelf"],
+    "closet": ["closet", "closet area for hanging clothes", "walk in closet"],
     "shelf": ["shelf", "shelving", "storage shelving", "wall shelf", "high shelf", "shelf with clutter",
               "shelf /w clutter", "shelf clutter", "shelf cubby", "shop shelf", "recessed shelving",
               "fireplace shelf", "shelf with art", "shelf with cosmetics", "kitchen lower shelf", "kitchen shelf",
-              "bathroom shelf", "bath shelf", "shower shelf", "shower soap shelf", "wall soap shelf",
+              "bathroom shelf", "bath shelf", "closet shelving", "closet shelf", "shower shelf", "shower soap shelf", "wall soap shelf",
               "soap dispenser shelf in shower", "shelves", "shelving unit", "floating shelf", "wall cubby",
               "shower wall cubby", "soap dish cubby", "whine shelf", "wine shelf", "storage shelf", "ledge"],
     "bookshelf": ["bookshelf", "book shelf", "bookcase", "book rack", "book display", "bookstand",
@@ -401,36 +400,44 @@ class _Members:
             groups[fn(k)].add(v)
         return {k: next(iter(v)) for k, v in groups.items() if len(v) == 1}
 
-    def _find(self, key: str):
+    def find_exact(self, name: str):
+        key = normalize(name)
         for k in (key, drop_noise(key)):
-            if k in self.exact:
+            if k and k in self.exact:
                 return self.exact[k], "exact" if k == key else "noise"
+        return None
+
+    def _derived(self, key: str):
         for k in (key, drop_noise(key)):
-            if k and normalize(k, sort_tokens=True) in self.sorted:
+            if not k:
+                continue
+            if normalize(k, sort_tokens=True) in self.sorted:
                 return self.sorted[normalize(k, sort_tokens=True)], "order"
-            if k and compact(k) in self.compact:
+            if compact(k) in self.compact:
                 return self.compact[compact(k)], "spaces"
         return None
 
-    def find(self, name: str):
+    def find_fallback(self, name: str):
+        """The loader's fallbacks: word order and spaces, then singular/plural variants through every step."""
         key = normalize(name)
-        if not key:
-            return None
-        hit = self._find(key)
-        if hit is None:
-            for var in number_variants(key):
-                hit = self._find(var)
-                if hit is not None:
-                    return hit[0], "number"
-        return hit
+        hit = self._derived(key) if key else None
+        if hit is not None:
+            return hit
+        for var in number_variants(key):
+            hit = self.find_exact(var) or self._derived(var)
+            if hit is not None:
+                return hit[0], "number"
+        return None
 
 
 def classify(members: _Members, raw: str, category: str):
-    """(class or '', via) for a raw row: the raw name first, then the cleaned category."""
-    for what, name in (("raw", raw), ("category", category)):
-        hit = members.find(name)
-        if hit is not None:
-            return hit[0], f"{what}:{hit[1]}"
+    """(class or '', via) for a raw row: exact matches first (the raw name, then the cleaned category), then the
+    fallbacks (word order, spaces, singular/plural) in the same order."""
+    for find in (members.find_exact, members.find_fallback):
+        for what, name in (("raw", raw), ("category", category)):
+            hit = find(name)
+            if hit is not None:
+                return hit[0], f"{what}:{hit[1]}"
     return "", "none"
 
 
@@ -474,7 +481,7 @@ def build(ref: Path) -> dict[str, list[list[str]]]:
     # count names that are not in the HM3D mapping table (a few dozen) through the members directly
     for name, n in counts.items():
         if name not in hm3d_raw_seen:
-            hit = members.find(name)
+            hit = members.find_exact(name) or members.find_fallback(name)
             if hit and hit[0]:
                 freq[hit[0]] += n
 

@@ -6,6 +6,9 @@ import unicodedata
 
 _APOSTROPHES = re.compile(r"['\u2019\u2018`]")
 _NON_WORD = re.compile(r"[^0-9a-z]+")
+# letters NFKD does not take apart ("łamp" is a lamp, not an amp)
+_TRANSLIT = str.maketrans({"ł": "l", "Ł": "l", "ø": "o", "Ø": "o", "đ": "d", "Đ": "d", "ß": "ss", "æ": "ae",
+                           "Æ": "ae", "œ": "oe", "Œ": "oe", "ı": "i"})
 
 #: Tokens that annotators append to say where an object is, not what it is ("cabinet /otherroom").
 NOISE_TOKENS = frozenset({"otherroom", "outside", "w"})
@@ -20,7 +23,7 @@ def normalize(raw, sort_tokens: bool = False) -> str:
     """
     if raw is None:
         return ""
-    s = unicodedata.normalize("NFKD", str(raw))
+    s = unicodedata.normalize("NFKD", str(raw).translate(_TRANSLIT))
     s = "".join(c for c in s if not unicodedata.combining(c)).lower()
     s = _APOSTROPHES.sub("", s)
     s = _NON_WORD.sub(" ", s).strip()
