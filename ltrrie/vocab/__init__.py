@@ -6,7 +6,8 @@ API (the contract other modules use):
     lookup(raw: str) -> tuple[str | None, str | None]   # (class, role) with role 'target' | 'receptacle' | None
     role(cls: str) -> str | None                    # role of a class name of the vocabulary
     aliases(cls: str) -> list[str]                  # normalised names that map to the class (KeyError if unknown)
-    classes() -> list[dict]                         # {name, role, n_aliases, frequency, mpcat40}, targets first
+    classes() -> list[dict]     # {index, name, role, n_aliases, frequency, mpcat40}: targets then receptacles,
+                                #   index 0..168 in that order (stable while the data files are)
     unmapped(raw_names) -> list[str]                # sorted distinct raw names that map to no class (scan reports)
 
 ``lookup`` tries, in order: the normalised name in the alias table (every HM3D-Semantics and Matterport3D raw
@@ -143,8 +144,8 @@ def aliases(cls: str) -> list[str]:
 def classes() -> list[dict]:
     al = _aliases_of()
     return [
-        {"name": n, "role": r, "n_aliases": len(al[n]), "frequency": f, "mpcat40": m}
-        for n, r, f, m, _ in _class_rows()
+        {"index": i, "name": n, "role": r, "n_aliases": len(al[n]), "frequency": f, "mpcat40": m}
+        for i, (n, r, f, m, _) in enumerate(_class_rows())
     ]
 
 
