@@ -56,6 +56,20 @@ class SemanticLayer:
     mesh: TexturedMesh
     face_instance: Optional[np.ndarray] = None
     id_textures: Optional[list] = None  # list of (H, W) int32 arrays, parallel to mesh.textures
+    # HM3D only: one id per face voted from id-texture samples at the centroid and inset corners. An estimate
+    # for picking an instance's faces (boxes, per-object ray casting); pixels must use ``id_textures``.
+    face_instance_estimate: Optional[np.ndarray] = None
+
+
+def texel_index(uv: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest texel (row, col) of OpenGL-style ``uv`` (v up, as stored in TexturedMesh.uv) in an (H, W) image.
+
+    col = floor(u * W), row = floor((1 - v) * H), wrapped (glTF's default REPEAT sampler); no filtering.
+    """
+    uv = np.asarray(uv)
+    col = np.floor(uv[..., 0] * width).astype(np.int64) % width
+    row = np.floor((1.0 - uv[..., 1]) * height).astype(np.int64) % height
+    return row, col
 
 
 @dataclass

@@ -1,0 +1,125 @@
+"""``ltrrie scan``: find every scene under a root, load it, write ``BUILD/scenes/<env_id>/scene.json`` and one
+line per scene in ``BUILD/scan_report.jsonl``.
+
+A scene that fails (missing or truncated file, bad line, undecodable texture, NaN vertices, empty mesh) is
+reported with its file, line and reason; the other scenes still load. Floors: MP3D from the .house levels,
+the others from :func:`ltrrie.geometry.floors.detect_floors`.
+"""
+from __future__ import annotations
+
+import logging
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Optional
+
+from . import layout
+from .errors import InputError
+from .io import write_json, write_jsonl
+from .scenes.base import LoadedScene, SceneRef
+from .scenes.registry import AUTO_ORDER, get_source, known_sources
+
+log = logging.getLogger(__name__)
+FLOOR_TOLERANCE = 0.05  # an object's bottom may sit this far below its floor's surface
+
+
+def discover(root, source: str = "auto") -> list[SceneRef]:
+    """Scene references under ``root``. ``auto``: every source, in AUTO_ORDER then plug-ins; ``generic``
+    (loose mesh files) last and only outside the folders an earlier source claimed."""
+    root = Path(root)
+    if not root.exists():
+        raise InputError(root, "not found")
+    if source != "auto":
+        return list(get_source(source).discover(root))
+    names = [n for n in AUTO_ORDER if n != "generic"] + [n for n in known_sources() if n not in AUTO_ORDER]
+    refs, claimed = [], []
+    for name in names:
+        for ref in get_source(name).discover(root):
+            refs.append(ref)
+            claimed.append(Path(ref.path) if Path(ref.path).is_dir() else Path(ref.path).parent)
+            claimed += [Path(p).parent for p in ref.files.values()]
+    refs += list(get_source("generic").discover(root, exclude=claimed))
+    return refs
+
+
+def _floors(loaded: LoadedScene, warnings: list) -> list:
+    """detect_floors (it uses the .house levels of MP3D, refined by the geometry); without it, the loader's."""
+    try:
+        from .geometry.floors import detect_floors
+    except ImportError:
+        warnings.append("ltrrie.geometry.floors.detect_floors is not available: floors only from .house files")
+        return loaded.record.floors
+    return list(detect_floors(loaded))
+
+
+def assign_floors(record) -> None:
+    """Give every object without a floor_index the floor whose band holds its bottom (objects resting on a
+    floor have their bottom a little above or below it)."""
+    if not record.floors:
+        return
+    from .geometry.floors import floor_of_height
+
+    for o in record.objects:
+        if o.floor_index is None:
+            o.floor_index = floor_of_height(record.floors, o.aabb[0][2] + FLOOR_TOLERANCE)
+
+
+def scan_one(ref: SceneRef, out) -> dict:
+    t0 = time.perf_counter()
+    line = {"env_id": ref.env_id, "source": ref.source, "path": str(ref.path), "status": "ok", "error": None,
+            "triangles": 0, "objects": 0, "unmapped": [], "floors": 0, "warnings": []}
+    scene_json = layout.env_dir(out, ref.env_id) / layout.SCENE_JSON
+    try:
+        loaded = ref.load()
+        rec = loaded.record
+        line["warnings"] += list(loaded.extras.get("warnings", []))
+        rec.floors = _floors(loaded, line["warnings"])
+        assign_floors(rec)
+        write_json(scene_json, rec.to_dict())
+        line.update(triangles=rec.triangle_count, objects=len(rec.objects), unmapped=rec.unmapped_raw_categories,
+                    floors=len(rec.floors), has_semantics=rec.has_semantics, split_hint=rec.split_hint)
+    except InputError as e:
+        line.update(status="error", error=e.to_dict())
+    except Exception as e:  # a loader bug or an unforeseen file: report it with the scene, keep scanning
+        log.debug("scan %s failed", ref.env_id, exc_info=True)
+        line.update(status="error", error={"file": str(ref.path), "line": None,
+                                           "reason": f"{type(e).__name__}: {e}",
+                                           "traceback": traceback.format_exc(limit=4)})
+    if line["status"] == "error" and scene_json.exists():
+        scene_json.unlink()  # a stale scene.json would make later stages process a scene that no longer loads
+        line["removed_stale_scene_json"] = True
+    line["seconds"] = round(time.perf_counter() - t0, 3)
+    return line
+
+
+def _scan_one_star(args):
+    return scan_one(*args)
+
+
+def scan(root, out, source: str = "auto", workers: int = 1, quiet: bool = True) -> list[dict]:
+    """Scan ``root`` into the build folder ``out``; returns the report lines (also in scan_report.jsonl)."""
+    from .progress import progress
+
+    refs = discover(root, source)
+    if not refs:
+        raise InputError(root, f"no scenes found (sources tried: {source if source != 'auto' else ', '.join(known_sources())})")
+    seen: dict[str, SceneRef] = {}
+    for r in refs:
+        if r.env_id in seen:
+            raise InputError(r.path, f"env id {r.env_id} also found at {seen[r.env_id].path}")
+        seen[r.env_id] = r
+    out = Path(out)
+    report: list[Optional[dict]] = [None] * len(refs)
+    with progress("scan", len(refs), quiet=quiet) as advance:
+        if workers <= 1 or len(refs) == 1:
+            for i, r in enumerate(refs):
+                report[i] = scan_one(r, out)
+                advance(1)
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as ex:
+                for i, line in enumerate(ex.map(_scan_one_star, [(r, out) for r in refs])):
+                    report[i] = line
+                    advance(1)
+    write_jsonl(out / layout.SCAN_REPORT, report)
+    return report

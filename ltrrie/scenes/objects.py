@@ -1,0 +1,82 @@
+"""Helpers every loader uses to turn raw annotations into :class:`~ltrrie.records.SceneObject` records:
+vocabulary mapping (through :mod:`ltrrie.vocab`), per-instance boxes from per-face ids, and scene records."""
+from __future__ import annotations
+
+import logging
+from typing import Iterable, Optional
+
+import numpy as np
+
+from .. import __version__
+from ..records import Scene, SceneObject
+from .base import TexturedMesh
+
+log = logging.getLogger(__name__)
+_warned = set()
+
+
+def _vocab():
+    try:
+        from .. import vocab
+
+        if hasattr(vocab, "lookup"):
+            return vocab
+    except ImportError:  # pragma: no cover
+        pass
+    if "vocab" not in _warned:
+        _warned.add("vocab")
+        log.warning("ltrrie.vocab.lookup is not available: objects get no class")
+    return None
+
+
+def classify(raw: str) -> tuple[Optional[str], Optional[str]]:
+    """(class, role) of a raw category name; (None, None) for structural or unknown names."""
+    v = _vocab()
+    if v is None:
+        return None, None
+    return v.lookup(raw)
+
+
+def unmapped(raw_names: Iterable[str]) -> list[str]:
+    """The distinct raw names that map to no class, sorted (the scan report lists them)."""
+    names = sorted(set(raw_names))
+    v = _vocab()
+    if v is not None and hasattr(v, "unmapped"):
+        return sorted(v.unmapped(names))
+    return [n for n in names if classify(n)[0] is None]
+
+
+def make_object(instance_id: int, raw: str, aabb, **kw) -> SceneObject:
+    cls, role = classify(raw)
+    return SceneObject(instance_id=int(instance_id), raw_category=raw, class_=cls, role=role,
+                       aabb=[[float(x) for x in aabb[0]], [float(x) for x in aabb[1]]], **kw)
+
+
+def instance_boxes(vertices: np.ndarray, faces: np.ndarray, face_ids: np.ndarray) -> dict[int, np.ndarray]:
+    """Axis-aligned box (2, 3) of the faces of every id > 0, vectorised (sort + reduceat)."""
+    face_ids = np.asarray(face_ids)
+    keep = face_ids > 0
+    if not keep.any():
+        return {}
+    ids = face_ids[keep]
+    tri = vertices[faces[keep]]  # (K, 3, 3)
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    order = np.argsort(ids, kind="stable")
+    ids, lo, hi = ids[order], lo[order], hi[order]
+    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+    mins = np.minimum.reduceat(lo, starts, axis=0)
+    maxs = np.maximum.reduceat(hi, starts, axis=0)
+    return {int(i): np.stack([a, b]) for i, a, b in zip(ids[starts], mins, maxs)}
+
+
+def scene_record(env_id: str, source: str, scene_id: str, mesh: TexturedMesh, objects: list[SceneObject],
+                 files: dict, split_hint: Optional[str] = None, has_semantics: bool = False, floors=None) -> Scene:
+    return Scene(
+        env_id=env_id, source=source, scene_id=scene_id, split_hint=split_hint,
+        floors=floors or [],
+        bounds=mesh.bounds().tolist() if mesh.triangle_count else None,
+        triangle_count=mesh.triangle_count, has_semantics=has_semantics, objects=objects,
+        files={k: str(v) for k, v in files.items()},
+        unmapped_raw_categories=unmapped(o.raw_category for o in objects),
+        ltrrie_version=__version__,
+    )

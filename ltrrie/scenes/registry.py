@@ -1,0 +1,83 @@
+"""Scene sources by name: the built-in ``hm3d``, ``mp3d`` and ``generic``, plus any registered under the
+Python entry-point group ``ltrrie.sources`` (imported lazily, on first use).
+
+A source is a module or object with ``NAME``, ``discover(root) -> Iterator[SceneRef]`` and
+``ref_from_files(env_id, files, split_hint=None) -> SceneRef`` (what :func:`load_scene` uses to read a scene
+again from the files a ``scene.json`` names). ``SceneRef.load()`` returns a :class:`LoadedScene`.
+"""
+from __future__ import annotations
+
+import importlib
+from importlib import metadata
+from pathlib import Path
+from typing import Union
+
+from ..errors import InputError, LtrrieError
+from ..records import Scene
+from .base import LoadedScene
+
+ENTRY_POINT_GROUP = "ltrrie.sources"
+BUILTIN = {"hm3d": "ltrrie.scenes.hm3d", "mp3d": "ltrrie.scenes.mp3d", "generic": "ltrrie.scenes.generic"}
+# ``scan --source auto`` tries these in order; a later source skips folders an earlier one claimed.
+AUTO_ORDER = ("hm3d", "mp3d", "generic")
+_cache: dict = {}
+
+
+class UnknownSource(LtrrieError):
+    pass
+
+
+def _entry_points() -> dict:
+    try:
+        return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    except Exception:  # pragma: no cover - broken metadata must not break the built-in sources
+        return {}
+
+
+def known_sources() -> list[str]:
+    return sorted(set(BUILTIN) | set(_entry_points()))
+
+
+def get_source(name: str):
+    """The source called ``name``; an unknown name raises UnknownSource listing the known ones."""
+    if name in _cache:
+        return _cache[name]
+    if name in BUILTIN:
+        src = importlib.import_module(BUILTIN[name])
+    else:
+        ep = _entry_points().get(name)
+        if ep is None:
+            raise UnknownSource(f"unknown scene source {name!r}; known: {', '.join(known_sources())}")
+        src = ep.load()
+    for attr in ("discover", "ref_from_files"):
+        if not callable(getattr(src, attr, None)):
+            raise UnknownSource(f"scene source {name!r} ({src!r}) has no {attr}()")
+    _cache[name] = src
+    return src
+
+
+def load_scene(scene: Union[Scene, dict, str, Path]) -> LoadedScene:
+    """Load a scene again from the files its record names (``scene.files``).
+
+    ``scene`` is a Scene record, its dict, or the path of a ``scene.json``. The returned record is the one given
+    (the authoritative scene.json, floors and object classes included) when it has objects or floors; otherwise
+    the freshly loaded one.
+    """
+    if isinstance(scene, (str, Path)):
+        from ..io import read_json
+
+        scene = read_json(scene, Scene)
+    elif isinstance(scene, dict):
+        scene = Scene.model_validate(scene)
+    if not scene.files:
+        raise InputError(scene.env_id, "the scene record names no files to load from")
+    for role, p in scene.files.items():
+        if not Path(p).exists():
+            raise InputError(p, f"the {role} file of {scene.env_id} is missing (moved since `ltrrie scan`?)")
+    src = get_source(scene.source)
+    ref = src.ref_from_files(scene.env_id, dict(scene.files), scene.split_hint)
+    loaded = ref.load()
+    if scene.objects or scene.floors:
+        loaded.extras.setdefault("loaded_record", loaded.record)
+        loaded.record = scene
+    return loaded
