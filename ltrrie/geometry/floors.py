@@ -185,10 +185,11 @@ def _with_bands(heights, areas, bounds, source: str, bands=None, labels=None) ->
 
 
 def house_levels(extras: dict) -> list[dict]:
-    """Levels of a parsed ``.house`` in ``extras["house"]`` as dicts ``{"zlo", "zhi", "label"}``, lowest first.
+    """Levels of a parsed ``.house`` in ``extras["house"]`` as dicts ``{"zlo", "zhi", "z", "label"}``, lowest first
+    (``z``: the level's position height when given, else its box bottom).
 
     Accepts a house object or dict whose ``levels`` items have a ``bbox``/``box`` (``[[xlo,ylo,zlo],[xhi,yhi,zhi]]``
-    or six numbers) or ``zlo``/``zhi`` fields, as attributes or keys."""
+    or six numbers) or ``zlo``/``zhi`` fields, and optionally ``position``, as attributes or keys."""
     house = extras.get("house")
     if house is None:
         return []
@@ -204,23 +205,25 @@ def house_levels(extras: dict) -> list[dict]:
             zlo, zhi = get("zlo"), get("zhi")
         if zlo is None or zhi is None:
             continue
-        out.append({"zlo": float(zlo), "zhi": float(zhi), "label": get("label")})
+        pos = get("position")
+        anchor = float(np.asarray(pos, dtype=float).reshape(-1)[2]) if pos is not None else float(zlo)
+        out.append({"zlo": float(zlo), "zhi": float(zhi), "z": anchor, "label": get("label")})
     return sorted(out, key=lambda d: d["zlo"])
 
 
 def floors_from_levels(levels: list[dict], mesh, bounds, p: FloorParams) -> list[Floor]:
-    """One floor per level; its height is the largest upward-facing peak near the bottom of the level's box (the
-    box's bottom when the geometry has none), its band the level's z extent."""
+    """One floor per level; its height is the largest upward-facing peak near the level's height (that height when
+    the geometry has none there), its band the level's z extent."""
     heights, areas = [], []
     cands = height_candidates(mesh.vertices, mesh.faces, FloorParams(**{**p.__dict__, "min_area_m2": 0.0}))
     for lv in levels:
-        near = [(a, h) for h, a in cands if lv["zlo"] - 0.3 <= h <= lv["zlo"] + 1.0]
+        near = [(a, h) for h, a in cands if lv["zlo"] - 0.3 <= h <= lv["zhi"] and abs(h - lv["z"]) <= 0.6]
         if near:
             a, h = max(near)
             heights.append(h)
             areas.append(a)
         else:
-            heights.append(lv["zlo"])
+            heights.append(lv["z"])
             areas.append(None)
     bands = [(lv["zlo"], lv["zhi"]) for lv in levels]
     labels = [None if lv["label"] in (None, "-") else str(lv["label"]) for lv in levels]

@@ -6,9 +6,18 @@ its separate semantic mesh); each hit says which one by its geometry id.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
+
+
+def default_threads() -> int:
+    try:
+        return max(0, int(os.environ.get("LTRRIE_THREADS", "0")))
+    except ValueError:
+        return 0
 
 
 @dataclass
@@ -29,13 +38,14 @@ class Hits:
 class Caster:
     INVALID = 0xFFFFFFFF
 
-    def __init__(self, *meshes, nthreads: int = 0):
+    def __init__(self, *meshes, nthreads: Optional[int] = None):
         """``meshes``: objects with ``vertices`` (N, 3) and ``faces`` (M, 3) (TexturedMesh, trimesh.Trimesh, ...);
-        geometry id i is the i-th mesh."""
+        geometry id i is the i-th mesh. ``nthreads``: 0 = all cores; default ``$LTRRIE_THREADS`` (set by the build
+        runner per worker) or 0."""
         import open3d as o3d
 
         self._o3d = o3d
-        self.nthreads = int(nthreads)
+        self.nthreads = default_threads() if nthreads is None else int(nthreads)
         self.scene = o3d.t.geometry.RaycastingScene(nthreads=self.nthreads)
         self.triangles = 0
         self.geometry_ids: list[int] = []
@@ -69,20 +79,6 @@ class Caster:
             uv=r["primitive_uvs"].numpy(),
             normal=r["primitive_normals"].numpy(),
         )
-
-    def occluded(self, origins, directions, tfar) -> np.ndarray:
-        """True where something lies on the ray between t=0 and t=tfar (directions need not be unit)."""
-        o3d = self._o3d
-        origins = np.asarray(origins, dtype=np.float32)
-        directions = np.asarray(directions, dtype=np.float32)
-        shape = np.broadcast_shapes(origins.shape, directions.shape)
-        rays = np.empty(shape[:-1] + (6,), dtype=np.float32)
-        rays[..., :3] = origins
-        rays[..., 3:] = directions
-        tfar = np.broadcast_to(np.asarray(tfar, dtype=np.float32), shape[:-1])
-        # test_occlusions takes one scalar tfar: cast instead and compare, which handles per-ray limits
-        t = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.nthreads)["t_hit"].numpy()
-        return t < tfar
 
 
 def face_normals_areas(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
