@@ -111,6 +111,7 @@ class View(Record):
     floor_index: Optional[int] = None
     renderer: Optional[str] = None
     no_hit_pixels: Optional[int] = None
+    instances_encoding: Optional[str] = Field(None, description="how instances/<view>.png stores ids: 'uint16' (one 16-bit channel) or 'rgb24' (8-bit RGB, id = R * 65536 + G * 256 + B) when ids exceed 65535")
     timestamp_ns: Optional[int] = None
     scale_known: bool = True
     pixel_convention: str = PIXEL_CONVENTION
