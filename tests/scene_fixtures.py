@@ -46,7 +46,7 @@ def write_glb(path, prims, node: dict | None = None, image_mime: str = "image/pn
         arr = np.ascontiguousarray(arr)
         vi = add_view(arr.tobytes(), target)
         a = pygltflib.Accessor(bufferView=vi, componentType=ctype, count=len(arr), type=typ)
-        if minmax:
+        if minmax and len(arr) and np.isfinite(arr).all():
             a.min = arr.min(axis=0).tolist()
             a.max = arr.max(axis=0).tolist()
         accessors.append(a)

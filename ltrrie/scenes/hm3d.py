@@ -48,16 +48,13 @@ def env_id_for(folder_name: str) -> str:
 
 
 def split_hint_for(folder: Path) -> Optional[str]:
-    """The split folder a scene sits in: ``train`` ... ``minival``, also inside names like ``hm3d-val-glb-v0.2``."""
-    for parent in folder.parents:
-        name = parent.name.lower()
-        if name in SPLITS:
-            return name
-        tokens = re.split(r"[-_.]", name)
-        for s in ("minival", "train", "val", "test"):
-            if s in tokens:
-                return s
-    return None
+    """The split folder a scene sits in (its parent): ``train`` ... ``minival``, also within download names like
+    ``hm3d-val-glb-v0.2``."""
+    name = folder.parent.name.lower()
+    if name in SPLITS:
+        return name
+    tokens = re.split(r"[-.]", name)
+    return next((s for s in SPLITS if s in tokens), None)
 
 
 def _iter_dirs(root: Path) -> Iterator[Path]:
