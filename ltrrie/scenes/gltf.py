@@ -380,7 +380,13 @@ def load_mesh(path, decode_textures: bool = True) -> tuple[TexturedMesh, GltfFil
             vertex_colors=np.ascontiguousarray(np.concatenate(colors)) if need_colors else None,
         )
     order = sorted(tex_slot, key=tex_slot.get)
-    mesh.textures = [decode_image(g, i) for i in order] if decode_textures else []
+    if decode_textures and len(order) > 1:
+        from concurrent.futures import ThreadPoolExecutor  # the decoders release the GIL
+
+        with ThreadPoolExecutor(max_workers=min(8, len(order))) as ex:
+            mesh.textures = list(ex.map(lambda i: decode_image(g, i), order))
+    else:
+        mesh.textures = [decode_image(g, i) for i in order] if decode_textures else []
     return mesh, g
 
 

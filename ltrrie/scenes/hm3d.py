@@ -139,43 +139,42 @@ def read_semantic_txt(path) -> list[TxtEntry]:
 
 
 def pack_rgb(img: np.ndarray) -> np.ndarray:
-    img = np.asarray(img)
-    return (img[..., 0].astype(np.uint32) << 16) | (img[..., 1].astype(np.uint32) << 8) | img[..., 2].astype(np.uint32)
+    """(..., 3) uint8 -> (...) uint32 0xRRGGBB."""
+    img = np.asarray(img, np.uint8)
+    return (img[..., 0].astype(np.uint32) << 16) | (img[..., 1].astype(np.uint32) << 8) | img[..., 2]
 
 
 def decode_ids(texture: np.ndarray, entries: list[TxtEntry]) -> np.ndarray:
-    """(H, W, 3) uint8 semantic texture -> (H, W) int32 instance ids; colours not in the table are 0."""
-    packed = pack_rgb(texture)
-    if not entries:
-        return np.zeros(packed.shape, np.int32)
-    keys = np.array([e.rgb for e in entries], np.uint32)
-    vals = np.array([e.instance_id for e in entries], np.int32)
-    order = np.argsort(keys)
-    keys, vals = keys[order], vals[order]
-    pos = np.searchsorted(keys, packed).clip(0, len(keys) - 1)
-    return np.where(keys[pos] == packed, vals[pos], 0).astype(np.int32)
+    """(H, W, 3) uint8 semantic texture -> (H, W) int32 instance ids; colours not in the table are 0.
+
+    A 2**24-entry lookup table indexed by the packed colour: np.zeros is lazily zeroed memory, so only the pages
+    of listed and present colours are ever touched, and the lookup is one gather (a 2048^2 texture in ~30 ms).
+    """
+    lut = np.zeros(1 << 24, np.int32)
+    if entries:
+        lut[np.array([e.rgb for e in entries], np.int64)] = np.array([e.instance_id for e in entries], np.int32)
+    return lut[pack_rgb(texture)]
 
 
 def estimate_face_ids(mesh: TexturedMesh, id_textures: list) -> np.ndarray:
     """One id per face: majority of the id-texture samples at the UV centroid and three inset corners (the
     centroid wins ties; zeros do not vote). Used for object boxes, not for pixels."""
-    M = mesh.triangle_count
-    out = np.zeros(M, np.int32)
+    out = np.zeros(mesh.triangle_count, np.int32)
     if mesh.uv is None or mesh.face_texture is None or not id_textures:
         return out
-    tri_uv = mesh.uv[mesh.faces]  # (M, 3, 2)
-    cen = tri_uv.mean(axis=1, keepdims=True)
-    samples_uv = np.concatenate([cen, 0.6 * tri_uv + 0.4 * cen], axis=1)  # (M, 4, 2)
+    uv = np.asarray(mesh.uv, np.float32)
     for t, ids_img in enumerate(id_textures):
         sel = np.flatnonzero(mesh.face_texture == t)
         if not len(sel):
             continue
-        r, c = texel_index(samples_uv[sel], *ids_img.shape)
-        S = ids_img[r, c]  # (K, 4)
-        counts = (S[:, :, None] == S[:, None, :]).sum(axis=2)
+        tri_uv = uv[mesh.faces[sel]]  # (K, 3, 2)
+        cen = tri_uv.mean(axis=1, keepdims=True)
+        r, c = texel_index(np.concatenate([cen, 0.6 * tri_uv + 0.4 * cen], axis=1), *ids_img.shape)
+        S = ids_img[r, c]  # (K, 4): centroid first
+        counts = (S[:, :, None] == S[:, None, :]).sum(axis=2, dtype=np.int8)
         counts[S == 0] = 0
         best = counts.argmax(axis=1)
-        out[sel] = np.where(counts.max(axis=1) > 0, S[np.arange(len(sel)), best], 0)
+        out[sel] = S[np.arange(len(sel)), best]  # all-zero rows pick column 0, which is 0
     return out
 
 

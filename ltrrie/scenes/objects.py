@@ -53,20 +53,20 @@ def make_object(instance_id: int, raw: str, aabb, **kw) -> SceneObject:
 
 
 def instance_boxes(vertices: np.ndarray, faces: np.ndarray, face_ids: np.ndarray) -> dict[int, np.ndarray]:
-    """Axis-aligned box (2, 3) of the faces of every id > 0, vectorised (sort + reduceat)."""
+    """Axis-aligned box (2, 3) of the faces of every id > 0, vectorised (sort by id, then reduceat)."""
     face_ids = np.asarray(face_ids)
-    keep = face_ids > 0
-    if not keep.any():
+    keep = np.flatnonzero(face_ids > 0)
+    if not len(keep):
         return {}
-    ids = face_ids[keep]
-    tri = vertices[faces[keep]]  # (K, 3, 3)
-    lo, hi = tri.min(axis=1), tri.max(axis=1)
-    order = np.argsort(ids, kind="stable")
-    ids, lo, hi = ids[order], lo[order], hi[order]
+    order = np.argsort(face_ids[keep])
+    ids, f = face_ids[keep][order], faces[keep[order]]
+    v = np.asarray(vertices, np.float32)  # the files store float32; halves the memory traffic
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    lo, hi = np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
     starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
-    mins = np.minimum.reduceat(lo, starts, axis=0)
-    maxs = np.maximum.reduceat(hi, starts, axis=0)
-    return {int(i): np.stack([a, b]) for i, a, b in zip(ids[starts], mins, maxs)}
+    mins = np.minimum.reduceat(lo, starts, axis=0).astype(np.float64)
+    maxs = np.maximum.reduceat(hi, starts, axis=0).astype(np.float64)
+    return {int(i): np.stack([a_, b_]) for i, a_, b_ in zip(ids[starts], mins, maxs)}
 
 
 def scene_record(env_id: str, source: str, scene_id: str, mesh: TexturedMesh, objects: list[SceneObject],
