@@ -1,0 +1,124 @@
+"""Pairing: the hard rules (different images and instances, not already on/in, one pair per instance pair, image
+reuse cap), class balance, determinism, the candidates carried along, and `ltrrie pair`."""
+import collections
+import json
+
+import pytest
+
+from ltrrie import layout
+from ltrrie.cli import main
+from ltrrie.detect import detect_env, synthetic
+from ltrrie.filters import filter_env
+from ltrrie.io import read_jsonl
+from ltrrie.pairing import PairOptions, make_pairs, rests_on_or_in
+from ltrrie.records import Detection, Pair, Scene, SceneObject, View
+
+
+def view(vid):
+    return View(view_id=vid, env_id="e", viewpoint_id="p", yaw_offset_deg=0, width=640, height=480,
+                image=f"images/{vid}.jpg", intrinsics=dict(width=640, height=480, fx=320, fy=320, cx=320, cy=240),
+                camera_to_world=[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+
+
+def cand(vid, cls, role, iid, box=(100, 100, 200, 200)):
+    return Detection(view_id=vid, env_id="e", class_=cls, role=role, bbox=list(box), score=1.0, instance_id=iid)
+
+
+def scene(objects=()):
+    return Scene(env_id="e", source="hm3d", scene_id="e", objects=[
+        SceneObject(instance_id=i, raw_category=c, class_=c, role=r, aabb=a) for i, c, r, a in objects])
+
+
+def test_rests_on_or_in():
+    table = [[0, 0, 0], [1, 1, 0.75]]
+    assert rests_on_or_in([[0.4, 0.4, 0.75], [0.5, 0.5, 0.85]], table, 0.05)  # on it
+    assert rests_on_or_in([[0.4, 0.4, 0.3], [0.5, 0.5, 0.4]], table, 0.05)  # in it (a shelf of a cabinet)
+    assert not rests_on_or_in([[2.4, 0.4, 0.75], [2.5, 0.5, 0.85]], table, 0.05)  # elsewhere
+    assert not rests_on_or_in([[0.4, 0.4, 1.5], [0.5, 0.5, 1.6]], table, 0.05)  # above it (on a shelf above)
+
+
+def test_hard_rules():
+    views = {v: view(v) for v in ("v0", "v1", "v2")}
+    sc = scene([(1, "cup", "target", [[0.4, 0.4, 0.75], [0.5, 0.5, 0.85]]),
+                (2, "table", "receptacle", [[0, 0, 0], [1, 1, 0.75]]),
+                (3, "book", "target", [[5, 5, 0], [5.2, 5.2, 0.1]]),
+                (4, "sofa", "receptacle", [[8, 8, 0], [9, 9, 0.8]])])
+    cands = [cand("v0", "cup", "target", 1), cand("v0", "table", "receptacle", 2), cand("v1", "table", "receptacle", 2),
+             cand("v1", "book", "target", 3), cand("v2", "sofa", "receptacle", 4), cand("v2", "cup", "target", 1)]
+    pairs = make_pairs(sc, views, cands, PairOptions(per_env=50), seed=1)
+    got = {(p.target.instance_id, p.receptacle.instance_id) for p in pairs}
+    assert (1, 2) not in got  # the cup is already on the table
+    assert got == {(1, 4), (3, 2), (3, 4)}
+    assert len(pairs) == len(got)  # one pair per instance pair
+    for p in pairs:
+        assert p.target.view_id != p.receptacle.view_id
+        assert p.target.image == f"scenes/e/images/{p.target.view_id}.jpg"
+        assert (p.target.width, p.target.height) == (640, 480) and p.source == "hm3d"
+        # the image's other kept boxes ride along, not the chosen one
+        same_view = [c for c in cands if c.view_id == p.target.view_id and c.instance_id != p.target.instance_id]
+        assert [c.instance_id for c in p.target.candidates] == [c.instance_id for c in same_view]
+
+
+def test_image_reuse_cap_and_balance():
+    views = {f"v{k}": view(f"v{k}") for k in range(12)}
+    cands = [cand(f"v{k}", "cup", "target", 10 + k) for k in range(6)]  # six cups
+    cands += [cand("v6", "book", "target", 30), cand("v7", "book", "target", 31)]  # two books
+    cands += [cand(f"v{k}", "table", "receptacle", 50 + k) for k in range(8, 12)]
+    opts = PairOptions(per_env=8, max_image_uses=2)
+    pairs = make_pairs(scene(), views, cands, opts, seed=3)
+    assert len(pairs) == 8
+    uses = collections.Counter()
+    for p in pairs:
+        uses[p.target.view_id] += 1
+        uses[p.receptacle.view_id] += 1
+    assert max(uses.values()) <= 2
+    classes = collections.Counter(p.target.class_ for p in pairs)
+    assert classes["book"] == 4  # both books used up to their image cap before the cups take over
+    # the four cup pairs use four different cups (instances are spread before any is reused)
+    assert len({p.target.instance_id for p in pairs if p.target.class_ == "cup"}) == 4
+
+
+def test_deterministic_and_seeded():
+    views = {f"v{k}": view(f"v{k}") for k in range(10)}
+    cands = [cand(f"v{k}", "cup", "target", k) for k in range(5)] + \
+            [cand(f"v{k}", "table", "receptacle", k) for k in range(5, 10)]
+    a = make_pairs(scene(), views, cands, PairOptions(per_env=5), seed=1)
+    b = make_pairs(scene(), views, cands, PairOptions(per_env=5), seed=1)
+    c = make_pairs(scene(), views, cands, PairOptions(per_env=5), seed=2)
+    assert [p.to_json() for p in a] == [p.to_json() for p in b]
+    assert {p.pair_id for p in a} != {p.pair_id for p in c}
+
+
+def build(tmp_path, n=2):
+    for k in range(n):
+        synthetic.write_env(tmp_path, f"env{k}", cameras=[synthetic.Camera((0, 0, 1), y) for y in range(-30, 31, 15)],
+                            width=640, height=480)
+        detect_env(tmp_path, f"env{k}")
+        filter_env(tmp_path, f"env{k}")
+
+
+def test_cli_pair_writes_env_and_build_files_byte_identical(tmp_path, capsys):
+    build(tmp_path)
+    assert main(["pair", str(tmp_path), "--per-env", "4", "--seed", "7"]) == 0
+    out = capsys.readouterr().out
+    assert "pairs.jsonl: 8 pairs" in out and "target classes" in out
+    all_pairs = (tmp_path / layout.PAIRS).read_bytes()
+    lines = [json.loads(x) for x in all_pairs.decode().splitlines()]
+    assert [x["env_id"] for x in lines] == sorted(x["env_id"] for x in lines)
+    for env in ("env0", "env1"):
+        per_env = read_jsonl(layout.env_dir(tmp_path, env) / layout.PAIRS, Pair)
+        assert len(per_env) == 4 and [p.pair_id for p in per_env] == sorted(p.pair_id for p in per_env)
+        for p in per_env:
+            assert (tmp_path / p.target.image).exists() and (tmp_path / p.receptacle.image).exists()
+    assert main(["pair", str(tmp_path), "--per-env", "4", "--seed", "7"]) == 0
+    assert (tmp_path / layout.PAIRS).read_bytes() == all_pairs
+    # one environment again: BUILD/pairs.jsonl still holds every environment
+    assert main(["pair", str(tmp_path), "--per-env", "4", "--seed", "7", "--env", "env1"]) == 0
+    assert (tmp_path / layout.PAIRS).read_bytes() == all_pairs
+
+
+def test_pair_options_validated():
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError):
+        PairOptions.model_validate({"per_envv": 3})
