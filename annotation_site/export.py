@@ -1,0 +1,42 @@
+"""``ltrrie annotate export``: one annotation a line (accepted ones by default), gold tasks left out."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Iterable, Optional
+
+from sqlalchemy import select
+
+from ltrrie.io import atomic_write_text
+
+from .db import Database
+from .models import Annotation, Annotator, Pair, Study
+from .review import annotation_dict, study_qc
+from .studies import get_study
+
+EXPORT_STATUSES = ("accepted", "pending", "rejected")
+
+
+def export_rows(db: Database, study_name: Optional[str] = None, statuses: Iterable[str] = ("accepted",),
+                include_gold: bool = False) -> list[dict]:
+    statuses = tuple(statuses)
+    with db.read() as s:
+        studies = [get_study(s, study_name)] if study_name else s.scalars(select(Study).order_by(Study.id)).all()
+        rows = []
+        for study in studies:
+            result = study_qc(s, study)
+            q = (select(Annotation, Pair, Annotator.hash).join(Pair, Pair.id == Annotation.pair_id)
+                 .join(Annotator, Annotator.id == Annotation.annotator_id)
+                 .where(Annotation.study_id == study.id, Annotation.status.in_(statuses))
+                 .order_by(Annotation.created_at, Annotation.id))
+            if not include_gold:
+                q = q.where(Annotation.is_gold.is_(False))
+            rows.extend(annotation_dict(a, p, h, study, result) for a, p, h in s.execute(q).all())
+    return rows
+
+
+def export_jsonl(db: Database, out, study_name: Optional[str] = None, statuses: Iterable[str] = ("accepted",),
+                 include_gold: bool = False) -> int:
+    rows = export_rows(db, study_name, statuses, include_gold)
+    atomic_write_text(Path(out), "".join(json.dumps(r, ensure_ascii=False, separators=(",", ":")) + "\n" for r in rows))
+    return len(rows)

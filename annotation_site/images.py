@@ -1,0 +1,68 @@
+"""Resized JPEG copies of pair images, kept in a bounded in-memory cache.
+
+URLs name a pair by its random public id, a side and a width from a fixed list; the file path comes only from
+the database (checked at import to stay inside the pairs file's folder), so no URL can reach another file.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import threading
+from collections import OrderedDict
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from .studies import image_path
+
+WIDTHS = (320, 480, 640, 960, 1280)
+DEFAULT_WIDTH = 640
+JPEG_QUALITY = 85
+
+
+class ImageCache:
+    def __init__(self, max_bytes: int = 256 * 1024 * 1024):
+        self.max_bytes = max_bytes
+        self._items: OrderedDict[tuple, tuple[bytes, str]] = OrderedDict()
+        self._bytes = 0
+        self._lock = threading.Lock()
+
+    def get(self, root: str, rel: str, width: int) -> Optional[tuple[bytes, str]]:
+        """(JPEG bytes, ETag) of the image at most ``width`` pixels wide; None when the file is not there."""
+        path = image_path(root, rel)
+        if path is None:
+            return None
+        try:
+            st = os.stat(path)
+        except OSError:
+            return None
+        key = (str(path), st.st_mtime_ns, st.st_size, width)
+        with self._lock:
+            hit = self._items.get(key)
+            if hit is not None:
+                self._items.move_to_end(key)
+                return hit
+        data = resize_jpeg(str(path), width)
+        if data is None:
+            return None
+        etag = '"' + hashlib.sha1(repr(key).encode()).hexdigest()[:20] + '"'
+        with self._lock:
+            if key not in self._items:
+                self._items[key] = (data, etag)
+                self._bytes += len(data)
+                while self._bytes > self.max_bytes and self._items:
+                    _, (old, _) = self._items.popitem(last=False)
+                    self._bytes -= len(old)
+        return data, etag
+
+
+def resize_jpeg(path: str, width: int) -> Optional[bytes]:
+    img = cv2.imdecode(np.fromfile(path, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        return None
+    h, w = img.shape[:2]
+    if w > width:
+        img = cv2.resize(img, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY, cv2.IMWRITE_JPEG_PROGRESSIVE, 1])
+    return buf.tobytes() if ok else None

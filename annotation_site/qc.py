@@ -1,0 +1,231 @@
+"""Quality control: flags computed from the stored data and shown to the study owner, never applied on their own
+(only a review decision accepts or rejects).
+
+Annotation flags
+  too_fast              server-side time on task under ``qc.min_seconds``
+  too_short             fewer than ``qc.min_words`` words
+  not_english           English score under ``qc.english_min_score`` (share of Latin-letter words, scaled down
+                        when no English function word appears: a cheap check, meant to catch other languages
+                        and keyboard mashing, not to judge grammar)
+  duplicate_own         the same normalised text as another annotation of the same annotator
+  near_duplicate_own    character 4-gram Jaccard >= ``qc.near_duplicate`` with another of the same annotator
+  duplicate_study       the same normalised text as an annotation of another annotator in the study
+  near_duplicate_study  near-duplicate of another annotator's annotation
+  gold_failed           a gold task whose expected boxes or words were not given
+  beyond_k              imported (SoSci) when its pair had no free slot left
+Annotator flags (with at least ``qc.annotator_min_annotations`` annotations, except gold_failed)
+  repeats               ``qc.annotator_repeat_fraction`` of their annotations are own (near-)duplicates
+  too_fast              ``qc.annotator_fast_fraction`` of their annotations are too fast
+  not_english           ``qc.annotator_not_english_fraction`` of their annotations are flagged not_english
+  gold_failed           failed at least one gold task
+"""
+from __future__ import annotations
+
+import hashlib
+import re
+import unicodedata
+import zlib
+from collections import defaultdict
+from dataclasses import dataclass
+from typing import Iterable, Optional
+
+import numpy as np
+
+ANNOTATION_FLAGS = ("too_fast", "too_short", "not_english", "duplicate_own", "near_duplicate_own",
+                    "duplicate_study", "near_duplicate_study", "gold_failed", "beyond_k")
+STICKY_FLAGS = ("gold_failed", "beyond_k")  # decided when the annotation was stored, kept by recomputation
+ANNOTATOR_FLAGS = ("repeats", "too_fast", "not_english", "gold_failed")
+
+ENGLISH_FUNCTION_WORDS = frozenset("""
+a an the to of in on at by for from with into onto off over under above below behind beside between near next
+and or but it its this that these those there here is are was be put place carry bring take move get pick give
+set leave please could would can will you me my your i up down left right front back top side inside out
+""".split())
+
+_WORD = re.compile(r"[^\W\d_]+", re.UNICODE)
+_SPACE = re.compile(r"\s+")
+_PUNCT = re.compile(r"[^\w\s]", re.UNICODE)
+
+
+def normalize(text: str) -> str:
+    t = unicodedata.normalize("NFKC", text).casefold()
+    t = _PUNCT.sub(" ", t)
+    return _SPACE.sub(" ", t).strip()
+
+
+def norm_hash(text: str) -> str:
+    return hashlib.sha1(normalize(text).encode("utf-8")).hexdigest()
+
+
+def words(text: str) -> list[str]:
+    return _WORD.findall(text.casefold())
+
+
+def english_score(text: str) -> float:
+    ws = words(text)
+    if not ws:
+        return 0.0
+    latin = sum(all("a" <= c <= "z" for c in w) for w in ws) / len(ws)
+    function = sum(w in ENGLISH_FUNCTION_WORDS for w in ws)
+    if function == 0 and len(ws) >= 3:
+        return latin * 0.4
+    return latin
+
+
+def shingles(text: str, n: int = 4) -> set[str]:
+    t = normalize(text)
+    if len(t) <= n:
+        return {t} if t else set()
+    return {t[i:i + n] for i in range(len(t) - n + 1)}
+
+
+def jaccard(a: set, b: set) -> float:
+    if not a and not b:
+        return 1.0
+    return len(a & b) / len(a | b)
+
+
+def local_flags(text: str, seconds: Optional[float], qc: dict) -> list[str]:
+    """The flags that need only the annotation itself."""
+    flags = []
+    if seconds is not None and seconds < float(qc["min_seconds"]):
+        flags.append("too_fast")
+    if len(words(text)) < int(qc["min_words"]):
+        flags.append("too_short")
+    if english_score(text) < float(qc["english_min_score"]):
+        flags.append("not_english")
+    return flags
+
+
+def gold_failed(expect: Optional[dict], text: str, target_instance_id, receptacle_instance_id) -> bool:
+    if not expect:
+        return False
+    for key, got in (("target_instance_id", target_instance_id), ("receptacle_instance_id", receptacle_instance_id)):
+        if expect.get(key) is not None and got != expect[key]:
+            return True
+    toks = set(words(text))
+    norm = " " + normalize(text) + " "
+    for group in expect.get("words") or []:
+        if not any((w in toks) or (" " + w.casefold() + " " in norm) for w in group):
+            return True
+    return False
+
+
+# -- near-duplicates over a whole study: MinHash + banding, candidates checked by exact Jaccard -----------------
+_PRIME = (1 << 61) - 1
+_NUM_HASHES, _BANDS = 48, 12  # 12 bands of 4 rows: a candidate with p 0.998 at Jaccard 0.8, 0.09 at 0.3
+_rng = np.random.default_rng(20240607)
+_A = _rng.integers(1, _PRIME, _NUM_HASHES, dtype=np.uint64)
+_B = _rng.integers(0, _PRIME, _NUM_HASHES, dtype=np.uint64)
+
+
+def _minhash(sh: set[str]) -> np.ndarray:
+    if not sh:
+        return np.zeros(_NUM_HASHES, dtype=np.uint64)
+    x = np.fromiter((zlib.crc32(s.encode("utf-8")) for s in sh), dtype=np.uint64, count=len(sh))
+    # (a*x + b) mod 2^64 is enough mixing for banding; x < 2^32 so the product wraps only in the top bits
+    h = (x[None, :] * _A[:, None] + _B[:, None]) >> np.uint64(16)
+    return h.min(axis=1)
+
+
+def near_duplicate_pairs(texts: dict[str, str], threshold: float) -> list[tuple[str, str]]:
+    """Pairs of ids whose texts have 4-gram Jaccard >= threshold (exact duplicates included)."""
+    sh = {k: shingles(t) for k, t in texts.items()}
+    buckets: dict[tuple, list[str]] = defaultdict(list)
+    rows = _NUM_HASHES // _BANDS
+    for k, s in sh.items():
+        sig = _minhash(s)
+        for b in range(_BANDS):
+            buckets[(b, *sig[b * rows:(b + 1) * rows].tolist())].append(k)
+    seen, out = set(), []
+    for members in buckets.values():
+        if len(members) < 2:
+            continue
+        for i in range(len(members)):
+            for j in range(i + 1, len(members)):
+                a, b = members[i], members[j]
+                key = (a, b) if a < b else (b, a)
+                if key in seen:
+                    continue
+                seen.add(key)
+                if jaccard(sh[a], sh[b]) >= threshold:
+                    out.append(key)
+    return out
+
+
+@dataclass
+class Item:
+    id: str
+    annotator: int
+    text: str
+    seconds: Optional[float]
+    stored_flags: tuple = ()
+
+    @property
+    def gold_failed(self) -> bool:
+        return "gold_failed" in self.stored_flags
+
+
+@dataclass
+class StudyQC:
+    annotation_flags: dict[str, list[str]]
+    annotator_flags: dict[int, list[str]]
+    annotator_stats: dict[int, dict]
+
+
+def compute(items: Iterable[Item], qc: dict) -> StudyQC:
+    items = list(items)
+    flags: dict[str, set[str]] = {it.id: set(local_flags(it.text, it.seconds, qc)) for it in items}
+    by_id = {it.id: it for it in items}
+    for it in items:
+        flags[it.id].update(f for f in it.stored_flags if f in STICKY_FLAGS)
+    by_hash: dict[str, list[Item]] = defaultdict(list)
+    for it in items:
+        by_hash[norm_hash(it.text)].append(it)
+    exact = set()
+    for group in by_hash.values():
+        if len(group) < 2:
+            continue
+        annotators = {it.annotator for it in group}
+        for it in group:
+            if sum(1 for o in group if o.annotator == it.annotator) > 1:
+                flags[it.id].add("duplicate_own")
+            if len(annotators) > 1:
+                flags[it.id].add("duplicate_study")
+        for i in range(len(group)):
+            for j in range(i + 1, len(group)):
+                exact.add(tuple(sorted((group[i].id, group[j].id))))
+    for a, b in near_duplicate_pairs({it.id: it.text for it in items}, float(qc["near_duplicate"])):
+        if (a, b) in exact:
+            continue
+        same = by_id[a].annotator == by_id[b].annotator
+        flag = "near_duplicate_own" if same else "near_duplicate_study"
+        flags[a].add(flag)
+        flags[b].add(flag)
+
+    per_annotator: dict[int, list[Item]] = defaultdict(list)
+    for it in items:
+        per_annotator[it.annotator].append(it)
+    annotator_flags, stats = {}, {}
+    min_n = int(qc["annotator_min_annotations"])
+    for a, its in per_annotator.items():
+        n = len(its)
+        share = lambda names: sum(1 for it in its if flags[it.id] & set(names)) / n  # noqa: E731
+        secs = [it.seconds for it in its if it.seconds is not None]
+        st = {"annotations": n, "median_seconds": float(np.median(secs)) if secs else None,
+              "repeat_share": share(("duplicate_own", "near_duplicate_own")), "fast_share": share(("too_fast",)),
+              "not_english_share": share(("not_english",)), "gold_failed": sum(it.gold_failed for it in its)}
+        f = []
+        if n >= min_n:
+            if st["repeat_share"] >= float(qc["annotator_repeat_fraction"]):
+                f.append("repeats")
+            if st["fast_share"] >= float(qc["annotator_fast_fraction"]):
+                f.append("too_fast")
+            if st["not_english_share"] >= float(qc["annotator_not_english_fraction"]):
+                f.append("not_english")
+        if st["gold_failed"]:
+            f.append("gold_failed")
+        annotator_flags[a] = f
+        stats[a] = st
+    order = {name: i for i, name in enumerate(ANNOTATION_FLAGS)}
+    return StudyQC({k: sorted(v, key=order.get) for k, v in flags.items()}, annotator_flags, stats)

@@ -1,0 +1,227 @@
+"""The study owner's side: the admin page (login with the admin token) and its JSON API (Bearer admin token)."""
+from __future__ import annotations
+
+from typing import Literal, Optional
+
+from fastapi import APIRouter, Query, Request
+from fastapi.responses import HTMLResponse, RedirectResponse
+from pydantic import BaseModel, ConfigDict
+from sqlalchemy import select
+
+from . import queue, review
+from .app import ADMIN_COOKIE, bearer, check_csrf
+from .models import Annotation, Annotator, Pair, Study
+from .queue import QueueError
+from .routes_api import ERRORS, image_urls
+from .routes_pages import _form, _in_thread, render
+
+router = APIRouter()
+
+
+class Admin:
+    def __init__(self, via_cookie: bool, nonce: str = ""):
+        self.via_cookie, self.nonce = via_cookie, nonce
+
+    @property
+    def csrf_scope(self) -> str:
+        return "a|" + self.nonce
+
+
+def current_admin(request: Request, required: bool = True) -> Optional[Admin]:
+    keys = request.app.state.site.keys()
+    token = bearer(request)
+    if token is not None:
+        if keys.check_admin_token(token):
+            return Admin(False)
+    else:
+        payload = keys.verify(request.cookies.get(ADMIN_COOKIE), "a")
+        if payload:
+            return Admin(True, str(payload.get("n", "")))
+    if required:
+        raise QueueError(401, "not_admin", "admin token missing or wrong")
+    return None
+
+
+def admin_for_change(request: Request, form_token: Optional[str] = None) -> Admin:
+    a = current_admin(request)
+    if a.via_cookie:
+        check_csrf(request, a.csrf_scope, form_token)
+    return a
+
+
+def _study(request: Request, name: str) -> Study:
+    study = request.app.state.site.study(name)
+    if study is None:
+        raise QueueError(404, "no_such_study", f"no study {name!r}")
+    return study
+
+
+# -- JSON API --------------------------------------------------------------------------------------------------
+class ReviewIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    status: Literal["accepted", "rejected", "pending"]
+
+
+class ReviewOut(BaseModel):
+    annotation_id: str
+    status: str
+
+
+class AnnotatorReviewOut(BaseModel):
+    annotator: str
+    status: str
+    changed: int
+    kept: list[str]
+
+
+@router.get("/api/v1/admin/studies", responses=ERRORS, tags=["admin"], summary="Progress of every study")
+def api_studies(request: Request) -> list[dict]:
+    current_admin(request)
+    db = request.app.state.site.db
+    with db.read() as s:
+        return [review.overview(s, st) for st in s.scalars(select(Study).order_by(Study.id)).all()]
+
+
+@router.get("/api/v1/admin/studies/{study}", responses=ERRORS, tags=["admin"], summary="Progress of one study")
+def api_study(study: str, request: Request) -> dict:
+    current_admin(request)
+    st = _study(request, study)
+    with request.app.state.site.db.read() as s:
+        return review.overview(s, st)
+
+
+@router.get("/api/v1/admin/studies/{study}/annotators", responses=ERRORS, tags=["admin"],
+            summary="Per-annotator figures and QC flags")
+def api_annotators(study: str, request: Request) -> list[dict]:
+    current_admin(request)
+    st = _study(request, study)
+    with request.app.state.site.db.read() as s:
+        return review.annotators(s, st)
+
+
+@router.get("/api/v1/admin/studies/{study}/annotations", responses=ERRORS, tags=["admin"],
+            summary="Annotations, newest first, with QC flags")
+def api_annotations(study: str, request: Request, status: Optional[Literal["pending", "accepted", "rejected"]] = None,
+                    limit: int = Query(50, ge=1, le=1000), offset: int = Query(0, ge=0, le=10_000_000)) -> list[dict]:
+    current_admin(request)
+    st = _study(request, study)
+    with request.app.state.site.db.read() as s:
+        return review.annotation_rows(s, st, limit=limit, offset=offset, status=status)
+
+
+@router.post("/api/v1/admin/studies/{study}/annotations/{annotation_id}/review", response_model=ReviewOut,
+             responses=ERRORS, tags=["admin"], summary="Accept or reject one annotation (rejected: back to the queue)")
+def api_review_annotation(study: str, annotation_id: str, body: ReviewIn, request: Request):
+    admin_for_change(request)
+    st = _study(request, study)
+    ann = queue.review_annotation(request.app.state.site.db, st.id, annotation_id, body.status)
+    return {"annotation_id": ann.id, "status": ann.status}
+
+
+@router.post("/api/v1/admin/studies/{study}/annotators/{annotator}/review", response_model=AnnotatorReviewOut,
+             responses=ERRORS, tags=["admin"], summary="Accept or reject all annotations of one annotator")
+def api_review_annotator(study: str, annotator: str, body: ReviewIn, request: Request):
+    admin_for_change(request)
+    st = _study(request, study)
+    return queue.review_annotator(request.app.state.site.db, st.id, annotator, body.status)
+
+
+# -- pages -----------------------------------------------------------------------------------------------------
+@router.get("/admin", response_class=HTMLResponse, include_in_schema=False)
+def admin_index(request: Request):
+    a = current_admin(request, required=False)
+    if a is None:
+        return render(request, "admin_login.html", error=None)
+    db = request.app.state.site.db
+    with db.read() as s:
+        studies = [review.overview(s, st) for st in s.scalars(select(Study).order_by(Study.id)).all()]
+    return render(request, "admin_index.html", studies=studies, csrf=request.app.state.site.keys().csrf(a.csrf_scope))
+
+
+@router.post("/admin/login", include_in_schema=False)
+async def admin_login(request: Request):
+    form = await _form(request)
+    keys = request.app.state.site.keys()
+    if not keys.check_admin_token(form.get("token", "").strip()):
+        return render(request, "admin_login.html", status_code=401, error="That admin token is not right.")
+    response = RedirectResponse("/admin", status_code=303)
+    secure = request.url.scheme == "https" or request.headers.get("x-forwarded-proto") == "https"
+    response.set_cookie(ADMIN_COOKIE, keys.admin_session_token(), httponly=True, samesite="strict", secure=secure,
+                        max_age=12 * 3600, path="/")
+    return response
+
+
+@router.post("/admin/logout", include_in_schema=False)
+async def admin_logout(request: Request):
+    form = await _form(request)
+    admin_for_change(request, form.get("csrf_token"))
+    response = RedirectResponse("/admin", status_code=303)
+    response.delete_cookie(ADMIN_COOKIE, path="/")
+    return response
+
+
+def _recent(s, study: Study, status: Optional[str], limit: int, offset: int) -> list[dict]:
+    result = review.study_qc(s, study)
+    q = (select(Annotation, Pair, Annotator).join(Pair, Pair.id == Annotation.pair_id)
+         .join(Annotator, Annotator.id == Annotation.annotator_id).where(Annotation.study_id == study.id))
+    if status:
+        q = q.where(Annotation.status == status)
+    q = q.order_by(Annotation.created_at.desc(), Annotation.id).offset(offset).limit(limit)
+    rows = []
+    for a, p, who in s.execute(q).all():
+        d = review.annotation_dict(a, p, who.hash, study, result)
+        d["is_gold"] = a.is_gold
+        d["platform_id"] = who.platform_id
+        d["target_choice"], d["receptacle_choice"] = a.target_choice, a.receptacle_choice
+        for side in ("target", "receptacle"):
+            src = p.data[side]
+            d[side] = {"url": image_urls(p, side, 320)[0], "width": src["width"],
+                       "height": src["height"], "shown": src["bbox"], "chosen": d[f"{side}_bbox"]}
+        rows.append(d)
+    return rows
+
+
+@router.get("/admin/studies/{study}", response_class=HTMLResponse, include_in_schema=False)
+def admin_study(study: str, request: Request, status: Optional[str] = None, page: int = 0):
+    a = current_admin(request, required=False)
+    if a is None:
+        return RedirectResponse("/admin", status_code=303)
+    st = _study(request, study)
+    status = status if status in ("pending", "accepted", "rejected") else None
+    page = max(0, min(int(page), 100000))
+    per_page = 20
+    with request.app.state.site.db.read() as s:
+        overview = review.overview(s, st)
+        annotators = review.annotators(s, st)
+        recent = _recent(s, st, status, per_page, page * per_page)
+    return render(request, "admin_study.html", study=st, overview=overview, annotators=annotators, recent=recent,
+                  status=status, page=page, per_page=per_page, csrf=request.app.state.site.keys().csrf(a.csrf_scope))
+
+
+@router.post("/admin/studies/{study}/annotations/{annotation_id}/review", include_in_schema=False)
+async def admin_review_annotation(study: str, annotation_id: str, request: Request):
+    form = await _form(request)
+    admin_for_change(request, form.get("csrf_token"))
+    st = _study(request, study)
+    await _in_thread(queue.review_annotation, request.app.state.site.db, st.id, annotation_id, form.get("status", ""))
+    return RedirectResponse(_back(study, form), status_code=303)
+
+
+@router.post("/admin/studies/{study}/annotators/{annotator}/review", include_in_schema=False)
+async def admin_review_annotator(study: str, annotator: str, request: Request):
+    form = await _form(request)
+    admin_for_change(request, form.get("csrf_token"))
+    st = _study(request, study)
+    await _in_thread(queue.review_annotator, request.app.state.site.db, st.id, annotator, form.get("status", ""))
+    return RedirectResponse(_back(study, form), status_code=303)
+
+
+def _back(study: str, form: dict) -> str:
+    from urllib.parse import quote
+
+    q = []
+    if form.get("back_status") in ("pending", "accepted", "rejected"):
+        q.append("status=" + form["back_status"])
+    if form.get("back_page", "").isdigit():
+        q.append("page=" + form["back_page"])
+    return f"/admin/studies/{quote(study)}" + ("?" + "&".join(q) if q else "")

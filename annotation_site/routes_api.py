@@ -1,0 +1,286 @@
+"""The annotator JSON API (``/api/v1``) and the image route."""
+from __future__ import annotations
+
+import re
+from typing import Literal, Optional
+
+from fastapi import APIRouter, Request, Response
+from pydantic import BaseModel, ConfigDict, Field
+
+from . import queue
+from .images import DEFAULT_WIDTH, WIDTHS
+from .models import Lease, Pair, Study
+from .queue import QueueError, Submission
+from .security import sha256_hex
+from .studies import merged_config
+
+router = APIRouter()
+
+
+class ErrorOut(BaseModel):
+    error: str = Field(description="a short code")
+    detail: str = Field(description="what was wrong, for a person")
+
+
+ERRORS = {s: {"model": ErrorOut} for s in (400, 401, 403, 404, 409, 413, 422)}
+
+
+class SessionIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    study: str = Field(max_length=64)
+    platform: Literal["prolific", "mturk", "invite", "api"] = "api"
+    worker_id: str = Field("", max_length=200, description="PROLIFIC_PID / workerId / any id for platform api")
+    session: str = Field("", max_length=200, description="SESSION_ID / assignmentId; a new one starts a new quota")
+    invite_token: Optional[str] = Field(None, max_length=200)
+    params: dict[str, str] = Field(default_factory=dict, max_length=20,
+                                   description="entry URL parameters, used to fill the completion URL")
+
+
+class SessionOut(BaseModel):
+    token: str = Field(description="send as Authorization: Bearer")
+    csrf_token: str = Field(description="needed only with the cookie")
+    annotator: str = Field(description="the salted annotator hash")
+    study: str
+
+
+class CandidateOut(BaseModel):
+    index: int
+    bbox: list[float]
+    class_: Optional[str] = Field(None, alias="class")
+
+
+class SideOut(BaseModel):
+    model_config = ConfigDict(populate_by_name=True)
+    image_url: str
+    image_srcset: str
+    width: int
+    height: int
+    bbox: list[float]
+    class_: Optional[str] = Field(None, alias="class")
+    candidates: list[CandidateOut]
+
+
+class TaskOut(BaseModel):
+    task_id: str
+    study: str
+    position: int = Field(description="1-based number of this task in the session")
+    quota: int
+    expires_at: float = Field(description="UNIX time the reservation ends")
+    target: SideOut
+    receptacle: SideOut
+
+
+class ClaimOut(BaseModel):
+    task: Optional[TaskOut]
+    done: bool
+    reason: Optional[Literal["quota", "no_tasks"]] = None
+    completed: int
+    quota: int
+    completion_code: Optional[str] = None
+    completion_url: Optional[str] = None
+
+
+class SubmitIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    submission_key: str = Field(min_length=8, max_length=128, pattern=r"^[A-Za-z0-9_.:-]+$",
+                                description="made by the client once per task; a retry sends the same key")
+    instruction: str = Field(max_length=20000)
+    target_candidate: Optional[int] = Field(None, ge=0, le=100000, description="index into target.candidates")
+    target_bbox: Optional[list[float]] = Field(None, min_length=4, max_length=4, description="a drawn box, pixels")
+    receptacle_candidate: Optional[int] = Field(None, ge=0, le=100000)
+    receptacle_bbox: Optional[list[float]] = Field(None, min_length=4, max_length=4)
+    client_seconds: Optional[float] = Field(None, ge=0, le=1e7)
+
+
+class SubmitOut(BaseModel):
+    annotation_id: str
+    created: bool = Field(description="false when this submission key was already stored (a retry)")
+    next: str = Field(description="claim the next task here")
+
+
+class MeOut(BaseModel):
+    annotator: str
+    study: str
+    completed: int
+    quota: int
+    done: bool
+    task_id: Optional[str]
+    completion_code: Optional[str] = None
+    completion_url: Optional[str] = None
+
+
+def image_urls(pair: Pair, side: str, width: int = DEFAULT_WIDTH) -> tuple[str, str]:
+    """The URL of a resized copy about ``width`` wide, and a srcset of the sizes worth having (a copy is never
+    wider than the original)."""
+    base = f"/img/{pair.pub}/{side}"
+    original = int(pair.data[side].get("width") or WIDTHS[-1])
+    useful = [w for w in WIDTHS if w < original] + [w for w in WIDTHS if w >= original][:1]
+    pick = min(useful, key=lambda w: (w < width, abs(w - width)))
+    return f"{base}/{pick}.jpg", ", ".join(f"{base}/{w}.jpg {min(w, original)}w" for w in useful)
+
+
+def side_view(pair: Pair, side: str) -> dict:
+    d = pair.data[side]
+    url, srcset = image_urls(pair, side)
+    return {"image_url": url, "image_srcset": srcset, "width": d["width"], "height": d["height"], "bbox": d["bbox"],
+            "class": d.get("class"),
+            # largest first, so a small box drawn later (on top) stays clickable inside a large one
+            "candidates": sorted(({"index": i, "bbox": c["bbox"], "class": c.get("class")}
+                                  for i, c in enumerate(d.get("candidates") or [])),
+                                 key=lambda c: -(c["bbox"][2] - c["bbox"][0]) * (c["bbox"][3] - c["bbox"][1]))}
+
+
+def task_view(study: Study, lease: Lease, pair: Pair, completed: int, quota: int) -> dict:
+    return {"task_id": lease.id, "study": study.name, "position": completed + 1, "quota": quota,
+            "expires_at": lease.expires_at, "target": side_view(pair, "target"),
+            "receptacle": side_view(pair, "receptacle")}
+
+
+_PARAM = re.compile(r"\{(\w+)\}")
+
+
+def completion(study: Study, params: dict, completed: int, done: bool) -> tuple[Optional[str], Optional[str]]:
+    """The completion code and URL once a session is done with at least one task stored."""
+    if not done or completed < 1:
+        return None, None
+    from urllib.parse import quote
+
+    cfg = merged_config(study.config)
+    code = cfg.get("completion_code")
+    url = cfg.get("completion_url")
+    if url:
+        values = {**{k: str(v) for k, v in (params or {}).items()}, "code": code or ""}
+        url = _PARAM.sub(lambda m: quote(values.get(m.group(1), ""), safe=""), url)
+    return code, url
+
+
+def claim_out(request: Request, w) -> dict:
+    db = request.app.state.site.db
+    r = queue.claim(db, w.study, w.session_id, w.annotator_id)
+    out = {"task": None, "done": r.done, "reason": r.reason, "completed": r.completed, "quota": r.quota}
+    if r.lease is not None:
+        out["task"] = task_view(w.study, r.lease, r.pair, r.completed, r.quota)
+    else:
+        code, url = completion(w.study, session_params(request, w.session_id), r.completed, r.done)
+        out.update(completion_code=code, completion_url=url)
+    return out
+
+
+def session_params(request: Request, session_id: str) -> dict:
+    from .models import WorkSession
+
+    with request.app.state.site.db.read() as s:
+        ws = s.get(WorkSession, session_id)
+        return dict(ws.params or {}) if ws else {}
+
+
+def do_submit(request: Request, w, task_id: str, body: SubmitIn) -> tuple[dict, bool]:
+    from .app import clean_instruction
+
+    text = clean_instruction(body.instruction, w.study)
+    sub = Submission(body.submission_key, text, body.target_candidate, body.target_bbox, body.receptacle_candidate,
+                     body.receptacle_bbox, body.client_seconds)
+    ann, created = queue.submit(request.app.state.site.db, w.study, w.session_id, w.annotator_id, task_id, sub)
+    return {"annotation_id": ann.id, "created": created, "next": "/api/v1/tasks/claim"}, created
+
+
+# -- routes ----------------------------------------------------------------------------------------------------
+@router.post("/api/v1/sessions", response_model=SessionOut, status_code=201, responses=ERRORS, tags=["annotator"],
+             summary="Enter a study (what an entry link does) and get a session token")
+def create_session(body: SessionIn, request: Request):
+    site = request.app.state.site
+    keys = site.keys()
+    study = site.study(body.study)
+    if study is None:
+        raise QueueError(404, "no_such_study", f"no study {body.study!r}")
+    entry = queue.enter(site.db, keys, study, body.platform, body.worker_id, body.session, body.params,
+                        body.invite_token)
+    return {"token": keys.session_token(entry.session_id), "csrf_token": keys.csrf("w|" + entry.session_id),
+            "annotator": entry.annotator_hash, "study": study.name}
+
+
+@router.get("/api/v1/me", response_model=MeOut, responses=ERRORS, tags=["annotator"],
+            summary="Progress of this session")
+def me(request: Request):
+    from .app import current_worker
+    from .models import Annotator
+
+    w = current_worker(request)
+    db = request.app.state.site.db
+    completed, quota, completed_at = queue.progress(db, w.study, w.session_id)
+    with db.read() as s:
+        h = s.get(Annotator, w.annotator_id).hash
+    done = completed_at is not None
+    code, url = completion(w.study, session_params(request, w.session_id), completed, done)
+    return {"annotator": h, "study": w.study.name, "completed": completed, "quota": quota, "done": done,
+            "task_id": queue.active_lease(db, w.session_id), "completion_code": code, "completion_url": url}
+
+
+@router.post("/api/v1/tasks/claim", response_model=ClaimOut, responses=ERRORS, tags=["annotator"],
+             summary="The current task of this session, a new one, or done")
+def claim(request: Request):
+    from .app import worker_for_change
+
+    return claim_out(request, worker_for_change(request))
+
+
+@router.get("/api/v1/tasks/{task_id}", response_model=TaskOut, responses=ERRORS, tags=["annotator"],
+            summary="One of this annotator's tasks")
+def get_task(task_id: str, request: Request):
+    from .app import current_worker
+
+    w = current_worker(request)
+    db = request.app.state.site.db
+    lease, pair = queue.get_lease(db, task_id, w.annotator_id)
+    completed, quota, _ = queue.progress(db, w.study, w.session_id)
+    return task_view(w.study, lease, pair, completed if lease.state == "active" else completed - 1, quota)
+
+
+@router.post("/api/v1/tasks/{task_id}/submit", response_model=SubmitOut, status_code=201,
+             responses={**ERRORS, 200: {"model": SubmitOut, "description": "already stored under this key"}},
+             tags=["annotator"], summary="Store the instruction (and any re-selected box) of a task, once")
+def submit(task_id: str, body: SubmitIn, request: Request, response: Response):
+    from .app import worker_for_change
+
+    w = worker_for_change(request)
+    out, created = do_submit(request, w, task_id, body)
+    if not created:
+        response.status_code = 200
+    return out
+
+
+_PUB = re.compile(r"^[0-9a-f]{32}$")
+
+
+@router.get("/img/{pub}/{side}/{name}", include_in_schema=False)
+def image(pub: str, side: str, name: str, request: Request):
+    m = re.fullmatch(r"(\d{3,4})\.jpg", name)
+    if not _PUB.match(pub) or side not in ("target", "receptacle") or not m or int(m.group(1)) not in WIDTHS:
+        raise QueueError(404, "no_such_image", "no such image")
+    site = request.app.state.site
+    with site.db.read() as s:
+        from sqlalchemy import select
+
+        row = s.execute(select(Pair.image_root, Pair.data).where(Pair.pub == pub)).first()
+    if row is None:
+        raise QueueError(404, "no_such_image", "no such image")
+    got = site.images.get(row.image_root, row.data[side]["image"], int(m.group(1)))
+    if got is None:
+        raise QueueError(404, "no_such_image", "the image file is missing on the server")
+    data, etag = got
+    headers = {"ETag": etag, "Cache-Control": "public, max-age=86400"}
+    if request.headers.get("if-none-match") == etag:
+        return Response(status_code=304, headers=headers)
+    return Response(data, media_type="image/jpeg", headers=headers)
+
+
+def invite_study(request: Request, token: str) -> Optional[Study]:
+    from sqlalchemy import select
+
+    from .models import Invite
+
+    if not token or len(token) > 200:
+        return None
+    with request.app.state.site.db.read() as s:
+        sid = s.scalar(select(Invite.study_id).where(Invite.token_hash == sha256_hex(token)))
+    return request.app.state.site.study(sid) if sid is not None else None

@@ -1,0 +1,196 @@
+"""Server-rendered pages for annotators: entry links, instructions, the task page (with a plain form fallback
+when JavaScript is off), the completion page."""
+from __future__ import annotations
+
+import json
+from urllib.parse import parse_qsl
+
+from fastapi import APIRouter, Request
+from fastapi.responses import HTMLResponse, RedirectResponse
+
+from . import queue
+from .app import SESSION_COOKIE, check_csrf, clean_instruction, current_worker
+from .queue import QueueError, Submission
+from .routes_api import completion, invite_study, session_params, task_view
+from .security import new_id
+from .studies import merged_config
+
+router = APIRouter(include_in_schema=False)
+
+PROLIFIC = ("PROLIFIC_PID", "STUDY_ID", "SESSION_ID")
+MTURK = ("workerId", "assignmentId", "hitId", "turkSubmitTo")
+
+
+def render(request: Request, name: str, status_code: int = 200, **ctx) -> HTMLResponse:
+    return request.app.state.templates.TemplateResponse(request, name, ctx, status_code=status_code)
+
+
+def _set_session(request: Request, response, session_id: str) -> None:
+    keys = request.app.state.site.keys()
+    secure = request.url.scheme == "https" or request.headers.get("x-forwarded-proto") == "https"
+    response.set_cookie(SESSION_COOKIE, keys.session_token(session_id), httponly=True, samesite="lax", secure=secure,
+                        max_age=7 * 24 * 3600, path="/")
+
+
+@router.get("/", response_class=HTMLResponse)
+def landing(request: Request):
+    return render(request, "landing.html")
+
+
+@router.get("/healthz")
+def healthz():
+    return {"ok": True}
+
+
+@router.get("/s/{study_name}", response_class=HTMLResponse)
+def enter_study(study_name: str, request: Request):
+    site = request.app.state.site
+    study = site.study(study_name)
+    if study is None:
+        raise QueueError(404, "no_such_study", "There is no such study. Please check the link you were given.")
+    q = request.query_params
+    if q.get("PROLIFIC_PID"):
+        platform, pid, psession = "prolific", q["PROLIFIC_PID"], q.get("SESSION_ID", "")
+        params = {k: q[k] for k in PROLIFIC if k in q}
+    elif q.get("workerId"):
+        platform, pid, psession = "mturk", q["workerId"], q.get("assignmentId", "")
+        params = {k: q[k] for k in MTURK if k in q}
+    elif q.get("assignmentId") == "ASSIGNMENT_ID_NOT_AVAILABLE":
+        return render(request, "instructions.html", study=study, cfg=merged_config(study.config), preview=True,
+                      csrf="", resume=None)
+    else:
+        raise QueueError(400, "missing_id", "This link is missing your participant id. Please open the study from "
+                                            "Prolific or MTurk, or use the invite link you were sent.")
+    entry = queue.enter(site.db, site.keys(), study, platform, pid, psession, params)
+    response = RedirectResponse(f"/s/{study.name}/start", status_code=303)
+    _set_session(request, response, entry.session_id)
+    return response
+
+
+@router.get("/i/{token}", response_class=HTMLResponse)
+def enter_invite(token: str, request: Request):
+    site = request.app.state.site
+    study = invite_study(request, token)
+    if study is None:
+        raise QueueError(403, "bad_invite", "This invite link is not valid.")
+    entry = queue.enter(site.db, site.keys(), study, "invite", "", "", {}, token)
+    response = RedirectResponse(f"/s/{study.name}/start", status_code=303)
+    _set_session(request, response, entry.session_id)
+    return response
+
+
+@router.get("/s/{study_name}/start", response_class=HTMLResponse)
+def instructions(study_name: str, request: Request):
+    w = current_worker(request)
+    if w.study.name != study_name:
+        return RedirectResponse(f"/s/{w.study.name}/start", status_code=303)
+    db = request.app.state.site.db
+    completed, quota, completed_at = queue.progress(db, w.study, w.session_id)
+    return render(request, "instructions.html", study=w.study, cfg=merged_config(w.study.config), preview=False,
+                  csrf=request.app.state.site.keys().csrf(w.csrf_scope), completed=completed, quota=quota,
+                  resume=queue.active_lease(db, w.session_id), finished=completed_at is not None)
+
+
+async def _form(request: Request) -> dict:
+    body = await request.body()
+    try:
+        return dict(parse_qsl(body.decode("ascii"), keep_blank_values=True, encoding="utf-8", errors="strict",
+                              max_num_fields=40))
+    except (UnicodeDecodeError, ValueError):
+        raise QueueError(400, "bad_form", "the form data is not valid UTF-8 form encoding") from None
+
+
+def _next_redirect(request: Request, w) -> RedirectResponse:
+    r = queue.claim(request.app.state.site.db, w.study, w.session_id, w.annotator_id)
+    if r.lease is not None:
+        return RedirectResponse(f"/task/{r.lease.id}", status_code=303)
+    return RedirectResponse("/done" + ("?r=no_tasks" if r.reason == "no_tasks" else ""), status_code=303)
+
+
+@router.post("/next")
+async def next_task(request: Request):
+    form = await _form(request)
+    w = current_worker(request)
+    check_csrf(request, w.csrf_scope, form.get("csrf_token"))
+    return await _in_thread(_next_redirect, request, w)
+
+
+async def _in_thread(fn, *args):
+    from starlette.concurrency import run_in_threadpool
+
+    return await run_in_threadpool(fn, *args)
+
+
+@router.get("/task/{task_id}", response_class=HTMLResponse)
+def task_page(task_id: str, request: Request):
+    w = current_worker(request)
+    site = request.app.state.site
+    lease, pair = queue.get_lease(site.db, task_id, w.annotator_id)
+    csrf = site.keys().csrf(w.csrf_scope)
+    if lease.state != "active":
+        return render(request, "task_state.html", state=lease.state, csrf=csrf, study=w.study)
+    completed, quota, _ = queue.progress(site.db, w.study, w.session_id)
+    view = task_view(w.study, lease, pair, completed, quota)
+    cfg = merged_config(w.study.config)
+    return render(request, "task.html", task=view, task_json=json.dumps(view), csrf=csrf, study=w.study, cfg=cfg,
+                  fallback_key=new_id())
+
+
+def _form_submit(request: Request, w, task_id: str, form: dict):
+    def box(name):
+        raw = form.get(name, "").strip()
+        if not raw:
+            return None
+        try:
+            vals = [float(v) for v in raw.split(",")]
+        except ValueError:
+            raise QueueError(422, "bad_box", f"{name}: expected four numbers") from None
+        if len(vals) != 4:
+            raise QueueError(422, "bad_box", f"{name}: expected four numbers")
+        return vals
+
+    def cand(name):
+        raw = form.get(name, "").strip()
+        if not raw:
+            return None
+        if not raw.isdigit() or len(raw) > 6:
+            raise QueueError(422, "bad_candidate", f"{name}: expected a candidate number")
+        return int(raw)
+
+    key = form.get("submission_key", "")
+    if not (8 <= len(key) <= 128) or not all(c.isalnum() or c in "_.:-" for c in key):
+        raise QueueError(422, "bad_key", "missing submission key; reload the page")
+    text = clean_instruction(form.get("instruction", ""), w.study)
+    sub = Submission(key, text, cand("target_candidate"), box("target_bbox"), cand("receptacle_candidate"),
+                     box("receptacle_bbox"))
+    try:
+        queue.submit(request.app.state.site.db, w.study, w.session_id, w.annotator_id, task_id, sub)
+    except QueueError as e:
+        if e.code != "already_submitted":
+            raise
+    return _next_redirect(request, w)
+
+
+@router.post("/task/{task_id}")
+async def task_form(task_id: str, request: Request):
+    form = await _form(request)
+    w = current_worker(request)
+    check_csrf(request, w.csrf_scope, form.get("csrf_token"))
+    return await _in_thread(_form_submit, request, w, task_id, form)
+
+
+@router.get("/done", response_class=HTMLResponse)
+def done(request: Request):
+    w = current_worker(request)
+    site = request.app.state.site
+    resume = queue.active_lease(site.db, w.session_id)
+    if resume:
+        return RedirectResponse(f"/task/{resume}", status_code=303)
+    completed, quota, completed_at = queue.progress(site.db, w.study, w.session_id)
+    finished = completed_at is not None
+    code, url = completion(w.study, session_params(request, w.session_id), completed, finished)
+    if url:
+        return RedirectResponse(url, status_code=303)
+    return render(request, "done.html", study=w.study, code=code, completed=completed, quota=quota,
+                  finished=finished, no_tasks=request.query_params.get("r") == "no_tasks",
+                  csrf=site.keys().csrf(w.csrf_scope))

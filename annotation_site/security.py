@@ -1,0 +1,101 @@
+"""Ids, signed tokens, CSRF tokens and the salted annotator hash. Secrets live in the database (site_settings),
+created on first use, so every server process of one database agrees on them."""
+from __future__ import annotations
+
+import base64
+import hashlib
+import hmac
+import json
+import secrets
+import time
+from typing import Optional
+
+from sqlalchemy import select
+
+from .models import SiteSetting
+
+SESSION_TTL_S = 7 * 24 * 3600
+ADMIN_TTL_S = 12 * 3600
+
+
+def new_id() -> str:
+    return secrets.token_hex(16)
+
+
+def sha256_hex(s: str) -> str:
+    return hashlib.sha256(s.encode("utf-8")).hexdigest()
+
+
+class Keys:
+    """The site's HMAC key and annotator salt."""
+
+    def __init__(self, secret: str, salt: str, admin_token_sha256: Optional[str]):
+        self._key = bytes.fromhex(secret)
+        self.salt = salt
+        self.admin_token_sha256 = admin_token_sha256
+
+    # -- signed tokens -------------------------------------------------------------------------------------------
+    def sign(self, payload: dict) -> str:
+        body = base64.urlsafe_b64encode(json.dumps(payload, separators=(",", ":")).encode()).rstrip(b"=").decode()
+        return f"{body}.{self._mac(body)}"
+
+    def verify(self, token: Optional[str], kind: str, now: Optional[float] = None) -> Optional[dict]:
+        """The payload of a token of ``kind`` signed by this site and not expired; None otherwise."""
+        if not token or not isinstance(token, str) or len(token) > 2048 or token.count(".") != 1:
+            return None
+        body, mac = token.split(".")
+        if not hmac.compare_digest(mac, self._mac(body)):
+            return None
+        try:
+            payload = json.loads(base64.urlsafe_b64decode(body + "=" * (-len(body) % 4)))
+        except (ValueError, UnicodeDecodeError):
+            return None
+        if not isinstance(payload, dict) or payload.get("k") != kind:
+            return None
+        if float(payload.get("exp", 0)) < (time.time() if now is None else now):
+            return None
+        return payload
+
+    def session_token(self, session_id: str, ttl: float = SESSION_TTL_S) -> str:
+        return self.sign({"k": "w", "sid": session_id, "exp": int(time.time() + ttl)})
+
+    def admin_session_token(self, ttl: float = ADMIN_TTL_S) -> str:
+        return self.sign({"k": "a", "n": secrets.token_hex(8), "exp": int(time.time() + ttl)})
+
+    def csrf(self, scope: str) -> str:
+        return self._mac("csrf|" + scope)
+
+    def check_admin_token(self, token: Optional[str]) -> bool:
+        if not token or not self.admin_token_sha256:
+            return False
+        return hmac.compare_digest(sha256_hex(token), self.admin_token_sha256)
+
+    # -- annotator identity --------------------------------------------------------------------------------------
+    def annotator_hash(self, platform: str, platform_id: str) -> str:
+        """Stable for one database (its salt), never reversible to the platform id."""
+        return hashlib.sha256(f"{self.salt}|{platform}|{platform_id}".encode()).hexdigest()[:20]
+
+    def _mac(self, s: str) -> str:
+        return hmac.new(self._key, s.encode(), hashlib.sha256).hexdigest()[:40]
+
+
+def load_keys(session, create: bool = True) -> Keys:
+    values = {r.key: r.value for r in session.scalars(select(SiteSetting))}
+    if create:
+        for key, make in (("secret", lambda: secrets.token_hex(32)), ("salt", lambda: secrets.token_hex(16))):
+            if key not in values:
+                values[key] = make()
+                session.add(SiteSetting(key=key, value=values[key]))
+    return Keys(values["secret"], values["salt"], values.get("admin_token_sha256"))
+
+
+def set_admin_token(session, token: str) -> None:
+    row = session.get(SiteSetting, "admin_token_sha256")
+    if row is None:
+        session.add(SiteSetting(key="admin_token_sha256", value=sha256_hex(token)))
+    else:
+        row.value = sha256_hex(token)
+
+
+def has_admin_token(session) -> bool:
+    return session.get(SiteSetting, "admin_token_sha256") is not None
