@@ -189,10 +189,11 @@ class Annotation(Record):
 
 class SampleSide(Record):
     view_id: str
-    image: str
-    bbox: BBox
+    image: str = Field(description="path relative to the build folder")
+    bbox: BBox = Field(description="the box finally chosen by the annotator")
     class_: Optional[str] = Field(None, alias="class")
     instance_id: Optional[int] = None
+    reselected: bool = Field(False, description="the annotator chose another box than the proposed one")
 
 
 class Sample(Record):
@@ -206,6 +207,9 @@ class Sample(Record):
     target: SampleSide
     receptacle: SampleSide
     annotator_hash: Optional[str] = None
+    study: Optional[str] = None
+    time_on_task_s: Optional[float] = None
+    qc_flags: list[str] = Field(default_factory=list)
 
 
 # Records whose JSON Schema is written to schemas/<name>.schema.json

@@ -1,0 +1,248 @@
+import json
+import random
+import time
+
+import pytest
+
+from dataset_fixtures import make_build, many_envs, synthetic_samples
+from ltrrie.bench.split import synthetic_environments
+from ltrrie.cli import main
+from ltrrie.errors import InputError
+from ltrrie.io import read_jsonl
+from ltrrie.samples import build_samples
+from ltrrie.split import (PAPER_TARGETS, Env, assign, choose_subset, environments_of, load_targets, naive_assign,
+                          parse_targets)
+
+
+def _planted(groups: dict, seed: int, extra: list[int] = ()):
+    """Environments whose sizes make the targets reachable: ``groups`` maps (split, source) -> (samples, envs)."""
+    rng = random.Random(seed)
+    envs = []
+    n = 0
+    for (split, src), (samples, k) in groups.items():
+        cuts = sorted(rng.sample(range(1, samples), k - 1))
+        sizes = [b - a for a, b in zip([0, *cuts], [*cuts, samples])]
+        for s in sizes:
+            envs.append(Env(f"{src}-{n:05d}", src, s))
+            n += 1
+    for s in extra:
+        envs.append(Env(f"hm3d-x{n:05d}", "hm3d", s))
+        n += 1
+    rng.shuffle(envs)
+    return envs
+
+
+PAPER_GROUPS = {("test", "hm3d"): (236, 24), ("test", "mp3d"): (177, 18), ("val", "hm3d"): (261, 31),
+                ("val", "mp3d"): (93, 11), ("train", "hm3d"): (5324, 630), ("train", "mp3d"): (490, 60)}
+
+
+def _check_exact(a, targets):
+    assert a.exact, a.report
+    for split, t in targets.totals.items():
+        assert a.report[split]["samples"] == t.samples
+        assert a.report[split]["environments"] == t.environments
+    for split, per in targets.by_source.items():
+        for src, t in per.items():
+            assert a.report[split]["sources"][src]["samples"] == t.samples
+            assert a.report[split]["sources"][src]["environments"] == t.environments
+
+
+def test_paper_targets_sum_and_breakdown():
+    t = load_targets("paper")
+    assert {s: (t.totals[s].samples, t.totals[s].environments) for s in t.totals} == {
+        "train": (5814, 690), "val": (354, 42), "test": (413, 42)}
+    for split in ("val", "test"):
+        per = t.by_source[split]
+        assert sum(x.samples for x in per.values()) == t.totals[split].samples
+        assert sum(x.environments for x in per.values()) == t.totals[split].environments
+        assert set(per) == {"hm3d", "mp3d"}
+    assert PAPER_TARGETS["test"]["sources"]["mp3d"]["environments"] == 18  # standard MP3D test split size
+
+
+@pytest.mark.parametrize("bad, msg", [
+    ({"val": {"samples": 3}, "test": {"samples": 2}, "dev": {}}, "unknown split"),
+    ({"val": {"samples": 3}}, "no target for 'test'"),
+    ({"val": {"samples": 3, "sources": {"hm3d": {"samples": 1}, "mp3d": {"samples": 1}}}, "test": {}}, "sum to 2"),
+    ({"val": {"samples": -1}, "test": {}}, "non-negative"),
+])
+def test_bad_targets_are_errors(bad, msg):
+    with pytest.raises(InputError, match=msg):
+        parse_targets(bad)
+
+
+def test_choose_subset_exact_on_reachable_cases():
+    for trial in range(400):
+        rng = random.Random(trial)
+        items = [(f"e{i}", rng.randint(1, 30)) for i in range(rng.randint(1, 80))]
+        planted = [it for it in items if rng.random() < rng.choice([0.1, 0.3, 0.7, 0.95])]
+        n, k = sum(w for _, w in planted), len(planted)
+        got = choose_subset(items, n, k, random.Random(trial))
+        w = dict(items)
+        assert len(got) == k and sum(w[g] for g in got) == n, (trial, n, k)
+        assert len(set(got)) == len(got)
+        # one dimension free
+        got = choose_subset(items, n, None, random.Random(trial))
+        assert sum(w[g] for g in got) == n
+        got = choose_subset(items, None, k, random.Random(trial))
+        assert len(got) == k
+
+
+def test_choose_subset_closest_when_unreachable():
+    items = [(f"e{i}", 10) for i in range(50)]
+    got = choose_subset(items, 413, 42, random.Random(0))
+    assert (len(got), 10 * len(got)) == (42, 420)  # |dn| = 7 in 42 envs beats 410 in 41 envs
+    got = choose_subset([("a", 25), ("b", 25)], 10, 1, random.Random(0))
+    assert len(got) == 1  # one too-big environment is closer than none
+    assert choose_subset(items, 1000, 60, random.Random(0)) == [i for i, _ in items]  # ask too much: take all
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_assign_hits_paper_targets_exactly(seed):
+    envs = _planted(PAPER_GROUPS, seed)
+    assert sum(e.samples for e in envs) == 6581 and len(envs) == 774
+    targets = load_targets("paper")
+    a = assign(envs, targets, seed=seed)
+    _check_exact(a, targets)
+    assert a.report["unused"] == {"samples": 0, "environments": 0}
+    by_split = {}
+    for env_id, split in a.split_of.items():
+        by_split.setdefault(split, set()).add(env_id)
+    assert not (by_split["train"] & by_split["val"]) and not (by_split["val"] & by_split["test"])
+    assert sum(len(v) for v in by_split.values()) == len(envs)
+
+
+def test_assign_with_more_environments_than_targets_leaves_the_rest_unused():
+    envs = _planted(PAPER_GROUPS, 5, extra=[3, 9, 17, 1, 4] * 5)
+    targets = load_targets("paper")
+    a = assign(envs, targets, seed=5)
+    _check_exact(a, targets)
+    assert a.report["unused"]["environments"] == 25
+    assert a.report["unused"]["samples"] == (3 + 9 + 17 + 1 + 4) * 5
+
+
+def test_assign_is_seeded_and_deterministic():
+    envs = synthetic_environments(300, 2600, 40, seed=3)
+    targets = parse_targets({"val": {"samples": 120, "environments": 14}, "test": {"samples": 150, "environments": 16}})
+    a1, a2, b = assign(envs, targets, 7), assign(list(reversed(envs)), targets, 7), assign(envs, targets, 8)
+    assert a1.split_of == a2.split_of
+    assert a1.split_of != b.split_of
+    assert a1.exact and b.exact
+    assert a1.report["train"]["environments"] == 300 - 30  # no train target: train takes the rest
+
+
+def test_small_splits_are_not_biased_towards_small_or_large_environments():
+    envs = synthetic_environments(400, 3500, 0, seed=1)
+    mean_size = sum(e.samples for e in envs) / len(envs)
+    targets = parse_targets({"val": {"samples": round(30 * mean_size), "environments": 30},
+                             "test": {"environments": 30, "samples": round(30 * mean_size)}})
+    picked = {e.env_id: 0 for e in envs}
+    for seed in range(30):
+        a = assign(envs, targets, seed)
+        assert a.exact
+        for env_id, s in a.split_of.items():
+            picked[env_id] += s == "test"
+    assert sum(1 for v in picked.values() if v) > 200  # spread over many environments, not a fixed few
+
+
+def test_unreachable_targets_report_the_difference():
+    envs = [Env(f"hm3d-{i}", "hm3d", 10) for i in range(30)] + [Env(f"mp3d-{i}", "mp3d", 10) for i in range(5)]
+    targets = load_targets("paper")
+    a = assign(envs, targets, 0)
+    assert not a.exact
+    r = a.report
+    assert r["test"]["sources"]["mp3d"]["environments"] == 5
+    assert r["test"]["sources"]["mp3d"]["environments_diff"] == 5 - 18
+    assert r["test"]["sources"]["hm3d"]["samples_diff"] == r["test"]["sources"]["hm3d"]["samples"] - 236
+
+
+def test_split_is_fast_and_exact_on_800_envs_7000_samples():
+    targets = load_targets("paper")
+    for seed in range(3):
+        envs = environments_of(synthetic_samples(800, 7000, 90, seed))
+        t0 = time.perf_counter()
+        a = assign(envs, targets, seed)
+        dt = time.perf_counter() - t0
+        assert dt < 2.0, dt
+        _check_exact(a, targets)
+        naive = naive_assign(envs, targets, seed)
+        assert naive.loss >= a.loss
+
+
+def test_split_command_writes_samples_and_split_json(tmp_path, capsys):
+    fb = make_build(tmp_path, envs=many_envs(10, 4, seed=1), per_pair=2)
+    targets = tmp_path / "targets.json"
+    targets.write_text(json.dumps({"val": {"environments": 2, "sources": {"hm3d": {"environments": 1},
+                                                                       "mp3d": {"environments": 1}}},
+                                   "test": {"environments": 4, "sources": {"hm3d": {"environments": 2},
+                                                                        "mp3d": {"environments": 2}}}}))
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", str(targets),
+                 "--seed", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "all targets hit exactly" in out
+    doc = json.loads((fb.build / "split.json").read_text())
+    samples = read_jsonl(fb.build / "samples.jsonl")
+    assert len(samples) == fb.n_annotations
+    env_split = {}
+    for s in samples:
+        assert env_split.setdefault(s["env_id"], s["split"]) == s["split"]
+    for split, d in doc["splits"].items():
+        assert sorted(e for e, s in env_split.items() if s == split) == d["environments"]
+        assert sorted(x for v in d["sources"].values() for x in v) == d["environments"]
+    assert doc["report"]["test"]["sources"]["mp3d"]["environments"] == 2
+    assert doc["exact"] is True
+    # same input, same seed: byte-identical files
+    before = (fb.build / "split.json").read_bytes(), (fb.build / "samples.jsonl").read_bytes()
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", str(targets),
+                 "--seed", "3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["exact"] is True
+    assert before == ((fb.build / "split.json").read_bytes(), (fb.build / "samples.jsonl").read_bytes())
+
+
+def test_samples_join_annotations_with_pairs(tmp_path):
+    fb = make_build(tmp_path, per_pair=2, reselect_every=3)
+    samples = build_samples(fb.build, fb.annotations)
+    pairs = {p["pair_id"]: p for p in read_jsonl(fb.build / "pairs.jsonl")}
+    anns = {a["annotation_id"]: a for a in read_jsonl(fb.annotations)}
+    assert len(samples) == len(anns)
+    reselected = 0
+    for s in samples:
+        a, p = anns[s.annotation_id], pairs[s.pair_id]
+        assert s.instruction == a["instruction"].strip()
+        assert s.env_id == p["env_id"] and s.source == p["source"]
+        assert s.annotator_hash == a["annotator"] and s.time_on_task_s == a["seconds"]
+        assert s.target.bbox == a["target_bbox"] and s.receptacle.bbox == a["receptacle_bbox"]
+        assert s.target.image == p["target"]["image"]
+        if a["target_reselected"]:
+            reselected += 1
+            assert s.target.reselected and s.target.instance_id == a["target_instance_id"]
+            assert s.target.instance_id != p["target"]["instance_id"]
+    assert reselected > 0
+
+
+def _rewrite(path, fn):
+    lines = [json.loads(x) for x in path.read_text().splitlines()]
+    lines = fn(lines)
+    path.write_text("".join(json.dumps(x) + "\n" for x in lines))
+
+
+@pytest.mark.parametrize("edit, msg", [
+    (lambda ls: ls[:2] + [{**ls[2], "pair_id": "nope"}] + ls[3:], r"annotations.jsonl:3: pair_id 'nope'"),
+    (lambda ls: ls + [ls[0]], "already on line 1"),
+    (lambda ls: [{k: v for k, v in ls[0].items() if k != "instruction"}] + ls[1:], ":1: missing field"),
+    (lambda ls: ls[:1] + [{**ls[1], "status": "rejected"}] + ls[2:], ":2: .*status 'rejected'"),
+    (lambda ls: ls[:1] + [{**ls[1], "target_bbox": [5, 5, 2, 9]}] + ls[2:], ":2: target_bbox .* is empty"),
+])
+def test_bad_annotations_name_file_and_line(tmp_path, edit, msg):
+    fb = make_build(tmp_path)
+    _rewrite(fb.annotations, edit)
+    with pytest.raises(InputError, match=msg):
+        build_samples(fb.build, fb.annotations)
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations)]) == 2
+
+
+def test_bench_split_json(capsys):
+    assert main(["bench", "split", "--json", "--seeds", "2"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["dp_exact"]["exact_runs"] == 2 and r["dp_exact"]["max_abs_diff"] == 0
+    assert r["dp_exact"]["seconds_max"] < 2.0
+    assert r["shuffle_greedy"]["runs"] == 2
