@@ -7,7 +7,6 @@ the others from :func:`ltrrie.geometry.floors.detect_floors`.
 """
 from __future__ import annotations
 
-import logging
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor
@@ -18,29 +17,9 @@ from . import layout
 from .errors import InputError
 from .io import write_json, write_jsonl
 from .scenes.base import LoadedScene, SceneRef
-from .scenes.registry import AUTO_ORDER, get_source, known_sources
+from .scenes.registry import discover, get_source, known_sources
 
-log = logging.getLogger(__name__)
 FLOOR_TOLERANCE = 0.05  # an object's bottom may sit this far below its floor's surface
-
-
-def discover(root, source: str = "auto") -> list[SceneRef]:
-    """Scene references under ``root``. ``auto``: every source, in AUTO_ORDER then plug-ins; ``generic``
-    (loose mesh files) last and only outside the folders an earlier source claimed."""
-    root = Path(root)
-    if not root.exists():
-        raise InputError(root, "not found")
-    if source != "auto":
-        return list(get_source(source).discover(root))
-    names = [n for n in AUTO_ORDER if n != "generic"] + [n for n in known_sources() if n not in AUTO_ORDER]
-    refs, claimed = [], []
-    for name in names:
-        for ref in get_source(name).discover(root):
-            refs.append(ref)
-            claimed.append(Path(ref.path) if Path(ref.path).is_dir() else Path(ref.path).parent)
-            claimed += [Path(p).parent for p in ref.files.values()]
-    refs += list(get_source("generic").discover(root, exclude=claimed))
-    return refs
 
 
 def _floors(loaded: LoadedScene, warnings: list) -> list:
@@ -65,24 +44,41 @@ def assign_floors(record) -> None:
             o.floor_index = floor_of_height(record.floors, o.aabb[0][2] + FLOOR_TOLERANCE)
 
 
+def write_scene(ref: SceneRef, out) -> tuple:
+    """Load one scene, add floors (and objects' floor_index), write BUILD/scenes/<env>/scene.json atomically.
+    Returns (record, warnings); errors propagate (InputError names file, line and reason)."""
+    loaded = ref.load()
+    rec = loaded.record
+    warnings = list(loaded.extras.get("warnings", []))
+    rec.floors = _floors(loaded, warnings)
+    assign_floors(rec)
+    write_json(layout.env_dir(out, ref.env_id) / layout.SCENE_JSON, rec.to_dict())
+    return rec, warnings
+
+
+def scan_ref_dict(ref: dict, out) -> None:
+    """The scan stage of the build runner for one scene: ``ref`` as {env_id, source, path, files, split_hint}."""
+    src = get_source(ref["source"])
+    r = src.ref_from_files(ref["env_id"], dict(ref.get("files") or {}), ref.get("split_hint"))
+    if ref.get("path"):
+        r.path = Path(ref["path"])
+    write_scene(r, out)
+
+
 def scan_one(ref: SceneRef, out) -> dict:
+    """One scene's report line; a failure is reported (file, line, reason), never raised."""
     t0 = time.perf_counter()
     line = {"env_id": ref.env_id, "source": ref.source, "path": str(ref.path), "status": "ok", "error": None,
             "triangles": 0, "objects": 0, "unmapped": [], "floors": 0, "warnings": []}
     scene_json = layout.env_dir(out, ref.env_id) / layout.SCENE_JSON
     try:
-        loaded = ref.load()
-        rec = loaded.record
-        line["warnings"] += list(loaded.extras.get("warnings", []))
-        rec.floors = _floors(loaded, line["warnings"])
-        assign_floors(rec)
-        write_json(scene_json, rec.to_dict())
+        rec, warnings = write_scene(ref, out)
         line.update(triangles=rec.triangle_count, objects=len(rec.objects), unmapped=rec.unmapped_raw_categories,
-                    floors=len(rec.floors), has_semantics=rec.has_semantics, split_hint=rec.split_hint)
+                    floors=len(rec.floors), has_semantics=rec.has_semantics, split_hint=rec.split_hint,
+                    warnings=warnings)
     except InputError as e:
         line.update(status="error", error=e.to_dict())
     except Exception as e:  # a loader bug or an unforeseen file: report it with the scene, keep scanning
-        log.debug("scan %s failed", ref.env_id, exc_info=True)
         line.update(status="error", error={"file": str(ref.path), "line": None,
                                            "reason": f"{type(e).__name__}: {e}",
                                            "traceback": traceback.format_exc(limit=4)})

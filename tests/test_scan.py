@@ -188,3 +188,21 @@ def test_generic_labels(tmp_path):
     with pytest.raises(InputError) as e:
         ref_for(tmp_path / "room.obj").load()
     assert "5 labels for a mesh of 12 triangles" in e.value.reason
+
+
+def test_scan_ref_dict_is_the_runner_scan_stage(tmp_path):
+    from ltrrie.run.sources import ref_to_dict
+    from ltrrie.scan import scan_ref_dict
+    from ltrrie.scenes import discover
+
+    root = _mixed_root(tmp_path)
+    refs = {r.env_id: r for r in discover(root)}
+    assert set(refs) == {"hm3d-00800-TEEsavR23oF", f"mp3d-{SCAN}", "mp3d-2azQ1b91cZZ", "generic-crate"}
+    for r in refs.values():
+        scan_ref_dict(ref_to_dict(r), tmp_path / "b")
+        assert (tmp_path / "b" / "scenes" / r.env_id / "scene.json").exists()
+    (root / "hm3d" / "val" / "00800-TEEsavR23oF" / "TEEsavR23oF.glb").unlink()
+    d = ref_to_dict(next(iter(discover(root, source="hm3d"))))
+    with pytest.raises(InputError) as e:
+        scan_ref_dict(d, tmp_path / "c")
+    assert e.value.path.endswith("00800-TEEsavR23oF/TEEsavR23oF.glb")

@@ -231,5 +231,6 @@ def load(ref: SceneRef) -> LoadedScene:
 
 def ref_from_files(env_id: str, files: dict, split_hint: Optional[str] = None) -> SceneRef:
     files = {k: Path(v) for k, v in files.items()}
-    main = files.get("glb") or files.get("basis_glb") or next(iter(files.values()))
-    return SceneRef(env_id=env_id, source=NAME, path=main.parent, files=files, split_hint=split_hint, loader=load)
+    main = files.get("glb") or files.get("basis_glb") or next(iter(files.values()), None)
+    path = main.parent if main is not None else Path(env_id.removeprefix("hm3d-"))
+    return SceneRef(env_id=env_id, source=NAME, path=path, files=files, split_hint=split_hint, loader=load)

@@ -79,8 +79,11 @@ def discover(root) -> Iterator[SceneRef]:
 
 def ref_from_files(env_id: str, files: dict, split_hint: Optional[str] = None) -> SceneRef:
     f = {k: Path(v) for k, v in files.items()}
-    some = f.get("house") or f.get("glb") or next(iter(f.values()))
-    folder = some.parents[1] if some.parent.name in ("house_segmentations", "matterport_mesh") else some.parent
+    some = f.get("house") or f.get("glb") or next(iter(f.values()), None)
+    if some is None:
+        folder = Path(env_id.removeprefix("mp3d-"))
+    else:
+        folder = some.parents[1] if some.parent.name in ("house_segmentations", "matterport_mesh") else some.parent
     return SceneRef(env_id=env_id, source=NAME, path=folder, files=f, split_hint=split_hint, loader=load)
 
 

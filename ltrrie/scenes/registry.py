@@ -56,6 +56,25 @@ def get_source(name: str):
     return src
 
 
+def discover(root, source: str = "auto") -> list:
+    """Scene references (:class:`SceneRef`) under ``root``. ``auto``: hm3d, mp3d, then plug-in sources, then
+    ``generic`` (loose mesh files) only outside the folders an earlier source claimed."""
+    root = Path(root)
+    if not root.exists():
+        raise InputError(root, "not found")
+    if source != "auto":
+        return list(get_source(source).discover(root))
+    names = [n for n in AUTO_ORDER if n != "generic"] + [n for n in known_sources() if n not in AUTO_ORDER]
+    refs, claimed = [], []
+    for name in names:
+        for ref in get_source(name).discover(root):
+            refs.append(ref)
+            claimed.append(Path(ref.path) if Path(ref.path).is_dir() else Path(ref.path).parent)
+            claimed += [Path(p).parent for p in ref.files.values()]
+    refs += list(get_source("generic").discover(root, exclude=claimed))
+    return refs
+
+
 def load_scene(scene: Union[Scene, dict, str, Path]) -> LoadedScene:
     """Load a scene again from the files its record names (``scene.files``).
 
