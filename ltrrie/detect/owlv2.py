@@ -117,7 +117,8 @@ class Owlv2Detector(Detector):
         out: list[Detection] = []
         for k in range(0, len(views), o.batch_size):
             batch = views[k:k + o.batch_size]
-            inputs = self._processor(text=[texts] * len(batch), images=[v.rgb() for v in batch], return_tensors="pt")
+            inputs = self._processor(text=[texts] * len(batch), images=[v.rgb() for v in batch], truncation=True,
+                                     return_tensors="pt")
             inputs = {name: t.to(self._device) for name, t in inputs.items()}
             with torch.no_grad():
                 res = model(**inputs)
@@ -134,7 +135,7 @@ class Owlv2Detector(Detector):
         score = scores[np.arange(len(best)), best]
         sel = np.nonzero(score >= o.threshold)[0]
         boxes = boxes_to_pixels(pred[sel], W, H)
-        ok = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+        ok = (boxes[:, 2] - boxes[:, 0] >= 1) & (boxes[:, 3] - boxes[:, 1] >= 1)  # at least a pixel inside the image
         sel, boxes = sel[ok], boxes[ok]
         keep_all = []
         for q in np.unique(best[sel]):
