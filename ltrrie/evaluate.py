@@ -99,9 +99,9 @@ def read_predictions(path, queries: dict, per_env: dict, all_ids: set) -> dict[t
             gal = env_sets.get(q.env_id, set())
             bad = [x for x in ranking if x not in gal]
             if bad:
+                more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
                 raise InputError(path, f"image id {bad[0]!r} is not in the gallery of environment {q.env_id} "
-                                 f"({len(gal)} images; see galleries/)" + (f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""),
-                                 lineno)
+                                 f"({len(gal)} images; see galleries/){more}", lineno)
             if len(set(ranking)) != len(ranking):
                 raise InputError(path, "ranking names an image twice", lineno)
             out[key] = ranking

@@ -36,9 +36,12 @@ def _first(d: dict, *names):
 
 
 def _bbox(value, path, line, name) -> list[float]:
-    if not (isinstance(value, (list, tuple)) and len(value) == 4 and all(isinstance(v, (int, float)) for v in value)):
-        raise InputError(path, f"{name} must be [x0, y0, x1, y1] numbers, got {value!r}", line)
-    x0, y0, x1, y1 = (float(v) for v in value)
+    try:
+        if isinstance(value, str) or len(value) != 4 or any(isinstance(v, (bool, str)) for v in value):
+            raise TypeError
+        x0, y0, x1, y1 = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise InputError(path, f"{name} must be [x0, y0, x1, y1] numbers, got {value!r}", line) from None
     if not (x1 > x0 and y1 > y0):
         raise InputError(path, f"{name} {value!r} is empty (x1 <= x0 or y1 <= y0)", line)
     return [x0, y0, x1, y1]
@@ -92,17 +95,19 @@ def build_samples(build, annotations_path) -> list[Sample]:
             raise InputError(annotations_path, f"missing field(s) {missing}", lineno)
         status = ann.get("status", "accepted")
         if status != "accepted":
-            raise InputError(annotations_path, f"annotation {ann['annotation_id']!r} has status {status!r}; "
-                             "only accepted annotations make samples (export them with `ltrrie annotate export`)", lineno)
+            raise InputError(annotations_path, f"annotation {ann['annotation_id']!r} has status {status!r}; only "
+                             "accepted annotations make samples (`ltrrie annotate export` writes those)", lineno)
         aid = str(ann["annotation_id"])
         if aid in seen:
             raise InputError(annotations_path, f"annotation_id {aid!r} already on line {seen[aid]}", lineno)
         seen[aid] = lineno
         pair = pairs.get(str(ann["pair_id"]))
         if pair is None:
-            raise InputError(annotations_path, f"pair_id {ann['pair_id']!r} is not in {Path(build) / layout.PAIRS}", lineno)
+            raise InputError(annotations_path, f"pair_id {ann['pair_id']!r} is not in {Path(build) / layout.PAIRS}",
+                             lineno)
         if ann.get("env_id") is not None and ann["env_id"] != pair.env_id:
-            raise InputError(annotations_path, f"env_id {ann['env_id']!r} differs from its pair's {pair.env_id!r}", lineno)
+            raise InputError(annotations_path, f"env_id {ann['env_id']!r} differs from its pair's {pair.env_id!r}",
+                             lineno)
         instruction = str(ann["instruction"]).strip()
         if not instruction:
             raise InputError(annotations_path, "empty instruction", lineno)

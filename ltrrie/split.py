@@ -121,7 +121,8 @@ def parse_targets(obj, where="targets") -> Targets:
         for src, sd in (d.get("sources") or {}).items():
             if not isinstance(sd, dict) or set(sd) - {"samples", "environments"}:
                 raise InputError(where, f"{split}.sources.{src} must be an object with samples / environments")
-            srcs[src] = Target(split, src, count(sd, "samples", f"{split}.{src}"), count(sd, "environments", f"{split}.{src}"))
+            ctx = f"{split}.{src}"
+            srcs[src] = Target(split, src, count(sd, "samples", ctx), count(sd, "environments", ctx))
         for key in ("samples", "environments"):
             given = [getattr(s, key) for s in srcs.values()]
             if srcs and None not in given and getattr(total, key) is not None and sum(given) != getattr(total, key):
@@ -134,10 +135,35 @@ def parse_targets(obj, where="targets") -> Targets:
     return t
 
 
-def load_targets(spec: Optional[str]) -> Targets:
-    """``None`` or ``paper`` -> the paper's split; else a JSON or YAML file."""
+def scaled_targets(envs: list[Env]) -> Targets:
+    """The paper's environment shares (42 of 774 for val and for test) scaled to this build, at least one
+    environment each when there are three or more; each split's environments shared among the sources in
+    proportion to their environment counts (largest remainder); sample counts free; train takes the rest."""
+    n = len(envs)
+    per_source: dict[str, int] = {}
+    for e in envs:
+        per_source[e.source] = per_source.get(e.source, 0) + 1
+    obj: dict = {}
+    for split in ("val", "test"):
+        k = max(1, round(n * PAPER_TARGETS[split]["environments"] / 774)) if n >= 3 else 0
+        shares = {s: k * c / n for s, c in per_source.items()} if n else {}
+        alloc = {s: int(v) for s, v in shares.items()}
+        for s in sorted(shares, key=lambda s: (-(shares[s] - alloc[s]), s))[:k - sum(alloc.values())]:
+            alloc[s] += 1
+        obj[split] = {"environments": k,
+                      "sources": {s: {"environments": v} for s, v in sorted(alloc.items())}}
+    return parse_targets(obj, "scaled")
+
+
+def load_targets(spec: Optional[str], envs: Optional[list[Env]] = None) -> Targets:
+    """``None`` or ``paper`` -> the paper's split; ``scaled`` -> :func:`scaled_targets` of ``envs``; else a JSON or
+    YAML file."""
     if spec is None or spec == "paper":
         return parse_targets(PAPER_TARGETS, "paper")
+    if spec == "scaled":
+        if envs is None:
+            raise InputError("--targets", "scaled targets need the build's environments")
+        return scaled_targets(envs)
     path = Path(spec)
     if not path.exists():
         raise InputError(path, "targets file not found (or use --targets paper)")
@@ -363,7 +389,8 @@ def naive_assign(envs: list[Env], targets: Targets, seed: int = 0) -> Assignment
         for e in order:
             if split_of[e.env_id] is not None or (t.source is not None and e.source != t.source):
                 continue
-            if (t.samples is None or n + e.samples <= t.samples) and (t.environments is None or k + 1 <= t.environments):
+            fits_n = t.samples is None or n + e.samples <= t.samples
+            if fits_n and (t.environments is None or k + 1 <= t.environments):
                 split_of[e.env_id] = t.split
                 n += e.samples
                 k += 1
@@ -408,8 +435,9 @@ def split_document(envs: list[Env], a: Assignment, targets: Targets, seed: int) 
     }
 
 
-def run_split(build, annotations, targets: Targets, seed: int = 0) -> dict:
-    """Build samples, assign environments, write BUILD/samples.jsonl and BUILD/split.json; returns split.json."""
+def run_split(build, annotations, targets: "Targets | str", seed: int = 0) -> dict:
+    """Build samples, assign environments, write BUILD/samples.jsonl and BUILD/split.json; returns split.json.
+    ``targets``: parsed targets, or a spec for :func:`load_targets` (paper, scaled or a file)."""
     from .io import write_json, write_jsonl
     from .samples import SAMPLES, build_samples
 
@@ -418,6 +446,8 @@ def run_split(build, annotations, targets: Targets, seed: int = 0) -> dict:
     if not samples:
         raise InputError(annotations, "no annotations: nothing to split")
     envs = environments_of(samples)
+    if not isinstance(targets, Targets):
+        targets = load_targets(targets, envs)
     a = assign(envs, targets, seed)
     doc = split_document(envs, a, targets, seed)
     out = [s.model_copy(update={"split": a.split_of[s.env_id]}) for s in samples]
@@ -456,5 +486,7 @@ def format_report(report: dict) -> str:
                 row("", src, sd)
     u = report["unused"]
     lines.append(f"{'unused':<8}{'':<10}{u['samples']:>9}{'':>8}{'':>6}{u['environments']:>7}")
-    lines.append("all targets hit exactly" if report["exact"] else "targets not all reachable: see diff columns")
+    lines.append("all targets hit exactly" if report["exact"] else
+                 "targets not all reachable: see the diff columns (for a build smaller than the paper's, "
+                 "--targets scaled keeps the paper's environment shares)")
     return "\n".join(lines)

@@ -111,7 +111,8 @@ def format_table(s: dict) -> str:
     for k in keys:
         lines.append(f"{k:<14}{s[k]:>14}{PAPER[k]:>10}")
     lines.append("")
-    lines.append(f"{'split':<8}{'source':<8}{'instr.':>8}{'images':>8}{'envs':>6}{'paper instr.':>14}{'paper envs':>12}")
+    lines.append(f"{'split':<8}{'source':<8}{'instr.':>8}{'images':>8}{'envs':>6}"
+                 f"{'paper instr.':>14}{'paper envs':>12}")
     for split, d in s["splits"].items():
         p = PAPER_SPLITS.get(split, {})
         lines.append(f"{split:<8}{'all':<8}{d['instructions']:>8}{d['images']:>8}{d['environments']:>6}"

@@ -79,8 +79,8 @@ def make_build(root, envs: dict[str, tuple[str, int]] | None = None, views_per_e
                               score=0.9, instance_id=ti[0], detector="semantic"),
                     Detection(view_id=view_id, env_id=env_id, class_=t_inst[ti[1]], role="target", bbox=[24, 4, 40, 20],
                               score=0.8, instance_id=ti[1], detector="semantic"),
-                    Detection(view_id=view_id, env_id=env_id, class_=r_inst[ri], role="receptacle", bbox=[4, 26, 60, 46],
-                              score=0.95, instance_id=ri, detector="semantic")]
+                    Detection(view_id=view_id, env_id=env_id, class_=r_inst[ri], role="receptacle",
+                              bbox=[4, 26, 60, 46], score=0.95, instance_id=ri, detector="semantic")]
             boxes_of[view_id] = dets
             cands.extend(dets)
             _jpeg(edir / image, rng, [(d.bbox, (30 * (d.instance_id % 8), 255 - 20 * (d.instance_id % 10), 90))

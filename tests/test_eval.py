@@ -117,7 +117,8 @@ def test_subsets_and_other_splits_are_ignored_not_errors(dataset, tmp_path, caps
     (lambda ls: ls + [ls[0]], r"p.jsonl:\d+: .* already on line 1"),
     (lambda ls: [{**ls[0], "instruction_id": "made-up"}] + ls[1:], r"p.jsonl:1: unknown instruction_id 'made-up'"),
     (lambda ls: [{**ls[0], "mode": "destination"}] + ls[1:], r"p.jsonl:1: mode must be one of"),
-    (lambda ls: ls[:2] + [{**ls[2], "ranking": ls[2]["ranking"][:1] * 2}] + ls[3:], r"p.jsonl:3: ranking names an image twice"),
+    (lambda ls: ls[:2] + [{**ls[2], "ranking": ls[2]["ranking"][:1] * 2}] + ls[3:],
+     r"p.jsonl:3: ranking names an image twice"),
 ])
 def test_bad_predictions_name_file_and_line(dataset, tmp_path, capsys, edit, msg):
     import re

@@ -47,9 +47,8 @@ def test_hf_parquet_loads_with_datasets(exported, monkeypatch, tmp_path):
         assert row["target"]["relevant_image_ids"] == want["target"]["relevant_image_ids"]
         assert row["receptacle"]["bbox"] == want["receptacle"]["bbox"]
         assert row["target_image"].size == (64, 48)
-        img_bytes = (out / want["target"]["image"]).read_bytes()
-        assert hashlib.sha256(img_bytes).hexdigest() == hashlib.sha256(
-            (fb.build / "scenes" / want["env_id"] / "images" / f"{want['target']['view_id']}.jpg").read_bytes()).hexdigest()
+        src = fb.build / "scenes" / want["env_id"] / "images" / f"{want['target']['view_id']}.jpg"
+        assert (out / want["target"]["image"]).read_bytes() == src.read_bytes()
     # the shards alone (no card) still know their Image columns (features in the Parquet metadata)
     alone = datasets.load_dataset("parquet", data_files={"test": sorted(glob.glob(str(out / "hf" / "test-*.parquet")))},
                                   cache_dir=str(tmp_path / "cache2"))

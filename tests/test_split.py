@@ -246,3 +246,27 @@ def test_bench_split_json(capsys):
     assert r["dp_exact"]["exact_runs"] == 2 and r["dp_exact"]["max_abs_diff"] == 0
     assert r["dp_exact"]["seconds_max"] < 2.0
     assert r["shuffle_greedy"]["runs"] == 2
+
+
+def test_scaled_targets_keep_the_paper_shares():
+    from ltrrie.split import scaled_targets
+
+    envs = [Env(f"hm3d-{i}", "hm3d", 3) for i in range(70)] + [Env(f"mp3d-{i}", "mp3d", 3) for i in range(10)]
+    t = scaled_targets(envs)
+    assert t.totals["test"].environments == round(80 * 42 / 774) == 4
+    assert t.totals["val"].samples is None and "train" not in t.totals
+    per = t.by_source["test"]
+    assert per["hm3d"].environments + per["mp3d"].environments == 4 and per["mp3d"].environments >= 0
+    a = assign(envs, t, 0)
+    assert a.exact and a.report["train"]["environments"] == 80 - 8
+    tiny = scaled_targets([Env("a", "hm3d", 1), Env("b", "hm3d", 2), Env("c", "mp3d", 1)])
+    a = assign([Env("a", "hm3d", 1), Env("b", "hm3d", 2), Env("c", "mp3d", 1)], tiny, 0)
+    assert a.exact and [a.report[s]["environments"] for s in ("train", "val", "test")] == [1, 1, 1]
+
+
+def test_split_command_scaled_targets(tmp_path, capsys):
+    fb = make_build(tmp_path, envs=many_envs(8, 2, seed=2))
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", "scaled"]) == 0
+    assert "all targets hit exactly" in capsys.readouterr().out
+    doc = json.loads((fb.build / "split.json").read_text())
+    assert [len(doc["splits"][s]["environments"]) for s in ("train", "val", "test")] == [8, 1, 1]

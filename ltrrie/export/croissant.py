@@ -16,17 +16,18 @@ from ..split import SPLITS
 from .dataset import IMAGES, DatasetRecords
 
 FILE = "croissant.json"
-CONTEXT = {
+CONTEXT = {  # the standard Croissant 1.0 @context
     "@language": "en", "@vocab": "https://schema.org/", "citeAs": "cr:citeAs", "column": "cr:column",
-    "conformsTo": "dct:conformsTo", "cr": "http://mlcommons.org/croissant/", "rai": "http://mlcommons.org/croissant/RAI/",
-    "data": {"@id": "cr:data", "@type": "@json"}, "dataType": {"@id": "cr:dataType", "@type": "@vocab"},
-    "dct": "http://purl.org/dc/terms/", "equivalentProperty": "cr:equivalentProperty", "examples": {"@id": "cr:examples", "@type": "@json"}, "extract": "cr:extract",
-    "field": "cr:field", "fileProperty": "cr:fileProperty", "fileObject": "cr:fileObject", "fileSet": "cr:fileSet",
-    "format": "cr:format", "includes": "cr:includes", "isLiveDataset": "cr:isLiveDataset", "jsonPath": "cr:jsonPath",
-    "key": "cr:key", "md5": "cr:md5", "parentField": "cr:parentField", "path": "cr:path", "recordSet": "cr:recordSet",
-    "references": "cr:references", "regex": "cr:regex", "repeated": "cr:repeated", "replace": "cr:replace",
-    "samplingRate": "cr:samplingRate", "sc": "https://schema.org/", "separator": "cr:separator", "source": "cr:source", "subField": "cr:subField",
-    "transform": "cr:transform",
+    "conformsTo": "dct:conformsTo", "cr": "http://mlcommons.org/croissant/",
+    "rai": "http://mlcommons.org/croissant/RAI/", "data": {"@id": "cr:data", "@type": "@json"},
+    "dataType": {"@id": "cr:dataType", "@type": "@vocab"}, "dct": "http://purl.org/dc/terms/",
+    "equivalentProperty": "cr:equivalentProperty", "examples": {"@id": "cr:examples", "@type": "@json"},
+    "extract": "cr:extract", "field": "cr:field", "fileProperty": "cr:fileProperty", "fileObject": "cr:fileObject",
+    "fileSet": "cr:fileSet", "format": "cr:format", "includes": "cr:includes", "isLiveDataset": "cr:isLiveDataset",
+    "jsonPath": "cr:jsonPath", "key": "cr:key", "md5": "cr:md5", "parentField": "cr:parentField", "path": "cr:path",
+    "recordSet": "cr:recordSet", "references": "cr:references", "regex": "cr:regex", "repeated": "cr:repeated",
+    "replace": "cr:replace", "samplingRate": "cr:samplingRate", "sc": "https://schema.org/",
+    "separator": "cr:separator", "source": "cr:source", "subField": "cr:subField", "transform": "cr:transform",
 }
 TOP_FIELDS = (("instruction_id", "sc:Text"), ("instruction", "sc:Text"), ("env_id", "sc:Text"),
               ("source", "sc:Text"), ("sample_id", "sc:Text"))
@@ -90,7 +91,8 @@ def metadata(data: DatasetRecords, out: Path) -> dict:
                         f"(LTRRIE-FC style). Instructions: {counts}."),
         "conformsTo": "http://mlcommons.org/croissant/1.0",
         "license": "The terms of use of the source scans apply (HM3D, Matterport3D): see README.md",
-        "version": "1.0.0", "datePublished": time.strftime("%Y-%m-%d", time.gmtime()), "citeAs": "ltrrie export (see README.md)",
+        "version": "1.0.0", "datePublished": time.strftime("%Y-%m-%d", time.gmtime()),
+        "citeAs": "ltrrie export (see README.md)",
         "creator": {"@type": "sc:Organization", "name": f"ltrrie {__version__}"},
         "distribution": dist, "recordSet": record_sets,
     }

@@ -35,7 +35,8 @@ def records_of(rec: dict, data: DatasetRecords) -> list[dict]:
             "gt_bbox_id": [lab_image_id(i) for i in rel], "image_path": [data.images[i].path for i in rel],
             "environment": rec["env_id"],
             "other": {
-                "split": rec["split"], "source": rec["source"], "sample_id": rec["sample_id"], "pair_id": rec["pair_id"],
+                "split": rec["split"], "source": rec["source"], "sample_id": rec["sample_id"],
+                "pair_id": rec["pair_id"],
                 "target": {k: rec["target"][k] for k in ("image_id", "bbox", "class", "instance_id")},
                 "destination": {k: rec["receptacle"][k] for k in ("image_id", "bbox", "class", "instance_id")},
             },
