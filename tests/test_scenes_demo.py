@@ -9,9 +9,7 @@ import pytest
 
 from ltrrie import vocab
 from ltrrie.scan import scan
-from ltrrie.scenes import load_scene
-
-demo = pytest.importorskip("ltrrie.scenes.demo")
+from ltrrie.scenes import demo, load_scene
 
 
 @pytest.fixture(scope="module")

@@ -157,8 +157,9 @@ def decode_ids(texture: np.ndarray, entries: list[TxtEntry]) -> np.ndarray:
 
 
 def estimate_face_ids(mesh: TexturedMesh, id_textures: list) -> np.ndarray:
-    """One id per face: majority of the id-texture samples at the UV centroid and three inset corners (the
-    centroid wins ties; zeros do not vote). Used for object boxes, not for pixels."""
+    """One id per face, for object boxes (pixels use the id textures themselves): the id texel under the face's
+    UV centroid (its most interior point, away from neighbouring patches of the atlas); where that is 0, the
+    first non-zero id at the three corners pulled 40% towards the centroid."""
     out = np.zeros(mesh.triangle_count, np.int32)
     if mesh.uv is None or mesh.face_texture is None or not id_textures:
         return out
@@ -167,14 +168,16 @@ def estimate_face_ids(mesh: TexturedMesh, id_textures: list) -> np.ndarray:
         sel = np.flatnonzero(mesh.face_texture == t)
         if not len(sel):
             continue
-        tri_uv = uv[mesh.faces[sel]]  # (K, 3, 2)
-        cen = tri_uv.mean(axis=1, keepdims=True)
-        r, c = texel_index(np.concatenate([cen, 0.6 * tri_uv + 0.4 * cen], axis=1), *ids_img.shape)
-        S = ids_img[r, c]  # (K, 4): centroid first
-        counts = (S[:, :, None] == S[:, None, :]).sum(axis=2, dtype=np.int8)
-        counts[S == 0] = 0
-        best = counts.argmax(axis=1)
-        out[sel] = S[np.arange(len(sel)), best]  # all-zero rows pick column 0, which is 0
+        f = mesh.faces[sel]
+        corners = [uv[f[:, k]] for k in range(3)]
+        cen = (corners[0] + corners[1] + corners[2]) / 3.0
+        ids = ids_img[texel_index(cen, *ids_img.shape)]
+        for c in corners:
+            miss = np.flatnonzero(ids == 0)
+            if not len(miss):
+                break
+            ids[miss] = ids_img[texel_index(0.6 * c[miss] + 0.4 * cen[miss], *ids_img.shape)]
+        out[sel] = ids
     return out
 
 
