@@ -30,8 +30,7 @@ $(PKG_STAMP): $(SYS_STAMP) pyproject.toml
 	@touch $@
 
 demo: setup
-	$(BIN)/ltrrie demo-scenes $(DEMO_OUT)/raw --hm3d 2 --mp3d 1
-	$(BIN)/ltrrie scan $(DEMO_OUT)/raw --out $(DEMO_OUT)
+	$(BIN)/ltrrie build pipelines/demo.yaml --out $(DEMO_OUT)
 
 test: setup
 	$(BIN)/python -m pytest -n 2 --dist loadfile $(PYTEST_ARGS)
