@@ -68,8 +68,7 @@ class Site:
 
     def keys(self) -> Keys:
         if self._keys is None or time.monotonic() - self._keys_at > 10:
-            with self.db.write() as s:
-                keys = load_keys(s)
+            keys = self.db.run(load_keys)
             self._keys, self._keys_at = keys, time.monotonic()
         return self._keys
 

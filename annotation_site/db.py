@@ -3,12 +3,16 @@
 ``DB`` is a SQLite file path (the default: one command, no server) or a ``postgresql://`` URL (a real crowd).
 
 SQLite: WAL journal, a busy timeout, ``synchronous=FULL`` (a commit is on disk before the 2xx goes out) and
-``BEGIN IMMEDIATE`` for every write transaction, so a lease claim takes the write lock before it reads. Inside one
-server process writers also queue on a lock, so threads wait their turn in order instead of polling the file lock.
-PostgreSQL: READ COMMITTED with row locks (``FOR UPDATE SKIP LOCKED`` for claims, see :mod:`.queue`).
+``BEGIN IMMEDIATE`` for every write transaction, so a lease claim takes the write lock before it reads. In a server
+process the write transactions of concurrent requests (``Database.run``) go to one committer thread that runs the
+waiting ones back to back, each in its own SAVEPOINT, and commits them together: one fsync for the group (group
+commit), the same result as running them one after the other, and no thread polls the file lock.
+PostgreSQL: READ COMMITTED with row locks (``FOR UPDATE SKIP LOCKED`` for claims, see :mod:`.queue`); each
+``run`` is its own transaction.
 """
 from __future__ import annotations
 
+import queue as queue_mod
 import threading
 import time
 from contextlib import contextmanager
@@ -17,7 +21,7 @@ from typing import Iterator
 
 from sqlalchemy import create_engine, event, text
 from sqlalchemy.engine import Engine, make_url
-from sqlalchemy.exc import DBAPIError, OperationalError
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
@@ -54,6 +58,7 @@ class Database:
             raise ValueError(f"unsupported database {redact(db)!r}: give a SQLite file path or a postgresql:// URL")
         self._sessions = sessionmaker(self.engine, expire_on_commit=False)
         self._write_lock = threading.Lock() if self.dialect == "sqlite" else None
+        self._committer: GroupCommitter | None = None
 
     @property
     def is_sqlite(self) -> bool:
@@ -81,6 +86,18 @@ class Database:
             if lock is not None:
                 lock.release()
 
+    def run(self, fn):
+        """``fn(session)`` in a write transaction; its result once committed. Exceptions roll back what ``fn``
+        did and are raised here."""
+        if self.is_sqlite:
+            if self._committer is None:
+                with self._write_lock:
+                    if self._committer is None:
+                        self._committer = GroupCommitter(self)
+            return self._committer.run(fn)
+        with self.write() as s:
+            return fn(s)
+
     @contextmanager
     def read(self) -> Iterator[Session]:
         session = self._sessions()
@@ -90,24 +107,93 @@ class Database:
             session.close()  # ends the transaction; loaded objects stay usable (detached, not expired)
 
     def dispose(self) -> None:
+        if self._committer is not None:
+            self._committer.stop()
+            self._committer = None
         self.engine.dispose()
 
 
-def retrying(fn, attempts: int = 6):
-    """Run ``fn()`` again after a transient error: a lock timeout on SQLite, a serialization failure or deadlock
-    on PostgreSQL (SQLSTATE 40001/40P01), a unique violation raced by a concurrent claim (SQLSTATE 23505 is left
-    to the caller)."""
-    delay = 0.01
-    for i in range(attempts):
-        try:
-            return fn()
-        except (OperationalError, DBAPIError) as e:
-            code = getattr(getattr(e, "orig", None), "sqlstate", None)
-            transient = "database is locked" in str(e) or code in ("40001", "40P01")
-            if not transient or i == attempts - 1:
-                raise
-            time.sleep(delay)
-            delay *= 2
+class _Job:
+    __slots__ = ("fn", "result", "error", "done")
+
+    def __init__(self, fn):
+        self.fn, self.result, self.error, self.done = fn, None, None, threading.Event()
+
+
+class GroupCommitter:
+    """One thread that runs queued write transactions on SQLite, many per COMMIT."""
+
+    MAX_GROUP = 64
+
+    def __init__(self, database: Database):
+        self.db = database
+        self._jobs: queue_mod.SimpleQueue = queue_mod.SimpleQueue()
+        self._thread = threading.Thread(target=self._loop, name="sqlite-group-commit", daemon=True)
+        self._thread.start()
+
+    def run(self, fn):
+        job = _Job(fn)
+        self._jobs.put(job)
+        job.done.wait()
+        if job.error is not None:
+            raise job.error
+        return job.result
+
+    def stop(self) -> None:
+        self._jobs.put(None)
+        self._thread.join(5)
+
+    def _loop(self) -> None:
+        while True:
+            first = self._jobs.get()
+            if first is None:
+                return
+            group = [first]
+            while len(group) < self.MAX_GROUP:
+                try:
+                    job = self._jobs.get_nowait()
+                except queue_mod.Empty:
+                    break
+                if job is None:
+                    self._jobs.put(None)
+                    break
+                group.append(job)
+            self._commit(group)
+
+    def _commit(self, group: list[_Job]) -> None:
+        for attempt in range(5):
+            session = self.db._sessions()
+            try:
+                session.connection(execution_options={"sqlite_immediate": True})
+                for job in group:
+                    job.error = job.result = None
+                    savepoint = session.begin_nested()
+                    try:
+                        job.result = job.fn(session)
+                        session.flush()
+                        savepoint.commit()
+                    except Exception as e:  # noqa: BLE001 - handed to the caller
+                        savepoint.rollback()
+                        job.error = e
+                session.commit()
+                break
+            except OperationalError as e:
+                session.rollback()
+                if "locked" in str(e) and attempt < 4:  # another process held the file lock past the timeout
+                    time.sleep(0.05 * (attempt + 1))
+                    continue
+                for job in group:
+                    job.error, job.result = e, None
+                break
+            except Exception as e:  # noqa: BLE001 - the COMMIT failed: nothing of the group is stored
+                session.rollback()
+                for job in group:
+                    job.error, job.result = e, None
+                break
+            finally:
+                session.close()
+        for job in group:
+            job.done.set()
 
 
 def _sqlite_events(engine: Engine) -> None:

@@ -76,36 +76,35 @@ def enter(db: Database, keys: Keys, study: Study, platform: str, platform_id: st
         raise QueueError(400, "missing_id", "the entry link carries no worker id")
     now = time.time()
 
-    def attempt() -> Entry:
-        with db.write() as s:
-            if platform == "invite":
-                inv = s.scalar(select(Invite).where(Invite.token_hash == sha256_hex(invite_token),
-                                                    Invite.study_id == study.id))
-                if inv is None:
-                    raise QueueError(403, "bad_invite", "this invite link is not valid for this study")
-                pid = f"invite-{inv.id}"
-            else:
-                pid = platform_id
-            h = keys.annotator_hash(platform, pid)
-            ann = s.scalar(select(Annotator).where(Annotator.study_id == study.id, Annotator.hash == h))
-            created = False
-            if ann is None:
-                ann = Annotator(study_id=study.id, hash=h, platform=platform, platform_id=pid, created_at=now)
-                s.add(ann)
-                s.flush()
-                created = True
-            ws = s.scalar(select(WorkSession).where(WorkSession.annotator_id == ann.id,
-                                                    WorkSession.platform_session == platform_session))
-            if ws is None:
-                ws = WorkSession(id=new_id(), study_id=study.id, annotator_id=ann.id, platform_session=platform_session,
-                                 params=params or {}, created_at=now)
-                s.add(ws)
-            return Entry(ws.id, ann.id, h, study.id, created)
+    def tx(s) -> Entry:
+        if platform == "invite":
+            inv = s.scalar(select(Invite).where(Invite.token_hash == sha256_hex(invite_token),
+                                                Invite.study_id == study.id))
+            if inv is None:
+                raise QueueError(403, "bad_invite", "this invite link is not valid for this study")
+            pid = f"invite-{inv.id}"
+        else:
+            pid = platform_id
+        h = keys.annotator_hash(platform, pid)
+        ann = s.scalar(select(Annotator).where(Annotator.study_id == study.id, Annotator.hash == h))
+        created = False
+        if ann is None:
+            ann = Annotator(study_id=study.id, hash=h, platform=platform, platform_id=pid, created_at=now)
+            s.add(ann)
+            s.flush()
+            created = True
+        ws = s.scalar(select(WorkSession).where(WorkSession.annotator_id == ann.id,
+                                                WorkSession.platform_session == platform_session))
+        if ws is None:
+            ws = WorkSession(id=new_id(), study_id=study.id, annotator_id=ann.id, platform_session=platform_session,
+                             params=params or {}, created_at=now)
+            s.add(ws)
+        return Entry(ws.id, ann.id, h, study.id, created)
 
     try:
-        return attempt()
+        return db.run(tx)
     except IntegrityError:  # the same worker entering twice at once: the other request created the rows
-        return attempt()
+        return db.run(tx)
 
 
 # -- claiming --------------------------------------------------------------------------------------------------
@@ -122,56 +121,59 @@ def _claim(db: Database, study: Study, session_id: str, annotator_id: int, now: 
     lease_s = float(cfg["lease_seconds"])
     quota = int(cfg["tasks_per_session"])
     pg = not db.is_sqlite
-    with db.write() as s:
-        now = time.time() if now is None else now
-        if pg:
-            s.execute(select(Annotator.id).where(Annotator.id == annotator_id).with_for_update())
-        for lease in s.scalars(select(Lease).where(Lease.session_id == session_id, Lease.state == "active")).all():
-            if lease.task_id is not None:
-                task = s.get(Task, lease.task_id, **_locking(db))
-                if not (task.state == "leased" and task.lease_id == lease.id):
-                    lease.state = "expired"  # its slot went to someone else after it expired
-                    continue
-                if task.lease_expires_at < now:
-                    task.lease_expires_at = now + lease_s
-                    lease.expires_at = now + lease_s
-            elif lease.expires_at < now:
+    return db.run(lambda s: _claim_tx(s, db, study, session_id, annotator_id, now, lease_s, quota, cfg, pg))
+
+
+def _claim_tx(s, db, study, session_id, annotator_id, now, lease_s, quota, cfg, pg) -> ClaimResult:
+    now = time.time() if now is None else now
+    if pg:
+        s.execute(select(Annotator.id).where(Annotator.id == annotator_id).with_for_update())
+    for lease in s.scalars(select(Lease).where(Lease.session_id == session_id, Lease.state == "active")).all():
+        if lease.task_id is not None:
+            task = s.get(Task, lease.task_id, **_locking(db))
+            if not (task.state == "leased" and task.lease_id == lease.id):
+                lease.state = "expired"  # its slot went to someone else after it expired
+                continue
+            if task.lease_expires_at < now:
+                task.lease_expires_at = now + lease_s
                 lease.expires_at = now + lease_s
-            return ClaimResult(lease, s.get(Pair, lease.pair_id), _completed(s, session_id), quota, False, None)
+        elif lease.expires_at < now:
+            lease.expires_at = now + lease_s
+        return ClaimResult(lease, s.get(Pair, lease.pair_id), _completed(s, session_id), quota, False, None)
 
-        completed = _completed(s, session_id)
-        if completed >= quota:
-            return _done(s, session_id, completed, quota, "quota", now)
-        gold = _gold_due(s, cfg, study, session_id, annotator_id)
-        if gold is not None:
-            lease = Lease(id=new_id(), study_id=study.id, pair_id=gold, task_id=None, annotator_id=annotator_id,
-                          session_id=session_id, state="active", created_at=now, expires_at=now + lease_s)
-            s.add(lease)
-            return ClaimResult(lease, s.get(Pair, gold), completed, quota, False, None)
-
-        not_seen = ~exists().where(Lease.pair_id == Task.pair_id, Lease.annotator_id == annotator_id)
-        picked = None
-        for cond, order in ((Task.state == "leased") & (Task.lease_expires_at < now), (Task.lease_expires_at,)), \
-                           ((Task.state == "open"), (Task.slot, Task.order_key)):
-            q = select(Task.id, Task.pair_id, Task.lease_id).where(Task.study_id == study.id, cond, not_seen) \
-                .order_by(*order).limit(1)
-            if pg:
-                q = q.with_for_update(skip_locked=True, of=Task)
-            picked = s.execute(q).first()
-            if picked is not None:
-                break
-        if picked is None:
-            return _done(s, session_id, completed, quota, "no_tasks", now)
-        task_id, pair_pk, old_lease = picked
-        lease = Lease(id=new_id(), study_id=study.id, pair_id=pair_pk, task_id=task_id, annotator_id=annotator_id,
+    completed = _completed(s, session_id)
+    if completed >= quota:
+        return _done(s, session_id, completed, quota, "quota", now)
+    gold = _gold_due(s, cfg, study, session_id, annotator_id)
+    if gold is not None:
+        lease = Lease(id=new_id(), study_id=study.id, pair_id=gold, task_id=None, annotator_id=annotator_id,
                       session_id=session_id, state="active", created_at=now, expires_at=now + lease_s)
         s.add(lease)
-        if old_lease:
-            s.execute(update(Lease).where(Lease.id == old_lease, Lease.state == "active").values(state="expired"))
-        s.execute(update(Task).where(Task.id == task_id).values(state="leased", lease_id=lease.id,
-                                                                 lease_expires_at=now + lease_s))
-        s.flush()
-        return ClaimResult(lease, s.get(Pair, pair_pk), completed, quota, False, None)
+        return ClaimResult(lease, s.get(Pair, gold), completed, quota, False, None)
+
+    not_seen = ~exists().where(Lease.pair_id == Task.pair_id, Lease.annotator_id == annotator_id)
+    picked = None
+    for cond, order in ((Task.state == "leased") & (Task.lease_expires_at < now), (Task.lease_expires_at,)), \
+                       ((Task.state == "open"), (Task.slot, Task.order_key)):
+        q = select(Task.id, Task.pair_id, Task.lease_id).where(Task.study_id == study.id, cond, not_seen) \
+            .order_by(*order).limit(1)
+        if pg:
+            q = q.with_for_update(skip_locked=True, of=Task)
+        picked = s.execute(q).first()
+        if picked is not None:
+            break
+    if picked is None:
+        return _done(s, session_id, completed, quota, "no_tasks", now)
+    task_id, pair_pk, old_lease = picked
+    lease = Lease(id=new_id(), study_id=study.id, pair_id=pair_pk, task_id=task_id, annotator_id=annotator_id,
+                  session_id=session_id, state="active", created_at=now, expires_at=now + lease_s)
+    s.add(lease)
+    if old_lease:
+        s.execute(update(Lease).where(Lease.id == old_lease, Lease.state == "active").values(state="expired"))
+    s.execute(update(Task).where(Task.id == task_id).values(state="leased", lease_id=lease.id,
+                                                             lease_expires_at=now + lease_s))
+    s.flush()
+    return ClaimResult(lease, s.get(Pair, pair_pk), completed, quota, False, None)
 
 
 def _completed(s, session_id: str) -> int:
@@ -282,65 +284,68 @@ def submit(db: Database, study: Study, session_id: str, annotator_id: int, lease
 
 def _submit(db, study, session_id, annotator_id, lease_id, sub: Submission, now) -> tuple[Annotation, bool]:
     cfg = merged_config(study.config)
-    with db.write() as s:
-        now = time.time() if now is None else now
-        lease = s.get(Lease, lease_id, **_locking(db)) if isinstance(lease_id, str) and len(lease_id) <= 64 else None
-        if lease is None or lease.study_id != study.id:
-            raise QueueError(404, "no_such_task", "no such task")
-        if lease.annotator_id != annotator_id:
-            raise QueueError(403, "not_your_task", "this task belongs to another annotator")
-        existing = s.scalar(select(Annotation).where(Annotation.annotator_id == annotator_id,
-                                                     Annotation.submission_key == sub.submission_key))
-        if existing is not None:
-            if existing.lease_id != lease_id:
-                raise QueueError(409, "key_reused", "this submission key was already used for another task")
-            return existing, False
-        if lease.state == "submitted":
-            done = s.scalar(select(Annotation.id).where(Annotation.lease_id == lease_id))
-            raise QueueError(409, "already_submitted", "this task was already submitted", annotation_id=done)
-        task = None
-        if lease.task_id is not None:
-            task = s.get(Task, lease.task_id, **_locking(db))
-            if not (task.state == "leased" and task.lease_id == lease.id):
-                raise QueueError(409, "lease_lost", "the time for this task ran out and it was given to someone "
-                                                    "else; please take the next task")
-        pair = s.get(Pair, lease.pair_id)
-        target = choose_box(pair.data["target"], "target", sub.target_candidate, sub.target_bbox)
-        receptacle = choose_box(pair.data["receptacle"], "receptacle", sub.receptacle_candidate, sub.receptacle_bbox)
-        seconds = round(now - lease.created_at, 3)
-        text = sub.instruction
-        h = qc.norm_hash(text)
-        flags = set(qc.local_flags(text, seconds, cfg["qc"]))
-        own = s.execute(select(Annotation.instruction, Annotation.norm_hash)
-                        .where(Annotation.annotator_id == annotator_id)).all()
-        if any(oh == h for _, oh in own):
-            flags.add("duplicate_own")
-        elif own:
-            sh = qc.shingles(text)
-            if any(qc.jaccard(sh, qc.shingles(o)) >= float(cfg["qc"]["near_duplicate"]) for o, _ in own):
-                flags.add("near_duplicate_own")
-        if s.scalar(select(Annotation.id).where(Annotation.study_id == study.id, Annotation.norm_hash == h,
-                                                Annotation.annotator_id != annotator_id).limit(1)):
-            flags.add("duplicate_study")
-        if pair.is_gold and qc.gold_failed(pair.gold, text, target["instance_id"], receptacle["instance_id"]):
-            flags.add("gold_failed")
-        order = {n: i for i, n in enumerate(qc.ANNOTATION_FLAGS)}
-        ann = Annotation(
-            id=new_id(), study_id=study.id, pair_id=pair.id, task_id=lease.task_id, lease_id=lease.id,
-            annotator_id=annotator_id, session_id=lease.session_id, submission_key=sub.submission_key,
-            instruction=text, norm_hash=h, target_bbox=target["bbox"], receptacle_bbox=receptacle["bbox"],
-            target_instance_id=target["instance_id"], receptacle_instance_id=receptacle["instance_id"],
-            target_class=target["class"], receptacle_class=receptacle["class"], target_choice=target["choice"],
-            receptacle_choice=receptacle["choice"], seconds=seconds, client_seconds=sub.client_seconds,
-            status="pending", qc_flags=sorted(flags, key=order.get), is_gold=pair.is_gold, origin="site",
-            created_at=now)
-        s.add(ann)
-        lease.state = "submitted"
-        if task is not None:
-            task.state = "done"
-            task.lease_expires_at = None
-        s.flush()
-        return ann, True
+    return db.run(lambda s: _submit_tx(s, db, study, annotator_id, lease_id, sub, now, cfg))
+
+
+def _submit_tx(s, db, study, annotator_id, lease_id, sub: Submission, now, cfg) -> tuple[Annotation, bool]:
+    now = time.time() if now is None else now
+    lease = s.get(Lease, lease_id, **_locking(db)) if isinstance(lease_id, str) and len(lease_id) <= 64 else None
+    if lease is None or lease.study_id != study.id:
+        raise QueueError(404, "no_such_task", "no such task")
+    if lease.annotator_id != annotator_id:
+        raise QueueError(403, "not_your_task", "this task belongs to another annotator")
+    existing = s.scalar(select(Annotation).where(Annotation.annotator_id == annotator_id,
+                                                 Annotation.submission_key == sub.submission_key))
+    if existing is not None:
+        if existing.lease_id != lease_id:
+            raise QueueError(409, "key_reused", "this submission key was already used for another task")
+        return existing, False
+    if lease.state == "submitted":
+        done = s.scalar(select(Annotation.id).where(Annotation.lease_id == lease_id))
+        raise QueueError(409, "already_submitted", "this task was already submitted", annotation_id=done)
+    task = None
+    if lease.task_id is not None:
+        task = s.get(Task, lease.task_id, **_locking(db))
+        if not (task.state == "leased" and task.lease_id == lease.id):
+            raise QueueError(409, "lease_lost", "the time for this task ran out and it was given to someone "
+                                                "else; please take the next task")
+    pair = s.get(Pair, lease.pair_id)
+    target = choose_box(pair.data["target"], "target", sub.target_candidate, sub.target_bbox)
+    receptacle = choose_box(pair.data["receptacle"], "receptacle", sub.receptacle_candidate, sub.receptacle_bbox)
+    seconds = round(now - lease.created_at, 3)
+    text = sub.instruction
+    h = qc.norm_hash(text)
+    flags = set(qc.local_flags(text, seconds, cfg["qc"]))
+    own = s.execute(select(Annotation.instruction, Annotation.norm_hash)
+                    .where(Annotation.annotator_id == annotator_id)).all()
+    if any(oh == h for _, oh in own):
+        flags.add("duplicate_own")
+    elif own:
+        sh = qc.shingles(text)
+        if any(qc.jaccard(sh, qc.shingles(o)) >= float(cfg["qc"]["near_duplicate"]) for o, _ in own):
+            flags.add("near_duplicate_own")
+    if s.scalar(select(Annotation.id).where(Annotation.study_id == study.id, Annotation.norm_hash == h,
+                                            Annotation.annotator_id != annotator_id).limit(1)):
+        flags.add("duplicate_study")
+    if pair.is_gold and qc.gold_failed(pair.gold, text, target["instance_id"], receptacle["instance_id"]):
+        flags.add("gold_failed")
+    order = {n: i for i, n in enumerate(qc.ANNOTATION_FLAGS)}
+    ann = Annotation(
+        id=new_id(), study_id=study.id, pair_id=pair.id, task_id=lease.task_id, lease_id=lease.id,
+        annotator_id=annotator_id, session_id=lease.session_id, submission_key=sub.submission_key,
+        instruction=text, norm_hash=h, target_bbox=target["bbox"], receptacle_bbox=receptacle["bbox"],
+        target_instance_id=target["instance_id"], receptacle_instance_id=receptacle["instance_id"],
+        target_class=target["class"], receptacle_class=receptacle["class"], target_choice=target["choice"],
+        receptacle_choice=receptacle["choice"], seconds=seconds, client_seconds=sub.client_seconds,
+        status="pending", qc_flags=sorted(flags, key=order.get), is_gold=pair.is_gold, origin="site",
+        created_at=now)
+    s.add(ann)
+    lease.state = "submitted"
+    if task is not None:
+        task.state = "done"
+        task.lease_expires_at = None
+    s.flush()
+    return ann, True
 
 
 # -- reviewing -------------------------------------------------------------------------------------------------
@@ -366,13 +371,15 @@ def _set_status(s, db: Database, ann: Annotation, status: str, now: float) -> No
 def review_annotation(db: Database, study_id: int, annotation_id: str, status: str) -> Annotation:
     if status not in REVIEW_STATUSES:
         raise QueueError(422, "bad_status", f"status must be one of {', '.join(REVIEW_STATUSES)}")
-    with db.write() as s:
+    def tx(s) -> Annotation:
         ann = s.get(Annotation, annotation_id, **_locking(db)) if len(annotation_id) <= 64 else None
         if ann is None or ann.study_id != study_id:
             raise QueueError(404, "no_such_annotation", "no such annotation")
         _set_status(s, db, ann, status, time.time())
         s.flush()
         return ann
+
+    return db.run(tx)
 
 
 def review_annotator(db: Database, study_id: int, annotator_hash: str, status: str) -> dict:
@@ -381,7 +388,8 @@ def review_annotator(db: Database, study_id: int, annotator_hash: str, status: s
     if status not in REVIEW_STATUSES:
         raise QueueError(422, "bad_status", f"status must be one of {', '.join(REVIEW_STATUSES)}")
     now = time.time()
-    with db.write() as s:
+
+    def tx(s) -> dict:
         ann = s.scalar(select(Annotator).where(Annotator.study_id == study_id, Annotator.hash == annotator_hash))
         if ann is None:
             raise QueueError(404, "no_such_annotator", "no such annotator")
@@ -396,3 +404,5 @@ def review_annotator(db: Database, study_id: int, annotator_hash: str, status: s
                 kept.append(a.id)
         ann.review = status
         return {"annotator": annotator_hash, "status": status, "changed": changed, "kept": kept}
+
+    return db.run(tx)

@@ -185,6 +185,12 @@ class Annotation(Record):
     time_on_task_s: Optional[float] = None
     qc_flags: list[str] = Field(default_factory=list)
     created_at: Optional[str] = None
+    annotator: Optional[str] = Field(None, description="the same salted hash as annotator_hash")
+    seconds: Optional[float] = Field(None, description="server-side time on task (= time_on_task_s)")
+    target_class: Optional[str] = Field(None, description="class of the box finally chosen; null for a drawn box")
+    receptacle_class: Optional[str] = None
+    reselected: Optional[bool] = Field(None, description="either box was re-selected (a candidate or a drawn box)")
+    origin: Optional[str] = Field(None, description="where it was collected: site or sosci")
 
 
 class SampleSide(Record):

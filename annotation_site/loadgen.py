@@ -1,0 +1,257 @@
+"""Simulated annotators over HTTP (for the reliability tests and ``ltrrie bench annotate``), a server process
+helper, and the integrity checks run against the database afterwards."""
+from __future__ import annotations
+
+import asyncio
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from dataclasses import dataclass, field
+from typing import Optional
+
+from sqlalchemy import func, select
+
+from .db import Database
+from .models import Annotation, Lease, Pair, Study, Task
+
+
+# -- the server process ----------------------------------------------------------------------------------------
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """``ltrrie annotate serve DB`` in a child process."""
+
+    def __init__(self, db: str, port: Optional[int] = None, workers: int = 1, log_path: Optional[str] = None):
+        self.db, self.port, self.workers = db, port or free_port(), workers
+        self.log_path = log_path
+        self.proc: Optional[subprocess.Popen] = None
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def start(self, timeout: float = 30.0) -> "Server":
+        log = open(self.log_path, "ab") if self.log_path else subprocess.DEVNULL
+        self.proc = subprocess.Popen([sys.executable, "-m", "ltrrie", "annotate", "serve", self.db, "--port",
+                                      str(self.port), "--workers", str(self.workers)],
+                                     stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        deadline = time.monotonic() + timeout
+        import urllib.request
+
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited with {self.proc.returncode} (log: {self.log_path})")
+            try:
+                with urllib.request.urlopen(self.url + "/healthz", timeout=1) as r:
+                    if r.status == 200:
+                        return self
+            except OSError:
+                time.sleep(0.1)
+        self.stop()
+        raise RuntimeError(f"server did not come up in {timeout} s (log: {self.log_path})")
+
+    def kill(self) -> None:
+        """SIGKILL the server (its whole process group: uvicorn workers included)."""
+        if self.proc and self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(10)
+
+    def stop(self) -> None:
+        if self.proc and self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+# -- simulated annotators --------------------------------------------------------------------------------------
+WORDS = ("red blue green small large wooden white black striped round old new shiny soft glass metal plastic "
+         "left right near beside behind under above corner window door lamp rug sofa shelf").split()
+
+
+def fake_instruction(rng: random.Random) -> str:
+    a, b, c, d = (rng.choice(WORDS) for _ in range(4))
+    return f"Please carry the {a} {b} object near the {c} to the {d} furniture, number {rng.randrange(10**6)}."
+
+
+@dataclass
+class Stored:
+    annotation_id: str
+    task_id: str
+    annotator: str
+    key: str
+
+
+@dataclass
+class LoadResult:
+    stored: list[Stored] = field(default_factory=list)
+    round_trips_ms: list[float] = field(default_factory=list)
+    requests: int = 0
+    errors: dict[str, int] = field(default_factory=dict)
+    double_submits: int = 0
+    double_submit_mismatch: int = 0
+    finished_annotators: int = 0
+    seconds: float = 0.0
+
+    def error(self, kind: str) -> None:
+        self.errors[kind] = self.errors.get(kind, 0) + 1
+
+    def percentile(self, q: float) -> Optional[float]:
+        if not self.round_trips_ms:
+            return None
+        xs = sorted(self.round_trips_ms)
+        return xs[min(len(xs) - 1, int(round(q / 100 * (len(xs) - 1))))]
+
+
+class NetworkDown(Exception):
+    pass
+
+
+async def _request(session, method: str, url: str, result: LoadResult, **kw):
+    import aiohttp
+
+    result.requests += 1
+    try:
+        async with session.request(method, url, **kw) as r:
+            try:
+                body = await r.json(content_type=None)
+            except ValueError:
+                body = None
+            return r.status, body
+    except (aiohttp.ClientError, asyncio.TimeoutError, ConnectionError) as e:
+        raise NetworkDown(type(e).__name__) from None
+
+
+async def _annotator(i: int, base: str, study: str, session, result: LoadResult, deadline: float, rng: random.Random,
+                     think: tuple[float, float], double_rate: float, quit_on_error: bool, until_empty: bool,
+                     start_at: float, prefix: str) -> None:
+    async def call(method, path, **kw):
+        delay = 0.05
+        while True:
+            try:
+                return await _request(session, method, base + path, result, **kw)
+            except NetworkDown as e:
+                result.error("network:" + str(e))
+                if quit_on_error or time.monotonic() > deadline:
+                    raise
+                await asyncio.sleep(delay)
+                delay = min(delay * 2, 0.5)
+
+    await asyncio.sleep(max(0.0, start_at - time.monotonic()))
+    try:
+        status, body = await call("POST", "/api/v1/sessions", json={
+            "study": study, "platform": "api", "worker_id": f"{prefix}{i}", "session": "s1"})
+        if status != 201:
+            result.error(f"session:{status}")
+            return
+        headers = {"Authorization": "Bearer " + body["token"]}
+        annotator = body["annotator"]
+        while time.monotonic() < deadline:
+            t0 = time.perf_counter()
+            status, body = await call("POST", "/api/v1/tasks/claim", headers=headers)
+            if status != 200:
+                result.error(f"claim:{status}")
+                await asyncio.sleep(0.1)
+                continue
+            if body["task"] is None:
+                if body["reason"] == "no_tasks" and until_empty:
+                    await asyncio.sleep(0.3)
+                    continue
+                result.finished_annotators += 1
+                return
+            task_id = body["task"]["task_id"]
+            key = uuid.uuid4().hex
+            payload = {"submission_key": key, "instruction": fake_instruction(rng)}
+            if rng.random() < 0.2 and body["task"]["target"]["candidates"]:
+                payload["target_candidate"] = body["task"]["target"]["candidates"][0]["index"]
+            url = f"/api/v1/tasks/{task_id}/submit"
+            if rng.random() < double_rate:  # a double click: the same submission twice at once
+                (s1, b1), (s2, b2) = await asyncio.gather(call("POST", url, json=payload, headers=headers),
+                                                          call("POST", url, json=payload, headers=headers))
+                result.double_submits += 1
+                if not (s1 in (200, 201) and s2 in (200, 201) and b1["annotation_id"] == b2["annotation_id"]):
+                    result.double_submit_mismatch += 1
+                status, body = (s1, b1) if s1 in (200, 201) else (s2, b2)
+            else:
+                status, body = await call("POST", url, json=payload, headers=headers)
+            if status in (200, 201):
+                result.stored.append(Stored(body["annotation_id"], task_id, annotator, key))
+                result.round_trips_ms.append((time.perf_counter() - t0) * 1000)
+            else:
+                result.error(f"submit:{status}:{(body or {}).get('error')}")
+            if think[1] > 0:
+                await asyncio.sleep(rng.uniform(*think))
+    except NetworkDown:
+        return
+
+
+async def simulate(base: str, study: str, annotators: int, seconds: float, think: tuple[float, float] = (0.0, 0.0),
+                   double_rate: float = 0.05, quit_on_error: float = 0.0, until_empty: bool = False,
+                   seed: int = 0, prefix: Optional[str] = None, ramp_s: float = 0.5) -> LoadResult:
+    """``annotators`` simulated workers claiming and submitting for ``seconds``. A share ``quit_on_error`` of them
+    walks away at the first network error (their leases are left to expire); the others retry."""
+    import aiohttp
+
+    rng = random.Random(seed)
+    prefix = prefix or f"sim{uuid.uuid4().hex[:6]}-"
+    result = LoadResult()
+    start = time.monotonic()
+    deadline = start + seconds
+    timeout = aiohttp.ClientTimeout(total=30, connect=5)
+    connector = aiohttp.TCPConnector(limit=annotators * 2, force_close=False)
+    async with aiohttp.ClientSession(timeout=timeout, connector=connector) as session:
+        await asyncio.gather(*(
+            _annotator(i, base, study, session, result, deadline, random.Random(rng.random()), think, double_rate,
+                       i < int(round(quit_on_error * annotators)), until_empty, start + ramp_s * i / annotators, prefix)
+            for i in range(annotators)))
+    result.seconds = time.monotonic() - start
+    return result
+
+
+def run_simulation(*args, **kwargs) -> LoadResult:
+    return asyncio.run(simulate(*args, **kwargs))
+
+
+# -- integrity ---------------------------------------------------------------------------------------------------
+def integrity(db: Database, study_name: str, stored: list[Stored]) -> dict:
+    """lost: 2xx submissions not in the database; over_k: pairs with more live annotations than K (or leases +
+    live annotations over K now); duplicates: (pair, annotator) with more than one annotation or lease."""
+    with db.read() as s:
+        study = s.scalar(select(Study).where(Study.name == study_name))
+        ids = set(s.scalars(select(Annotation.id).where(Annotation.study_id == study.id)))
+        lost = sum(1 for x in stored if x.annotation_id not in ids)
+        live = (select(Annotation.pair_id, func.count().label("n")).where(
+            Annotation.study_id == study.id, Annotation.status != "rejected", Annotation.is_gold.is_(False))
+            .group_by(Annotation.pair_id).subquery())
+        over_k = s.scalar(select(func.count()).select_from(live).where(live.c.n > study.per_pair)) or 0
+        now = time.time()
+        busy = (select(Task.pair_id, func.count().label("n")).where(
+            Task.study_id == study.id, (Task.state == "done") | ((Task.state == "leased") & (Task.lease_expires_at >= now)))
+            .group_by(Task.pair_id).subquery())
+        over_k += s.scalar(select(func.count()).select_from(busy).where(busy.c.n > study.per_pair)) or 0
+        dup_ann = (select(Annotation.pair_id, Annotation.annotator_id).where(Annotation.study_id == study.id)
+                   .group_by(Annotation.pair_id, Annotation.annotator_id).having(func.count() > 1).subquery())
+        dup_lease = (select(Lease.pair_id, Lease.annotator_id).where(Lease.study_id == study.id)
+                     .group_by(Lease.pair_id, Lease.annotator_id).having(func.count() > 1).subquery())
+        duplicates = (s.scalar(select(func.count()).select_from(dup_ann)) or 0) + \
+                     (s.scalar(select(func.count()).select_from(dup_lease)) or 0)
+        dup_ids = len(stored) - len({x.annotation_id for x in stored})
+        pairs = s.scalar(select(func.count()).select_from(Pair).where(Pair.study_id == study.id)) or 0
+    return {"lost": lost, "over_k": over_k, "duplicates": duplicates, "stored_2xx": len(stored),
+            "distinct_2xx_ids": len(stored) - dup_ids, "annotations_in_db": len(ids), "pairs": pairs}
