@@ -250,3 +250,17 @@ def test_decode_ids_vectorised_large():
     tex = np.stack([(rgb >> 16) & 255, (rgb >> 8) & 255, rgb & 255], axis=-1).astype(np.uint8)
     out = hm3d.decode_ids(tex, entries)
     assert np.array_equal(out, ids)  # id 0 is colour 000000, not listed -> 0 as well
+
+
+def test_required_extension_we_cannot_read(tmp_path):
+    import json
+    import struct
+
+    doc = {"asset": {"version": "2.0"}, "extensionsRequired": ["KHR_draco_mesh_compression"]}
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    p = tmp_path / "draco.glb"
+    p.write_bytes(struct.pack("<4sII", b"glTF", 2, 20 + len(js)) + struct.pack("<II", len(js), 0x4E4F534A) + js)
+    with pytest.raises(InputError) as e:
+        load_mesh(p)
+    assert "KHR_draco_mesh_compression" in e.value.reason

@@ -95,11 +95,22 @@ def read_gltf(path) -> GltfFile:
     return _checked(GltfFile(path, doc, buffers))
 
 
+# extensions a file may *require* that this reader honours (or that do not change geometry, ids or base colour)
+SUPPORTED_REQUIRED = set(BASIS_EXTENSIONS) | {"EXT_texture_webp", "KHR_mesh_quantization", "KHR_materials_unlit",
+                                              "KHR_materials_emissive_strength", "KHR_texture_transform"}
+
+
 def _checked(g: GltfFile) -> GltfFile:
     asset = g.doc.get("asset", {})
     ver = str(asset.get("version", ""))
     if not ver.startswith("2"):
         raise InputError(g.path, f"glTF asset.version is {ver!r}; only 2.x is supported")
+    missing = sorted(set(g.doc.get("extensionsRequired", [])) - SUPPORTED_REQUIRED)
+    if missing:  # e.g. Draco or meshopt compression: the accessors hold no plain data
+        raise InputError(g.path, f"requires glTF extension(s) {missing}, which ltrrie does not read "
+                                 f"(decompress the file first, e.g. with gltf-transform)")
+    if "KHR_texture_transform" in g.doc.get("extensionsUsed", []):
+        g.warnings.append("KHR_texture_transform is ignored: texture coordinates are used as stored")
     return g
 
 
