@@ -115,6 +115,7 @@ def generate(out, hm3d: int = 2, mp3d: int = 1, seed: int = 0, size: str = "smal
         raise ValueError(f"size must be one of {sorted(SIZES)}, not {size!r}")
     out = Path(out)
     homes = []
+    textures = make_textures(SIZES[size]["texture"], derive_seed(seed, "demo-textures"))  # shared by the homes
     taken: set = set()
     numbers: set = set()
     for source, n in (("hm3d", hm3d), ("mp3d", mp3d)):
@@ -134,19 +135,21 @@ def generate(out, hm3d: int = 2, mp3d: int = 1, seed: int = 0, size: str = "smal
             else:
                 split, folder, env_id = None, out / "mp3d" / scene_id, f"mp3d-{scene_id}"
             floors = _floors_for(source, k, id_rng)
-            homes.append(build_home(source, scene_id, env_id, split, folder, home_seed, size, floors))
+            homes.append(build_home(source, scene_id, env_id, split, folder, home_seed, size, floors, textures))
     return homes
 
 
 def build_home(source: str, scene_id: str, env_id: str, split, folder: Path, seed: int, size: str,
-               num_floors: int) -> DemoHome:
+               num_floors: int, textures: Optional[dict] = None) -> DemoHome:
+    """Generate and write one home; ``textures`` (from :func:`make_textures`) default to ones from ``seed``."""
     cfg = SIZES[size]
     rng = np.random.default_rng(seed)
     hb = HomeBuilder(rng, source, size, num_floors)
     plan = hb.build()
     cell = cfg["cell"] if cfg["cell"] is not None else hb.mb.cell_for(cfg["triangles"])
     meshes = hb.mb.build(cell, list(MATERIALS))
-    textures = make_textures(cfg["texture"], derive_seed(seed, "textures"))
+    if textures is None:
+        textures = make_textures(cfg["texture"], derive_seed(seed, "textures"))
     n_inst = len(plan.instances)
     lo, hi, tris, area = _instance_stats(meshes, n_inst)
     objects = []

@@ -113,8 +113,9 @@ class MeshBuilder:
 
     # --- tessellation -------------------------------------------------------------------------------------
     def _divisions(self, cell: float) -> tuple[np.ndarray, np.ndarray]:
-        lu = np.array([np.linalg.norm(r[1]) for r in self._rects])
-        lv = np.array([np.linalg.norm(r[2]) for r in self._rects])
+        n = len(self._rects)
+        lu = np.linalg.norm(np.array([r[1] for r in self._rects]).reshape(n, 3), axis=1)
+        lv = np.linalg.norm(np.array([r[2] for r in self._rects]).reshape(n, 3), axis=1)
         if not math.isfinite(cell):
             return np.ones(len(lu), int), np.ones(len(lv), int)
         return np.maximum(1, np.ceil(lu / cell - 1e-6)).astype(int), np.maximum(1, np.ceil(lv / cell - 1e-6)).astype(int)
@@ -125,10 +126,18 @@ class MeshBuilder:
 
     def cell_for(self, target_triangles: int) -> float:
         """The cell size whose tessellation comes closest to ``target_triangles`` (bisection in log space)."""
+        n = len(self._rects)
+        lu = np.linalg.norm(np.array([r[1] for r in self._rects]).reshape(n, 3), axis=1)
+        lv = np.linalg.norm(np.array([r[2] for r in self._rects]).reshape(n, 3), axis=1)
+        fixed = sum(len(t[0]) // 3 for t in self._tris)
+
+        def count(c):
+            return 2 * (np.maximum(1, np.ceil(lu / c - 1e-6)) * np.maximum(1, np.ceil(lv / c - 1e-6))).sum() + fixed
+
         lo, hi = 0.002, 10.0
         for _ in range(40):
             mid = math.sqrt(lo * hi)
-            if self.triangle_count(mid) > target_triangles:
+            if count(mid) > target_triangles:
                 lo = mid
             else:
                 hi = mid

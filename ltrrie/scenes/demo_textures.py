@@ -217,12 +217,23 @@ _MAKERS = {
 }
 
 
+PATTERN_MAX = 1024  # patterns are drawn at most this size; larger textures are scaled up and get a fine grain
+
+
 def make_textures(size: int, seed: int) -> dict[str, np.ndarray]:
     """All textures of a home, ``size`` x ``size`` pixels each, keyed by material name (order of NAMES)."""
+    import cv2
+
     out = {}
+    base = min(size, PATTERN_MAX)
     for k, name in enumerate(NAMES):
         rng = np.random.default_rng([seed, k])
-        out[name] = _MAKERS[name](rng, size)
+        img = _MAKERS[name](rng, base)
+        if size > base:
+            img = cv2.resize(img, (size, size), interpolation=cv2.INTER_CUBIC)
+            grain = rng.integers(-6, 7, size=(size, size, 1), dtype=np.int16)
+            img = np.clip(img.astype(np.int16) + grain, 0, 255).astype(np.uint8)
+        out[name] = img
     return out
 
 
