@@ -1,0 +1,160 @@
+"""Writes an ingested environment exactly like a rendered one: ``BUILD/scenes/<env>/`` with ``scene.json``,
+``views.jsonl``, ``images/<view>.jpg`` and optionally ``depth/<view>.png`` (uint16 millimetres), plus
+``ingest_report.json`` (what was kept, what was dropped and why).
+
+Everything goes to a hidden temporary folder beside the target first (``env_ids`` skips dot folders) and is
+renamed into place by :meth:`EnvWriter.finish`, so an interrupted ingest never leaves a half environment.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+from pathlib import Path
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from .. import __version__
+from ..errors import InputError
+from ..geometry.frames import DEPTH_SCALE_MM
+from ..io import write_json, write_jsonl
+from ..layout import DEPTH_DIR, IMAGES_DIR, SCENE_JSON, SCENES, VIEWS, env_dir
+from ..records import Intrinsics, Scene, View
+
+REPORT = "ingest_report.json"
+JPEG_QUALITY = 95
+_ENV_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+
+
+def check_env_name(name: str) -> str:
+    if not _ENV_RE.match(name or ""):
+        raise InputError("--env", f"environment name {name!r} must be letters, digits, '.', '_' or '-' "
+                                  "(it is a folder name), not starting with '.' or '-'")
+    return name
+
+
+def depth_to_mm(depth: np.ndarray) -> np.ndarray:
+    """Depth in metres (float) or millimetres (uint16) -> uint16 millimetres; invalid and out-of-range -> 0."""
+    if depth.dtype == np.uint16:
+        return depth
+    d = np.asarray(depth, dtype=np.float64) * DEPTH_SCALE_MM
+    d[~np.isfinite(d) | (d < 0) | (d > 65535)] = 0
+    return np.round(d).astype(np.uint16)
+
+
+class EnvWriter:
+    def __init__(self, build, env_id: str, overwrite: bool = False):
+        self.env_id = check_env_name(env_id)
+        self.build = Path(build)
+        self.final = env_dir(self.build, env_id)
+        if self.final.exists() and not overwrite:
+            raise InputError(self.final, "the environment already exists: pass --overwrite to replace it")
+        (self.build / SCENES).mkdir(parents=True, exist_ok=True)
+        self.tmp = self.build / SCENES / f".{env_id}.ingest-{os.getpid()}"
+        if self.tmp.exists():
+            shutil.rmtree(self.tmp)
+        (self.tmp / IMAGES_DIR).mkdir(parents=True)
+        self.views: list[View] = []
+        self._ids: set[str] = set()
+
+    @property
+    def root(self) -> Path:
+        """The folder being written (extra files such as a COLMAP model go here)."""
+        return self.tmp
+
+    def next_view_id(self) -> str:
+        return f"{self.env_id}_{len(self.views):05d}"
+
+    def add_view(self, rgb: Optional[np.ndarray], intrinsics: dict, camera_to_world, *, jpeg: Optional[bytes] = None,
+                 depth: Optional[np.ndarray] = None, view_id: Optional[str] = None, viewpoint_id: Optional[str] = None,
+                 yaw_offset_deg: float = 0.0, timestamp_ns: Optional[int] = None, scale_known: bool = True,
+                 renderer: Optional[str] = None) -> View:
+        """Add one view. ``rgb``: (H, W, 3) uint8 RGB, or pass ``jpeg`` bytes to keep an encoded JPEG as it is
+        (then ``intrinsics`` gives the size). ``depth``: (H, W) metres (float) or millimetres (uint16)."""
+        view_id = view_id or self.next_view_id()
+        if view_id in self._ids:
+            raise ValueError(f"duplicate view id {view_id}")
+        W, H = int(intrinsics["width"]), int(intrinsics["height"])
+        image_rel = f"{IMAGES_DIR}/{view_id}.jpg"
+        if jpeg is not None:
+            (self.tmp / image_rel).write_bytes(jpeg)
+        else:
+            if rgb.shape[:2] != (H, W):
+                raise ValueError(f"image {rgb.shape[1]}x{rgb.shape[0]} does not match intrinsics {W}x{H}")
+            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR),
+                                   [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+            if not ok:  # pragma: no cover - opencv failure
+                raise RuntimeError(f"could not encode {image_rel}")
+            (self.tmp / image_rel).write_bytes(buf.tobytes())
+        depth_rel = None
+        if depth is not None:
+            if depth.shape[:2] != (H, W):
+                raise ValueError(f"depth {depth.shape[1]}x{depth.shape[0]} does not match the image {W}x{H}")
+            depth_rel = f"{DEPTH_DIR}/{view_id}.png"
+            (self.tmp / DEPTH_DIR).mkdir(exist_ok=True)
+            ok, buf = cv2.imencode(".png", depth_to_mm(depth))
+            (self.tmp / depth_rel).write_bytes(buf.tobytes())
+        view = View(
+            view_id=view_id,
+            env_id=self.env_id,
+            viewpoint_id=viewpoint_id or view_id,
+            yaw_offset_deg=float(yaw_offset_deg),
+            intrinsics=Intrinsics(**{k: intrinsics[k] for k in ("width", "height", "fx", "fy", "cx", "cy")}),
+            camera_to_world=np.asarray(camera_to_world, dtype=float).tolist(),
+            width=W,
+            height=H,
+            image=image_rel,
+            depth=depth_rel,
+            renderer=renderer,
+            timestamp_ns=timestamp_ns,
+            scale_known=scale_known,
+        )
+        self.views.append(view)
+        self._ids.add(view_id)
+        return view
+
+    def finish(self, scene_id: str, files: dict, world_frame: str, report: dict, source: str = "robot") -> Path:
+        """Write scene.json, views.jsonl and the report, then move the environment into place."""
+        if not self.views:
+            self.abort()
+            raise InputError(next(iter(files.values()), self.env_id), "no views to write: every frame was dropped "
+                             f"({_reason_summary(report)})")
+        scene = Scene(env_id=self.env_id, source=source, scene_id=scene_id, files={k: str(v) for k, v in files.items()},
+                      has_semantics=False, world_frame=world_frame, ltrrie_version=__version__)
+        write_jsonl(self.tmp / VIEWS, self.views)
+        write_json(self.tmp / REPORT, {"env_id": self.env_id, "views": len(self.views), **report})
+        write_json(self.tmp / SCENE_JSON, scene.to_dict())
+        old = None
+        if self.final.exists():
+            old = self.final.with_name(f".{self.env_id}.old-{os.getpid()}")
+            os.replace(self.final, old)
+        os.replace(self.tmp, self.final)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        return self.final
+
+    def abort(self) -> None:
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            self.abort()
+
+
+def _reason_summary(report: dict) -> str:
+    counts = report.get("dropped_by_reason") or {}
+    return ", ".join(f"{n} {r}" for r, n in counts.items()) or "nothing was read"
+
+
+def count_reasons(reasons) -> dict:
+    """Reason texts grouped by their first words (before any parenthesis or number detail)."""
+    out: dict[str, int] = {}
+    for r in reasons:
+        key = re.split(r" \(|:| at t=", r, maxsplit=1)[0]
+        out[key] = out.get(key, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))

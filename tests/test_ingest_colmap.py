@@ -1,0 +1,88 @@
+"""ltrrie ingest colmap: a model written by export-colmap round-trips to the same poses; other camera models are
+undistorted to pinhole."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from ltrrie.cli import main
+from ltrrie.io import read_json, read_jsonl
+from ltrrie.layout import env_dir
+from ltrrie.records import Scene, View
+
+from test_ingest_fixtures import room, write_rendered_env  # noqa: F401  (room is a fixture)
+
+
+def test_export_colmap_round_trips_to_the_same_poses(tmp_path, room):
+    build = tmp_path / "b"
+    poses = write_rendered_env(build, "home", room, n=5, depth=False)
+    proj = tmp_path / "proj"
+    assert main(["export-colmap", str(build), "home", "--out", str(proj)]) == 0
+    assert main(["ingest", "colmap", str(proj / "sparse" / "0"), str(proj / "images"), "--out", str(build),
+                 "--env", "again", "--quiet"]) == 0
+    a = read_jsonl(env_dir(build, "home") / "views.jsonl", View)
+    b = read_jsonl(env_dir(build, "again") / "views.jsonl", View)
+    assert len(b) == 5
+    for va, vb, T in zip(a, b, poses):  # images are taken in name order, which is view order here
+        np.testing.assert_allclose(np.asarray(vb.camera_to_world), T, atol=1e-9)
+        assert vb.intrinsics == va.intrinsics
+        assert vb.scale_known  # the export marker says metres
+    scene = read_json(env_dir(build, "again") / "scene.json", Scene)
+    assert scene.env_id == "again" and scene.scene_id == "proj" and not scene.has_semantics
+    rep = json.loads((env_dir(build, "again") / "ingest_report.json").read_text())
+    assert rep["image_to_view"][f"{a[0].view_id}.jpg"] == b[0].view_id
+
+
+def test_project_folder_and_scale(tmp_path, room):
+    build = tmp_path / "b"
+    poses = write_rendered_env(build, "home", room, n=3, depth=False)
+    proj = tmp_path / "proj"
+    main(["export-colmap", str(build), "home", "--out", str(proj)])
+    (proj / "ltrrie_export.json").unlink()  # a model from elsewhere: scale unknown unless given
+    assert main(["ingest", "colmap", str(proj), str(proj / "images"), "--out", str(build), "--env", "u", "--quiet"]) == 0
+    assert not any(v.scale_known for v in read_jsonl(env_dir(build, "u") / "views.jsonl", View))
+    assert main(["ingest", "colmap", str(proj), str(proj / "images"), "--out", str(build), "--env", "s",
+                 "--scale", "2.0", "--quiet"]) == 0
+    vs = read_jsonl(env_dir(build, "s") / "views.jsonl", View)
+    assert all(v.scale_known for v in vs)
+    np.testing.assert_allclose(np.asarray(vs[1].camera_to_world)[:3, 3], 2.0 * poses[1][:3, 3], atol=1e-9)
+
+
+def test_non_pinhole_cameras_are_undistorted(tmp_path, room):
+    import pycolmap
+
+    from ltrrie.export.colmap import build_reconstruction
+
+    build = tmp_path / "b"
+    poses = write_rendered_env(build, "home", room, n=3, depth=False)
+    views = read_jsonl(env_dir(build, "home") / "views.jsonl", View)
+    rec = build_reconstruction(views)
+    i = views[0].intrinsics
+    radial = pycolmap.Reconstruction()
+    radial.add_camera_with_trivial_rig(pycolmap.Camera(camera_id=1, model="SIMPLE_RADIAL", width=i.width,
+                                                       height=i.height, params=[i.fx, i.cx, i.cy, -0.08]))
+    for im in rec.images.values():
+        radial.add_image_with_trivial_frame(pycolmap.Image(name=im.name, camera_id=1, image_id=im.image_id),
+                                            im.cam_from_world())
+    model = tmp_path / "model"
+    model.mkdir()
+    radial.write(model)
+    images = tmp_path / "imgs"
+    images.mkdir()
+    for v in views:
+        (images / f"{v.view_id}.jpg").write_bytes((env_dir(build, "home") / v.image).read_bytes())
+    assert main(["ingest", "colmap", str(model), str(images), "--out", str(build), "--env", "u", "--quiet"]) == 0
+    out = read_jsonl(env_dir(build, "u") / "views.jsonl", View)
+    assert len(out) == 3
+    for v, T in zip(out, poses):
+        np.testing.assert_allclose(np.asarray(v.camera_to_world), T, atol=1e-9)  # undistortion keeps poses
+        assert v.intrinsics.fx > 0 and (v.width, v.height) == (v.intrinsics.width, v.intrinsics.height)
+    rep = json.loads((env_dir(build, "u") / "ingest_report.json").read_text())
+    assert "undistorted to PINHOLE" in rep["notes"][0]
+
+
+def test_missing_model_is_a_clear_error(tmp_path, capsys):
+    (tmp_path / "m").mkdir()
+    assert main(["ingest", "colmap", str(tmp_path / "m"), str(tmp_path), "--out", str(tmp_path / "b"), "--env", "e"]) == 2
+    assert "not a COLMAP model" in capsys.readouterr().err

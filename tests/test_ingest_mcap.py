@@ -1,0 +1,191 @@
+"""ltrrie ingest mcap on real ROS 2 MCAP logs (written with mcap_ros2.writer) of a robot in a rendered room."""
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from ltrrie.cli import main
+from ltrrie.io import read_json, read_jsonl
+from ltrrie.ingest.keyframes import KeyframeOptions
+from ltrrie.ingest.mcap_ros2 import McapOptions, ingest_mcap
+from ltrrie.layout import env_dir
+from ltrrie.records import Scene, View
+
+from test_ingest_fixtures import room, write_robot_log  # noqa: F401  (room is a fixture)
+
+KEEP_ALL = KeyframeOptions(min_translation=0.0, min_rotation_deg=0.0)
+
+
+def assert_same_picture(path, rgb):
+    """The JPEG at ``path`` shows ``rgb``: close, and much closer than with its channels swapped."""
+    img = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB).astype(int)
+    err = np.abs(img - rgb).mean()
+    assert err < 10 and err < 0.5 * np.abs(img[:, :, ::-1] - rgb).mean()
+
+
+def _views(build, env):
+    return read_jsonl(env_dir(build, env) / "views.jsonl", View)
+
+
+def test_poses_intrinsics_and_depth_equal_the_known_ones(tmp_path, room):
+    log = tmp_path / "robot.mcap"
+    truth, intr = write_robot_log(log, room, n_images=10, blurred=(3, 7))
+    rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "lab", "--quiet",
+               "--min-translation", "0", "--min-rotation", "0"])
+    assert rc == 0
+    env = env_dir(tmp_path / "b", "lab")
+    scene = read_json(env / "scene.json", Scene)
+    assert scene.source == "robot" and scene.env_id == "lab" and not scene.has_semantics and not scene.objects
+    views = _views(tmp_path / "b", "lab")
+    stamps = sorted(truth)
+    kept_stamps = [s for i, s in enumerate(stamps) if i not in (3, 7)]
+    assert [v.timestamp_ns for v in views] == kept_stamps  # the two blurred frames are dropped, the rest kept
+    for v in views:
+        T, rgb, dep = truth[v.timestamp_ns]
+        np.testing.assert_allclose(np.asarray(v.camera_to_world), T, atol=1e-9)  # interpolated tf == known pose
+        assert v.intrinsics.model_dump() == pytest.approx(intr)
+        assert (v.width, v.height) == (320, 240) and v.scale_known
+        assert_same_picture(env / v.image, rgb)
+        d = cv2.imread(str(env / v.depth), cv2.IMREAD_UNCHANGED)
+        assert d.dtype == np.uint16
+        np.testing.assert_array_equal(d, np.round(dep * 1000).astype(np.uint16))
+    report = json.loads((env / "ingest_report.json").read_text())
+    assert report["world_frame"] == "map" and report["camera_frame"] == "head_camera_optical"
+    assert report["depth_topic"] == "/head_camera/depth/image_raw"
+    assert [d["reason"].split(" (")[0] for d in report["dropped"]] == ["blurred", "blurred"]
+
+
+def test_nearest_tf_sample_would_be_wrong(tmp_path, room):
+    """The tf stream runs at 30 Hz and images sit between samples: interpolation is what makes poses exact."""
+    from test_ingest_fixtures import T_BASE_HEAD, T_HEAD_OPTICAL, T_MAP_ODOM, odom_base
+
+    truth, _ = write_robot_log(tmp_path / "r.mcap", room, n_images=3, depth=False)
+    t = sorted(truth)[1] / 1e9
+    nearest = T_MAP_ODOM @ odom_base(round(t * 30) / 30) @ T_BASE_HEAD @ T_HEAD_OPTICAL
+    assert np.linalg.norm(nearest[:3, 3] - truth[sorted(truth)[1]][0][:3, 3]) > 0.005
+
+
+def test_frames_outside_the_tf_stream_are_dropped_with_a_reason(tmp_path, room):
+    log = tmp_path / "r.mcap"
+    truth, _ = write_robot_log(log, room, n_images=6, depth=False, tf_end_s=0.45)  # odom -> base_link ends early
+    ingest_mcap(log, tmp_path / "b", "e", McapOptions(keyframes=KEEP_ALL, quiet=True))
+    assert [v.timestamp_ns for v in _views(tmp_path / "b", "e")] == sorted(truth)[:4]
+    report = json.loads((env_dir(tmp_path / "b", "e") / "ingest_report.json").read_text())
+    assert [d["t_ns"] for d in report["dropped"]] == sorted(truth)[4:]
+    assert all("no transform odom -> base_link" in d["reason"] for d in report["dropped"])
+
+
+def test_compressed_images_keep_their_jpeg_and_world_frame_option(tmp_path, room):
+    log = tmp_path / "c.mcap"
+    truth, _ = write_robot_log(log, room, n_images=4, compressed=True, depth=False)
+    env = ingest_mcap(log, tmp_path / "b", "c", McapOptions(keyframes=KEEP_ALL, world_frame="odom", quiet=True))
+    views = _views(tmp_path / "b", "c")
+    assert len(views) == 4
+    from test_ingest_fixtures import T_MAP_ODOM
+
+    for v in views:
+        T_map = truth[v.timestamp_ns][0]
+        np.testing.assert_allclose(np.asarray(v.camera_to_world), np.linalg.inv(T_MAP_ODOM) @ T_map, atol=1e-9)
+        assert (env / v.image).read_bytes()[:2] == b"\xff\xd8"
+        assert v.depth is None
+
+
+def test_bgr8_images_come_out_rgb(tmp_path, room):
+    log = tmp_path / "bgr.mcap"
+    truth, _ = write_robot_log(log, room, n_images=2, encoding="bgr8", depth=False)
+    env = ingest_mcap(log, tmp_path / "b", "x", McapOptions(keyframes=KEEP_ALL, quiet=True))
+    v = _views(tmp_path / "b", "x")[0]
+    assert_same_picture(env / v.image, truth[v.timestamp_ns][1])
+
+
+def test_pose_thresholds_thin_out_frames(tmp_path, room):
+    log = tmp_path / "r.mcap"
+    write_robot_log(log, room, n_images=12, depth=False)
+    ingest_mcap(log, tmp_path / "b", "k", McapOptions(
+        keyframes=KeyframeOptions(min_translation=0.25, min_rotation_deg=30.0), quiet=True))
+    views = _views(tmp_path / "b", "k")
+    # the robot moves 0.054 m per frame: a frame is kept every 0.25 m, i.e. every 5th frame
+    assert 2 <= len(views) <= 3
+    for a, b in zip(views, views[1:]):
+        d = np.linalg.norm(np.asarray(a.camera_to_world)[:3, 3] - np.asarray(b.camera_to_world)[:3, 3])
+        assert d >= 0.25
+    report = json.loads((env_dir(tmp_path / "b", "k") / "ingest_report.json").read_text())
+    assert report["frames_read"] == 12 and report["kept"] == len(views)
+    assert all(d["reason"].startswith("too close") for d in report["dropped"])
+
+
+def test_stop_points_keep_only_frames_there(tmp_path, room):
+    from test_ingest_fixtures import camera_pose
+
+    log = tmp_path / "r.mcap"
+    truth, _ = write_robot_log(log, room, n_images=12, depth=False)
+    stamps = sorted(truth)
+    p = camera_pose(stamps[6] / 1e9)[:3, 3]
+    stops = tmp_path / "stops.txt"
+    stops.write_text(f"# x y\n{p[0]:.4f} {p[1]:.4f}\n")
+    rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "s", "--quiet", "--no-depth",
+               "--stops", str(stops), "--stop-radius", "0.06", "--min-translation", "0", "--min-rotation", "0"])
+    assert rc == 0
+    views = _views(tmp_path / "b", "s")
+    assert [v.timestamp_ns for v in views] == [stamps[5], stamps[6], stamps[7]]  # within 6 cm of the stop
+    assert {v.viewpoint_id for v in views} == {"s_stop000"}
+
+
+# -- bad input -------------------------------------------------------------------------------------------------
+def _ingest_error(tmp_path, log, capsys, *extra):
+    rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "e", "--quiet", *extra])
+    assert rc == 2
+    assert not (tmp_path / "b" / "scenes" / "e").exists()
+    return capsys.readouterr().err
+
+
+def test_truncated_log_names_the_last_good_message(tmp_path, room, capsys):
+    log = tmp_path / "t.mcap"
+    write_robot_log(log, room, n_images=6, truncate=0.6)
+    err = _ingest_error(tmp_path, log, capsys)
+    assert "truncated" in err and "mcap recover" in err and str(log) in err
+    assert " at t=" in err and "messages are readable" in err
+
+
+def test_missing_camera_info(tmp_path, room, capsys):
+    log = tmp_path / "noinfo.mcap"
+    write_robot_log(log, room, n_images=3, camera_info=False, depth=False)
+    err = _ingest_error(tmp_path, log, capsys)
+    assert "no camera info topic" in err and "sensor_msgs/msg/CameraInfo" in err
+
+
+def test_tf_without_a_path_to_the_camera(tmp_path, room, capsys):
+    log = tmp_path / "notf.mcap"
+    write_robot_log(log, room, n_images=3, static_head=False, depth=False)
+    err = _ingest_error(tmp_path, log, capsys)
+    assert "/head_camera/image_raw at t=0.113000s" in err and "head_camera_optical" in err
+    assert "not in the tf tree" in err
+
+
+def test_unknown_encoding_names_topic_and_time(tmp_path, room, capsys):
+    log = tmp_path / "yuv.mcap"
+    write_robot_log(log, room, n_images=2, encoding="yuv422", depth=False)
+    err = _ingest_error(tmp_path, log, capsys)
+    assert "/head_camera/image_raw at t=0.113000s" in err and "unknown image encoding 'yuv422'" in err
+
+
+def test_several_image_topics_are_listed(tmp_path, room, capsys):
+    log = tmp_path / "two.mcap"
+    write_robot_log(log, room, n_images=2, depth=False, extra_image_topic="/front_camera/image_raw")
+    err = _ingest_error(tmp_path, log, capsys)
+    assert "several image topics" in err and "/front_camera/image_raw" in err and "--image-topic" in err
+    rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "e", "--quiet",
+               "--image-topic", "/head_camera/image_raw", "--min-translation", "0", "--min-rotation", "0"])
+    assert rc == 0 and len(_views(tmp_path / "b", "e")) == 2
+
+
+def test_existing_environment_needs_overwrite(tmp_path, room, capsys):
+    log = tmp_path / "r.mcap"
+    write_robot_log(log, room, n_images=2, depth=False)
+    args = ["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "e", "--quiet"]
+    assert main(args) == 0
+    assert main(args) == 2 and "--overwrite" in capsys.readouterr().err
+    assert main(args + ["--overwrite"]) == 0

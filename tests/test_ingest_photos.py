@@ -1,0 +1,133 @@
+"""ltrrie ingest photos: photos rendered in the textured room are posed by pycolmap on the CPU; the recovered
+poses match the rendered ones up to a similarity transform."""
+from __future__ import annotations
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from ltrrie.cli import main
+from ltrrie.geometry.frames import intrinsics_from_hfov
+from ltrrie.io import read_json, read_jsonl
+from ltrrie.layout import env_dir
+from ltrrie.records import Scene, View
+
+from test_ingest_fixtures import look_at, room  # noqa: F401  (room is a fixture)
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """s, R, t minimising |dst - (s R src + t)|^2 (Umeyama 1991)."""
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    a, b = src - mu_s, dst - mu_d
+    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
+    D = np.eye(3)
+    D[2, 2] = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
+    R = U @ D @ Vt
+    s = np.trace(np.diag(S) @ D) / (a ** 2).sum(1).mean()
+    return s, R, mu_d - s * R @ mu_s
+
+
+@pytest.fixture(scope="module")
+def photo_folder(tmp_path_factory, room):
+    """12 overlapping 640x480 photos taken walking 4.4 m along the room, panning +-20 degrees. (Turning on the
+    spot instead leaves COLMAP too little parallax to find the focal length.)"""
+    folder = tmp_path_factory.mktemp("photos")
+    intr = intrinsics_from_hfov(640, 480, 60.0)
+    poses = {}
+    n = 12
+    for k in range(n):
+        p = (1.5 + 0.1 * math.sin(k), 0.5 + 0.4 * k, 1.2 + 0.05 * (k % 3))
+        a = math.radians(-20 + 40 * ((k * 7) % n) / (n - 1))
+        T = look_at(p, (p[0] + 4 * math.cos(a), p[1] + 4 * math.sin(a), 1.0))
+        rgb, _ = room.render(T, intr)
+        name = f"IMG_{k:03d}.jpg"
+        cv2.imwrite(str(folder / name), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 92])
+        poses[name] = T
+    return folder, poses, intr
+
+
+def test_photos_register_and_match_the_rendered_poses(tmp_path, photo_folder):
+    import pycolmap
+
+    folder, truth, intr = photo_folder
+    build = tmp_path / "b"
+    assert main(["ingest", "photos", str(folder), "--out", str(build), "--env", "flat", "--quiet",
+                 "--max-features", "4096"]) == 0
+    env = env_dir(build, "flat")
+    views = read_jsonl(env / "views.jsonl", View)
+    rep = json.loads((env / "ingest_report.json").read_text())
+    assert len(views) >= 10  # most photos register
+    assert not any(v.scale_known for v in views)
+    assert read_json(env / "scene.json", Scene).source == "robot"
+    view_to_name = {v: n for n, v in rep["image_to_view"].items()}
+    est = np.array([np.asarray(v.camera_to_world) for v in views])
+    ref = np.array([truth[view_to_name[v.view_id]] for v in views])
+    s, R, t = umeyama(est[:, :3, 3], ref[:, :3, 3])
+    centres = (s * est[:, :3, 3] @ R.T) + t
+    spread = np.linalg.norm(ref[:, :3, 3] - ref[:, :3, 3].mean(0), axis=1).mean()
+    assert np.abs(centres - ref[:, :3, 3]).max() < 0.02 * spread + 0.01  # camera centres within ~1-2 cm
+    for e, r in zip(est, ref):
+        dR = r[:3, :3].T @ (R @ e[:3, :3])
+        assert math.degrees(math.acos(np.clip((np.trace(dR) - 1) / 2, -1, 1))) < 1.0
+    for v in views:  # intrinsics close to the rendered ones (after undistortion to PINHOLE)
+        assert abs(v.intrinsics.fx - intr["fx"]) / intr["fx"] < 0.03
+    # the world is turned so that the cameras' mean up is +Z, as the rendered ones were
+    ups = -est[:, :3, 1]
+    assert np.mean(ups, axis=0)[2] > 0.99
+    # the COLMAP model is kept beside the views, naming the environment's images
+    kept = pycolmap.Reconstruction(env / "colmap")
+    assert {im.name for im in kept.images.values() if im.has_pose} == {f"{v.view_id}.jpg" for v in views}
+    assert kept.num_points3D() > 100
+
+
+def test_scale_upright_and_the_kept_model(tmp_path, monkeypatch, room):
+    """Without COLMAP's search (pose_photos is replaced by a known model, turned and shrunk by 0.5): --scale 2
+    gives metric views, the world is turned Z-up, and the kept model re-ingests to the same views."""
+    import pycolmap
+
+    from ltrrie.export.colmap import build_reconstruction
+    from ltrrie.ingest import photos
+    from ltrrie.ingest.colmap_in import ingest_colmap
+
+    from test_ingest_fixtures import write_rendered_env
+
+    poses = write_rendered_env(tmp_path / "src", "r", room, n=4, depth=False)
+    views = read_jsonl(env_dir(tmp_path / "src", "r") / "views.jsonl", View)
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    for v in views:
+        (folder / f"{v.view_id}.jpg").write_bytes((env_dir(tmp_path / "src", "r") / v.image).read_bytes())
+    tilt = pycolmap.Rotation3d(np.array([0.4, -0.3, 1.1]))
+
+    def fake_pose(photo_dir, names, work, **kw):
+        rec = build_reconstruction(views)
+        rec.transform(pycolmap.Sim3d(0.5, tilt, np.array([1.0, 2.0, 3.0])))
+        return rec, {"registered": rec.num_reg_images()}
+
+    monkeypatch.setattr(photos, "pose_photos", fake_pose)
+    build = tmp_path / "b"
+    assert main(["ingest", "photos", str(folder), "--out", str(build), "--env", "m", "--quiet", "--scale", "2"]) == 0
+    env = env_dir(build, "m")
+    got = read_jsonl(env / "views.jsonl", View)
+    assert len(got) == 4 and all(v.scale_known for v in got)
+    est = np.array([np.asarray(v.camera_to_world) for v in got])
+    ref = np.array(poses)
+    dist = lambda P: np.linalg.norm(P[:, None, :3, 3] - P[None, :, :3, 3], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(dist(est), dist(ref), atol=1e-6)  # metric again
+    # Z-up again: the up directions (image -y) of the rendered cameras are recovered up to a turn about Z
+    s, R, t = umeyama(est[:, :3, 3], ref[:, :3, 3])
+    assert abs(s - 1) < 1e-6 and abs(R[2, 2] - 1) < 0.02
+    ingest_colmap(env / "colmap", env / "images", build, "again")
+    again = read_jsonl(env_dir(build, "again") / "views.jsonl", View)
+    for a, b in zip(got, again):
+        np.testing.assert_allclose(np.asarray(b.camera_to_world), np.asarray(a.camera_to_world), atol=1e-9)
+        assert b.scale_known
+
+
+def test_too_few_photos_is_a_clear_error(tmp_path, capsys):
+    (tmp_path / "p").mkdir()
+    assert main(["ingest", "photos", str(tmp_path / "p"), "--out", str(tmp_path / "b"), "--env", "e"]) == 2
+    assert "at least 3" in capsys.readouterr().err
