@@ -10,7 +10,10 @@ import csv
 import hashlib
 import io
 import json
+import os
 import re
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -140,7 +143,10 @@ def _digests(root: Path) -> dict[str, str]:
 
 
 def test_same_seed_same_bytes(tmp_path, homes):
-    generate(tmp_path / "a", hm3d=2, mp3d=2, seed=7)
+    # another process with another string-hash seed writes the same bytes
+    env = dict(os.environ, PYTHONHASHSEED="123")
+    subprocess.run([sys.executable, "-m", "ltrrie", "demo-scenes", str(tmp_path / "a"), "--hm3d", "2", "--mp3d", "2",
+                    "--seed", "7"], check=True, env=env, capture_output=True)
     assert _digests(tmp_path / "a") == _digests(homes[0])
     generate(tmp_path / "b", hm3d=1, mp3d=0, seed=8)
     other = _digests(tmp_path / "b")
@@ -346,11 +352,33 @@ def test_raw_names_are_in_the_reference_tables(homes):
                 assert (int(f[2]), int(f[4]), f[5]) == (int(row["index"]), int(row["mpcat40index"]), row["mpcat40"])
 
 
+def test_raw_names_map_through_the_vocabulary(homes):
+    vocab = pytest.importorskip("ltrrie.vocab")
+    if not hasattr(vocab, "lookup"):
+        pytest.skip("ltrrie.vocab.lookup not there yet")
+    for h in homes[1]:
+        for o in h.objects:
+            cls, role = vocab.lookup(o.raw_name)
+            if o.kind == "target":
+                assert role == "target", o.raw_name
+            elif o.kind == "receptacle":
+                assert role == "receptacle", o.raw_name
+            elif o.kind == "structure":
+                assert cls is None, o.raw_name
+        unmapped = {o.raw_name for o in h.objects if vocab.lookup(o.raw_name)[0] is None}
+        assert {"wall", "floor", "ceiling", "door frame", "window", "picture"} <= unmapped
+
+
 def test_cli(tmp_path, capsys):
-    assert main(["demo-scenes", str(tmp_path / "o"), "--hm3d", "1", "--mp3d", "1", "--seed", "3", "--json"]) == 0
+    truth = tmp_path / "truth.json"
+    assert main(["demo-scenes", str(tmp_path / "o"), "--hm3d", "1", "--mp3d", "1", "--seed", "3", "--json",
+                 "--truth", str(truth)]) == 0
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [r["source"] for r in rows] == ["hm3d", "mp3d"]
     assert all(Path(r["folder"]).is_dir() for r in rows)
+    gt = json.loads(truth.read_text())
+    assert [h["env_id"] for h in gt["homes"]] == [r["env_id"] for r in rows]
+    assert all(h["num_floors"] == r["floors"] and len(h["objects"]) == r["objects"] for h, r in zip(gt["homes"], rows))
     assert len(list((tmp_path / "o" / "hm3d").glob("*/*/*.semantic.glb"))) == 1
     with pytest.raises(SystemExit) as e:
         main(["demo-scenes", str(tmp_path / "p"), "--size", "huge"])

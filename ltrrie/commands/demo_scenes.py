@@ -19,6 +19,9 @@ def register(sub) -> None:
     p.add_argument("--size", choices=["small", "large"], default="small",
                    help="small: fast test homes (512 px textures); large: about 1M triangles, 2048 px textures")
     p.add_argument("--json", action="store_true", help="print one JSON line per home instead of a table")
+    p.add_argument("--truth", metavar="FILE", default=None,
+                   help="also write the ground truth (floors, rooms, every object's id, name, box and support) as "
+                   "JSON to FILE; the scene folders themselves hold only the real files")
     p.set_defaults(func=run)
 
 
@@ -39,6 +42,10 @@ def run(args) -> int:
         else:
             print(f"{h.env_id:<24} {h.num_floors} floor(s)  {len(h.rooms):>2} rooms  {len(h.objects):>4} objects  "
                   f"{h.triangle_count:>8} triangles  {h.folder}")
+    if args.truth:
+        from ..io import write_json
+
+        write_json(args.truth, {"seed": args.seed, "size": args.size, "homes": [h.to_dict() for h in homes]})
     if not args.json:
         print(f"{len(homes)} home(s) in {time.perf_counter() - t0:.1f} s")
     return 0

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import string
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -86,6 +86,13 @@ class DemoHome:
     seed: int
     texture_size: int
     stairs: Optional[list] = None  # footprint [x0, y0, x1, y1] of the flight, two-storey homes
+
+    def to_dict(self) -> dict:
+        """JSON-ready ground truth (paths as strings)."""
+        d = asdict(self)
+        d["folder"] = str(self.folder)
+        d["files"] = {k: str(v) for k, v in self.files.items()}
+        return d
 
     def object(self, instance_id: int) -> DemoObject:
         return next(o for o in self.objects if o.instance_id == instance_id)

@@ -102,9 +102,9 @@ def plaster(rng, s, base=(206, 194, 174)):
     blotch = fft_noise(rng, (s, s), 1, 12, 1.0)
     stucco = fft_noise(rng, (s, s), s / 16, s / 3, 0.3)
     mid = fft_noise(rng, (s, s), 12, s / 16, 0.8)
-    shade = 0.9 + 0.12 * blotch + 0.1 * mid + 0.09 * stucco
-    specks = rng.random((s, s)) < 0.002
-    shade[specks] -= 0.25
+    shade = 0.88 + 0.14 * blotch + 0.14 * mid + 0.12 * stucco
+    specks = rng.random((s, s)) < 0.004
+    shade[specks] -= 0.3
     return _to_u8(_tint(base, shade))
 
 
