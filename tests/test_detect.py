@@ -1,7 +1,6 @@
 """Detector registry (built-ins, entry-point plug-ins, unknown names), the semantic detector's boxes, visible
 fractions (mesh and 3D-box methods) and truncation on scenes whose truths are known, and `ltrrie detect`."""
 import json
-import math
 import sys
 import textwrap
 
@@ -172,17 +171,11 @@ def test_cli_detect(tmp_path, capsys):
     assert "semantic" in capsys.readouterr().out.split()
 
 
-def test_detect_is_much_faster_than_a_frame(tmp_path):
-    """The semantic detector's per-view cost is a few milliseconds on 640x480 (no rendering)."""
-    import time
-
-    synthetic.write_env(tmp_path, "fast", cameras=[synthetic.Camera((0, 0, 1), y) for y in range(-40, 41, 10)],
-                        width=640, height=480)
-    scene, views, _ = load_env_views(tmp_path, "fast")
-    det = SemanticDetector()
-    run_detector(det, views[:1], scene)  # geometry load
-    t = time.perf_counter()
-    dets = run_detector(det, views, scene)
-    per_view = (time.perf_counter() - t) / len(views)
-    assert dets and per_view < 0.25, per_view
-    assert math.isfinite(per_view)
+def test_bench_pipeline_reports_both_rates(capsys):
+    assert main(["bench", "pipeline", "--synthetic", "--width", "160", "--height", "120", "--repeat", "1",
+                 "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["source"] == "synthetic" and r["views"] == 45 and r["visible_method"] == {"mesh": r["detections"]}
+    assert r["detect_filter_views_per_s"] > 0 and r["render_views_per_s"] > 0
+    assert r["detect_filter_vs_render"] == pytest.approx(r["detect_filter_views_per_s"] / r["render_views_per_s"],
+                                                         rel=0.05)

@@ -23,7 +23,8 @@ class SemanticOptions(DetectorOptions):
     visibility: Literal["auto", "mesh", "aabb", "none"] = Field(
         "auto", description="auto: the instance's triangles when the scene geometry loads, else its 3D box; "
         "mesh: require the geometry; aabb: always the 3D-box estimate; none: leave visible fraction unset")
-    max_rays_per_object: int = Field(20000, ge=16, description="rays cast per instance and view at most")
+    max_rays_per_object: int = Field(10000, ge=16, description="rays cast per instance and view at most (larger "
+                                     "projections are sampled on a regular pixel grid)")
     min_pixels: int = Field(1, ge=1, description="ignore instances with fewer visible pixels")
     near: float = Field(0.01, gt=0, description="near plane (m) for projecting 3D boxes")
 

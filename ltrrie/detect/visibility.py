@@ -132,7 +132,7 @@ def silhouette_pixels(uv: np.ndarray, window: tuple[int, int, int, int], max_sam
     return float(inside_convex(np.stack([cc + 0.5, rr + 0.5], axis=-1), hull).sum()) * weight
 
 
-def aabb_visibility(aabb, view, visible_px: int, max_samples: int = 20000, near: float = 0.01) -> Visibility:
+def aabb_visibility(aabb, view, visible_px: int, max_samples: int = 10000, near: float = 0.01) -> Visibility:
     W, H = int(view.width), int(view.height)
     uv, cut = box_projection(aabb, view, near)
     if uv is None:
@@ -182,7 +182,7 @@ class InstanceMeshes:
             self._casters[iid] = caster
         return self._casters[iid]
 
-    def visibility(self, instance_id: int, aabb, view, visible_px: int, max_rays: int = 20000,
+    def visibility(self, instance_id: int, aabb, view, visible_px: int, max_rays: int = 10000,
                    near: float = 0.01) -> Visibility:
         W, H = int(view.width), int(view.height)
         uv, cut = box_projection(aabb, view, near)
