@@ -2,48 +2,24 @@
 vocabulary mapping (through :mod:`ltrrie.vocab`), per-instance boxes from per-face ids, and scene records."""
 from __future__ import annotations
 
-import logging
+import os
 from typing import Iterable, Optional
 
 import numpy as np
 
-from .. import __version__
+from .. import __version__, vocab
 from ..records import Scene, SceneObject
 from .base import TexturedMesh
-
-log = logging.getLogger(__name__)
-_warned = set()
-
-
-def _vocab():
-    try:
-        from .. import vocab
-
-        if hasattr(vocab, "lookup"):
-            return vocab
-    except ImportError:  # pragma: no cover
-        pass
-    if "vocab" not in _warned:
-        _warned.add("vocab")
-        log.warning("ltrrie.vocab.lookup is not available: objects get no class")
-    return None
 
 
 def classify(raw: str) -> tuple[Optional[str], Optional[str]]:
     """(class, role) of a raw category name; (None, None) for structural or unknown names."""
-    v = _vocab()
-    if v is None:
-        return None, None
-    return v.lookup(raw)
+    return vocab.lookup(raw)
 
 
 def unmapped(raw_names: Iterable[str]) -> list[str]:
     """The distinct raw names that map to no class, sorted (the scan report lists them)."""
-    names = sorted(set(raw_names))
-    v = _vocab()
-    if v is not None and hasattr(v, "unmapped"):
-        return sorted(v.unmapped(names))
-    return [n for n in names if classify(n)[0] is None]
+    return sorted(set(vocab.unmapped(sorted(set(raw_names)))))
 
 
 def make_object(instance_id: int, raw: str, aabb, **kw) -> SceneObject:
@@ -76,7 +52,7 @@ def scene_record(env_id: str, source: str, scene_id: str, mesh: TexturedMesh, ob
         floors=floors or [],
         bounds=mesh.bounds().tolist() if mesh.triangle_count else None,
         triangle_count=mesh.triangle_count, has_semantics=has_semantics, objects=objects,
-        files={k: str(v) for k, v in files.items()},
+        files={k: os.path.abspath(v) for k, v in files.items()},  # load_scene works from any folder
         unmapped_raw_categories=unmapped(o.raw_category for o in objects),
         ltrrie_version=__version__,
     )
