@@ -6,10 +6,12 @@ receptacle's footprint and its bottom lies within the receptacle's height band, 
 one pair per (target instance, receptacle instance); one image serves in at most ``max_image_uses`` pairs.
 
 Balance: pairs are picked greedily, each time the allowed combination whose target class and receptacle class have
-been used least so far in this environment, then whose instances and images have been used least, then the one
-with the larger, more visible boxes; remaining ties are broken by a random order seeded from (run seed, env id).
-Environments stay independent (the unit of parallel work), so balance holds within each environment; the command's
-summary reports the class shares across the run.
+been used least so far in this environment, then whose instances and images have been used least, then (with
+``prefer_rare_classes``) whose classes are rarer in HM3D-Semantics (the vocabulary's frequencies), then the one with
+the larger, more visible boxes; remaining ties are broken by a random order seeded from (run seed, env id).
+Environments stay independent (the unit of parallel work): balance holds within each environment, and the rarity
+preference keeps the classes found in every home (pillow, cabinet) from taking every environment's first picks,
+so no class dominates the run either; the command's summary reports the class shares across the run.
 """
 from __future__ import annotations
 
@@ -35,6 +37,18 @@ class PairOptions(BaseModel):
     max_image_uses: int = Field(3, ge=1, description="pairs one image may appear in")
     rest_margin: float = Field(0.05, ge=0, description="metres of slack for the 'already on or in' test")
     combos_per_instance_pair: int = Field(3, ge=1, description="best image combinations kept per instance pair")
+    prefer_rare_classes: bool = Field(True, description="among equally used classes, pick the rarer ones first")
+
+
+def class_commonness() -> dict[str, float]:
+    """Each vocabulary class's share of its role's objects in HM3D-Semantics (0 for classes it does not know)."""
+    from . import vocab
+
+    rows = vocab.classes()
+    totals = collections.Counter()
+    for c in rows:
+        totals[c["role"]] += c["frequency"] or 0
+    return {c["name"]: (c["frequency"] or 0) / max(1, totals[c["role"]]) for c in rows}
 
 
 def rests_on_or_in(target_aabb, receptacle_aabb, margin: float) -> bool:
@@ -103,6 +117,7 @@ def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection]
     rng = random.Random(derive_seed(seed, env_id, "pair"))
     tie = np.array([rng.random() for _ in combos])
     quality = np.array([c[1] for c in combos])
+    share = class_commonness() if opts.prefer_rare_classes else {}
     t_det = [cands[c[2]] for c in combos]
     r_det = [cands[c[3]] for c in combos]
 
@@ -110,6 +125,7 @@ def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection]
         table: dict = {}
         return np.array([table.setdefault(v, len(table)) for v in values]), len(table)
 
+    commonness = np.array([share.get(t.class_, 0.0) + share.get(r.class_, 0.0) for t, r in zip(t_det, r_det)])
     pair_code, _ = codes(c[0] for c in combos)
     tc, n_tc = codes(d.class_ for d in t_det)
     rc, n_rc = codes(d.class_ for d in r_det)
@@ -123,7 +139,7 @@ def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection]
     chosen: list[int] = []
     while len(chosen) < opts.per_env and alive.any():
         idx = np.nonzero(alive)[0]
-        order = np.lexsort((tie[idx], -quality[idx], img_use[t_img[idx]] + img_use[r_img[idx]],
+        order = np.lexsort((tie[idx], -quality[idx], commonness[idx], img_use[t_img[idx]] + img_use[r_img[idx]],
                             inst_use[t_inst[idx]] + inst_use[r_inst[idx]], tc_use[tc[idx]] + rc_use[rc[idx]]))
         k = int(idx[order[0]])
         chosen.append(k)

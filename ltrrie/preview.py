@@ -31,7 +31,7 @@ def _label(img: np.ndarray, text: str, x: int, y: int, colour) -> None:
 
     (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1)
     x = int(min(max(0, x), max(0, img.shape[1] - tw - 2)))
-    y = int(max(th + 3, y))
+    y = int(min(max(th + 3, y), img.shape[0] - base))
     cv2.rectangle(img, (x, y - th - 3), (x + tw + 2, y + base - 1), colour, -1)
     cv2.putText(img, text, (x + 1, y - 2), cv2.FONT_HERSHEY_SIMPLEX, 0.4, WHITE, 1, cv2.LINE_AA)
 
@@ -56,7 +56,8 @@ def _tile(img: np.ndarray, caption: str, width: int, height: int) -> np.ndarray:
     tile = np.full((height + CAPTION, width, 3), 255, np.uint8)
     h, w = img.shape[:2]
     tile[:min(h, height), :min(w, width)] = img[:height, :width]
-    cv2.putText(tile, caption[:60], (4, height + 15), cv2.FONT_HERSHEY_SIMPLEX, 0.42, BLACK, 1, cv2.LINE_AA)
+    cv2.putText(tile, caption[: max(20, width // 7)], (4, height + 15), cv2.FONT_HERSHEY_SIMPLEX, 0.42, BLACK, 1,
+                cv2.LINE_AA)
     return tile
 
 

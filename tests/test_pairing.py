@@ -122,3 +122,16 @@ def test_pair_options_validated():
 
     with pytest.raises(ValidationError):
         PairOptions.model_validate({"per_envv": 3})
+
+
+def test_rarer_classes_first_among_equally_used():
+    from ltrrie import vocab
+
+    rare = [c["name"] for c in vocab.classes() if c["role"] == "target"][-1]
+    views = {f"v{k}": view(f"v{k}") for k in range(3)}
+    cands = [cand("v0", "pillow", "target", 1, (0, 0, 300, 300)), cand("v1", rare, "target", 2, (0, 0, 50, 50)),
+             cand("v2", "table", "receptacle", 3)]
+    pick = make_pairs(scene(), views, cands, PairOptions(per_env=1), seed=0)
+    assert pick[0].target.class_ == rare
+    pick = make_pairs(scene(), views, cands, PairOptions(per_env=1, prefer_rare_classes=False), seed=0)
+    assert pick[0].target.class_ == "pillow"  # then the larger box wins
