@@ -24,11 +24,12 @@ def jpeg_bytes(img: np.ndarray, quality: int = 95) -> bytes:
     return buf.getvalue()
 
 
-def write_glb(path, prims, node: dict | None = None, image_mime: str = "image/png", basis_ext: bool = False) -> Path:
+def write_glb(path, prims, node: dict | None = None, image_mime: str = "image/png", basis_ext: str | None = None) -> Path:
     """prims: list of dicts with ``positions`` (N,3), ``indices`` (M,3), optional ``uv`` (N,2) in glTF
     convention (v down: (0,0) = top-left of the image), ``image`` (encoded bytes) and ``colors`` (N,3 float,
     linear). ``node``: extra fields of the one node (matrix / rotation / translation / scale).
-    ``basis_ext``: images are referenced through the legacy GOOGLE_texture_basis extension."""
+    ``basis_ext``: images are referenced through this texture extension (GOOGLE_texture_basis, the legacy one of
+    HM3D .basis.glb, or KHR_texture_basisu)."""
     blob = bytearray()
     views, accessors, meshes_prims, images, textures, materials = [], [], [], [], [], []
 
@@ -67,7 +68,7 @@ def write_glb(path, prims, node: dict | None = None, image_mime: str = "image/pn
         if "image" in p:
             images.append(pygltflib.Image(bufferView=add_view(p["image"]), mimeType=p.get("mime", image_mime)))
             if basis_ext:
-                textures.append(pygltflib.Texture(extensions={"GOOGLE_texture_basis": {"source": len(images) - 1}}))
+                textures.append(pygltflib.Texture(extensions={basis_ext: {"source": len(images) - 1}}))
             else:
                 textures.append(pygltflib.Texture(source=len(images) - 1))
             materials.append(pygltflib.Material(pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
@@ -82,7 +83,7 @@ def write_glb(path, prims, node: dict | None = None, image_mime: str = "image/pn
         images=images, textures=textures, materials=materials,
     )
     if basis_ext:
-        g.extensionsUsed = ["GOOGLE_texture_basis"]
+        g.extensionsUsed = [basis_ext]
     g.set_binary_blob(bytes(blob))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

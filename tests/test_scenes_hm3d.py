@@ -1,6 +1,8 @@
 """HM3D loader on small hand-written files (tests/scene_fixtures.py) that follow /work/shared/FORMATS.md."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -171,13 +173,29 @@ def test_texture_that_does_not_decode(tmp_path):
     assert e.value.path.endswith("TEEsavR23oF.glb") and "image 0" in e.value.reason and "does not decode" in e.value.reason
 
 
-def _basis_scene(tmp_path, payload: bytes):
+def _basis_scene(tmp_path, payload: bytes, mime="image/x-basis", ext="GOOGLE_texture_basis"):
     d = fx.write_hm3d_scene(tmp_path)
     (d / "TEEsavR23oF.glb").unlink()
     pos, tri, uv = fx.quad(0, 0, 1, 1)
     fx.write_glb(d / "TEEsavR23oF.basis.glb", [{"positions": pos, "indices": tri, "uv": uv, "image": payload}],
-                 image_mime="image/x-basis", basis_ext=True)
+                 image_mime=mime, basis_ext=ext)
     return d
+
+
+@pytest.mark.parametrize("codec,mime,ext", [("uastc", "image/ktx2", "KHR_texture_basisu"),
+                                            ("etc1s", "image/x-basis", "GOOGLE_texture_basis")])
+def test_basis_textures_really_transcode(tmp_path, codec, mime, ext):
+    """tests/data/top_red_bottom_blue_8x8_*.ktx2 were encoded once with the basisu encoder of the PyPI package
+    alktx2 (not a dependency): an 8x8 image, top half (220, 20, 20), bottom half (20, 20, 220)."""
+    payload = (Path(__file__).parent / "data" / f"top_red_bottom_blue_8x8_{codec}.ktx2").read_bytes()
+    _basis_scene(tmp_path, payload, mime, ext)
+    _, loaded = _load(tmp_path)
+    tex = loaded.color.textures[0]
+    assert tex.shape == (8, 8, 3) and tex.dtype == np.uint8
+    assert np.abs(tex[:4].astype(int) - (220, 20, 20)).max() <= 4
+    assert np.abs(tex[4:].astype(int) - (20, 20, 220)).max() <= 4
+    r, c = texel_index(loaded.color.uv[3] + [0.01, -0.01], 8, 8)  # glTF uv (0, 0): top-left
+    assert tex[r, c, 0] > 200
 
 
 def test_basis_glb_with_bad_basis_data_fails_clearly(tmp_path):
