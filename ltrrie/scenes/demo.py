@@ -122,7 +122,7 @@ def generate(out, hm3d: int = 2, mp3d: int = 1, seed: int = 0, size: str = "smal
         raise ValueError(f"size must be one of {sorted(SIZES)}, not {size!r}")
     out = Path(out)
     homes = []
-    textures = make_textures(SIZES[size]["texture"], derive_seed(seed, "demo-textures"))  # shared by the homes
+    textures = Textures(SIZES[size]["texture"], derive_seed(seed, "demo-textures"))  # shared by the homes
     taken: set = set()
     numbers: set = set()
     for source, n in (("hm3d", hm3d), ("mp3d", mp3d)):
@@ -147,8 +147,8 @@ def generate(out, hm3d: int = 2, mp3d: int = 1, seed: int = 0, size: str = "smal
 
 
 def build_home(source: str, scene_id: str, env_id: str, split, folder: Path, seed: int, size: str,
-               num_floors: int, textures: Optional[dict] = None) -> DemoHome:
-    """Generate and write one home; ``textures`` (from :func:`make_textures`) default to ones from ``seed``."""
+               num_floors: int, textures: Optional["Textures"] = None) -> DemoHome:
+    """Generate and write one home; ``textures`` default to a set drawn from ``seed``."""
     cfg = SIZES[size]
     rng = np.random.default_rng(seed)
     hb = HomeBuilder(rng, source, size, num_floors)
@@ -156,7 +156,7 @@ def build_home(source: str, scene_id: str, env_id: str, split, folder: Path, see
     cell = cfg["cell"] if cfg["cell"] is not None else hb.mb.cell_for(cfg["triangles"])
     meshes = hb.mb.build(cell, list(MATERIALS))
     if textures is None:
-        textures = make_textures(cfg["texture"], derive_seed(seed, "textures"))
+        textures = Textures(cfg["texture"], derive_seed(seed, "textures"))
     n_inst = len(plan.instances)
     lo, hi, tris, area = _instance_stats(meshes, n_inst)
     objects = []
@@ -184,17 +184,22 @@ def build_home(source: str, scene_id: str, env_id: str, split, folder: Path, see
 
 
 def _instance_stats(meshes: dict[str, MeshData], n: int):
+    """Per instance id (0..n): bounding box of its triangles, triangle count and surface area."""
     lo = np.full((n + 1, 3), np.inf)
     hi = np.full((n + 1, 3), -np.inf)
     tris = np.zeros(n + 1, np.int64)
     area = np.zeros(n + 1)
     for m in meshes.values():
-        tri = m.positions[m.faces].astype(np.float64)  # (F, 3, 3)
-        np.minimum.at(lo, m.instance, tri.min(axis=1))
-        np.maximum.at(hi, m.instance, tri.max(axis=1))
-        tris += np.bincount(m.instance, minlength=n + 1)
-        a = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        area += np.bincount(m.instance, weights=a, minlength=n + 1)
+        order = np.argsort(m.instance, kind="stable")
+        inst = m.instance[order]
+        tri = m.positions[m.faces[order]]  # (F, 3, 3) float32: exact copies of the stored vertices
+        ids, starts = np.unique(inst, return_index=True)
+        lo[ids] = np.minimum(lo[ids], np.minimum.reduceat(tri.min(axis=1), starts))
+        hi[ids] = np.maximum(hi[ids], np.maximum.reduceat(tri.max(axis=1), starts))
+        tris += np.bincount(inst, minlength=n + 1)
+        e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+        a = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
+        area += np.bincount(inst, weights=a, minlength=n + 1)
     return lo, hi, tris, area
 
 
@@ -214,8 +219,21 @@ def _hex(c) -> str:
     return "%02X%02X%02X" % tuple(int(x) for x in c)
 
 
-def _colour_images(textures: dict[str, np.ndarray], names: list[str]) -> list[tuple[bytes, str]]:
-    return [(wr.encode_image(textures[m], "JPEG"), "image/jpeg") for m in names]
+class Textures:
+    """The material textures of a run (shared by its homes), each encoded to JPEG once."""
+
+    def __init__(self, size: int, seed: int):
+        self.images = make_textures(size, seed)
+        self._jpeg: dict[str, bytes] = {}
+
+    def jpeg(self, name: str) -> bytes:
+        if name not in self._jpeg:
+            self._jpeg[name] = wr.encode_image(self.images[name], "JPEG")
+        return self._jpeg[name]
+
+
+def _colour_images(textures: Textures, names: list[str]) -> list[tuple[bytes, str]]:
+    return [(textures.jpeg(m), "image/jpeg") for m in names]
 
 
 def _colour_glb(meshes: dict[str, MeshData], textures) -> bytes:
@@ -259,7 +277,7 @@ def _write_mp3d(folder: Path, scan: str, plan: Plan, meshes, textures, objects: 
     pos, col, faces, obj = [], [], [], []
     base = 0
     for name, m in meshes.items():
-        tex = textures[name]
+        tex = textures.images[name]
         th, tw = tex.shape[:2]
         u = np.mod(m.uv[:, 0], 1.0)
         v = np.mod(m.uv[:, 1], 1.0)
