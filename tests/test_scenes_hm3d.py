@@ -49,6 +49,9 @@ def test_vertices_stay_z_up_and_node_transforms_apply(tmp_path):
     p = fx.write_glb(tmp_path / "moved.glb", [{"positions": pos, "indices": tri}], node={"translation": [0, 0, 1.0]})
     mesh, _ = load_mesh(p)
     assert np.allclose(mesh.vertices[:, 2], 3.5)
+    import trimesh  # trimesh agrees: node transforms applied, no Y-up -> Z-up rotation of its own
+
+    assert np.allclose(trimesh.load(str(p), force="mesh").vertices[:, 2], 3.5)
     # a node rotating +Y to +Z (what a Y-up exporter might add) is the file's own transform: applied as written
     q = [np.sin(np.pi / 4), 0, 0, np.cos(np.pi / 4)]  # +90 deg about X: y -> z
     p = fx.write_glb(tmp_path / "rot.glb", [{"positions": [[0, 1, 0], [1, 1, 0], [0, 1, 1]], "indices": [[0, 1, 2]]}],
