@@ -126,6 +126,10 @@ class Plan:
     stairs: Optional[Rect] = None
 
     @property
+    def stair_steps(self) -> int:
+        return math.ceil(self.storey_height / 0.2)  # risers of at most 20 cm
+
+    @property
     def floor_heights(self) -> list[float]:
         return [round(k * self.storey_height, 6) for k in range(self.num_floors)]
 
@@ -539,7 +543,7 @@ class HomeBuilder:
         else:
             a, b = (x0, y0, x1, y0 + cut), (x0, y0 + cut, x1, y1)
         left, right = self._bsp(a, n1, splits), self._bsp(b, n - n1, splits)
-        splits.append(("x" if horizontal else "y", (x0 + cut) if horizontal else (y0 + cut), rect, left, right))
+        splits.append(("x" if horizontal else "y", (x0 + cut) if horizontal else (y0 + cut), rect, left, right, False))
         return left + right
 
     def build(self) -> Plan:
@@ -553,7 +557,7 @@ class HomeBuilder:
         rects = self._bsp(area, n_rooms, splits)
         if hall:
             hall_rect = (0.0, D - HALL_W, W, D)
-            splits.append(("y", D - HALL_W, (0.0, 0.0, W, D), rects, [hall_rect]))
+            splits.append(("y", D - HALL_W, (0.0, 0.0, W, D), rects, [hall_rect], True))  # a door to every room
             rects = rects + [hall_rect]
         kinds_by_level = self._room_kinds(rects, hall)
         for level in range(plan.num_floors):
@@ -561,7 +565,7 @@ class HomeBuilder:
             for r, kind in zip(rects, kinds_by_level[level]):
                 plan.rooms.append(Room(len(plan.rooms), level, kind, r, z, z + plan.ceiling_height))
         if two:
-            run = math.ceil(plan.storey_height / 0.2) * TREAD
+            run = plan.stair_steps * TREAD
             sx0 = 1.2
             plan.stairs = (sx0, D - WALL_T / 2 - 1.0, sx0 + run, D)  # footprint, reaching under the north wall
         for level in range(plan.num_floors):
@@ -624,7 +628,7 @@ class HomeBuilder:
         # (axis, c, a, b, openings, region) ; axis "y": the wall runs along x at y = c
         walls = [("y", 0.0, -t / 2, W + t / 2, [], None), ("y", D, -t / 2, W + t / 2, [], None),
                  ("x", 0.0, t / 2, D - t / 2, [], None), ("x", W, t / 2, D - t / 2, [], None)]
-        for axis, c, parent, left, right in splits:
+        for axis, c, parent, left, right, door_each in splits:
             a, b = (parent[1], parent[3]) if axis == "x" else (parent[0], parent[2])
             openings = []
             pairs = []
@@ -636,8 +640,7 @@ class HomeBuilder:
                     if touching and o1 - o0 >= DOOR_W + 0.5:
                         pairs.append((o1 - o0, ra, rb, o0, o1))
             pairs.sort(key=lambda p: -p[0])
-            hall_split = len(right) == 1 and right[0][1] == D - HALL_W and right[0][3] == D
-            chosen = pairs if hall_split else pairs[:1]
+            chosen = pairs if door_each else pairs[:1]
             for _, ra, rb, o0, o1 in chosen:
                 for _ in range(20):
                     margin = min(0.45, (o1 - o0 - DOOR_W) / 2)
@@ -705,7 +708,7 @@ class HomeBuilder:
         plan = self.plan
         x0, y0, x1, y1 = plan.stairs
         y1 = plan.footprint[1] - WALL_T / 2
-        n = math.ceil(plan.storey_height / 0.2)
+        n = plan.stair_steps
         rise = plan.storey_height / n
         hall = next(r for r in plan.rooms if r.level == 0 and r.kind == "hallway")
         inst = self.new_instance("stairs", "structure", hall.region, 0)

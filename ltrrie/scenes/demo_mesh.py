@@ -112,32 +112,30 @@ class MeshBuilder:
             self._tris.append((np.array(tri_p), np.array(tri_uv), material, int(instance)))
 
     # --- tessellation -------------------------------------------------------------------------------------
-    def _divisions(self, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    def _edge_lengths(self) -> tuple[np.ndarray, np.ndarray]:
         n = len(self._rects)
         lu = np.linalg.norm(np.array([r[1] for r in self._rects]).reshape(n, 3), axis=1)
         lv = np.linalg.norm(np.array([r[2] for r in self._rects]).reshape(n, 3), axis=1)
+        return lu, lv
+
+    @staticmethod
+    def _divisions(lu: np.ndarray, lv: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+        """Cells along u and v of each rectangle (at least one; cell = inf: no subdivision)."""
         if not math.isfinite(cell):
             return np.ones(len(lu), int), np.ones(len(lv), int)
         return np.maximum(1, np.ceil(lu / cell - 1e-6)).astype(int), np.maximum(1, np.ceil(lv / cell - 1e-6)).astype(int)
 
-    def triangle_count(self, cell: float) -> int:
-        nu, nv = self._divisions(cell)
+    def triangle_count(self, cell: float, lengths=None) -> int:
+        nu, nv = self._divisions(*(lengths or self._edge_lengths()), cell)
         return int(2 * (nu * nv).sum() + sum(len(t[0]) // 3 for t in self._tris))
 
     def cell_for(self, target_triangles: int) -> float:
         """The cell size whose tessellation comes closest to ``target_triangles`` (bisection in log space)."""
-        n = len(self._rects)
-        lu = np.linalg.norm(np.array([r[1] for r in self._rects]).reshape(n, 3), axis=1)
-        lv = np.linalg.norm(np.array([r[2] for r in self._rects]).reshape(n, 3), axis=1)
-        fixed = sum(len(t[0]) // 3 for t in self._tris)
-
-        def count(c):
-            return 2 * (np.maximum(1, np.ceil(lu / c - 1e-6)) * np.maximum(1, np.ceil(lv / c - 1e-6))).sum() + fixed
-
+        lengths = self._edge_lengths()
         lo, hi = 0.002, 10.0
         for _ in range(40):
             mid = math.sqrt(lo * hi)
-            if count(mid) > target_triangles:
+            if self.triangle_count(mid, lengths) > target_triangles:
                 lo = mid
             else:
                 hi = mid
@@ -147,7 +145,8 @@ class MeshBuilder:
         """Tessellate every rectangle into nu x nv cells; returns the triangles of each material (in
         ``materials`` order, materials without triangles left out). Rectangles of one material and one
         (nu, nv) are tessellated together; within a material the order is (nu, nv), then insertion order."""
-        nu_all, nv_all = self._divisions(cell)
+        lu, lv = self._edge_lengths()
+        nu_all, nv_all = self._divisions(lu, lv, cell)
         n = len(self._rects)
         O = np.array([r[0] for r in self._rects]).reshape(n, 3)
         U = np.array([r[1] for r in self._rects]).reshape(n, 3)
@@ -155,8 +154,7 @@ class MeshBuilder:
         mat_of = np.array([materials.index(r[3]) for r in self._rects], int)
         inst_of = np.array([r[4] for r in self._rects], np.int64)
         tile = np.array([r[5][0] == "tile" for r in self._rects], bool)
-        uvp = np.array([r[5][1:] if r[5][0] == "tile" else r[5][1:] for r in self._rects], dtype=object)
-        lu, lv = np.linalg.norm(U, axis=1), np.linalg.norm(V, axis=1)
+        uvp = [r[5][1:] for r in self._rects]  # tile: (offset u, offset v); cell: (u0, v0, u1, v1)
         out = {}
         for mi, mat in enumerate(materials):
             chunks = []
