@@ -10,14 +10,14 @@ from ltrrie.io import read_jsonl
 from ltrrie.layout import env_dir
 from ltrrie.records import View
 
-from test_ingest_fixtures import room, write_rendered_env  # noqa: F401  (room is a fixture)
+from test_ingest_fixtures import home, write_rendered_env  # noqa: F401  (home is a fixture)
 
 
-def test_colmap_model_has_the_views_poses(tmp_path, room):
+def test_colmap_model_has_the_views_poses(tmp_path, home):
     import pycolmap
 
     build = tmp_path / "b"
-    poses = write_rendered_env(build, "home", room, n=4, depth=False)
+    poses = write_rendered_env(build, "home", home, n=4, depth=False)
     out = tmp_path / "colmap"
     assert main(["export-colmap", str(build), "home", "--out", str(out), "--text"]) == 0
     views = read_jsonl(env_dir(build, "home") / "views.jsonl", View)
@@ -41,13 +41,13 @@ def test_colmap_model_has_the_views_poses(tmp_path, room):
     assert marker["scale_known"] and marker["env_id"] == "home"
 
 
-def test_a_world_point_projects_to_the_same_pixel_in_ltrrie_and_colmap(tmp_path, room):
+def test_a_world_point_projects_to_the_same_pixel_in_ltrrie_and_colmap(tmp_path, home):
     import pycolmap
 
     from ltrrie.geometry.frames import project
 
     build = tmp_path / "b"
-    write_rendered_env(build, "home", room, n=2, depth=False)
+    write_rendered_env(build, "home", home, n=2, depth=False)
     main(["export-colmap", str(build), "home", "--out", str(tmp_path / "c")])
     rec = pycolmap.Reconstruction(tmp_path / "c" / "sparse" / "0")
     v = read_jsonl(env_dir(build, "home") / "views.jsonl", View)[0]

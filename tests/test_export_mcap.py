@@ -13,7 +13,7 @@ from ltrrie.io import read_jsonl
 from ltrrie.layout import env_dir
 from ltrrie.records import View
 
-from test_ingest_fixtures import room, write_rendered_env  # noqa: F401  (room is a fixture)
+from test_ingest_fixtures import home, write_rendered_env  # noqa: F401  (home is a fixture)
 
 
 def _read(path):
@@ -31,9 +31,9 @@ def _read(path):
     return msgs, schemas, metadata
 
 
-def test_mcap_has_foxglove_image_calibration_and_tf(tmp_path, room):
+def test_mcap_has_foxglove_image_calibration_and_tf(tmp_path, home):
     build = tmp_path / "b"
-    poses = write_rendered_env(build, "home", room, n=4)
+    poses = write_rendered_env(build, "home", home, n=4)
     out = tmp_path / "home.mcap"
     assert main(["export-mcap", str(build), "home", "--out", str(out)]) == 0
     msgs, schemas, metadata = _read(out)
@@ -68,11 +68,11 @@ def test_mcap_has_foxglove_image_calibration_and_tf(tmp_path, room):
     assert json.loads(metadata["ltrrie"]["view_ids"]) == [v.view_id for v in views]
 
 
-def test_exported_mcap_ingests_to_the_same_views(tmp_path, room):
+def test_exported_mcap_ingests_to_the_same_views(tmp_path, home):
     import cv2
 
     build = tmp_path / "b"
-    poses = write_rendered_env(build, "home", room, n=5)
+    poses = write_rendered_env(build, "home", home, n=5)
     out = tmp_path / "home.mcap"
     assert main(["export-mcap", str(build), "home", "--out", str(out)]) == 0
     assert main(["ingest", "mcap", str(out), "--out", str(build), "--env", "again", "--quiet",

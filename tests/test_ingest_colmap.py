@@ -11,12 +11,12 @@ from ltrrie.io import read_json, read_jsonl
 from ltrrie.layout import env_dir
 from ltrrie.records import Scene, View
 
-from test_ingest_fixtures import room, write_rendered_env  # noqa: F401  (room is a fixture)
+from test_ingest_fixtures import home, write_rendered_env  # noqa: F401  (home is a fixture)
 
 
-def test_export_colmap_round_trips_to_the_same_poses(tmp_path, room):
+def test_export_colmap_round_trips_to_the_same_poses(tmp_path, home):
     build = tmp_path / "b"
-    poses = write_rendered_env(build, "home", room, n=5, depth=False)
+    poses = write_rendered_env(build, "home", home, n=5, depth=False)
     proj = tmp_path / "proj"
     assert main(["export-colmap", str(build), "home", "--out", str(proj)]) == 0
     assert main(["ingest", "colmap", str(proj / "sparse" / "0"), str(proj / "images"), "--out", str(build),
@@ -34,9 +34,9 @@ def test_export_colmap_round_trips_to_the_same_poses(tmp_path, room):
     assert rep["image_to_view"][f"{a[0].view_id}.jpg"] == b[0].view_id
 
 
-def test_project_folder_and_scale(tmp_path, room):
+def test_project_folder_and_scale(tmp_path, home):
     build = tmp_path / "b"
-    poses = write_rendered_env(build, "home", room, n=3, depth=False)
+    poses = write_rendered_env(build, "home", home, n=3, depth=False)
     proj = tmp_path / "proj"
     main(["export-colmap", str(build), "home", "--out", str(proj)])
     (proj / "ltrrie_export.json").unlink()  # a model from elsewhere: scale unknown unless given
@@ -49,13 +49,13 @@ def test_project_folder_and_scale(tmp_path, room):
     np.testing.assert_allclose(np.asarray(vs[1].camera_to_world)[:3, 3], 2.0 * poses[1][:3, 3], atol=1e-9)
 
 
-def test_non_pinhole_cameras_are_undistorted(tmp_path, room):
+def test_non_pinhole_cameras_are_undistorted(tmp_path, home):
     import pycolmap
 
     from ltrrie.export.colmap import build_reconstruction
 
     build = tmp_path / "b"
-    poses = write_rendered_env(build, "home", room, n=3, depth=False)
+    poses = write_rendered_env(build, "home", home, n=3, depth=False)
     views = read_jsonl(env_dir(build, "home") / "views.jsonl", View)
     rec = build_reconstruction(views)
     i = views[0].intrinsics

@@ -1,89 +1,53 @@
 """Shared helpers of the ingest/export tests (imported by test_ingest_*.py and test_export_{mcap,colmap}.py):
-a textured box room rendered with open3d's RaycastingScene, real ROS 2 MCAP logs written with
-mcap_ros2.writer.Writer, and a small rendered environment written through the ingest writer.
-
-The room is the tests' own until the project's demo homes and renderer can be used here; its walls carry a
-non-repeating solid texture so that SIFT finds features and blur is measurable.
+a small demo home (ltrrie.scenes.demo) rendered with the project's raycast backend, real ROS 2 MCAP logs written
+with mcap_ros2.writer.Writer of a robot driving through it, and a small rendered environment written through the
+ingest writer.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from ltrrie.geometry.frames import intrinsics_from_hfov, pixel_rays
-
-ROOM_MIN = np.array([-1.0, -1.0, 0.0])
-ROOM_MAX = np.array([7.0, 6.0, 2.6])
+from ltrrie.geometry.frames import intrinsics_from_hfov
 
 
-# -- a textured room --------------------------------------------------------------------------------------------
-def _box(lo, hi):
-    import trimesh
+# -- a demo home and the project's renderer ---------------------------------------------------------------------
+@dataclass
+class Home:
+    """The largest ground-floor room of a small demo home, and a renderer for it."""
 
-    return trimesh.creation.box(bounds=[lo, hi])
+    backend: object
+    rect: tuple  # x0, y0, x1, y1 of the room (world metres)
+    floor_z: float
 
-
-def room_triangles():
-    import trimesh
-
-    room = _box(ROOM_MIN, ROOM_MAX)
-    room.invert()  # faces point inwards
-    furniture = [
-        _box([0.2, 4.6, 0.0], [2.2, 5.6, 0.8]),  # a table-like block
-        _box([5.6, 0.0, 0.0], [6.6, 1.0, 1.9]),  # a cupboard
-        _box([3.0, -0.8, 0.0], [3.8, -0.2, 0.5]),  # a low box
-        _box([6.2, 3.0, 0.0], [6.9, 4.5, 1.1]),
-    ]
-    m = trimesh.util.concatenate([room, *furniture])
-    return np.asarray(m.vertices, dtype=np.float32), np.asarray(m.faces, dtype=np.uint32)
-
-
-class Room:
-    """Ray-cast renderer of the room: RGB from a solid (3D) procedural texture, z-depth in metres."""
-
-    def __init__(self):
-        import open3d as o3d
-
-        v, f = room_triangles()
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(f))
-        rng = np.random.default_rng(7)
-        self.table = rng.integers(0, 256, size=(4096, 3)).astype(np.float32)
-
-    def _texture(self, p: np.ndarray) -> np.ndarray:
-        col = np.zeros((len(p), 3), np.float32)
-        offs = np.array([0.137, 0.291, 0.453])
-        for s, w in ((0.9, 0.25), (0.35, 0.3), (0.13, 0.3), (0.05, 0.15)):
-            c = np.floor(p / s + offs).astype(np.int64)
-            h = (c[:, 0] * 73856093) ^ (c[:, 1] * 19349663) ^ (c[:, 2] * 83492791) ^ int(s * 1000)
-            col += w * self.table[np.abs(h) % len(self.table)]
-        return col
+    def at(self, fx: float, fy: float, height: float) -> np.ndarray:
+        """A point at fractions (fx, fy) of the room's extent, ``height`` above its floor."""
+        x0, y0, x1, y1 = self.rect
+        return np.array([x0 + fx * (x1 - x0), y0 + fy * (y1 - y0), self.floor_z + height])
 
     def render(self, camera_to_world, intr) -> tuple[np.ndarray, np.ndarray]:
-        import open3d as o3d
-
-        o, d = pixel_rays(intr, camera_to_world)
-        H, W = d.shape[:2]
-        rays = np.concatenate([o.reshape(-1, 3), d.reshape(-1, 3)], axis=1).astype(np.float32)
-        ans = self.scene.cast_rays(o3d.core.Tensor(rays))
-        t = ans["t_hit"].numpy().astype(np.float64)
-        n = ans["primitive_normals"].numpy()
-        hit = np.isfinite(t)
-        p = rays[:, :3] + rays[:, 3:] * np.where(hit, t, 0)[:, None]
-        shade = 0.55 + 0.45 * np.abs(n @ np.array([0.3, 0.5, 0.81], np.float32))
-        rgb = np.clip(self._texture(p) * shade[:, None], 0, 255)
-        rgb[~hit] = 0
-        z_cam = (d.reshape(-1, 3) @ np.asarray(camera_to_world)[:3, :3])[:, 2]  # camera-frame z of each unit ray
-        depth = np.where(hit, t * z_cam, 0.0)
-        return rgb.reshape(H, W, 3).astype(np.uint8), depth.reshape(H, W)
+        """(rgb uint8 (H, W, 3), depth metres (H, W), z along the optical axis)."""
+        r = self.backend.render(intr, np.asarray(camera_to_world, dtype=float), instances=False)
+        return r.rgb, r.depth.astype(np.float64)
 
 
 @pytest.fixture(scope="session")
-def room():
-    return Room()
+def home(tmp_path_factory) -> Home:
+    from ltrrie.render.raycast import RaycastBackend
+    from ltrrie.scan import scan
+    from ltrrie.scenes import demo, load_scene
+
+    root = tmp_path_factory.mktemp("demo_home")
+    (h,) = demo.generate(root / "raw", hm3d=1, mp3d=0, seed=3, size="small")
+    scan(root / "raw", root / "build")
+    loaded = load_scene(root / "build" / "scenes" / h.env_id / "scene.json")
+    rooms = [r for r in h.rooms if r["level"] == 0]
+    room = max(rooms, key=lambda r: (r["rect"][2] - r["rect"][0]) * (r["rect"][3] - r["rect"][1]))
+    return Home(RaycastBackend(loaded), tuple(room["rect"]), float(h.floor_heights[0]))
 
 
 def look_at(position, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -170,22 +134,27 @@ def rt(yaw=0.0, pitch=0.0, t=(0.0, 0.0, 0.0)) -> np.ndarray:
     return T
 
 
-T_MAP_ODOM = rt(math.radians(10.0), 0.0, (0.5, 0.3, 0.0))
 T_BASE_HEAD = rt(0.0, math.radians(8.0), (0.12, 0.0, 1.05))  # head tilted 8 degrees down (about +y)
 T_HEAD_OPTICAL = np.eye(4)
 T_HEAD_OPTICAL[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]  # optical z = body x, x = -body y, y = -body z
 
 
-def odom_base(t_s: float) -> np.ndarray:
-    """Straight line at constant speed and constant turn rate: exactly what lerp + slerp reproduce."""
-    return rt(0.35 * t_s, 0.0, (0.8 + 0.45 * t_s, 0.9 + 0.3 * t_s, 0.0))
+class Robot:
+    """Starts near a corner of the home's room, facing across it; odom is turned 10 degrees from map."""
+
+    def __init__(self, home: Home):
+        self.T_map_odom = rt(math.radians(10.0), 0.0, home.at(0.15, 0.1, 0.0))
+
+    @staticmethod
+    def odom_base(t_s: float) -> np.ndarray:
+        """Straight line at constant speed and constant turn rate: exactly what lerp + slerp reproduce."""
+        return rt(0.35 * t_s, 0.0, (0.45 * t_s, 0.3 * t_s, 0.0))
+
+    def camera_pose(self, t_s: float) -> np.ndarray:
+        return self.T_map_odom @ self.odom_base(t_s) @ T_BASE_HEAD @ T_HEAD_OPTICAL
 
 
-def camera_pose(t_s: float) -> np.ndarray:
-    return T_MAP_ODOM @ odom_base(t_s) @ T_BASE_HEAD @ T_HEAD_OPTICAL
-
-
-def write_robot_log(path, room: Room, *, n_images=12, width=320, height=240, blurred=(), compressed=False,
+def write_robot_log(path, home: Home, *, n_images=12, width=320, height=240, blurred=(), compressed=False,
                     depth=True, camera_info=True, static_head=True, encoding="rgb8", extra_image_topic=None,
                     truncate=None, tf_end_s=None):
     """A ROS 2 MCAP log: images at 10 Hz (stamps between tf samples), /tf at 30 Hz (odom -> base_link) and 2 Hz
@@ -194,6 +163,7 @@ def write_robot_log(path, room: Room, *, n_images=12, width=320, height=240, blu
     from mcap_ros2.writer import Writer
 
     intr = intrinsics_from_hfov(width, height, 60.0)
+    robot = Robot(home)
     truth = {}
     with open(path, "wb") as f:
         w = Writer(f)
@@ -210,14 +180,14 @@ def write_robot_log(path, room: Room, *, n_images=12, width=320, height=240, blu
                 tf_msg(0, "head_camera", "head_camera_optical", T_HEAD_OPTICAL)]}))
         for k in range(int(t_end * 30) + 1):
             t = round(k * 1e9 / 30)
-            events.append((t, 1, "/tf", s_tf, {"transforms": [tf_msg(t, "odom", "base_link", odom_base(t / 1e9))]}))
+            events.append((t, 1, "/tf", s_tf, {"transforms": [tf_msg(t, "odom", "base_link", robot.odom_base(t / 1e9))]}))
         for k in range(int(t_end * 2) + 2):
             t = k * 500_000_000
-            events.append((t, 1, "/tf", s_tf, {"transforms": [tf_msg(t, "map", "odom", T_MAP_ODOM)]}))
+            events.append((t, 1, "/tf", s_tf, {"transforms": [tf_msg(t, "map", "odom", robot.T_map_odom)]}))
         for k in range(n_images):
             t = 100_000_000 + k * 100_000_000 + 13_000_000  # 0.113 s, 0.213 s, ...: never on a tf sample
-            T = camera_pose(t / 1e9)
-            rgb, dep = room.render(T, intr)
+            T = robot.camera_pose(t / 1e9)
+            rgb, dep = home.render(T, intr)
             if k in blurred:
                 rgb = cv2.GaussianBlur(rgb, (0, 0), 4.0)
             truth[t] = (T, rgb, dep)
@@ -248,27 +218,21 @@ def write_robot_log(path, room: Room, *, n_images=12, width=320, height=240, blu
 
 
 # -- a small rendered environment (views.jsonl + images + depth), written through the ingest writer ----------
-def write_rendered_env(build, env_id: str, room: Room, n=6, width=320, height=240, depth=True):
+def write_rendered_env(build, env_id: str, home: Home, n=6, width=320, height=240, depth=True):
+    """Views on a small circle in the middle of the room, looking outwards."""
     from ltrrie.ingest.writer import EnvWriter
 
     intr = intrinsics_from_hfov(width, height, 60.0)
     w = EnvWriter(build, env_id)
     poses = []
+    c = home.at(0.5, 0.5, 1.0)
     for k in range(n):
         a = 2 * math.pi * k / n
-        p = (3.0 + 1.2 * math.cos(a), 2.5 + 1.0 * math.sin(a), 1.0 + 0.1 * k)
-        T = look_at(p, (3.0 + 3 * math.cos(a + 0.7), 2.5 + 3 * math.sin(a + 0.7), 0.9))
-        rgb, dep = room.render(T, intr)
+        p = c + (0.5 * math.cos(a), 0.5 * math.sin(a), 0.05 * k)
+        T = look_at(p, c + (3 * math.cos(a + 0.7), 3 * math.sin(a + 0.7), -0.1))
+        rgb, dep = home.render(T, intr)
         w.add_view(rgb, intr, T, depth=dep if depth else None, viewpoint_id=f"{env_id}_vp{k // 3}",
                    yaw_offset_deg=[-60.0, 0.0, 60.0][k % 3], renderer="test-raycast")
         poses.append(T)
     w.finish(scene_id=env_id, files={}, world_frame="world: test room", report={}, source="generic")
     return poses
-
-
-def test_room_depth_is_z_along_the_optical_axis(room):
-    intr = intrinsics_from_hfov(64, 48, 60.0)
-    T = look_at((3.0, 2.5, 1.3), (-1.0, 2.5, 1.3))  # looking at the wall x = -1 straight on, 4 m away
-    rgb, dep = room.render(T, intr)
-    assert rgb.std() > 20  # textured
-    np.testing.assert_allclose(dep[20:28], 4.0, atol=1e-4)  # the middle rows see only the wall: z is constant

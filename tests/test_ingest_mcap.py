@@ -1,4 +1,4 @@
-"""ltrrie ingest mcap on real ROS 2 MCAP logs (written with mcap_ros2.writer) of a robot in a rendered room."""
+"""ltrrie ingest mcap on real ROS 2 MCAP logs (written with mcap_ros2.writer) of a robot in a rendered home."""
 from __future__ import annotations
 
 import json
@@ -14,7 +14,7 @@ from ltrrie.ingest.mcap_ros2 import McapOptions, ingest_mcap
 from ltrrie.layout import env_dir
 from ltrrie.records import Scene, View
 
-from test_ingest_fixtures import room, write_robot_log  # noqa: F401  (room is a fixture)
+from test_ingest_fixtures import home, write_robot_log  # noqa: F401  (home is a fixture)
 
 KEEP_ALL = KeyframeOptions(min_translation=0.0, min_rotation_deg=0.0)
 
@@ -30,9 +30,9 @@ def _views(build, env):
     return read_jsonl(env_dir(build, env) / "views.jsonl", View)
 
 
-def test_poses_intrinsics_and_depth_equal_the_known_ones(tmp_path, room):
+def test_poses_intrinsics_and_depth_equal_the_known_ones(tmp_path, home):
     log = tmp_path / "robot.mcap"
-    truth, intr = write_robot_log(log, room, n_images=10, blurred=(3, 7))
+    truth, intr = write_robot_log(log, home, n_images=10, blurred=(3, 7))
     rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "lab", "--quiet",
                "--min-translation", "0", "--min-rotation", "0"])
     assert rc == 0
@@ -58,19 +58,20 @@ def test_poses_intrinsics_and_depth_equal_the_known_ones(tmp_path, room):
     assert [d["reason"].split(" (")[0] for d in report["dropped"]] == ["blurred", "blurred"]
 
 
-def test_nearest_tf_sample_would_be_wrong(tmp_path, room):
+def test_nearest_tf_sample_would_be_wrong(tmp_path, home):
     """The tf stream runs at 30 Hz and images sit between samples: interpolation is what makes poses exact."""
-    from test_ingest_fixtures import T_BASE_HEAD, T_HEAD_OPTICAL, T_MAP_ODOM, odom_base
+    from test_ingest_fixtures import T_BASE_HEAD, T_HEAD_OPTICAL, Robot
 
-    truth, _ = write_robot_log(tmp_path / "r.mcap", room, n_images=3, depth=False)
+    truth, _ = write_robot_log(tmp_path / "r.mcap", home, n_images=3, depth=False)
     t = sorted(truth)[1] / 1e9
-    nearest = T_MAP_ODOM @ odom_base(round(t * 30) / 30) @ T_BASE_HEAD @ T_HEAD_OPTICAL
+    robot = Robot(home)
+    nearest = robot.T_map_odom @ robot.odom_base(round(t * 30) / 30) @ T_BASE_HEAD @ T_HEAD_OPTICAL
     assert np.linalg.norm(nearest[:3, 3] - truth[sorted(truth)[1]][0][:3, 3]) > 0.005
 
 
-def test_frames_outside_the_tf_stream_are_dropped_with_a_reason(tmp_path, room):
+def test_frames_outside_the_tf_stream_are_dropped_with_a_reason(tmp_path, home):
     log = tmp_path / "r.mcap"
-    truth, _ = write_robot_log(log, room, n_images=6, depth=False, tf_end_s=0.45)  # odom -> base_link ends early
+    truth, _ = write_robot_log(log, home, n_images=6, depth=False, tf_end_s=0.45)  # odom -> base_link ends early
     ingest_mcap(log, tmp_path / "b", "e", McapOptions(keyframes=KEEP_ALL, quiet=True))
     assert [v.timestamp_ns for v in _views(tmp_path / "b", "e")] == sorted(truth)[:4]
     report = json.loads((env_dir(tmp_path / "b", "e") / "ingest_report.json").read_text())
@@ -78,32 +79,32 @@ def test_frames_outside_the_tf_stream_are_dropped_with_a_reason(tmp_path, room):
     assert all("no transform odom -> base_link" in d["reason"] for d in report["dropped"])
 
 
-def test_compressed_images_keep_their_jpeg_and_world_frame_option(tmp_path, room):
+def test_compressed_images_keep_their_jpeg_and_world_frame_option(tmp_path, home):
     log = tmp_path / "c.mcap"
-    truth, _ = write_robot_log(log, room, n_images=4, compressed=True, depth=False)
+    truth, _ = write_robot_log(log, home, n_images=4, compressed=True, depth=False)
     env = ingest_mcap(log, tmp_path / "b", "c", McapOptions(keyframes=KEEP_ALL, world_frame="odom", quiet=True))
     views = _views(tmp_path / "b", "c")
     assert len(views) == 4
-    from test_ingest_fixtures import T_MAP_ODOM
+    from test_ingest_fixtures import Robot
 
+    T_odom_map = np.linalg.inv(Robot(home).T_map_odom)
     for v in views:
-        T_map = truth[v.timestamp_ns][0]
-        np.testing.assert_allclose(np.asarray(v.camera_to_world), np.linalg.inv(T_MAP_ODOM) @ T_map, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(v.camera_to_world), T_odom_map @ truth[v.timestamp_ns][0], atol=1e-9)
         assert (env / v.image).read_bytes()[:2] == b"\xff\xd8"
         assert v.depth is None
 
 
-def test_bgr8_images_come_out_rgb(tmp_path, room):
+def test_bgr8_images_come_out_rgb(tmp_path, home):
     log = tmp_path / "bgr.mcap"
-    truth, _ = write_robot_log(log, room, n_images=2, encoding="bgr8", depth=False)
+    truth, _ = write_robot_log(log, home, n_images=2, encoding="bgr8", depth=False)
     env = ingest_mcap(log, tmp_path / "b", "x", McapOptions(keyframes=KEEP_ALL, quiet=True))
     v = _views(tmp_path / "b", "x")[0]
     assert_same_picture(env / v.image, truth[v.timestamp_ns][1])
 
 
-def test_pose_thresholds_thin_out_frames(tmp_path, room):
+def test_pose_thresholds_thin_out_frames(tmp_path, home):
     log = tmp_path / "r.mcap"
-    write_robot_log(log, room, n_images=12, depth=False)
+    write_robot_log(log, home, n_images=12, depth=False)
     ingest_mcap(log, tmp_path / "b", "k", McapOptions(
         keyframes=KeyframeOptions(min_translation=0.25, min_rotation_deg=30.0), quiet=True))
     views = _views(tmp_path / "b", "k")
@@ -117,13 +118,13 @@ def test_pose_thresholds_thin_out_frames(tmp_path, room):
     assert all(d["reason"].startswith("too close") for d in report["dropped"])
 
 
-def test_stop_points_keep_only_frames_there(tmp_path, room):
-    from test_ingest_fixtures import camera_pose
+def test_stop_points_keep_only_frames_there(tmp_path, home):
+    from test_ingest_fixtures import Robot
 
     log = tmp_path / "r.mcap"
-    truth, _ = write_robot_log(log, room, n_images=12, depth=False)
+    truth, _ = write_robot_log(log, home, n_images=12, depth=False)
     stamps = sorted(truth)
-    p = camera_pose(stamps[6] / 1e9)[:3, 3]
+    p = Robot(home).camera_pose(stamps[6] / 1e9)[:3, 3]
     stops = tmp_path / "stops.txt"
     stops.write_text(f"# x y\n{p[0]:.4f} {p[1]:.4f}\n")
     rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "s", "--quiet", "--no-depth",
@@ -142,39 +143,39 @@ def _ingest_error(tmp_path, log, capsys, *extra):
     return capsys.readouterr().err
 
 
-def test_truncated_log_names_the_last_good_message(tmp_path, room, capsys):
+def test_truncated_log_names_the_last_good_message(tmp_path, home, capsys):
     log = tmp_path / "t.mcap"
-    write_robot_log(log, room, n_images=6, truncate=0.6)
+    write_robot_log(log, home, n_images=6, truncate=0.6)
     err = _ingest_error(tmp_path, log, capsys)
     assert "truncated" in err and "mcap recover" in err and str(log) in err
     assert " at t=" in err and "messages are readable" in err
 
 
-def test_missing_camera_info(tmp_path, room, capsys):
+def test_missing_camera_info(tmp_path, home, capsys):
     log = tmp_path / "noinfo.mcap"
-    write_robot_log(log, room, n_images=3, camera_info=False, depth=False)
+    write_robot_log(log, home, n_images=3, camera_info=False, depth=False)
     err = _ingest_error(tmp_path, log, capsys)
     assert "no camera info topic" in err and "sensor_msgs/msg/CameraInfo" in err
 
 
-def test_tf_without_a_path_to_the_camera(tmp_path, room, capsys):
+def test_tf_without_a_path_to_the_camera(tmp_path, home, capsys):
     log = tmp_path / "notf.mcap"
-    write_robot_log(log, room, n_images=3, static_head=False, depth=False)
+    write_robot_log(log, home, n_images=3, static_head=False, depth=False)
     err = _ingest_error(tmp_path, log, capsys)
     assert "/head_camera/image_raw at t=0.113000s" in err and "head_camera_optical" in err
     assert "not in the tf tree" in err
 
 
-def test_unknown_encoding_names_topic_and_time(tmp_path, room, capsys):
+def test_unknown_encoding_names_topic_and_time(tmp_path, home, capsys):
     log = tmp_path / "yuv.mcap"
-    write_robot_log(log, room, n_images=2, encoding="yuv422", depth=False)
+    write_robot_log(log, home, n_images=2, encoding="yuv422", depth=False)
     err = _ingest_error(tmp_path, log, capsys)
     assert "/head_camera/image_raw at t=0.113000s" in err and "unknown image encoding 'yuv422'" in err
 
 
-def test_several_image_topics_are_listed(tmp_path, room, capsys):
+def test_several_image_topics_are_listed(tmp_path, home, capsys):
     log = tmp_path / "two.mcap"
-    write_robot_log(log, room, n_images=2, depth=False, extra_image_topic="/front_camera/image_raw")
+    write_robot_log(log, home, n_images=2, depth=False, extra_image_topic="/front_camera/image_raw")
     err = _ingest_error(tmp_path, log, capsys)
     assert "several image topics" in err and "/front_camera/image_raw" in err and "--image-topic" in err
     rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "e", "--quiet",
@@ -182,9 +183,9 @@ def test_several_image_topics_are_listed(tmp_path, room, capsys):
     assert rc == 0 and len(_views(tmp_path / "b", "e")) == 2
 
 
-def test_existing_environment_needs_overwrite(tmp_path, room, capsys):
+def test_existing_environment_needs_overwrite(tmp_path, home, capsys):
     log = tmp_path / "r.mcap"
-    write_robot_log(log, room, n_images=2, depth=False)
+    write_robot_log(log, home, n_images=2, depth=False)
     args = ["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "e", "--quiet"]
     assert main(args) == 0
     assert main(args) == 2 and "--overwrite" in capsys.readouterr().err

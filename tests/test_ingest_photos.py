@@ -1,4 +1,4 @@
-"""ltrrie ingest photos: photos rendered in the textured room are posed by pycolmap on the CPU; the recovered
+"""ltrrie ingest photos: photos rendered in the textured home are posed by pycolmap on the CPU; the recovered
 poses match the rendered ones up to a similarity transform."""
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from ltrrie.io import read_json, read_jsonl
 from ltrrie.layout import env_dir
 from ltrrie.records import Scene, View
 
-from test_ingest_fixtures import look_at, room  # noqa: F401  (room is a fixture)
+from test_ingest_fixtures import look_at, home  # noqa: F401  (home is a fixture)
 
 
 def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -31,18 +31,19 @@ def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nda
 
 
 @pytest.fixture(scope="module")
-def photo_folder(tmp_path_factory, room):
-    """12 overlapping 640x480 photos taken walking 4.4 m along the room, panning +-20 degrees. (Turning on the
-    spot instead leaves COLMAP too little parallax to find the focal length.)"""
+def photo_folder(tmp_path_factory, home):
+    """12 overlapping 640x480 photos of the demo home's largest room, taken walking 2.5 m across its south end,
+    looking north along it and panning +-25 degrees. (Turning on the spot leaves COLMAP too little parallax for
+    the focal length; facing bare walls leaves SIFT too little texture.)"""
     folder = tmp_path_factory.mktemp("photos")
     intr = intrinsics_from_hfov(640, 480, 60.0)
     poses = {}
     n = 12
     for k in range(n):
-        p = (1.5 + 0.1 * math.sin(k), 0.5 + 0.4 * k, 1.2 + 0.05 * (k % 3))
-        a = math.radians(-20 + 40 * ((k * 7) % n) / (n - 1))
-        T = look_at(p, (p[0] + 4 * math.cos(a), p[1] + 4 * math.sin(a), 1.0))
-        rgb, _ = room.render(T, intr)
+        p = home.at(0.2 + 0.6 * k / (n - 1), 0.08, 1.2 + 0.05 * (k % 3))
+        a = math.radians(65 + 50 * ((k * 7) % n) / (n - 1))
+        T = look_at(p, p + (4 * math.cos(a), 4 * math.sin(a), -0.4))
+        rgb, _ = home.render(T, intr)
         name = f"IMG_{k:03d}.jpg"
         cv2.imwrite(str(folder / name), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 92])
         poses[name] = T
@@ -68,10 +69,11 @@ def test_photos_register_and_match_the_rendered_poses(tmp_path, photo_folder):
     s, R, t = umeyama(est[:, :3, 3], ref[:, :3, 3])
     centres = (s * est[:, :3, 3] @ R.T) + t
     spread = np.linalg.norm(ref[:, :3, 3] - ref[:, :3, 3].mean(0), axis=1).mean()
-    assert np.abs(centres - ref[:, :3, 3]).max() < 0.02 * spread + 0.01  # camera centres within ~1-2 cm
+    err = np.linalg.norm(centres - ref[:, :3, 3], axis=1)
+    assert err.max() < 0.03 * spread + 0.01, err  # camera centres within 1-3 cm
     for e, r in zip(est, ref):
         dR = r[:3, :3].T @ (R @ e[:3, :3])
-        assert math.degrees(math.acos(np.clip((np.trace(dR) - 1) / 2, -1, 1))) < 1.0
+        assert math.degrees(math.acos(np.clip((np.trace(dR) - 1) / 2, -1, 1))) < 1.0  # orientation within 1 deg
     for v in views:  # intrinsics close to the rendered ones (after undistortion to PINHOLE)
         assert abs(v.intrinsics.fx - intr["fx"]) / intr["fx"] < 0.03
     # the world is turned so that the cameras' mean up is +Z, as the rendered ones were
@@ -83,7 +85,7 @@ def test_photos_register_and_match_the_rendered_poses(tmp_path, photo_folder):
     assert kept.num_points3D() > 100
 
 
-def test_scale_upright_and_the_kept_model(tmp_path, monkeypatch, room):
+def test_scale_upright_and_the_kept_model(tmp_path, monkeypatch, home):
     """Without COLMAP's search (pose_photos is replaced by a known model, turned and shrunk by 0.5): --scale 2
     gives metric views, the world is turned Z-up, and the kept model re-ingests to the same views."""
     import pycolmap
@@ -94,7 +96,7 @@ def test_scale_upright_and_the_kept_model(tmp_path, monkeypatch, room):
 
     from test_ingest_fixtures import write_rendered_env
 
-    poses = write_rendered_env(tmp_path / "src", "r", room, n=4, depth=False)
+    poses = write_rendered_env(tmp_path / "src", "r", home, n=4, depth=False)
     views = read_jsonl(env_dir(tmp_path / "src", "r") / "views.jsonl", View)
     folder = tmp_path / "photos"
     folder.mkdir()
