@@ -255,3 +255,39 @@ def integrity(db: Database, study_name: str, stored: list[Stored]) -> dict:
         pairs = s.scalar(select(func.count()).select_from(Pair).where(Pair.study_id == study.id)) or 0
     return {"lost": lost, "over_k": over_k, "duplicates": duplicates, "stored_2xx": len(stored),
             "distinct_2xx_ids": len(stored) - dup_ids, "annotations_in_db": len(ids), "pairs": pairs}
+
+
+# -- throwaway PostgreSQL databases (tests, benchmark) ------------------------------------------------------------
+def create_pg_database(admin_url: str, prefix: str = "ltrrie_site") -> str:
+    """CREATE DATABASE <prefix>_<random> on the server of ``admin_url``; returns its URL."""
+    import psycopg
+    from sqlalchemy.engine import make_url
+
+    name = f"{prefix}_{uuid.uuid4().hex[:10]}"
+    with psycopg.connect(admin_url.replace("postgresql+psycopg://", "postgresql://"), autocommit=True,
+                         connect_timeout=5) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    url = make_url(admin_url.replace("postgresql+psycopg://", "postgresql://")).set(database=name)
+    return url.render_as_string(hide_password=False)
+
+
+def drop_pg_database(admin_url: str, url: str) -> None:
+    import psycopg
+    from sqlalchemy.engine import make_url
+
+    name = make_url(url).database
+    with psycopg.connect(admin_url.replace("postgresql+psycopg://", "postgresql://"), autocommit=True,
+                         connect_timeout=5) as conn:
+        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def pg_available(admin_url: str) -> Optional[str]:
+    """None when a PostgreSQL server answers at ``admin_url``, else why not."""
+    try:
+        import psycopg
+
+        with psycopg.connect(admin_url.replace("postgresql+psycopg://", "postgresql://"), connect_timeout=3) as c:
+            c.execute("SELECT 1")
+        return None
+    except Exception as e:  # noqa: BLE001 - any reason is reported
+        return f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"

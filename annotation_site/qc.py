@@ -5,8 +5,8 @@ Annotation flags
   too_fast              server-side time on task under ``qc.min_seconds``
   too_short             fewer than ``qc.min_words`` words
   not_english           English score under ``qc.english_min_score`` (share of Latin-letter words, scaled down
-                        when no English function word appears: a cheap check, meant to catch other languages
-                        and keyboard mashing, not to judge grammar)
+                        when few are English function words: a cheap check, meant to catch other languages and
+                        keyboard mashing, not to judge grammar)
   duplicate_own         the same normalised text as another annotation of the same annotator
   near_duplicate_own    character 4-gram Jaccard >= ``qc.near_duplicate`` with another of the same annotator
   duplicate_study       the same normalised text as an annotation of another annotator in the study
@@ -38,8 +38,8 @@ ANNOTATOR_FLAGS = ("repeats", "too_fast", "not_english", "gold_failed")
 
 ENGLISH_FUNCTION_WORDS = frozenset("""
 a an the to of in on at by for from with into onto off over under above below behind beside between near next
-and or but it its this that these those there here is are was be put place carry bring take move get pick give
-set leave please could would can will you me my your i up down left right front back top side inside out
+and or but it its this that these those there here is are was be please could would can will you me my your i
+up down left right front back top side inside out
 """.split())
 
 _WORD = re.compile(r"[^\W\d_]+", re.UNICODE)
@@ -62,14 +62,14 @@ def words(text: str) -> list[str]:
 
 
 def english_score(text: str) -> float:
+    """Share of words in Latin letters, scaled down when fewer than a fifth are English function words (about
+    a third of the words of an English sentence are)."""
     ws = words(text)
     if not ws:
         return 0.0
     latin = sum(all("a" <= c <= "z" for c in w) for w in ws) / len(ws)
-    function = sum(w in ENGLISH_FUNCTION_WORDS for w in ws)
-    if function == 0 and len(ws) >= 3:
-        return latin * 0.4
-    return latin
+    function = sum(w in ENGLISH_FUNCTION_WORDS for w in ws) / len(ws)
+    return latin * min(1.0, function / 0.2)
 
 
 def shingles(text: str, n: int = 4) -> set[str]:

@@ -32,7 +32,8 @@ def _view(path: Path, rng: random.Random, w: int, h: int, classes: list[str]) ->
 
 
 def make_build(folder, n_pairs: int = 10, width: int = 320, height: int = 240, seed: int = 0,
-               n_views: int | None = None, candidates: int = 3, pairs_name: str = "pairs.jsonl") -> Path:
+               n_views: int | None = None, candidates: int = 3, pairs_name: str = "pairs.jsonl",
+               prefix: str = "p") -> Path:
     """Write ``folder/pairs.jsonl`` and its images (paths relative to folder); returns the pairs file."""
     folder = Path(folder)
     rng = random.Random(seed)
@@ -57,7 +58,7 @@ def make_build(folder, n_pairs: int = 10, width: int = 320, height: int = 240, s
                     "candidates": [{"bbox": b["bbox"], "class": b["class"], "role": None,
                                     "instance_id": b["instance_id"]} for j, b in enumerate(boxes) if j != idx]}
 
-        lines.append({"pair_id": f"p{k:05d}", "env_id": env, "source": "generic",
+        lines.append({"pair_id": f"{prefix}{k:05d}", "env_id": env, "source": "generic",
                       "target": side(tv, trel, tboxes, 0), "receptacle": side(rv, rrel, rboxes, 1)})
     out = folder / pairs_name
     out.write_text("".join(json.dumps(x) + "\n" for x in lines), encoding="utf-8")

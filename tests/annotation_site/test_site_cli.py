@@ -1,0 +1,126 @@
+"""The ``ltrrie annotate`` commands: init, invite, export (records.Annotation compatible), import --format sosci."""
+from __future__ import annotations
+
+import json
+import re
+
+from sqlalchemy import select
+
+from annotation_site import queue
+from annotation_site.db import Database
+from annotation_site.models import Annotation, Study
+from annotation_site.queue import Submission
+from annotation_site.security import load_keys
+from ltrrie.cli import main
+from ltrrie.records import Annotation as AnnotationRecord
+
+TEXT = "Please carry the red cup next to the lamp to the wooden table by the window"
+
+
+def test_init_invite_export(db_url, build, tmp_path, capsys):
+    assert main(["annotate", "init", db_url, "--pairs", str(build), "--per-pair", "2", "--study", "s1",
+                 "--tasks-per-session", "5", "--set", "qc.min_seconds=0"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["pairs_added"] == 12 and "admin token" in err
+    assert main(["annotate", "init", db_url, "--pairs", str(build), "--study", "s1"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["pairs_added"] == 0 and "admin token" not in err
+    assert main(["annotate", "invite", db_url, "--count", "3", "--base-url", "https://ann.example.org/"]) == 0
+    urls = capsys.readouterr().out.split()
+    assert len(urls) == 3 and all(re.fullmatch(r"https://ann\.example\.org/i/[\w-]{20,}", u) for u in urls)
+
+    db = Database(db_url)
+    keys = db.run(load_keys)
+    with db.read() as s:
+        st = s.scalar(select(Study))
+    made = []
+    for w in ("PID-raw-1", "PID-raw-2"):
+        e = queue.enter(db, keys, st, "prolific", w, "sess")
+        for n in range(3):
+            r = queue.claim(db, st, e.session_id, e.annotator_id)
+            ann, _ = queue.submit(db, st, e.session_id, e.annotator_id, r.lease.id,
+                                  Submission(f"{w}-{n}-key", f"{TEXT} {w} {n}", target_candidate=0 if n == 0 else None))
+            made.append(ann.id)
+    queue.review_annotation(db, st.id, made[0], "accepted")
+    queue.review_annotation(db, st.id, made[1], "rejected")
+    out_file = tmp_path / "annotations.jsonl"
+    assert main(["annotate", "export", db_url, "--out", str(out_file)]) == 0
+    assert "pending review" in capsys.readouterr().err
+    rows = [json.loads(x) for x in out_file.read_text().splitlines()]
+    assert [r["annotation_id"] for r in rows] == [made[0]]
+    assert main(["annotate", "export", db_url, "--out", str(out_file), "--status", "accepted,pending"]) == 0
+    rows = [json.loads(x) for x in out_file.read_text().splitlines()]
+    assert len(rows) == 5 and made[1] not in {r["annotation_id"] for r in rows}
+    for r in rows:  # the raw platform ids appear only inside the instruction texts written here
+        assert "PID-raw" not in json.dumps({k: v for k, v in r.items() if k != "instruction"})
+    for r in rows:
+        AnnotationRecord.model_validate(r)  # the export is records.Annotation-compatible
+        assert {"annotation_id", "pair_id", "instruction", "target_bbox", "receptacle_bbox", "annotator", "seconds",
+                "qc_flags", "env_id", "target_instance_id", "receptacle_instance_id", "target_class",
+                "receptacle_class", "reselected"} <= set(r)
+        assert re.fullmatch(r"[0-9a-f]{20}", r["annotator"]) and r["annotator"] == r["annotator_hash"]
+    first = next(r for r in rows if r["annotation_id"] == made[0])
+    assert first["target_reselected"] and first["reselected"] and first["status"] == "accepted"
+    db.dispose()
+
+
+def _sosci_file(path, rows, header=("CASE", "SERIAL", "REF", "QUESTNNR", "MODE", "STARTED", "BX01_01", "BX02_01",
+                                    "BX03_01", "BX99_01", "TIME_SUM", "FINISHED"), labels=True):
+    lines = ["\t".join(header)]
+    if labels:
+        lines.append("\t".join(["Interview number", "Serial", "Reference", "Questionnaire", "Mode", "Started",
+                                "Text 1", "Text 2", "Text 3", "Text 99", "Time", "Finished"]))
+    lines += ["\t".join(r) for r in rows]
+    path.write_bytes(("\r\n".join(lines) + "\r\n").encode("utf-16"))  # UTF-16 with BOM, as SoSci writes it
+    return path
+
+
+def test_import_sosci(db_url, build, tmp_path, capsys):
+    assert main(["annotate", "init", db_url, "--pairs", str(build), "--per-pair", "1", "--study", "s1"]) == 0
+    capsys.readouterr()
+    f = _sosci_file(tmp_path / "data_project.csv", [
+        ["101", "", "PANEL-A", "base", "interview", "2024-01-01 10:00:00", "Bring the green mug to the shelf", "",
+         "Carry the book from the sofa to the desk by the wall", "x", "120", "1"],
+        ["102", "", "", "base", "interview", "2024-01-01 10:05:00", "Take the white towel über to the bed",
+         "-9", "Carry the book from the sofa to the desk by the wall", "", "60", "1"],
+    ])
+    assert main(["annotate", "import", db_url, str(f), "--format", "sosci"]) == 0
+    out, err = capsys.readouterr()
+    rep = json.loads(out)
+    assert rep["rows"] == 2 and rep["added"] == 4 and rep["empty"] == 2 and rep["unknown_columns"] == ["BX99_01"]
+    assert rep["beyond_k"] == 2  # K=1 and pairs 1 and 3 got two texts each: the second ones are kept, flagged
+    assert "BX99_01" in err
+    assert main(["annotate", "import", db_url, str(f), "--format", "sosci"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["added"] == 0 and rep["already_present"] == 4
+    db = Database(db_url)
+    with db.read() as s:
+        anns = s.scalars(select(Annotation).order_by(Annotation.created_at)).all()
+    assert {a.instruction for a in anns} >= {"Take the white towel über to the bed"}
+    assert all(a.origin == "sosci" and a.status == "pending" for a in anns)
+    assert sorted(a.seconds for a in anns) == [30.0, 30.0, 60.0, 60.0]  # TIME_SUM / texts typed
+    assert sum("beyond_k" in a.qc_flags for a in anns) == 2
+    # the mapping file form
+    m = tmp_path / "map.csv"
+    m.write_text("column,pair_id\nBX99_01,p00007\n")
+    assert main(["annotate", "import", db_url, str(f), "--format", "sosci", "--map", str(m)]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["added"] == 1 and rep["unknown_columns"] == []
+    db.dispose()
+
+
+def test_import_sosci_rejects_other_files(tmp_path, build, capsys):
+    db = str(tmp_path / "x.db")
+    assert main(["annotate", "init", db, "--pairs", str(build)]) == 0
+    capsys.readouterr()
+    bad = tmp_path / "bad.csv"
+    bad.write_bytes(b"a,b,c\n\xff\xfe\xfa")
+    assert main(["annotate", "import", db, str(bad), "--format", "sosci"]) == 2
+    assert "bad.csv" in capsys.readouterr().err
+
+
+def test_cli_errors_are_clear(tmp_path, capsys):
+    assert main(["annotate", "export", str(tmp_path / "none.db"), "--out", str(tmp_path / "o.jsonl")]) == 2
+    assert "annotate init" in capsys.readouterr().err
+    assert main(["annotate", "init", str(tmp_path / "x.db"), "--pairs", str(tmp_path / "missing.jsonl")]) == 2
+    assert "missing.jsonl" in capsys.readouterr().err

@@ -1,0 +1,68 @@
+"""QC flags: computed from the data and shown, never applied by themselves."""
+from __future__ import annotations
+
+from annotation_site import qc
+from annotation_site.studies import DEFAULTS
+
+Q = DEFAULTS["qc"]
+
+
+def test_local_flags():
+    assert qc.local_flags("Please carry the red mug on the desk to the kitchen table", 30, Q) == []
+    assert qc.local_flags("cup to table", 3, Q) == ["too_fast", "too_short"]
+    assert "not_english" in qc.local_flags("Bitte bring die rote Tasse auf den Küchentisch neben dem Fenster", 30, Q)
+    assert "not_english" in qc.local_flags("请把桌子上的红色杯子拿到厨房的桌子上去谢谢", 30, Q)
+    assert "not_english" in qc.local_flags("asdf qwer zxcv uiop hjkl", 30, Q)
+
+
+def test_english_score_orders():
+    assert qc.english_score("Take the book from the shelf to the bed") == 1.0
+    assert qc.english_score("Lleva el libro de la estantería a la cama") < 0.5
+
+
+def test_duplicates_within_annotator_and_across_study():
+    base = "Please carry the small green bottle beside the sink to the white cabinet near the door"
+    items = [
+        qc.Item("a1", 1, base, 20),
+        qc.Item("a2", 1, base.upper() + "!", 20),  # exact after normalisation
+        qc.Item("a3", 1, base.replace("small", "tiny"), 20),  # near duplicate
+        qc.Item("a4", 1, "Bring the striped pillow from the sofa to the bed in the guest room", 3),
+        qc.Item("b1", 2, base, 20),  # another annotator, the same text
+        qc.Item("c1", 3, "Move the blue vase on the counter to the round table by the window please", 20),
+    ]
+    res = qc.compute(items, Q)
+    f = res.annotation_flags
+    assert {"duplicate_own", "duplicate_study"} <= set(f["a1"]) and "duplicate_own" in f["a2"]
+    assert "near_duplicate_own" in f["a3"] and "duplicate_study" in f["b1"]
+    assert f["c1"] == [] and "too_fast" in f["a4"]
+    assert "repeats" in res.annotator_flags[1] and res.annotator_flags[3] == []
+    assert res.annotator_stats[1]["annotations"] == 4
+
+
+def test_fast_annotator_and_sticky_flags():
+    items = [qc.Item(f"x{i}", 9, f"Carry the object number {i} near the lamp to the shelf over there", 2.0)
+             for i in range(4)] + [qc.Item("g", 9, "short", 30, ("gold_failed",))]
+    res = qc.compute(items, Q)
+    assert "too_fast" in res.annotator_flags[9] and "gold_failed" in res.annotator_flags[9]
+    assert "gold_failed" in res.annotation_flags["g"]
+
+
+def test_near_duplicates_scale():
+    import random
+    import time
+
+    rng = random.Random(1)
+    words = "the a red blue cup mug table shelf near by window lamp sofa bed to carry put bring small big".split()
+    texts = {str(i): " ".join(rng.choice(words) for _ in range(12)) for i in range(3000)}
+    texts["dup"] = texts["5"] + " now"
+    t = time.perf_counter()
+    pairs = qc.near_duplicate_pairs(texts, 0.8)
+    assert ("5", "dup") in pairs
+    assert time.perf_counter() - t < 20
+
+
+def test_gold_check():
+    expect = {"target_instance_id": 4, "receptacle_instance_id": None, "words": [["cup", "mug"], ["table"]]}
+    assert not qc.gold_failed(expect, "Put the mug on the table", 4, 9)
+    assert qc.gold_failed(expect, "Put the mug on the shelf", 4, 9)
+    assert qc.gold_failed(expect, "Put the mug on the table", 5, 9)
