@@ -1,0 +1,101 @@
+import math
+
+import numpy as np
+import pytest
+
+from ltrrie.geometry.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
+from ltrrie.geometry.raycast import Caster
+from ltrrie.render.synthetic import SceneBuilder, box_house
+from ltrrie.viewpoints import ViewpointOptions, aim, compute_viewpoints
+
+
+def _room(builder, size=(10.0, 6.0)):
+    W, D = size
+    builder.box((0, 0, -0.2), (W, D, 0), "floor")
+    builder.box((0, 0, 2.8), (W, D, 3.0), "ceiling")
+    for lo, hi in [((-0.1, 0, 0), (0, D, 2.8)), ((W, 0, 0), (W + 0.1, D, 2.8)), ((0, -0.1, 0), (W, 0, 2.8)),
+                   ((0, D, 0), (W, D + 0.1, 2.8))]:
+        builder.box(lo, hi, "wall")
+
+
+def test_nearest_visible_object_wins_over_a_nearer_hidden_one():
+    b = SceneBuilder()
+    _room(b)
+    hidden = b.box((3.0, 2.8, 0.7), (3.2, 3.0, 0.9), "cup", "cup", "target")
+    b.box((2.5, 2.0, 0.0), (2.6, 4.0, 2.0), "wall")  # a partition between the camera and the cup
+    visible = b.box((1.0, 5.0, 0.6), (1.3, 5.3, 1.1), "vase", "vase", "target")
+    b.box((8.0, 3.0, 0.0), (8.5, 3.5, 0.8), "wall")  # role null: never aimed at
+    scene = b.build()
+    caster = Caster(scene.color)
+    objs = [o for o in scene.record.objects if o.role]
+    cam = np.array([[1.5, 3.0, 1.0]])
+    best, dist = aim(caster, cam, objs, ViewpointOptions())
+    assert objs[best[0]].instance_id == visible != hidden
+    # without the partition the cup is nearer and is chosen
+    b2 = SceneBuilder()
+    _room(b2)
+    cup = b2.box((3.0, 2.8, 0.7), (3.2, 3.0, 0.9), "cup", "cup", "target")
+    b2.box((1.0, 5.0, 0.6), (1.3, 5.3, 1.1), "vase", "vase", "target")
+    s2 = b2.build()
+    objs2 = [o for o in s2.record.objects if o.role]
+    best2, _ = aim(Caster(s2.color), cam, objs2, ViewpointOptions())
+    assert objs2[best2[0]].instance_id == cup
+
+
+def test_objects_out_of_the_vertical_view_are_not_aimed_at():
+    b = SceneBuilder()
+    _room(b)
+    b.box((2.0, 3.0, 0.0), (2.1, 3.1, 0.1), "cup", "cup", "target")  # on the floor, 0.5 m away: 60 deg below
+    scene = b.build()
+    objs = [o for o in scene.record.objects if o.role]
+    best, _ = aim(Caster(scene.color), np.array([[1.5, 3.0, 1.0]]), objs, ViewpointOptions())
+    assert best[0] == -1
+
+
+@pytest.fixture(scope="module")
+def house_viewpoints():
+    scene = box_house(2)
+    vps, grids, counts = compute_viewpoints(scene, ViewpointOptions(per_floor=8), seed=7)
+    return scene, vps, grids, counts
+
+
+def test_viewpoints_per_floor_height_and_seed(house_viewpoints):
+    scene, vps, grids, counts = house_viewpoints
+    assert counts["sampled"] == 16 and counts["viewpoints"] + counts["no_visible_object"] == 16
+    assert {v.floor_index for v in vps} == {0, 1}
+    for v in vps:
+        floor = scene.record.floors[v.floor_index] if scene.record.floors else None
+        assert v.position[2] == pytest.approx(v.floor_height + 1.0)
+        assert v.floor_height == pytest.approx(3.0 * v.floor_index, abs=0.02)
+        assert v.pitch_deg == 0.0 and floor is None
+    again, _, _ = compute_viewpoints(scene, ViewpointOptions(per_floor=8), seed=7)
+    assert [v.to_dict() for v in again] == [v.to_dict() for v in vps]
+    other, _, _ = compute_viewpoints(scene, ViewpointOptions(per_floor=8), seed=8)
+    assert [v.viewpoint_id for v in other] != [v.viewpoint_id for v in vps]
+
+
+def test_aimed_view_looks_at_the_aimed_object(house_viewpoints):
+    scene, vps, _, _ = house_viewpoints
+    objects = {o.instance_id: o for o in scene.record.objects}
+    intr = intrinsics_from_hfov(640, 480, 60)
+    for v in vps:
+        o = objects[v.aimed_instance_id]
+        assert o.role in ("target", "receptacle")
+        c = (np.asarray(o.aabb[0]) + np.asarray(o.aabb[1])) / 2
+        T = camera_to_world_from_yaw(v.position, math.radians(v.yaw_deg), math.radians(v.pitch_deg))
+        uv, z = project(c[None], T, intr)
+        assert z[0] > 0 and abs(uv[0, 0] - 320) < 1.0 and 0 <= uv[0, 1] < 480
+        assert v.aimed_distance <= np.linalg.norm(c - np.asarray(v.position)) + 1e-6
+
+
+def test_topdown_picture(house_viewpoints, tmp_path):
+    import cv2
+
+    from ltrrie.render.topdown import write_topdown
+
+    scene, vps, grids, _ = house_viewpoints
+    write_topdown(tmp_path / "t.png", grids[0], [v for v in vps if v.floor_index == 0], scene.record)
+    img = cv2.imread(str(tmp_path / "t.png"))
+    assert img is not None and img.shape[0] > 100
+    red = (img[..., 2] > 180) & (img[..., 1] < 80) & (img[..., 0] < 80)
+    assert red.sum() > 20, "viewpoints are drawn"
