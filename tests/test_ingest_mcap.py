@@ -190,3 +190,19 @@ def test_existing_environment_needs_overwrite(tmp_path, home, capsys):
     assert main(args) == 0
     assert main(args) == 2 and "--overwrite" in capsys.readouterr().err
     assert main(args + ["--overwrite"]) == 0
+
+
+def test_protobuf_channels_are_named_not_misread(tmp_path, capsys):
+    from mcap.writer import Writer
+
+    log = tmp_path / "pb.mcap"
+    with open(log, "wb") as f:
+        w = Writer(f)
+        w.start()
+        for topic, name in [("/cam/image", "foxglove.CompressedImage"), ("/cam/calibration", "foxglove.CameraCalibration"),
+                            ("/tf", "foxglove.FrameTransform")]:
+            ch = w.register_channel(topic, "protobuf", w.register_schema(name, "protobuf", b"\x00"))
+            w.add_message(ch, log_time=1, publish_time=1, data=b"\x00")
+        w.finish()
+    err = _ingest_error(tmp_path, log, capsys)
+    assert "/cam/image: message encoding 'protobuf'" in err

@@ -99,6 +99,12 @@ class _Log:
                 out[c.topic] = s.name
         return out
 
+    def check_encoding(self, topic: str) -> None:
+        for c in self.channels.values():
+            if c.topic == topic and c.message_encoding not in ("cdr", "json"):
+                raise InputError(self.path, f"{topic}: message encoding {c.message_encoding!r} is not read by ltrrie "
+                                            "(supported: cdr, as ROS 2 writes; json, as ltrrie export-mcap writes)")
+
     def count(self, topic: str) -> Optional[int]:
         ids = [c.id for c in self.channels.values() if c.topic == topic]
         return sum(self.counts.get(i, 0) for i in ids) if self.counts else None
@@ -178,7 +184,6 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
     path = log.path
     notes: list[str] = []
     image_topic = _pick(log, opt.image_topic, IMAGE_TYPES, "image", "--image-topic", exclude_depth=True)
-    image_type = log.topics_of(IMAGE_TYPES)[image_topic]
     info_topic = _pick(log, opt.camera_info_topic, CAMERA_INFO_TYPES, "camera info", "--camera-info-topic",
                        prefer_ns=_namespace(image_topic))
     depth_topic = opt.depth_topic
@@ -192,13 +197,14 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
         auto_depth = False
         if depth_topic:
             _pick(log, depth_topic, IMAGE_TYPES, "image", "--depth-topic")
-    depth_type = log.topics_of(IMAGE_TYPES).get(depth_topic) if depth_topic else None
 
     # pass 1: tf and camera info
     tf_topics = sorted(log.topics_of(TF_TYPES))
     if not tf_topics:
         raise InputError(path, "no tf topic (tf2_msgs/msg/TFMessage on /tf, /tf_static, or foxglove.FrameTransform): "
                                "the camera pose is unknown")
+    for t in [image_topic, info_topic, *tf_topics] + ([depth_topic] if depth_topic else []):
+        log.check_encoding(t)
     tf = TfBuffer()
     infos: list = []
     for topic, sname, log_t, msg in log.iter(tf_topics + [info_topic]):
