@@ -209,16 +209,11 @@ def choose_subset(items: list[tuple[str, int]], n_target: Optional[int], k_targe
     return _choose(items, n_target, k_target, rng, total)
 
 
-def _choose(items, n_t, k_t, rng, total) -> list[str]:
-    m = len(items)
-    track_n = n_t is not None
-    track_k = k_t is not None
-    weights = [w if track_n else 0 for _, w in items]
-    max_w = max(weights) if weights else 0
-    ncap = min(total, 2 * n_t + 2 * max_w) if track_n else 0
-    kcap = min(m, 2 * k_t + 2) if track_k else 0
+def _tables(weights: list[int], ncap: int, kcap: int, track_k: bool) -> tuple[list, list]:
+    """Reachability DP: ``table[k]`` has bit n set <=> some subset of the items so far has k items of weight n
+    (k and n capped). Returns the final table and the table before each item (for the walk back)."""
     mask = (1 << (ncap + 1)) - 1
-    table = [1] + [0] * kcap  # table[k]: bit n set <=> some subset of the items so far has k items and weight n
+    table = [1] + [0] * kcap
     tables = []
     for w in weights:
         tables.append(table)
@@ -230,27 +225,45 @@ def _choose(items, n_t, k_t, rng, total) -> list[str]:
         else:
             new = [(table[0] | (table[0] << w)) & mask]
         table = new
-    # the best reachable state: per environment count, the reachable sum nearest the target
+    return table, tables
+
+
+def _closest(table: list, n_t, k_t, track_n: bool) -> tuple[int, int]:
+    """The best reachable (n, k): per environment count, the reachable sums nearest the target, by :func:`_loss`."""
     best = None
-    for k in range(kcap + 1):
-        row = table[k]
+    for k, row in enumerate(table):
         if not row:
             continue
+        cands = [0]
         if track_n:
             below = row & ((1 << (n_t + 1)) - 1)
             above = row >> n_t
-            cands = []
-            if below:
-                cands.append(below.bit_length() - 1)
-            if above:
-                cands.append(n_t + (above & -above).bit_length() - 1)
-        else:
-            cands = [0]
+            cands = ([below.bit_length() - 1] if below else []) + \
+                    ([n_t + (above & -above).bit_length() - 1] if above else [])
         for n in cands:
             key = _loss(n, k, n_t, k_t)
             if best is None or key < best[0]:
                 best = (key, n, k)
-    _, n, k = best
+    return best[1], best[2]
+
+
+def _choose(items, n_t, k_t, rng, total) -> list[str]:
+    m = len(items)
+    track_n = n_t is not None
+    track_k = k_t is not None
+    weights = [w if track_n else 0 for _, w in items]
+    # the exact window first (the smallest tables); a wider one for the closest only when the target is unreachable
+    exact_n, exact_k = (n_t if track_n else 0), (min(m, k_t) if track_k else 0)
+    table, tables = _tables(weights, exact_n, exact_k, track_k)
+    if (not track_k or k_t <= m) and (table[exact_k] >> exact_n) & 1:
+        n, k = exact_n, exact_k
+    else:
+        max_w = max(weights) if weights else 0
+        ncap = min(total, 2 * n_t + 2 * max_w) if track_n else 0
+        kcap = min(m, 2 * k_t + 2) if track_k else 0
+        if (ncap, kcap) != (exact_n, exact_k):
+            table, tables = _tables(weights, ncap, kcap, track_k)
+        n, k = _closest(table, n_t, k_t, track_n)
     # walk back: keep item i when needed, or with the probability that spreads picks evenly
     chosen = []
     w_left = sum(weights)
