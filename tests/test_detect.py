@@ -179,3 +179,19 @@ def test_bench_pipeline_reports_both_rates(capsys):
     assert r["detect_filter_views_per_s"] > 0 and r["render_views_per_s"] > 0
     assert r["detect_filter_vs_render"] == pytest.approx(r["detect_filter_views_per_s"] / r["render_views_per_s"],
                                                          rel=0.05)
+
+
+def test_face_instances_from_hm3d_id_textures():
+    """HM3D: per-face ids come from the id texture under each face's UV centroid (the loader's estimate)."""
+    from ltrrie.detect.visibility import InstanceMeshes, face_instances
+    from ltrrie.scenes.base import SemanticLayer, TexturedMesh
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 0, 0], [3, 0, 0], [2, 1, 0]], float)
+    faces = np.array([[0, 1, 2], [3, 4, 5]])
+    uv = np.array([[0.1, 0.4], [0.3, 0.4], [0.1, 0.6], [0.7, 0.4], [0.9, 0.4], [0.7, 0.6]])
+    mesh = TexturedMesh(vertices=v, faces=faces, uv=uv, face_texture=np.array([0, 0]))
+    ids = np.array([[5, 7]], np.int32)  # a 1 x 2 id texture: left texel instance 5, right texel instance 7
+    got = face_instances(SemanticLayer(mesh=mesh, id_textures=[ids]))
+    assert got.tolist() == [5, 7]
+    m = InstanceMeshes(v, faces, got)
+    assert m.has(5) and m.has(7) and not m.has(0)

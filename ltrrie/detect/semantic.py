@@ -106,8 +106,11 @@ class SemanticDetector(Detector):
             return Visibility(None, None, None)
         meshes = self._instance_meshes(scene)
         if meshes is not None and meshes.has(obj.instance_id):
-            return meshes.visibility(obj.instance_id, obj.aabb, view.record, visible_px,
-                                     opts.max_rays_per_object, opts.near)
+            vis = meshes.visibility(obj.instance_id, obj.aabb, view.record, visible_px, opts.max_rays_per_object,
+                                    opts.near)
+            if vis.method is not None:
+                return vis
+            # its triangles gave no hit (they and the instance image disagree): use the 3D box instead
         return aabb_visibility(obj.aabb, view.record, visible_px, opts.max_rays_per_object, opts.near)
 
 

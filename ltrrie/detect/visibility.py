@@ -207,22 +207,13 @@ class InstanceMeshes:
 
 
 def face_instances(semantic) -> Optional[np.ndarray]:
-    """Per-face instance ids of a SemanticLayer: given directly, or read from the id textures at each face's
-    centroid texture coordinate (nearest texel, the renderer's lookup)."""
+    """Per-face instance ids of a SemanticLayer: given directly (MP3D, generic labels), or for HM3D's id textures
+    the loader's estimate (the id texel under each face's UV centroid, :func:`ltrrie.scenes.hm3d.estimate_face_ids`)."""
     if semantic.face_instance is not None:
         return np.asarray(semantic.face_instance, dtype=np.int64)
-    mesh = semantic.mesh
-    if not semantic.id_textures or mesh.uv is None or mesh.face_texture is None:
-        return None
-    uv = np.asarray(mesh.uv, dtype=np.float64)[np.asarray(mesh.faces)].mean(axis=1)
-    ft = np.asarray(mesh.face_texture)
-    out = np.zeros(len(ft), dtype=np.int64)
-    for k, tex in enumerate(semantic.id_textures):
-        sel = ft == k
-        if not sel.any() or tex is None:
-            continue
-        h, w = tex.shape[:2]
-        col = np.clip(np.floor(uv[sel, 0] * w).astype(int), 0, w - 1)
-        row = np.clip(np.floor((1.0 - uv[sel, 1]) * h).astype(int), 0, h - 1)
-        out[sel] = tex[row, col]
-    return out
+    estimate = getattr(semantic, "face_instance_estimate", None)
+    if estimate is None and semantic.id_textures:
+        from ..scenes.hm3d import estimate_face_ids
+
+        estimate = estimate_face_ids(semantic.mesh, semantic.id_textures)
+    return None if estimate is None else np.asarray(estimate, dtype=np.int64)
