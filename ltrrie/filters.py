@@ -27,6 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from . import layout
 from .detect.base import ViewData
+from .errors import InputError
 from .io import read_jsonl, write_jsonl
 from .records import Detection, DroppedDetection, View
 
@@ -206,6 +207,8 @@ def filter_env(build, env_id: str, opts: Optional[FilterOptions] = None, seed: i
     """Filter ``detections.jsonl`` of one environment into ``candidates.jsonl`` and ``dropped.jsonl``."""
     opts = opts or FilterOptions()
     env = layout.env_dir(build, env_id)
+    if not (env / layout.DETECTIONS).exists():
+        raise InputError(env / layout.DETECTIONS, "no detections: run `ltrrie detect` first")
     detections = read_jsonl(env / layout.DETECTIONS, Detection)
     views = {v.view_id: ViewData(v, env) for v in read_jsonl(env / layout.VIEWS, View)}
     kept, dropped = apply_filters(detections, views, opts)

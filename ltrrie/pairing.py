@@ -24,6 +24,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from . import layout
+from .errors import InputError
 from .io import read_json, read_jsonl, write_jsonl
 from .records import CandidateBox, Detection, Pair, PairSide, Scene, View
 from .seeds import derive_seed
@@ -167,6 +168,8 @@ def pair_env(build, env_id: str, opts: Optional[PairOptions] = None, seed: int =
     env = layout.env_dir(build, env_id)
     scene = read_json(env / layout.SCENE_JSON, Scene)
     views = {v.view_id: v for v in read_jsonl(env / layout.VIEWS, View)}
+    if not (env / layout.CANDIDATES).exists():
+        raise InputError(env / layout.CANDIDATES, "no candidates: run `ltrrie filter` first")
     candidates = read_jsonl(env / layout.CANDIDATES, Detection)
     pairs = make_pairs(scene, views, candidates, opts, seed)
     write_jsonl(env / layout.PAIRS, pairs)

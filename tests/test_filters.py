@@ -138,3 +138,11 @@ def test_filter_options_validated(section):
 
     with pytest.raises(ValidationError):
         FilterOptions.model_validate(section)
+
+
+def test_stage_order_errors_name_the_missing_step(tmp_path, capsys):
+    synthetic.write_env(tmp_path, "e1")
+    assert main(["filter", str(tmp_path)]) == 2
+    assert "run `ltrrie detect` first" in capsys.readouterr().err
+    assert main(["pair", str(tmp_path)]) == 2
+    assert "run `ltrrie filter` first" in capsys.readouterr().err
