@@ -21,7 +21,9 @@ def extra_schemas() -> dict[str, dict]:
 
 
 # (module, function) pairs returning {name: schema}; stages with their own file formats register here.
-EXTRA_SCHEMA_SOURCES: list[tuple[str, str]] = []
+EXTRA_SCHEMA_SOURCES: list[tuple[str, str]] = [
+    ("ltrrie.export.dataset_schema", "export_schemas"),
+]
 
 
 def generate() -> dict[str, str]:

@@ -184,3 +184,16 @@ def test_export_needs_a_split(tmp_path):
     fb = make_build(tmp_path)
     assert main(["export", str(fb.build), "--out", str(tmp_path / "ds")]) == 2
     assert not (tmp_path / "ds").exists()
+
+
+def test_exported_files_match_their_schemas(exported):
+    from ltrrie.export.dataset_schema import ExportRecord, LabRecord
+
+    for split in ("train", "val", "test"):
+        for r in read_jsonl(exported / f"{split}.jsonl"):
+            ExportRecord.model_validate(r)
+    for p in (exported / "lab").glob("*_*.json"):
+        if p.name.startswith(("galleries_", "image_id")):
+            continue
+        for item in json.loads(p.read_text()):
+            LabRecord.model_validate(item)
