@@ -289,11 +289,15 @@ def _submit(db, study, session_id, annotator_id, lease_id, sub: Submission, now)
 
 def _submit_tx(s, db, study, annotator_id, lease_id, sub: Submission, now, cfg) -> tuple[Annotation, bool]:
     now = time.time() if now is None else now
-    lease = s.get(Lease, lease_id, **_locking(db)) if isinstance(lease_id, str) and len(lease_id) <= 64 else None
+    lease = s.get(Lease, lease_id) if isinstance(lease_id, str) and len(lease_id) <= 64 else None
     if lease is None or lease.study_id != study.id:
         raise QueueError(404, "no_such_task", "no such task")
     if lease.annotator_id != annotator_id:
         raise QueueError(403, "not_your_task", "this task belongs to another annotator")
+    # PostgreSQL row locks in the one order every transaction here uses: task, then lease
+    task = s.get(Task, lease.task_id, **_locking(db)) if lease.task_id is not None else None
+    if not db.is_sqlite:
+        s.refresh(lease, with_for_update=True)
     existing = s.scalar(select(Annotation).where(Annotation.annotator_id == annotator_id,
                                                  Annotation.submission_key == sub.submission_key))
     if existing is not None:
@@ -303,9 +307,7 @@ def _submit_tx(s, db, study, annotator_id, lease_id, sub: Submission, now, cfg) 
     if lease.state == "submitted":
         done = s.scalar(select(Annotation.id).where(Annotation.lease_id == lease_id))
         raise QueueError(409, "already_submitted", "this task was already submitted", annotation_id=done)
-    task = None
-    if lease.task_id is not None:
-        task = s.get(Task, lease.task_id, **_locking(db))
+    if task is not None:
         if not (task.state == "leased" and task.lease_id == lease.id):
             raise QueueError(409, "lease_lost", "the time for this task ran out and it was given to someone "
                                                 "else; please take the next task")
@@ -372,9 +374,13 @@ def review_annotation(db: Database, study_id: int, annotation_id: str, status: s
     if status not in REVIEW_STATUSES:
         raise QueueError(422, "bad_status", f"status must be one of {', '.join(REVIEW_STATUSES)}")
     def tx(s) -> Annotation:
-        ann = s.get(Annotation, annotation_id, **_locking(db)) if len(annotation_id) <= 64 else None
+        ann = s.get(Annotation, annotation_id) if len(annotation_id) <= 64 else None
         if ann is None or ann.study_id != study_id:
             raise QueueError(404, "no_such_annotation", "no such annotation")
+        if not db.is_sqlite:  # task first, then the annotation (the order submissions lock in)
+            if ann.task_id is not None:
+                s.get(Task, ann.task_id, with_for_update=True)
+            s.refresh(ann, with_for_update=True)
         _set_status(s, db, ann, status, time.time())
         s.flush()
         return ann
