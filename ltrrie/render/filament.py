@@ -4,8 +4,9 @@ Headless on the CPU: with no X display open3d falls back to headless mode and Fi
 mesa's software driver (llvmpipe, Debian packages ``libvulkan1 mesa-vulkan-drivers``); nothing needs setting on a
 machine that has those. Where several Vulkan drivers are installed, ``VK_ICD_FILENAMES`` can point at
 ``/usr/share/vulkan/icd.d/lvp_icd.x86_64.json`` to force llvmpipe. One renderer per process (Filament's engine is a
-singleton); it is built on the first view of a size and reused. Textures are drawn unlit (what the raycast backend
-does), so the two backends' RGB agree up to filtering.
+singleton); it is built on the first view of a size and reused. Everything is drawn unlit, as the raycast backend
+does, with post-processing off; the colour response is undone by a table (see ``_UNLIT_SCALE``), so the two
+backends' RGB agree up to filtering and 8-bit rounding in the darks.
 """
 from __future__ import annotations
 
@@ -67,10 +68,9 @@ class FilamentBackend(Backend):
             mat.shader = "defaultUnlit"
             if t >= 0 and t < len(m.textures):
                 uv = np.asarray(m.uv, dtype=np.float64)[corners].reshape(-1, 2)
-                # open3d/Filament sample with v measured from the top row (image convention): flip the GL-style v
-                g.triangle_uvs = o3d.utility.Vector2dVector(np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1))
+                g.triangle_uvs = o3d.utility.Vector2dVector(uv)  # open3d takes GL-style uv (v up), as TexturedMesh
                 g.triangle_material_ids = o3d.utility.IntVector(np.zeros(len(sel), dtype=np.int32))
-                mat.albedo_img = o3d.geometry.Image(np.ascontiguousarray(m.textures[t][..., :3], dtype=np.uint8))
+                mat.albedo_img = o3d.geometry.Image(_rgba(m.textures[t]))
             else:
                 if m.vertex_colors is not None:
                     c = np.asarray(m.vertex_colors)[:, :3][corners].reshape(-1, 3) / 255.0
@@ -78,7 +78,7 @@ class FilamentBackend(Backend):
                     c = np.repeat(np.asarray(m.face_colors)[sel, :3], 3, axis=0) / 255.0
                 else:
                     c = np.full((3 * len(sel), 3), 128 / 255.0)
-                g.vertex_colors = o3d.utility.Vector3dVector(c)
+                g.vertex_colors = o3d.utility.Vector3dVector(_UNLIT_SCALE * srgb_to_linear(c))
             out.append((f"part{int(t)}", g, mat))
         return out
 
@@ -88,7 +88,7 @@ class FilamentBackend(Backend):
         K = np.array([[intrinsics["fx"], 0, intrinsics["cx"]], [0, intrinsics["fy"], intrinsics["cy"]], [0, 0, 1.0]])
         extrinsic = np.linalg.inv(np.asarray(camera_to_world, dtype=np.float64))  # world -> camera (OpenCV axes)
         r.setup_camera(K, extrinsic, W, H)
-        rgb = np.asarray(r.render_to_image())[..., :3].copy()
+        rgb = _OUTPUT_LUT[np.asarray(r.render_to_image())[..., :3]]
         depth = np.asarray(r.render_to_depth_image(z_in_view_space=True)).astype(np.float32)
         miss = ~np.isfinite(depth)
         depth[miss] = 0.0
@@ -100,3 +100,29 @@ class FilamentBackend(Backend):
         if type(self)._renderer is not None:
             type(self)._renderer.scene.clear_geometry()
         self._scene_added = False
+
+
+# Without post-processing, Filament's unlit output here is 0.5 x the linear value of an sRGB texture, written
+# without sRGB encoding (measured on llvmpipe: texel 255 -> 128, 128 -> 28). Vertex colours are passed through as
+# given, so they are given the same form (0.5 x linear), and the output is mapped back to sRGB by one table.
+_UNLIT_SCALE = 0.5
+
+
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+_OUTPUT_LUT = np.rint(255 * linear_to_srgb(np.arange(256) / 255.0 / _UNLIT_SCALE)).astype(np.uint8)
+
+
+def _rgba(texture) -> np.ndarray:
+    t = np.asarray(texture, dtype=np.uint8)
+    out = np.full(t.shape[:2] + (4,), 255, np.uint8)
+    out[..., :3] = t[..., :3]
+    return out

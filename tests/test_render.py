@@ -1,0 +1,306 @@
+"""The raycast renderer against independent references (trimesh ray casts, analytic texture lookups) and the
+render command end to end on a generic mesh scene (scan -> viewpoints -> render)."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from ltrrie.geometry.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
+from ltrrie.records import Scene
+from ltrrie.render import UnknownRenderer, get_renderer, known_renderers
+from ltrrie.render.encode import RGB24, UINT16, encode_instances, read_instances
+from ltrrie.render.raycast import RaycastBackend
+from ltrrie.render.synthetic import SceneBuilder, box_house, textured_quad
+from ltrrie.scenes.base import LoadedScene, SemanticLayer, TexturedMesh
+
+
+def _trimesh_first_hits(vertices, faces, origins, dirs):
+    """Independent reference (no open3d/Embree): every ray against every triangle with trimesh's plane/line
+    intersection and barycentric test; returns (distance along the unit ray, face index) of the first hit."""
+    from trimesh.intersections import planes_lines
+    from trimesh.triangles import normals, points_to_barycentric
+
+    tris = np.asarray(vertices, float)[np.asarray(faces)]
+    n, valid = normals(tris)
+    best_t = np.full(len(origins), np.inf)
+    best_f = np.full(len(origins), -1)
+    fidx = np.flatnonzero(valid)
+    for i, (o, d) in enumerate(zip(origins, dirs)):
+        on, oo = n, tris[valid][:, 0]  # a normal and a point of each triangle's plane
+        denom = on @ d
+        ok = np.abs(denom) > 1e-12
+        t = np.full(len(fidx), np.inf)
+        t[ok] = np.einsum("ij,ij->i", oo[ok] - o, on[ok]) / denom[ok]
+        front = ok & (t > 1e-9)
+        if not front.any():
+            continue
+        pts, along, _ = planes_lines(oo[front], on[front], np.repeat(o[None], front.sum(), 0),
+                                     np.repeat(d[None], front.sum(), 0), return_distance=True)
+        assert along.all()
+        bary = points_to_barycentric(tris[valid][front], pts)
+        inside = (bary >= -1e-9).all(axis=1)
+        if inside.any():
+            cand = np.flatnonzero(front)[inside]
+            k = int(np.argmin(t[cand]))
+            best_t[i], best_f[i] = t[cand][k], fidx[cand[k]]
+    return best_t, best_f
+
+
+def _pixel_rays_from_record(view: dict, rows, cols):
+    """World rays through pixel centres built from the view record's intrinsics and camera_to_world only."""
+    K = view["intrinsics"]
+    T = np.asarray(view["camera_to_world"], dtype=float)
+    d_cam = np.stack([(cols + 0.5 - K["cx"]) / K["fx"], (rows + 0.5 - K["cy"]) / K["fy"], np.ones(len(rows))], 1)
+    d_cam /= np.linalg.norm(d_cam, axis=1, keepdims=True)
+    d = d_cam @ T[:3, :3].T
+    return np.repeat(T[:3, 3][None], len(rows), 0), d, T[:3, 2]
+
+
+def test_registry_lists_known_renderers():
+    assert {"raycast", "filament"} <= set(known_renderers())
+    assert get_renderer("raycast") is RaycastBackend
+    with pytest.raises(UnknownRenderer, match="known: .*raycast"):
+        get_renderer("povray")
+
+
+def test_depth_and_ids_match_trimesh_on_a_box_house():
+    scene = box_house(2)
+    be = RaycastBackend(scene)
+    intr = intrinsics_from_hfov(160, 120, 60)
+    T = camera_to_world_from_yaw([4.0, 3.0, 1.0], math.radians(150), math.radians(-10))
+    r = be.render(intr, T)
+    rng = np.random.default_rng(0)
+    rows, cols = rng.integers(0, 120, 300), rng.integers(0, 160, 300)
+    view = {"intrinsics": intr, "camera_to_world": T.tolist()}
+    o, d, axis = _pixel_rays_from_record(view, rows, cols)
+    t, f = _trimesh_first_hits(scene.color.vertices, scene.color.faces, o, d)
+    ok = np.isfinite(t)
+    assert ok.mean() > 0.95
+    want = t[ok] * (d[ok] @ axis)
+    assert np.allclose(r.depth[rows[ok], cols[ok]], want, atol=1e-4)
+    labels = scene.semantic.face_instance[f[ok]]
+    got = r.instances[rows[ok], cols[ok]]
+    assert (got == labels).mean() > 0.98  # pixels on an edge between two parts may go either way
+
+
+def test_rgb_of_a_textured_quad_samples_the_right_texel():
+    # 2x2 texture, row 0 = top of the image: top-left red, top-right green, bottom-left blue, bottom-right white
+    tex = np.array([[[255, 0, 0], [0, 255, 0]], [[0, 0, 255], [255, 255, 255]]], np.uint8)
+    tex = np.repeat(np.repeat(tex, 32, 0), 32, 1)  # 64x64, so bilinear filtering changes nothing inside a quadrant
+    scene = textured_quad(tex, size=2.0)
+    be = RaycastBackend(scene)
+    intr = intrinsics_from_hfov(200, 200, 90)
+    T = camera_to_world_from_yaw([1.0, 1.0, 1.5], math.radians(90), math.radians(-90))  # looking straight down
+    r = be.render(intr, T)
+    # uv (0,0) is world (0,0) and the bottom-left of the image; u along +x, v along +y
+    expect = {(0.5, 0.5): (0, 0, 255), (1.5, 0.5): (255, 255, 255), (0.5, 1.5): (255, 0, 0), (1.5, 1.5): (0, 255, 0)}
+    for (x, y), colour in expect.items():
+        uv, z = project(np.array([[x, y, 0.0]]), T, intr)
+        col, row = int(uv[0, 0]), int(uv[0, 1])
+        assert tuple(r.rgb[row, col]) == colour, (x, y)
+        assert r.depth[row, col] == pytest.approx(1.5, abs=1e-4)
+
+
+def test_rgb_bilinear_between_texel_centres():
+    tex = np.zeros((1, 2, 3), np.uint8)
+    tex[0, 1] = 200
+    scene = textured_quad(tex, size=2.0)
+    intr = intrinsics_from_hfov(200, 200, 90)
+    T = camera_to_world_from_yaw([1.0, 1.0, 1.5], math.radians(90), math.radians(-90))
+    r = RaycastBackend(scene).render(intr, T)
+    # texel centres at u = 0.25 (0) and u = 0.75 (200); half way (u = 0.5, x = 1.0) is 100 (bilinear, wrapping)
+    uv, _ = project(np.array([[1.0, 1.0, 0.0], [0.5, 1.0, 0.0], [1.5, 1.0, 0.0]]), T, intr)
+    vals = [int(r.rgb[int(v), int(u), 0]) for u, v in uv]
+    assert abs(vals[0] - 100) <= 8 and vals[1] <= 8 and vals[2] >= 192
+
+
+def _id_texture_scene(separate_semantic_mesh: bool):
+    """An HM3D-style scene: the colour quad is untextured grey; the semantic mesh carries an 8x8 id texture whose
+    neighbouring texels all differ."""
+    ids = (np.arange(64, dtype=np.int32).reshape(8, 8) * 7 + 3)
+    colour = textured_quad(np.full((4, 4, 3), 90, np.uint8), size=2.0)
+    m = colour.color
+    sem_mesh = m
+    if separate_semantic_mesh:  # a different triangulation of the same square
+        v = np.array([[0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0], [1, 1, 0]], float)
+        f = np.array([[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]])
+        uv = v[:, :2] / 2.0
+        sem_mesh = TexturedMesh(vertices=v, faces=f, uv=uv, face_texture=np.zeros(4, np.int32), textures=[])
+    else:
+        sem_mesh = TexturedMesh(vertices=m.vertices, faces=m.faces, uv=m.uv, face_texture=m.face_texture, textures=[])
+    return LoadedScene(record=colour.record, color=m, semantic=SemanticLayer(mesh=sem_mesh, id_textures=[ids])), ids
+
+
+@pytest.mark.parametrize("separate", [False, True])
+def test_hm3d_style_id_texture_is_sampled_nearest_at_the_pixels_uv(separate):
+    scene, ids = _id_texture_scene(separate)
+    be = RaycastBackend(scene)
+    assert be.sem_shares_hits is (not separate)
+    intr = intrinsics_from_hfov(256, 256, 80)
+    T = camera_to_world_from_yaw([1.03, 0.97, 1.2], math.radians(90), math.radians(-90))
+    r = be.render(intr, T)
+    rows, cols = np.mgrid[0:256, 0:256]
+    o, d, axis = _pixel_rays_from_record({"intrinsics": intr, "camera_to_world": T.tolist()}, rows.ravel(),
+                                         cols.ravel())
+    t = -o[:, 2] / d[:, 2]
+    p = o + t[:, None] * d
+    u, v = p[:, 0] / 2.0, p[:, 1] / 2.0
+    inside = (u > 0) & (u < 1) & (v > 0) & (v < 1)
+    fu, fv = u * 8, (1 - v) * 8
+    away = inside & (np.abs(fu - np.round(fu)) > 0.02) & (np.abs(fv - np.round(fv)) > 0.02)
+    want = ids[np.floor(fv[away]).astype(int), np.floor(fu[away]).astype(int)]
+    got = r.instances.ravel()[away]
+    assert away.sum() > 20000
+    assert (got == want).all(), "nearest texel, not filtered or per-face"
+    assert set(np.unique(r.instances[~inside.reshape(256, 256)])) <= {0}
+
+
+def test_separate_semantic_mesh_with_face_labels():
+    colour = box_house(1, furniture=True)
+    sem = colour.semantic
+    # the same triangles in another order: not "the same triangles", so a second cast is made
+    perm = np.random.default_rng(1).permutation(len(sem.mesh.faces))
+    sem_mesh = TexturedMesh(vertices=sem.mesh.vertices, faces=sem.mesh.faces[perm])
+    scene = LoadedScene(record=colour.record, color=colour.color,
+                        semantic=SemanticLayer(mesh=sem_mesh, face_instance=sem.face_instance[perm]))
+    be = RaycastBackend(scene)
+    assert not be.sem_shares_hits
+    intr = intrinsics_from_hfov(96, 72, 60)
+    T = camera_to_world_from_yaw([4.0, 3.0, 1.0], math.radians(160))
+    a = be.render(intr, T)
+    b = RaycastBackend(colour).render(intr, T)
+    assert (a.instances == b.instances).mean() > 0.99
+
+
+def test_vertex_colours_and_no_hit_pixels():
+    v = np.array([[0, -1, -1], [0, 1, -1], [0, 0, 1]], float) + [3, 0, 0]
+    mesh = TexturedMesh(vertices=v, faces=np.array([[0, 1, 2]]),
+                        vertex_colors=np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255]], np.uint8))
+    scene = LoadedScene(record=Scene(env_id="generic-tri", source="generic", scene_id="tri"), color=mesh)
+    be = RaycastBackend(scene)
+    assert not be.renders_instances
+    intr = intrinsics_from_hfov(64, 64, 90)
+    r = be.render(intr, camera_to_world_from_yaw([0, 0, 0], 0.0))
+    assert r.instances is None
+    assert 0 < r.no_hit_pixels < 64 * 64
+    assert r.no_hit_pixels == int((r.depth == 0).sum())
+    assert (r.rgb[r.depth == 0] == 0).all()
+    assert np.allclose(r.depth[r.depth > 0], 3.0, atol=1e-4)  # z along the optical axis, not the ray length
+    top = r.rgb[22:27, 30:34].reshape(-1, 3).mean(0)  # just below the top vertex (row 21.3): mostly blue
+    assert top[2] > 150 and top[0] < 100
+
+
+def test_instance_png_encodings_round_trip(tmp_path):
+    import cv2
+
+    small = np.array([[0, 1], [65535, 7]], np.int32)
+    data, enc = encode_instances(small)
+    assert enc == UINT16
+    (tmp_path / "a.png").write_bytes(data)
+    assert cv2.imread(str(tmp_path / "a.png"), cv2.IMREAD_UNCHANGED).dtype == np.uint16
+    assert (read_instances(tmp_path / "a.png", enc) == small).all()
+    big = np.array([[0, 65536], [16777215, 123456]], np.int32)
+    data, enc = encode_instances(big)
+    assert enc == RGB24
+    (tmp_path / "b.png").write_bytes(data)
+    assert (read_instances(tmp_path / "b.png", enc) == big).all()
+    rgb = cv2.imread(str(tmp_path / "b.png"))[..., ::-1].astype(np.int64)  # as documented: id = R*65536 + G*256 + B
+    assert rgb[1, 1, 0] * 65536 + rgb[1, 1, 1] * 256 + rgb[1, 1, 2] == 123456
+
+
+# -- the command, end to end on a generic mesh ---------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def rendered_build(tmp_path_factory):
+    import trimesh
+
+    from ltrrie.cli import main
+
+    root = tmp_path_factory.mktemp("render")
+    scene = box_house(2)
+    raw = root / "raw"
+    raw.mkdir()
+    trimesh.Trimesh(scene.color.vertices, scene.color.faces, face_colors=scene.color.face_colors,
+                    process=False).export(raw / "house.ply")
+    np.save(raw / "house.labels.npy", scene.semantic.face_instance)
+    (raw / "house.labels.json").write_text(json.dumps({str(o.instance_id): o.raw_category
+                                                        for o in scene.record.objects}))
+    build = root / "build"
+    assert main(["scan", str(raw), "--out", str(build)]) == 0
+    assert main(["viewpoints", str(build), "--per-floor", "3", "--seed", "4", "--quiet"]) == 0
+    assert main(["render", str(build), "--width", "160", "--height", "120", "--quiet"]) == 0
+    return build, scene
+
+
+def test_render_command_writes_views_and_files(rendered_build):
+    import cv2
+
+    build, _ = rendered_build
+    env = build / "scenes" / "generic-house"
+    vps = [json.loads(x) for x in (env / "viewpoints.jsonl").read_text().splitlines()]
+    views = [json.loads(x) for x in (env / "views.jsonl").read_text().splitlines()]
+    assert len(vps) == 6 and len(views) == 18
+    assert (env / "topdown_floor0.png").exists() and (env / "topdown_floor1.png").exists()
+    for v in views:
+        assert {"view_id", "env_id", "viewpoint_id", "yaw_offset_deg", "aimed_instance_id", "intrinsics",
+                "camera_to_world", "width", "height", "image", "depth", "instances"} <= set(v)
+        img = cv2.imread(str(env / v["image"]))
+        assert img.shape == (120, 160, 3)
+        assert cv2.imread(str(env / v["depth"]), cv2.IMREAD_UNCHANGED).dtype == np.uint16
+        assert v["instances_encoding"] == "uint16" and v["renderer"] == "raycast"
+    by_vp: dict = {}
+    for v in views:
+        by_vp.setdefault(v["viewpoint_id"], {})[v["yaw_offset_deg"]] = v
+    for vp in vps:
+        three = by_vp[vp["viewpoint_id"]]
+        assert sorted(three) == [-60.0, 0.0, 60.0]
+        fwd = {k: np.asarray(v["camera_to_world"])[:3, 2] for k, v in three.items()}
+        yaw = {k: math.degrees(math.atan2(f[1], f[0])) for k, f in fwd.items()}
+        assert yaw[0.0] == pytest.approx(vp["yaw_deg"], abs=1e-6)
+        for off in (-60.0, 60.0):
+            assert ((yaw[off] - yaw[0.0] - off + 180) % 360 - 180) == pytest.approx(0, abs=1e-6)
+        assert np.allclose(np.asarray(three[0.0]["camera_to_world"])[:3, 3], vp["position"])
+        assert all(v["aimed_instance_id"] == vp["aimed_instance_id"] for v in three.values())
+
+
+def test_written_depth_and_ids_match_an_independent_cast(rendered_build):
+    from ltrrie.render.encode import read_depth
+
+    build, scene = rendered_build
+    env = build / "scenes" / "generic-house"
+    views = [json.loads(x) for x in (env / "views.jsonl").read_text().splitlines()]
+    rng = np.random.default_rng(3)
+    for v in views[::4]:
+        depth = read_depth(env / v["depth"])
+        ids = read_instances(env / v["instances"], v["instances_encoding"])
+        rows, cols = rng.integers(0, v["height"], 80), rng.integers(0, v["width"], 80)
+        o, d, axis = _pixel_rays_from_record(v, rows, cols)
+        t, f = _trimesh_first_hits(scene.color.vertices, scene.color.faces, o, d)
+        hit = np.isfinite(t)
+        want = np.where(hit, t * (d @ axis), 0.0)
+        assert np.abs(depth[rows, cols] - want).max() <= 0.0011  # millimetre PNG
+        assert (ids[rows[hit], cols[hit]] == scene.semantic.face_instance[f[hit]]).mean() > 0.97
+        assert (ids[rows[~hit], cols[~hit]] == 0).all()
+
+
+def test_aimed_view_centre_column_sees_the_aimed_object(rendered_build):
+    build, _ = rendered_build
+    env = build / "scenes" / "generic-house"
+    views = [json.loads(x) for x in (env / "views.jsonl").read_text().splitlines()]
+    seen = 0
+    for v in views:
+        if v["yaw_offset_deg"] != 0:
+            continue
+        ids = read_instances(env / v["instances"], v["instances_encoding"])
+        centre = ids[:, v["width"] // 2 - 2: v["width"] // 2 + 2]
+        seen += v["aimed_instance_id"] in centre
+    assert seen >= 5  # the aimed object's centre is on the centre column; another object may hide its centre
+
+
+def test_unknown_backend_is_a_usage_error(rendered_build, capsys):
+    from ltrrie.cli import main
+
+    build, _ = rendered_build
+    assert main(["render", str(build), "--backend", "nope"]) == 2
+    assert "known: filament, raycast" in capsys.readouterr().err
