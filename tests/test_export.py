@@ -97,13 +97,26 @@ def test_gallery_is_every_image_of_the_environment_in_the_split(exported):
 
 def test_images_have_stable_names_and_are_linked(exported, split_build):
     manifest = json.loads((exported / "export.json").read_text())
-    assert manifest["images"] in ("hardlink", "copy")
+    assert manifest["images"] in ("hardlink", "copy", "copy+hardlink")
     img = next((exported / "images").rglob("*.jpg"))
     env, view = img.parent.name, img.stem
     src = split_build.build / "scenes" / env / "images" / f"{view}.jpg"
     assert img.read_bytes() == src.read_bytes()
     if manifest["images"] == "hardlink":
         assert os.path.samefile(img, src)
+
+
+def test_dataset_files_are_readable_as_the_umask_allows(split_build, tmp_path):
+    mask = os.umask(0o022)
+    os.umask(mask)
+    src = next((split_build.build / "scenes").rglob("*.jpg"))
+    os.chmod(src, 0o600)  # as a BUILD written through temporary files may have it
+    out = tmp_path / "ds"
+    dataset_mod.export(split_build.build, out, ["jsonl", "lab"])
+    for p in out.rglob("*"):
+        if p.is_file():
+            assert p.stat().st_mode & 0o777 == 0o666 & ~mask, p
+    assert src.stat().st_mode & 0o777 == 0o600  # the BUILD's file is left as it was
 
 
 def test_lab_format(exported):

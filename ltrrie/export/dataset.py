@@ -184,20 +184,40 @@ def collect(build) -> DatasetRecords:
     return DatasetRecords(build, records, images, split_doc)
 
 
+def _file_mode() -> int:
+    """The mode a new file gets under the current umask (atomic writes make 0600 temporary files)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _place_images(data: DatasetRecords, out: Path) -> str:
-    """Hard-link the images into out/images (copy when linking is not possible); returns the method used."""
-    method = "hardlink"
+    """Hard-link the images into out/images; copy where linking is not possible or the BUILD file's mode is
+    narrower than a new file's (a link shares the mode: the dataset stays readable as the umask allows)."""
+    want = _file_mode()
+    methods = set()
     for e in data.images.values():
         dst = out / e.path
         dst.parent.mkdir(parents=True, exist_ok=True)
-        if method == "hardlink":
+        if (e.src.stat().st_mode & 0o777) == want:
             try:
                 os.link(e.src, dst)
+                methods.add("hardlink")
                 continue
             except OSError:
-                method = "copy"
+                pass
         shutil.copyfile(e.src, dst)
-    return method
+        os.chmod(dst, want)
+        methods.add("copy")
+    return "+".join(sorted(methods)) or "none"
+
+
+def _normalise_modes(out: Path) -> None:
+    """Files written through temporary files are 0600: give every file of the dataset the umask's mode."""
+    want = _file_mode()
+    for p in out.rglob("*"):
+        if p.is_file() and not p.is_symlink() and p.stat().st_nlink == 1:
+            os.chmod(p, want)
 
 
 def write_manifest(data: DatasetRecords, out: Path, formats: list[str], files: dict, image_method: str) -> None:
@@ -246,6 +266,7 @@ def export(build, out, formats: list[str], quiet: bool = True) -> dict:
         if "croissant" in formats:
             files["croissant"] = croissant.write(data, tmp)
         write_manifest(data, tmp, formats, files, image_method)
+        _normalise_modes(tmp)
         old = None
         if out.exists():
             old = out.parent / f".{out.name}.old-{os.getpid()}"
