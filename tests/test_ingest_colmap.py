@@ -40,7 +40,8 @@ def test_project_folder_and_scale(tmp_path, home):
     proj = tmp_path / "proj"
     main(["export-colmap", str(build), "home", "--out", str(proj)])
     (proj / "ltrrie_export.json").unlink()  # a model from elsewhere: scale unknown unless given
-    assert main(["ingest", "colmap", str(proj), str(proj / "images"), "--out", str(build), "--env", "u", "--quiet"]) == 0
+    assert main(["ingest", "colmap", str(proj), str(proj / "images"), "--out", str(build), "--env", "u",
+                 "--quiet"]) == 0
     assert not any(v.scale_known for v in read_jsonl(env_dir(build, "u") / "views.jsonl", View))
     assert main(["ingest", "colmap", str(proj), str(proj / "images"), "--out", str(build), "--env", "s",
                  "--scale", "2.0", "--quiet"]) == 0
@@ -84,5 +85,6 @@ def test_non_pinhole_cameras_are_undistorted(tmp_path, home):
 
 def test_missing_model_is_a_clear_error(tmp_path, capsys):
     (tmp_path / "m").mkdir()
-    assert main(["ingest", "colmap", str(tmp_path / "m"), str(tmp_path), "--out", str(tmp_path / "b"), "--env", "e"]) == 2
+    assert main(["ingest", "colmap", str(tmp_path / "m"), str(tmp_path), "--out", str(tmp_path / "b"),
+                 "--env", "e"]) == 2
     assert "not a COLMAP model" in capsys.readouterr().err

@@ -72,7 +72,8 @@ _DEFS = {
     "geometry_msgs/Vector3": "float64 x\nfloat64 y\nfloat64 z\n",
     "geometry_msgs/Quaternion": "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
     "geometry_msgs/Transform": "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n",
-    "geometry_msgs/TransformStamped": "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n",
+    "geometry_msgs/TransformStamped": ("std_msgs/Header header\nstring child_frame_id\n"
+                                       "geometry_msgs/Transform transform\n"),
 }
 _TOP = {
     "sensor_msgs/msg/Image": ("std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\n"
@@ -180,7 +181,8 @@ def write_robot_log(path, home: Home, *, n_images=12, width=320, height=240, blu
                 tf_msg(0, "head_camera", "head_camera_optical", T_HEAD_OPTICAL)]}))
         for k in range(int(t_end * 30) + 1):
             t = round(k * 1e9 / 30)
-            events.append((t, 1, "/tf", s_tf, {"transforms": [tf_msg(t, "odom", "base_link", robot.odom_base(t / 1e9))]}))
+            tr = tf_msg(t, "odom", "base_link", robot.odom_base(t / 1e9))
+            events.append((t, 1, "/tf", s_tf, {"transforms": [tr]}))
         for k in range(int(t_end * 2) + 2):
             t = k * 500_000_000
             events.append((t, 1, "/tf", s_tf, {"transforms": [tf_msg(t, "map", "odom", robot.T_map_odom)]}))
@@ -202,7 +204,8 @@ def write_robot_log(path, home: Home, *, n_images=12, width=320, height=240, blu
             if extra_image_topic:
                 events.append((t, 2, extra_image_topic, s_img, msg))
             if camera_info:
-                events.append((t, 2, "/head_camera/camera_info", s_info, camera_info_msg(t, "head_camera_optical", intr)))
+                info = camera_info_msg(t, "head_camera_optical", intr)
+                events.append((t, 2, "/head_camera/camera_info", s_info, info))
             if depth:
                 mm = np.round(dep * 1000).astype(np.uint16)
                 events.append((t + 2_000_000, 3, "/head_camera/depth/image_raw", s_raw,

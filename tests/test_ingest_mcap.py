@@ -199,8 +199,8 @@ def test_protobuf_channels_are_named_not_misread(tmp_path, capsys):
     with open(log, "wb") as f:
         w = Writer(f)
         w.start()
-        for topic, name in [("/cam/image", "foxglove.CompressedImage"), ("/cam/calibration", "foxglove.CameraCalibration"),
-                            ("/tf", "foxglove.FrameTransform")]:
+        for topic, name in [("/cam/image", "foxglove.CompressedImage"),
+                            ("/cam/calibration", "foxglove.CameraCalibration"), ("/tf", "foxglove.FrameTransform")]:
             ch = w.register_channel(topic, "protobuf", w.register_schema(name, "protobuf", b"\x00"))
             w.add_message(ch, log_time=1, publish_time=1, data=b"\x00")
         w.finish()

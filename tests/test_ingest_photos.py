@@ -71,9 +71,12 @@ def test_photos_register_and_match_the_rendered_poses(tmp_path, photo_folder):
     spread = np.linalg.norm(ref[:, :3, 3] - ref[:, :3, 3].mean(0), axis=1).mean()
     err = np.linalg.norm(centres - ref[:, :3, 3], axis=1)
     assert err.max() < 0.03 * spread + 0.01, err  # camera centres within 1-3 cm
-    for e, r in zip(est, ref):
-        dR = r[:3, :3].T @ (R @ e[:3, :3])
-        assert math.degrees(math.acos(np.clip((np.trace(dR) - 1) / 2, -1, 1))) < 1.0  # orientation within 1 deg
+    def angle(Ra, Rb):
+        return math.degrees(math.acos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1)))
+
+    for i in range(len(est)):  # relative orientations (free of the alignment) within a degree
+        for j in range(i + 1, len(est)):
+            assert angle(est[i, :3, :3].T @ est[j, :3, :3], ref[i, :3, :3].T @ ref[j, :3, :3]) < 1.0
     for v in views:  # intrinsics close to the rendered ones (after undistortion to PINHOLE)
         assert abs(v.intrinsics.fx - intr["fx"]) / intr["fx"] < 0.03
     # the world is turned so that the cameras' mean up is +Z, as the rendered ones were

@@ -28,7 +28,8 @@ def test_detect_filter_pair_on_an_ingested_log(tmp_path, home):
         results.append({"image_id": i, "category_id": 1, "bbox": [40 + 5 * i, 60, 60, 50], "score": 0.9})
         results.append({"image_id": i, "category_id": 2, "bbox": [170, 80 + 3 * i, 90, 80], "score": 0.8})
     (tmp_path / "coco.json").write_text(json.dumps({"images": images, "categories": cats, "annotations": results}))
-    assert main(["detect", str(build), "--detector", "coco-json", "--options", f"results={tmp_path / 'coco.json'}"]) == 0
+    assert main(["detect", str(build), "--detector", "coco-json",
+                 "--options", f"results={tmp_path / 'coco.json'}"]) == 0
     assert main(["filter", str(build)]) == 0
     assert main(["pair", str(build)]) == 0
     pairs = read_jsonl(env_dir(build, "lab") / "pairs.jsonl", Pair)

@@ -87,7 +87,8 @@ def test_blur_and_motion_thresholds():
 def test_sharpness_falls_with_blur():
     rng = np.random.default_rng(0)
     img = (rng.random((240, 320, 3)) * 255).astype(np.uint8)
-    img = cv2.resize(cv2.resize(img, (80, 60), interpolation=cv2.INTER_AREA), (320, 240), interpolation=cv2.INTER_NEAREST)
+    img = cv2.resize(cv2.resize(img, (80, 60), interpolation=cv2.INTER_AREA), (320, 240),
+                     interpolation=cv2.INTER_NEAREST)
     assert kf.sharpness(img) > 10 * kf.sharpness(cv2.GaussianBlur(img, (0, 0), 3))
     big = cv2.resize(img, (1280, 960), interpolation=cv2.INTER_NEAREST)
     assert kf.sharpness(big) == pytest.approx(kf.sharpness(cv2.resize(big, (640, 480), interpolation=cv2.INTER_AREA)))

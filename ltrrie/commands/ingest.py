@@ -10,7 +10,8 @@ def register(sub) -> None:
     m.add_argument("log", help="the .mcap file")
     _common(m)
     m.add_argument("--image-topic", help="colour image topic (default: the one Image/CompressedImage topic)")
-    m.add_argument("--camera-info-topic", help="CameraInfo topic (default: found by type, preferring the image's namespace)")
+    m.add_argument("--camera-info-topic",
+                   help="CameraInfo topic (default: found by type, preferring the image's namespace)")
     m.add_argument("--depth-topic", help="registered depth image topic (16UC1 mm or 32FC1 m); default: the one "
                                          "image topic with 'depth' in its name, if any")
     m.add_argument("--no-depth", action="store_true", help="write no depth images")
@@ -36,7 +37,8 @@ def register(sub) -> None:
                     help="feature matching (auto: exhaustive up to 120 photos, else sequential)")
     ph.add_argument("--camera-model", default="SIMPLE_RADIAL",
                     help="COLMAP camera model to estimate (default SIMPLE_RADIAL; undistorted to PINHOLE after)")
-    ph.add_argument("--no-upright", action="store_true", help="keep COLMAP's orientation (default: mean camera up = +Z)")
+    ph.add_argument("--no-upright", action="store_true",
+                    help="keep COLMAP's orientation (default: turn the mean camera up to +Z)")
     ph.add_argument("--threads", type=int, default=-1, help="CPU threads (default: all)")
     ph.add_argument("--max-features", type=int, default=8192, help="SIFT features per photo (default 8192)")
     ph.add_argument("--verbose", action="store_true", help="show COLMAP's own log")
@@ -46,7 +48,8 @@ def register(sub) -> None:
     c.add_argument("model_dir", help="model folder (cameras/images/points3D .bin or .txt), or a project with sparse/0")
     c.add_argument("images_dir", help="the images the model names")
     _common(c)
-    c.add_argument("--scale", type=float, help="metres per model unit (default: from an export-colmap marker, else unknown)")
+    c.add_argument("--scale", type=float,
+                   help="metres per model unit (default: from an export-colmap marker, else unknown)")
     c.set_defaults(func=run_colmap)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 

@@ -176,7 +176,8 @@ def export_mcap(build, env_id: str, out) -> dict:
         with open(tmp, "wb") as f:
             w = Writer(f, compression=CompressionType.ZSTD)
             w.start(profile="", library=f"ltrrie {__version__}")
-            schema_ids = {name: w.register_schema(name, "jsonschema", json.dumps(s).encode()) for name, s in SCHEMAS.items()}
+            schema_ids = {name: w.register_schema(name, "jsonschema", json.dumps(s).encode())
+                          for name, s in SCHEMAS.items()}
             channels: dict[str, int] = {}
             for i, v in enumerate(views):
                 t_ns = v.timestamp_ns if use_own else (i + 1) * 1_000_000_000

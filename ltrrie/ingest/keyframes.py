@@ -151,17 +151,17 @@ def _select_at_stops(usable, opt, reasons) -> list[Keyframe]:
                 k = int(np.argmin(errs))
                 if errs[k] > opt.stop_yaw_tolerance_deg:
                     reasons[f.index] = (
-                        f"at stop {s.stop_id} but heading {h:.1f} deg is not within "
-                        f"{opt.stop_yaw_tolerance_deg:g} deg of {s.yaws_deg}"
+                        f"heading not near a stop's yaw (stop {s.stop_id}: {h:.1f} deg, not within "
+                        f"{opt.stop_yaw_tolerance_deg:g} deg of {s.yaws_deg})"
                     )
                     continue
                 key = (f.sharpness, -errs[k])
                 if k not in chosen or key > chosen[k][0]:
                     if k in chosen:
-                        reasons[chosen[k][1].index] = f"a sharper frame was kept for stop {s.stop_id} heading {s.yaws_deg[k]:g}"
+                        reasons[chosen[k][1].index] = _sharper(s, k)
                     chosen[k] = (key, f)
                 else:
-                    reasons[f.index] = f"a sharper frame was kept for stop {s.stop_id} heading {s.yaws_deg[k]:g}"
+                    reasons[f.index] = _sharper(s, k)
             for k, (_, f) in chosen.items():
                 kept.append(Keyframe(f.index, viewpoint=s.stop_id,
                                      yaw_offset_deg=round(_wrap_deg(s.yaws_deg[k] - s.yaws_deg[0]), 3)))
@@ -175,6 +175,10 @@ def _select_at_stops(usable, opt, reasons) -> list[Keyframe]:
                 k.yaw_offset_deg = round(_wrap_deg(heading_deg(f.camera_to_world) - first), 3)
                 kept.append(k)
     return kept
+
+
+def _sharper(stop: Stop, k: int) -> str:
+    return f"a sharper frame was kept (stop {stop.stop_id}, heading {stop.yaws_deg[k]:g} deg)"
 
 
 def read_stops(path) -> list[Stop]:

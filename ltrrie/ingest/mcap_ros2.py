@@ -24,7 +24,7 @@ from .messages import (
     compressed_kind, decode_colour, decode_depth, image_meta, payload, transforms,
 )
 from .tf import TfBuffer, TfError, TfNoPath
-from .writer import EnvWriter, count_reasons
+from .writer import EnvWriter, check_target, count_reasons
 
 DEPTH_MAX_DT_NS = 25_000_000  # a depth frame pairs with the colour frame nearest in time, at most 25 ms away
 
@@ -173,6 +173,7 @@ def _pick(log: _Log, given: Optional[str], types: set[str], what: str, option: s
 def ingest_mcap(log_path, build, env_id: str, opt: Optional[McapOptions] = None, overwrite: bool = False) -> Path:
     opt = opt or McapOptions()
     path = Path(log_path)
+    check_target(build, env_id, overwrite)
     log = _Log(path)
     try:
         return _ingest(log, build, env_id, opt, overwrite)
@@ -231,7 +232,7 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
 
     # pass 2: metadata of every frame
     frames: list[FrameInfo] = []
-    metas: list = []
+    unstamped = 0
     world = opt.world_frame
     camera_frame = None
     n_images = log.count(image_topic)
@@ -240,8 +241,7 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
         for topic, sname, log_t, msg in log.iter([image_topic]):
             meta = image_meta(msg, sname)
             t_ns = meta.t_ns or log_t
-            if not meta.t_ns and not any("header stamp" in n for n in notes):
-                notes.append("images without a header stamp: their log time is used")
+            unstamped += not meta.t_ns
             where = f"{topic} at {_t(t_ns)}"
             try:
                 rgb = decode_colour(msg, meta)
@@ -265,9 +265,10 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
             except TfError as e:
                 dropped = f"no camera pose: {e}"
             frames.append(FrameInfo(len(frames), t_ns, T, sharpness(rgb), dropped))
-            metas.append((t_ns, cf, compressed_kind(meta.encoding) if meta.compressed else None))
             advance()
         advance.flush()
+    if unstamped:
+        notes.append(f"{unstamped} images have no header stamp: their log time is used")
     if not frames:
         raise InputError(path, f"{image_topic} has no messages")
 
@@ -285,7 +286,8 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
         if not depth_times:
             depth_problem = f"{depth_topic} has no messages"
         elif depth_frames[0] and camera_frame and depth_frames[0] != camera_frame:
-            depth_problem = (f"{depth_topic} is in frame {depth_frames[0]!r}, not the colour camera's {camera_frame!r}: "
+            depth_problem = (f"{depth_topic} is in frame {depth_frames[0]!r}, not the colour camera's "
+                             f"{camera_frame!r}: "
                              "only depth registered to the colour image is supported")
         if depth_problem:
             if not auto_depth:

@@ -182,7 +182,8 @@ def decode_depth(msg, meta: ImageMeta) -> np.ndarray:
         raise MessageError(f"unknown compressed depth format {meta.encoding!r} (supported: png, compressedDepth)")
     arr, enc = _raw_array(msg)
     if enc not in DEPTH_ENCODINGS:
-        raise MessageError(f"depth image encoding {enc!r} is not a depth encoding (supported: {sorted(DEPTH_ENCODINGS)})")
+        raise MessageError(f"depth image encoding {enc!r} is not a depth encoding "
+                           f"(supported: {sorted(DEPTH_ENCODINGS)})")
     return arr
 
 
@@ -286,6 +287,6 @@ def transforms(msg, schema_name: str):
             body = field(tr, "transform")
             tl, rot = field(body, "translation"), field(body, "rotation")
         yield (parent.lstrip("/"), child.lstrip("/"), t,
-               [float(field(tl, "x", default=0.0)), float(field(tl, "y", default=0.0)), float(field(tl, "z", default=0.0))],
+               [float(field(tl, a, default=0.0)) for a in "xyz"],
                [float(field(rot, "x", default=0.0)), float(field(rot, "y", default=0.0)),
                 float(field(rot, "z", default=0.0)), float(field(rot, "w", default=1.0))])

@@ -44,13 +44,19 @@ def depth_to_mm(depth: np.ndarray) -> np.ndarray:
     return np.round(d).astype(np.uint16)
 
 
+def check_target(build, env_id: str, overwrite: bool = False) -> Path:
+    """The environment folder to write; an error (before any slow work) when it exists and may not be replaced."""
+    final = env_dir(build, check_env_name(env_id))
+    if final.exists() and not overwrite:
+        raise InputError(final, "the environment already exists: pass --overwrite to replace it")
+    return final
+
+
 class EnvWriter:
     def __init__(self, build, env_id: str, overwrite: bool = False):
-        self.env_id = check_env_name(env_id)
+        self.final = check_target(build, env_id, overwrite)
+        self.env_id = env_id
         self.build = Path(build)
-        self.final = env_dir(self.build, env_id)
-        if self.final.exists() and not overwrite:
-            raise InputError(self.final, "the environment already exists: pass --overwrite to replace it")
         (self.build / SCENES).mkdir(parents=True, exist_ok=True)
         self.tmp = self.build / SCENES / f".{env_id}.ingest-{os.getpid()}"
         if self.tmp.exists():
