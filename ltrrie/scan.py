@@ -101,21 +101,29 @@ def scan(root, out, source: str = "auto", workers: int = 1, quiet: bool = True) 
     if not refs:
         raise InputError(root, f"no scenes found (sources tried: {source if source != 'auto' else ', '.join(known_sources())})")
     seen: dict[str, SceneRef] = {}
-    for r in refs:
+    unique, duplicates = [], []
+    for r in refs:  # e.g. one MP3D scan in both layouts: the first found loads, the other is reported
         if r.env_id in seen:
-            raise InputError(r.path, f"env id {r.env_id} also found at {seen[r.env_id].path}")
+            duplicates.append({"env_id": r.env_id, "source": r.source, "path": str(r.path), "status": "error",
+                               "error": {"file": str(r.path), "line": None,
+                                         "reason": f"duplicate: {r.env_id} is also at {seen[r.env_id].path}, "
+                                                   f"which was loaded"},
+                               "triangles": 0, "objects": 0, "unmapped": []})
+            continue
         seen[r.env_id] = r
+        unique.append(r)
     out = Path(out)
-    report: list[Optional[dict]] = [None] * len(refs)
-    with progress("scan", len(refs), quiet=quiet) as advance:
-        if workers <= 1 or len(refs) == 1:
-            for i, r in enumerate(refs):
+    report: list[Optional[dict]] = [None] * len(unique)
+    with progress("scan", len(unique), quiet=quiet) as advance:
+        if workers <= 1 or len(unique) == 1:
+            for i, r in enumerate(unique):
                 report[i] = scan_one(r, out)
                 advance(1)
         else:
-            with ProcessPoolExecutor(max_workers=workers) as ex:
-                for i, line in enumerate(ex.map(_scan_one_star, [(r, out) for r in refs])):
+            with ProcessPoolExecutor(max_workers=min(workers, len(unique))) as ex:
+                for i, line in enumerate(ex.map(_scan_one_star, [(r, out) for r in unique])):
                     report[i] = line
                     advance(1)
+    report += duplicates
     write_jsonl(out / layout.SCAN_REPORT, report)
     return report

@@ -206,3 +206,19 @@ def test_scan_ref_dict_is_the_runner_scan_stage(tmp_path):
     with pytest.raises(InputError) as e:
         scan_ref_dict(d, tmp_path / "c")
     assert e.value.path.endswith("00800-TEEsavR23oF/TEEsavR23oF.glb")
+
+
+def test_same_scan_in_two_layouts_is_reported_once(tmp_path):
+    root = tmp_path / "raw"
+    habitat_scan(root / "habitat")
+    original_scan(root / "orig", scan=SCAN)
+    report = scan(root, tmp_path / "build")
+    assert [r["status"] for r in report] == ["ok", "error"]
+    assert "duplicate" in report[1]["error"]["reason"] and report[0]["env_id"] == report[1]["env_id"]
+
+
+def test_lone_named_glb_is_generic_not_mp3d(tmp_path):
+    pos, tri, uv = fx.quad(0, 0, 1, 1)
+    fx.write_glb(tmp_path / "raw" / "kitchen" / "kitchen.glb", [{"positions": pos, "indices": tri}])
+    (r,) = scan(tmp_path / "raw", tmp_path / "build")
+    assert (r["env_id"], r["source"], r["status"]) == ("generic-kitchen", "generic", "ok")

@@ -30,7 +30,7 @@ SPLITS = ("train", "val", "test", "minival")
 TXT_HEADER = "HM3D Semantic Annotations"
 _LINE_HEAD = re.compile(r"^\s*(-?\d+)\s*,\s*([0-9A-Fa-f]{6})\s*,\s*$")
 _LINE_TAIL = re.compile(r"^\s*,\s*(-?\d+)\s*$")
-_SKIP_DIRS = {".git", "__pycache__", "scenes"}
+_SKIP_DIRS = {".git", "__pycache__"}
 
 
 @dataclass

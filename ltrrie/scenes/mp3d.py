@@ -28,7 +28,7 @@ from .ply import read_ply, triangles
 
 NAME = "mp3d"
 SCAN_RE = re.compile(r"^[A-Za-z0-9]{6,16}$")
-_SKIP_DIRS = {".git", "__pycache__", "scenes"}
+_SKIP_DIRS = {".git", "__pycache__"}
 _SEGMENT_NAMES = ("face_segment", "segment_id")
 
 
@@ -41,7 +41,7 @@ def _layout(d: Path) -> Optional[dict]:
     hab = {"glb": d / f"{scan}.glb", "house": d / f"{scan}.house", "semantic_ply": d / f"{scan}_semantic.ply",
            "navmesh": d / f"{scan}.navmesh"}
     hab = {k: v for k, v in hab.items() if v.exists()}
-    if hab and ("house" in hab or "semantic_ply" in hab or "glb" in hab):
+    if "house" in hab or "semantic_ply" in hab:  # a lone <name>/<name>.glb is a generic mesh, not a scan
         return hab
     if (d / "house_segmentations").is_dir() or (d / "matterport_mesh").is_dir():
         files = {}
