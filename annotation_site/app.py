@@ -184,7 +184,10 @@ class BodyLimit:
         self.app, self.limit = app, limit
 
     async def __call__(self, scope, receive, send):
-        if scope["type"] != "http" or scope["method"] in ("GET", "HEAD", "OPTIONS"):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        send = _with_headers(scope, send)
+        if scope["method"] in ("GET", "HEAD", "OPTIONS"):
             return await self.app(scope, receive, send)
         headers = dict(scope.get("headers") or [])
         length = headers.get(b"content-length")
@@ -213,6 +216,30 @@ class BodyLimit:
         return await self.app(scope, replay, send)
 
 
+_NO_STORE = ("/api/", "/task", "/admin", "/done", "/s/", "/i/", "/next")
+_SECURITY = [(k.lower().encode(), v.encode()) for k, v in {
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "same-origin",
+    "Content-Security-Policy": "default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; "
+                               "frame-ancestors 'self' https://*.mturk.com https://*.amazon.com",
+}.items()]
+
+
+def _with_headers(scope, send):
+    """Security headers on every response; no-store on pages and API answers (images and static files cache)."""
+    extra = list(_SECURITY)
+    if scope.get("path", "").startswith(_NO_STORE):
+        extra.append((b"cache-control", b"no-store"))
+
+    async def wrapped(message):
+        if message["type"] == "http.response.start":
+            have = {k.lower() for k, _ in message.get("headers", [])}
+            message["headers"] = list(message.get("headers", [])) + [(k, v) for k, v in extra if k not in have]
+        await send(message)
+
+    return wrapped
+
+
 async def _too_large(send, limit: int):
     import json
 
@@ -221,14 +248,6 @@ async def _too_large(send, limit: int):
                 "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(data)).encode()),
                             (b"connection", b"close")]})
     await send({"type": "http.response.body", "body": data})
-
-
-SECURITY_HEADERS = {
-    "X-Content-Type-Options": "nosniff",
-    "Referrer-Policy": "same-origin",
-    "Content-Security-Policy": "default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; "
-                               "frame-ancestors 'self' https://*.mturk.com https://*.amazon.com",
-}
 
 
 class CachedStatic(StaticFiles):
@@ -265,15 +284,6 @@ def create_app(db: str | Database) -> FastAPI:
     templates = Jinja2Templates(directory=str(HERE / "templates"))
     templates.env.globals["static_v"] = static_version()
     app.state.templates = templates
-
-    @app.middleware("http")
-    async def headers(request: Request, call_next):
-        response = await call_next(request)
-        for k, v in SECURITY_HEADERS.items():
-            response.headers.setdefault(k, v)
-        if request.url.path.startswith(("/api/", "/task", "/admin", "/done", "/s/", "/i/", "/next")):
-            response.headers.setdefault("Cache-Control", "no-store")
-        return response
 
     def wants_json(request: Request) -> bool:
         return request.url.path.startswith("/api/") or request.url.path == "/openapi.json"
