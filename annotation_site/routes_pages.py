@@ -25,11 +25,15 @@ def render(request: Request, name: str, status_code: int = 200, **ctx) -> HTMLRe
     return request.app.state.templates.TemplateResponse(request, name, ctx, status_code=status_code)
 
 
-def _set_session(request: Request, response, session_id: str) -> None:
+def _set_session(request: Request, response, session_id: str, framed: bool = False) -> None:
+    """The session cookie. MTurk shows the site in an iframe on its own domain, where a SameSite=Lax cookie is not
+    sent: there (over HTTPS, which SameSite=None needs) it is SameSite=None; CSRF tokens and the Origin check
+    still guard every change."""
     keys = request.app.state.site.keys()
     secure = request.url.scheme == "https" or request.headers.get("x-forwarded-proto") == "https"
-    response.set_cookie(SESSION_COOKIE, keys.session_token(session_id), httponly=True, samesite="lax", secure=secure,
-                        max_age=7 * 24 * 3600, path="/")
+    samesite = "none" if framed and secure else "lax"
+    response.set_cookie(SESSION_COOKIE, keys.session_token(session_id), httponly=True, samesite=samesite,
+                        secure=secure, max_age=7 * 24 * 3600, path="/")
 
 
 @router.get("/", response_class=HTMLResponse)
@@ -63,7 +67,7 @@ def enter_study(study_name: str, request: Request):
                                             "Prolific or MTurk, or use the invite link you were sent.")
     entry = queue.enter(site.db, site.keys(), study, platform, pid, psession, params)
     response = RedirectResponse(f"/s/{study.name}/start", status_code=303)
-    _set_session(request, response, entry.session_id)
+    _set_session(request, response, entry.session_id, framed=platform == "mturk")
     return response
 
 

@@ -80,8 +80,13 @@ def test_worker_does_three_tasks_and_admin_sees_them(live, browser, artifacts_di
     page.locator("#instruction").press("Control+Enter")
     page.wait_for_url(lambda u: u != first and "/task/" in u)
 
-    # task 2: draw a box on the receptacle image
+    # task 2: pick the target's box with the keyboard, draw a box on the receptacle image
     page.wait_for_load_state("networkidle")
+    key_cand = page.locator("figure[data-side=target] rect.cand").first
+    key_cand.focus()
+    page.keyboard.press("Enter")
+    assert close(page.evaluate(BOX_JS, "figure[data-side=target] rect.chosen"),
+                 [float(v) for v in key_cand.get_attribute("data-bbox").split(",")])
     svg = page.locator("figure[data-side=receptacle] svg").bounding_box()
     x0, y0 = svg["x"] + svg["width"] * 0.1, svg["y"] + svg["height"] * 0.6
     page.mouse.move(x0, y0)
@@ -124,6 +129,7 @@ def test_worker_does_three_tasks_and_admin_sees_them(live, browser, artifacts_di
     by = {a["instruction"].split()[0]: a for a in mine}
     assert by["Please"]["target_reselected"] and by["Please"]["target_bbox"] == cand_box
     assert by["Take"]["receptacle_reselected"] and by["Take"]["receptacle_instance_id"] is None
+    assert by["Take"]["target_reselected"]
     assert not by["Bring"]["reselected"]
     admin = ctx.new_page()
     admin.goto(srv.url + "/admin")

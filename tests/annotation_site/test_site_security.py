@@ -218,3 +218,25 @@ def test_path_traversal_in_image_urls(live, path):
     body = r.read()
     assert 400 <= r.status < 500, (path, r.status)
     assert b"root:" not in body and b"import " not in body
+
+
+def test_headers_and_entry_links(live):
+    srv, url, _ = live
+    c = api_worker(srv, "headers")
+    r = c.post("/api/v1/tasks/claim")
+    assert r.headers["cache-control"] == "no-store" and "default-src 'self'" in r.headers["content-security-policy"]
+    assert r.headers["x-content-type-options"] == "nosniff"
+    img = httpx.get(srv.url + r.json()["task"]["target"]["image_url"])
+    assert img.headers["cache-control"].startswith("public, max-age=") and img.headers["etag"]
+    assert httpx.get(srv.url + r.json()["task"]["target"]["image_url"],
+                     headers={"If-None-Match": img.headers["etag"]}).status_code == 304
+    assert "max-age" in httpx.get(srv.url + "/static/task.js").headers["cache-control"]
+    # MTurk entry (and its preview), a link with no id, an unknown study
+    m = httpx.Client(base_url=srv.url)
+    r = m.get("/s/s1?workerId=W1&assignmentId=A1&hitId=H1&turkSubmitTo=https://www.mturk.com", follow_redirects=False)
+    assert r.status_code == 303 and "ltrrie_session" in r.headers["set-cookie"] and "samesite=lax" in r.headers["set-cookie"].lower()
+    r = httpx.get(srv.url + "/s/s1?assignmentId=ASSIGNMENT_ID_NOT_AVAILABLE&hitId=H1")
+    assert r.status_code == 200 and "preview" in r.text and "set-cookie" not in r.headers
+    assert httpx.get(srv.url + "/s/s1").status_code == 400
+    assert httpx.get(srv.url + "/s/nosuch?PROLIFIC_PID=x").status_code == 404
+    assert httpx.get(srv.url + "/i/not-a-real-invite").status_code == 403
