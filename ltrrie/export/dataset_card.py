@@ -150,8 +150,10 @@ def write(data: DatasetRecords, out: Path, formats: list[str]) -> list[str]:
               f"- Pairs (target image x receptacle image of the same environment): {ds['pairs']} in these "
               f"environments ({ds['pairs_all']} in the build); annotated: {ds['annotated_pairs']}.", "",
               "### Annotation and quality control", "",
-              f"- Accepted annotations: {ds['samples_all']}, {ds['samples_exported']} exported (the others are in "
-              f"environments the split left unused); annotators: {ds['annotators']} (salted hashes).",
+              f"- Accepted annotations: {ds['samples_all']}, {ds['samples_exported']} exported"
+              + (" (the others are in environments the split left unused)"
+                 if ds['samples_all'] != ds['samples_exported'] else "")
+              + f"; annotators: {ds['annotators']} (salted hashes).",
               f"- Median time on task: {_fig(ds['seconds_median'], 's')}; boxes re-selected by annotators: "
               f"{ds['reselected_boxes']}.",
               f"- QC flags on accepted annotations: {_kv(ds['qc_flags'], 'none')}.", "",
