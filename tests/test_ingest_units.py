@@ -176,9 +176,10 @@ def test_raw_depth_encodings_and_byte_order():
     msg = _raw(m, "32FC1")
     d = decode_depth(msg, image_meta(msg, "sensor_msgs/msg/Image"))
     assert d.dtype == np.float32 and np.isnan(d[0, 0]) and d[2, 3] == pytest.approx(11.0)
-    from ltrrie.ingest.writer import depth_to_mm
+    from ltrrie.ingest.writer import depth_metres
 
-    assert depth_to_mm(d)[0, 0] == 0 and depth_to_mm(d)[2, 3] == 11000
+    assert depth_metres(d)[0, 0] == 0 and depth_metres(d)[2, 3] == pytest.approx(11.0)
+    assert depth_metres(mm)[2, 3] == 11.0
 
 
 def test_compressed_depth_and_unknown_formats():

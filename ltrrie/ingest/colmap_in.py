@@ -18,7 +18,8 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
-from .writer import EnvWriter
+from ..export.colmap import MARKER
+from .writer import EnvWriter, count_reasons
 
 PINHOLE_MODELS = {"PINHOLE", "SIMPLE_PINHOLE"}
 
@@ -91,7 +92,7 @@ def undistort(rec_dir: Path, images_dir: Path, work: Path):
 def export_marker(model_dir: Path) -> Optional[dict]:
     """The ``ltrrie_export.json`` written by export-colmap beside (or above) the model, if any."""
     for d in (model_dir, model_dir.parent, model_dir.parent.parent):
-        f = d / "ltrrie_export.json"
+        f = d / MARKER
         if f.exists():
             try:
                 return json.loads(f.read_text())
@@ -148,7 +149,7 @@ def ingest_colmap(model_dir, images_dir, build, env_id: str, scale: Optional[flo
         report = {"source": str(model_dir.resolve()), "images": str(src_images.resolve()),
                   "camera_models": models, "scale": scale, "scale_known": scale_known,
                   "image_to_view": names, "dropped": dropped,
-                  "dropped_by_reason": {"not registered by COLMAP": len(dropped)} if dropped else {},
+                  "dropped_by_reason": count_reasons(d["reason"] for d in dropped),
                   "notes": notes}
         world = ("world: frame of the COLMAP model" + (" (metres)" if scale_known else " (scale unknown)"))
         return writer.finish(scene_id=project_name(model_dir),

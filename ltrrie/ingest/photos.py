@@ -16,9 +16,10 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
+from ..export.colmap import MARKER
 from ..io import write_json
 from .colmap_in import PINHOLE_MODELS, colmap_log, undistort, write_views
-from .writer import EnvWriter
+from .writer import EnvWriter, count_reasons
 
 PHOTO_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
 EXHAUSTIVE_MAX = 120  # more photos than this: sequential matching (photos in capture order)
@@ -128,22 +129,20 @@ def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = Non
         scale_known = scale is not None
         name_to_view, dropped = write_views(rec, images_dir, writer, scale=None, scale_known=scale_known,
                                             renderer="photos")
-        registered = set(name_to_view)
-        dropped += [{"image": n, "reason": "not in the largest COLMAP model"} for n in names
-                    if n not in registered and n not in {d["image"] for d in dropped}]
+        accounted = set(name_to_view) | {d["image"] for d in dropped}
+        dropped += [{"image": n, "reason": "not in the largest COLMAP model"} for n in names if n not in accounted]
         for im in rec.images.values():  # the kept model names images like the environment does
             if im.name in name_to_view:
                 im.name = f"{name_to_view[im.name]}.jpg"
         kept = writer.root / "colmap"
         kept.mkdir()
         rec.write(kept)
-        write_json(kept / "ltrrie_export.json", {"env_id": env_id, "model": ".", "images": "../images",
-                                                  "scale_known": scale_known,
-                                                  "units": "metres" if scale_known else "unknown"})
+        write_json(kept / MARKER, {"env_id": env_id, "model": ".", "images": "../images", "scale_known": scale_known,
+                                   "units": "metres" if scale_known else "unknown"})
         report = {"source": str(photo_dir.resolve()), "photos": len(names), **stats,
                   "views": len(name_to_view), "upright_rotation": R.tolist(), "scale": scale,
                   "scale_known": scale_known, "image_to_view": name_to_view, "dropped": dropped,
-                  "dropped_by_reason": {"not registered by COLMAP": len(dropped)} if dropped else {},
+                  "dropped_by_reason": count_reasons(d["reason"] for d in dropped),
                   "notes": [] if scale_known else ["scale unknown: pass --scale (metres per model unit)"]}
         world = ("world: COLMAP model of the photos, turned so the mean camera up is +Z"
                  + (f", scaled by {s:g} to metres" if scale_known else ", scale unknown"))

@@ -13,7 +13,6 @@ import shutil
 from pathlib import Path
 from typing import Optional
 
-import cv2
 import numpy as np
 
 from .. import __version__
@@ -22,6 +21,7 @@ from ..geometry.frames import DEPTH_SCALE_MM
 from ..io import write_json, write_jsonl
 from ..layout import DEPTH_DIR, IMAGES_DIR, SCENE_JSON, SCENES, VIEWS, env_dir
 from ..records import Intrinsics, Scene, View
+from ..render.encode import encode_depth, encode_jpeg
 
 REPORT = "ingest_report.json"
 JPEG_QUALITY = 95
@@ -35,13 +35,12 @@ def check_env_name(name: str) -> str:
     return name
 
 
-def depth_to_mm(depth: np.ndarray) -> np.ndarray:
-    """Depth in metres (float) or millimetres (uint16) -> uint16 millimetres; invalid and out-of-range -> 0."""
+def depth_metres(depth: np.ndarray) -> np.ndarray:
+    """Depth in metres (float) or millimetres (uint16, as ROS 16UC1) -> metres; negative or invalid -> 0."""
+    d = np.asarray(depth, dtype=np.float64)
     if depth.dtype == np.uint16:
-        return depth
-    d = np.asarray(depth, dtype=np.float64) * DEPTH_SCALE_MM
-    d[~np.isfinite(d) | (d < 0) | (d > 65535)] = 0
-    return np.round(d).astype(np.uint16)
+        return d / DEPTH_SCALE_MM
+    return np.where(np.isfinite(d) & (d > 0), d, 0.0)
 
 
 def check_target(build, env_id: str, overwrite: bool = False) -> Path:
@@ -89,19 +88,14 @@ class EnvWriter:
         else:
             if rgb.shape[:2] != (H, W):
                 raise ValueError(f"image {rgb.shape[1]}x{rgb.shape[0]} does not match intrinsics {W}x{H}")
-            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR),
-                                   [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-            if not ok:  # pragma: no cover - opencv failure
-                raise RuntimeError(f"could not encode {image_rel}")
-            (self.tmp / image_rel).write_bytes(buf.tobytes())
+            (self.tmp / image_rel).write_bytes(encode_jpeg(rgb, JPEG_QUALITY))
         depth_rel = None
         if depth is not None:
             if depth.shape[:2] != (H, W):
                 raise ValueError(f"depth {depth.shape[1]}x{depth.shape[0]} does not match the image {W}x{H}")
             depth_rel = f"{DEPTH_DIR}/{view_id}.png"
             (self.tmp / DEPTH_DIR).mkdir(exist_ok=True)
-            ok, buf = cv2.imencode(".png", depth_to_mm(depth))
-            (self.tmp / depth_rel).write_bytes(buf.tobytes())
+            (self.tmp / depth_rel).write_bytes(encode_depth(depth_metres(depth)))
         view = View(
             view_id=view_id,
             env_id=self.env_id,
