@@ -26,6 +26,7 @@ from typing import Optional
 
 from .errors import InputError
 from .export.dataset import read_gallery, read_records
+from .io import iter_jsonl_numbered
 from .seeds import derive_seed
 from .split import SPLITS
 
@@ -67,44 +68,35 @@ def load_queries(dataset, split: str = "test", subset: Optional[str] = None):
 
 def read_predictions(path, queries: dict, per_env: dict, all_ids: set) -> dict[tuple, list[str]]:
     path = Path(path)
-    if not path.exists():
-        raise InputError(path, "predictions file not found")
     env_sets = {e: set(ids) for e, ids in per_env.items()}
     out: dict[tuple, list[str]] = {}
     seen_line: dict[tuple, int] = {}
-    with open(path, encoding="utf-8") as f:
-        for lineno, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            try:
-                obj = json.loads(line)
-            except json.JSONDecodeError as e:
-                raise InputError(path, f"not valid JSON ({e.msg})", lineno) from None
-            if not isinstance(obj, dict) or not {"instruction_id", "mode", "ranking"} <= set(obj):
-                raise InputError(path, 'expected {"instruction_id", "mode", "ranking"}', lineno)
-            iid, mode, ranking = obj["instruction_id"], obj["mode"], obj["ranking"]
-            if mode not in MODES:
-                raise InputError(path, f"mode must be one of {list(MODES)}, got {mode!r}", lineno)
-            if iid not in all_ids:
-                raise InputError(path, f"unknown instruction_id {iid!r}", lineno)
-            key = (iid, mode)
-            if key not in queries:
-                continue  # another split or subset
-            if key in seen_line:
-                raise InputError(path, f"{iid} {mode} already on line {seen_line[key]}", lineno)
-            seen_line[key] = lineno
-            if not isinstance(ranking, list) or not all(isinstance(x, str) for x in ranking):
-                raise InputError(path, "ranking must be a list of image ids (strings)", lineno)
-            q = queries[key]
-            gal = env_sets.get(q.env_id, set())
-            bad = [x for x in ranking if x not in gal]
-            if bad:
-                more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
-                raise InputError(path, f"image id {bad[0]!r} is not in the gallery of environment {q.env_id} "
-                                 f"({len(gal)} images; see galleries/){more}", lineno)
-            if len(set(ranking)) != len(ranking):
-                raise InputError(path, "ranking names an image twice", lineno)
-            out[key] = ranking
+    for lineno, obj in iter_jsonl_numbered(path):
+        if not isinstance(obj, dict) or not {"instruction_id", "mode", "ranking"} <= set(obj):
+            raise InputError(path, 'expected {"instruction_id", "mode", "ranking"}', lineno)
+        iid, mode, ranking = obj["instruction_id"], obj["mode"], obj["ranking"]
+        if mode not in MODES:
+            raise InputError(path, f"mode must be one of {list(MODES)}, got {mode!r}", lineno)
+        if iid not in all_ids:
+            raise InputError(path, f"unknown instruction_id {iid!r}", lineno)
+        key = (iid, mode)
+        if key not in queries:
+            continue  # another split or subset
+        if key in seen_line:
+            raise InputError(path, f"{iid} {mode} already on line {seen_line[key]}", lineno)
+        seen_line[key] = lineno
+        if not isinstance(ranking, list) or not all(isinstance(x, str) for x in ranking):
+            raise InputError(path, "ranking must be a list of image ids (strings)", lineno)
+        q = queries[key]
+        gal = env_sets.get(q.env_id, set())
+        bad = [x for x in ranking if x not in gal]
+        if bad:
+            more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+            raise InputError(path, f"image id {bad[0]!r} is not in the gallery of environment {q.env_id} "
+                             f"({len(gal)} images; see galleries/){more}", lineno)
+        if len(set(ranking)) != len(ranking):
+            raise InputError(path, "ranking names an image twice", lineno)
+        out[key] = ranking
     missing = sorted(set(queries) - set(out))
     if missing:
         shown = ", ".join(f"{i} {m}" for i, m in missing[:5])

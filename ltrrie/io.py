@@ -54,8 +54,9 @@ def write_jsonl(path, records: Iterable) -> int:
     return len(lines)
 
 
-def iter_jsonl(path, model: Optional[type[T]] = None) -> Iterator:
-    """Yield the records of a JSONL file; a bad line raises InputError naming file and line."""
+def iter_jsonl_numbered(path, model: Optional[type[T]] = None) -> Iterator[tuple[int, object]]:
+    """Yield (line number, record) of a JSONL file (blank lines skipped, numbers still counted); a bad line raises
+    InputError naming file and line."""
     path = Path(path)
     if not path.exists():
         raise InputError(path, "file not found")
@@ -74,7 +75,13 @@ def iter_jsonl(path, model: Optional[type[T]] = None) -> Iterator:
                     first = e.errors()[0]
                     loc = ".".join(str(x) for x in first["loc"])
                     raise InputError(path, f"not a valid {model.__name__}: {loc}: {first['msg']}", lineno) from None
-            yield obj
+            yield lineno, obj
+
+
+def iter_jsonl(path, model: Optional[type[T]] = None) -> Iterator:
+    """Yield the records of a JSONL file; a bad line raises InputError naming file and line."""
+    for _, obj in iter_jsonl_numbered(path, model):
+        yield obj
 
 
 def read_jsonl(path, model: Optional[type[T]] = None) -> list:

@@ -15,7 +15,7 @@ from typing import Optional
 
 from . import layout
 from .errors import InputError
-from .io import iter_jsonl, read_jsonl
+from .io import iter_jsonl_numbered, read_jsonl
 from .records import Pair, Sample, SampleSide
 
 REQUIRED = ("annotation_id", "pair_id", "instruction", "target_bbox", "receptacle_bbox")
@@ -50,7 +50,7 @@ def _bbox(value, path, line, name) -> list[float]:
 def read_pairs(build) -> dict[str, Pair]:
     path = Path(build) / layout.PAIRS
     pairs: dict[str, Pair] = {}
-    for lineno, pair in enumerate(read_jsonl(path, Pair), 1):
+    for lineno, pair in iter_jsonl_numbered(path, Pair):
         if pair.pair_id in pairs:
             raise InputError(path, f"pair_id {pair.pair_id!r} appears twice", lineno)
         pairs[pair.pair_id] = pair
@@ -87,7 +87,7 @@ def build_samples(build, annotations_path) -> list[Sample]:
     pairs = read_pairs(build)
     seen: dict[str, int] = {}
     samples: list[Sample] = []
-    for lineno, ann in enumerate(iter_jsonl(annotations_path), 1):
+    for lineno, ann in iter_jsonl_numbered(annotations_path):
         if not isinstance(ann, dict):
             raise InputError(annotations_path, "expected a JSON object", lineno)
         missing = [k for k in REQUIRED if ann.get(k) is None]

@@ -270,3 +270,11 @@ def test_split_command_scaled_targets(tmp_path, capsys):
     assert "all targets hit exactly" in capsys.readouterr().out
     doc = json.loads((fb.build / "split.json").read_text())
     assert [len(doc["splits"][s]["environments"]) for s in ("train", "val", "test")] == [8, 1, 1]
+
+
+def test_line_numbers_count_blank_lines(tmp_path):
+    fb = make_build(tmp_path)
+    lines = fb.annotations.read_text().splitlines()
+    fb.annotations.write_text("\n".join([lines[0], "", lines[1], "{broken"]) + "\n")
+    with pytest.raises(InputError, match=r"annotations.jsonl:4: not valid JSON"):
+        build_samples(fb.build, fb.annotations)
