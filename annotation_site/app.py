@@ -22,7 +22,7 @@ from urllib.parse import urlsplit
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
 from sqlalchemy import select
@@ -82,7 +82,10 @@ class Site:
                 study = s.get(Study, name_or_id)
             else:
                 study = s.scalar(select(Study).where(Study.name == name_or_id)) if len(name_or_id) <= 64 else None
-        self._studies[name_or_id] = (time.monotonic(), study)
+        with self._lock:
+            if len(self._studies) > 10_000:  # names nobody has (404s) must not pile up
+                self._studies.clear()
+            self._studies[name_or_id] = (time.monotonic(), study)
         return study
 
     def session_owner(self, session_id: str) -> Optional[tuple[int, int]]:
@@ -108,6 +111,10 @@ def bearer(request: Request) -> Optional[str]:
     if auth[:7].lower() == "bearer ":
         return auth[7:].strip()
     return None
+
+
+def is_https(request: Request) -> bool:
+    return request.url.scheme == "https" or request.headers.get("x-forwarded-proto") == "https"
 
 
 def same_origin(request: Request) -> bool:

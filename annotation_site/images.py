@@ -66,3 +66,13 @@ def resize_jpeg(path: str, width: int) -> Optional[bytes]:
         img = cv2.resize(img, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
     ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY, cv2.IMWRITE_JPEG_PROGRESSIVE, 1])
     return buf.tobytes() if ok else None
+
+
+def image_urls(pair, side: str, width: int = DEFAULT_WIDTH) -> tuple[str, str]:
+    """The URL of a resized copy about ``width`` wide, and a srcset of the sizes worth having (a copy is never
+    wider than the original)."""
+    base = f"/img/{pair.pub}/{side}"
+    original = int(pair.data[side].get("width") or WIDTHS[-1])
+    useful = [w for w in WIDTHS if w < original] + [w for w in WIDTHS if w >= original][:1]
+    pick = min(useful, key=lambda w: (w < width, abs(w - width)))
+    return f"{base}/{pick}.jpg", ", ".join(f"{base}/{w}.jpg {min(w, original)}w" for w in useful)

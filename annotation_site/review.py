@@ -9,7 +9,8 @@ from typing import Optional
 from sqlalchemy import func, select
 
 from . import qc
-from .models import Annotation, Annotator, Lease, Pair, Study, Task, WorkSession
+from .images import image_urls
+from .models import Annotation, Annotator, Pair, Study, Task, WorkSession
 from .studies import merged_config, study_counts
 
 _cache: dict[int, tuple[tuple, qc.StudyQC]] = {}
@@ -83,15 +84,27 @@ def annotators(s, study: Study, result: Optional[qc.StudyQC] = None) -> list[dic
 
 
 def annotation_rows(s, study: Study, limit: int = 20, offset: int = 0, status: Optional[str] = None,
-                    result: Optional[qc.StudyQC] = None, newest_first: bool = True) -> list[dict]:
+                    result: Optional[qc.StudyQC] = None, for_admin_page: bool = False) -> list[dict]:
+    """Annotations, newest first. ``for_admin_page`` adds what the page shows beside the export's fields: the
+    platform id, gold, how each box was chosen, and thumbnails with the shown and the chosen box."""
     result = result or study_qc(s, study)
-    q = (select(Annotation, Pair, Annotator.hash).join(Pair, Pair.id == Annotation.pair_id)
+    q = (select(Annotation, Pair, Annotator).join(Pair, Pair.id == Annotation.pair_id)
          .join(Annotator, Annotator.id == Annotation.annotator_id).where(Annotation.study_id == study.id))
     if status:
         q = q.where(Annotation.status == status)
-    q = q.order_by(Annotation.created_at.desc() if newest_first else Annotation.created_at, Annotation.id)
-    q = q.offset(offset).limit(limit)
-    return [annotation_dict(a, p, h, study, result) for a, p, h in s.execute(q).all()]
+    q = q.order_by(Annotation.created_at.desc(), Annotation.id).offset(offset).limit(limit)
+    rows = []
+    for a, p, who in s.execute(q).all():
+        d = annotation_dict(a, p, who.hash, study, result)
+        if for_admin_page:
+            d.update(is_gold=a.is_gold, platform_id=who.platform_id, target_choice=a.target_choice,
+                     receptacle_choice=a.receptacle_choice)
+            for side in ("target", "receptacle"):
+                src = p.data[side]
+                d[side] = {"url": image_urls(p, side, 320)[0], "width": src["width"], "height": src["height"],
+                           "shown": src["bbox"], "chosen": d[f"{side}_bbox"]}
+        rows.append(d)
+    return rows
 
 
 def annotation_dict(a: Annotation, p: Pair, annotator_hash: str, study: Study, result: qc.StudyQC) -> dict:
@@ -123,8 +136,3 @@ def annotation_dict(a: Annotation, p: Pair, annotator_hash: str, study: Study, r
         "created_at": datetime.fromtimestamp(a.created_at, timezone.utc).isoformat(timespec="seconds"),
         "origin": a.origin,
     }
-
-
-def lease_counts(s, study: Study) -> dict:
-    return dict(s.execute(select(Lease.state, func.count()).where(Lease.study_id == study.id)
-                          .group_by(Lease.state)).all())

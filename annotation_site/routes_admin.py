@@ -9,10 +9,10 @@ from pydantic import BaseModel, ConfigDict
 from sqlalchemy import select
 
 from . import queue, review
-from .app import ADMIN_COOKIE, bearer, check_csrf
-from .models import Annotation, Annotator, Pair, Study
+from .app import ADMIN_COOKIE, bearer, check_csrf, is_https
+from .models import Study
 from .queue import QueueError
-from .routes_api import ERRORS, image_urls
+from .routes_api import ERRORS
 from .routes_pages import _form, _in_thread, render
 
 router = APIRouter()
@@ -145,8 +145,7 @@ async def admin_login(request: Request):
     if not keys.check_admin_token(form.get("token", "").strip()):
         return render(request, "admin_login.html", status_code=401, error="That admin token is not right.")
     response = RedirectResponse("/admin", status_code=303)
-    secure = request.url.scheme == "https" or request.headers.get("x-forwarded-proto") == "https"
-    response.set_cookie(ADMIN_COOKIE, keys.admin_session_token(), httponly=True, samesite="strict", secure=secure,
+    response.set_cookie(ADMIN_COOKIE, keys.admin_session_token(), httponly=True, samesite="strict", secure=is_https(request),
                         max_age=12 * 3600, path="/")
     return response
 
@@ -158,27 +157,6 @@ async def admin_logout(request: Request):
     response = RedirectResponse("/admin", status_code=303)
     response.delete_cookie(ADMIN_COOKIE, path="/")
     return response
-
-
-def _recent(s, study: Study, status: Optional[str], limit: int, offset: int) -> list[dict]:
-    result = review.study_qc(s, study)
-    q = (select(Annotation, Pair, Annotator).join(Pair, Pair.id == Annotation.pair_id)
-         .join(Annotator, Annotator.id == Annotation.annotator_id).where(Annotation.study_id == study.id))
-    if status:
-        q = q.where(Annotation.status == status)
-    q = q.order_by(Annotation.created_at.desc(), Annotation.id).offset(offset).limit(limit)
-    rows = []
-    for a, p, who in s.execute(q).all():
-        d = review.annotation_dict(a, p, who.hash, study, result)
-        d["is_gold"] = a.is_gold
-        d["platform_id"] = who.platform_id
-        d["target_choice"], d["receptacle_choice"] = a.target_choice, a.receptacle_choice
-        for side in ("target", "receptacle"):
-            src = p.data[side]
-            d[side] = {"url": image_urls(p, side, 320)[0], "width": src["width"],
-                       "height": src["height"], "shown": src["bbox"], "chosen": d[f"{side}_bbox"]}
-        rows.append(d)
-    return rows
 
 
 @router.get("/admin/studies/{study}", response_class=HTMLResponse, include_in_schema=False)
@@ -193,7 +171,7 @@ def admin_study(study: str, request: Request, status: Optional[str] = None, page
     with request.app.state.site.db.read() as s:
         overview = review.overview(s, st)
         annotators = review.annotators(s, st)
-        recent = _recent(s, st, status, per_page, page * per_page)
+        recent = review.annotation_rows(s, st, per_page, page * per_page, status, for_admin_page=True)
     return render(request, "admin_study.html", study=st, overview=overview, annotators=annotators, recent=recent,
                   status=status, page=page, per_page=per_page, csrf=request.app.state.site.keys().csrf(a.csrf_scope))
 

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from . import queue
-from .images import DEFAULT_WIDTH, WIDTHS
+from .images import WIDTHS, image_urls
 from .models import Lease, Pair, Study
 from .queue import QueueError, Submission
 from .security import sha256_hex
@@ -107,16 +107,6 @@ class MeOut(BaseModel):
     task_id: Optional[str]
     completion_code: Optional[str] = None
     completion_url: Optional[str] = None
-
-
-def image_urls(pair: Pair, side: str, width: int = DEFAULT_WIDTH) -> tuple[str, str]:
-    """The URL of a resized copy about ``width`` wide, and a srcset of the sizes worth having (a copy is never
-    wider than the original)."""
-    base = f"/img/{pair.pub}/{side}"
-    original = int(pair.data[side].get("width") or WIDTHS[-1])
-    useful = [w for w in WIDTHS if w < original] + [w for w in WIDTHS if w >= original][:1]
-    pick = min(useful, key=lambda w: (w < width, abs(w - width)))
-    return f"{base}/{pick}.jpg", ", ".join(f"{base}/{w}.jpg {min(w, original)}w" for w in useful)
 
 
 def side_view(pair: Pair, side: str) -> dict:

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
 
 from . import queue
-from .app import SESSION_COOKIE, check_csrf, clean_instruction, current_worker
+from .app import SESSION_COOKIE, check_csrf, clean_instruction, current_worker, is_https
 from .queue import QueueError, Submission
 from .routes_api import completion, invite_study, session_params, task_view
 from .security import new_id
@@ -30,7 +30,7 @@ def _set_session(request: Request, response, session_id: str, framed: bool = Fal
     sent: there (over HTTPS, which SameSite=None needs) it is SameSite=None; CSRF tokens and the Origin check
     still guard every change."""
     keys = request.app.state.site.keys()
-    secure = request.url.scheme == "https" or request.headers.get("x-forwarded-proto") == "https"
+    secure = is_https(request)
     samesite = "none" if framed and secure else "lax"
     response.set_cookie(SESSION_COOKIE, keys.session_token(session_id), httponly=True, samesite=samesite,
                         secure=secure, max_age=7 * 24 * 3600, path="/")
