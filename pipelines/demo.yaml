@@ -7,7 +7,8 @@ demo:
   mp3d: 1        # MP3D habitat layout homes (.glb, .house, _semantic.ply)
   size: small
 scenes: []       # add real scan roots here, e.g. - {root: /data/hm3d/val, source: hm3d}
-viewpoints: {}   # defaults: 0.5 m grid, robot radius 0.25 m, camera 1.0 m above the floor, -60/0/+60 views
+viewpoints:
+  per_floor: 8   # viewpoints sampled per floor (x3 views); default grid: 0.5 m, robot radius 0.25 m, camera 1.0 m
 render:
   backend: raycast
 detect:

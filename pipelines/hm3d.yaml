@@ -4,7 +4,8 @@ seed: 0
 scenes:
   - root: /data/hm3d-v0.2/train   # a split folder (or the root holding train/ val/ test/ minival/)
     source: hm3d
-viewpoints: {}
+viewpoints:
+  per_floor: 20  # viewpoints sampled per floor with the run seed (x3 views each)
 render:
   backend: raycast
 detect:

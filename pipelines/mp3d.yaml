@@ -4,7 +4,8 @@ seed: 0
 scenes:
   - root: /data/mp3d
     source: mp3d
-viewpoints: {}
+viewpoints:
+  per_floor: 20  # viewpoints sampled per floor with the run seed (x3 views each)
 render:
   backend: raycast
 detect:
