@@ -29,7 +29,7 @@ def _one(cfg_overrides: list[str], out: Path, workers: int) -> dict:
     data = apply_overrides({"seed": 0, "demo": {"hm3d": 1, "mp3d": 0}}, cfg_overrides)
     cfg = BuildConfig.model_validate(data)
     t0 = time.time()
-    rr = run_build(cfg, out, workers=workers, log=lambda *a, **k: None)
+    rr = run_build(cfg, out, workers=workers, log=lambda *a, **k: None, preview=False)
     total = time.time() - t0
     envs = [r for r in rr.results if r.get("status") == "ok"]
     if not envs:
@@ -52,7 +52,6 @@ def run(args) -> dict:
         result = _one(base + ["render.backend=raycast"], root / "raycast", args.workers)
         result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast"})
         if args.compare != "none":
-            # same demo home: copy the generated raw scenes so generation is not timed twice
             other = _one(base + [f"render.backend={args.compare}"], root / args.compare, args.workers)
             result[args.compare] = other
             result[f"render_speedup_vs_{args.compare}"] = round(

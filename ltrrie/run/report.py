@@ -79,7 +79,9 @@ def render_html(build: Path, report: dict) -> str:
                 p = json.loads(line)
                 pair_html += ("<div class='pair'>" + _img(p["target"]["image"], "target") + _img(p["receptacle"]["image"], "receptacle")
                               + f"<br>{html.escape(p['target']['class'])} &rarr; {html.escape(p['receptacle']['class'])}</div>")
-        previews = sorted((env / "preview").glob("pair*.png"))[:2] if (env / "preview").exists() else []
+        previews = sorted((build / "preview" / r["env_id"]).glob("pairs*.png"))[:1]
+        if previews:  # the preview sheet already shows the pairs with their red and green boxes
+            pair_html = ""
         pictures.append(
             f"<section><h3>{html.escape(r['env_id'])}</h3>"
             + "".join(_img(str(m.relative_to(build)), m.name, 360) for m in maps)
@@ -96,5 +98,6 @@ Totals: {t['views']} views, {t['detections']} detections, {t['candidates']} kept
 <table><tr><th>environment</th><th>status</th><th>floors</th><th>viewpoints</th><th>views</th><th>detections</th><th>dropped</th>
 <th>pairs</th><th>seconds</th><th>peak MB</th><th>error</th></tr>{''.join(rows)}</table>
 {''.join(f"<p class='error'>{html.escape(json.dumps(p))}</p>" for p in report['problems'])}
+<p>All views with kept and dropped boxes: <a href="preview/index.html">preview/index.html</a></p>
 <h2>Top-down maps and sample pairs</h2>{''.join(pictures)}</body></html>
 """

@@ -93,7 +93,7 @@ def merge_pairs(build: Path, env_ids: list[str]) -> int:
 
 def run_build(cfg: BuildConfig, build: Path, *, executor: str | None = None, workers: int | None = None,
               ray_address: str | None = None, only: list[str] | None = None, force: bool = False,
-              display=None, log=print) -> RunResult:
+              display=None, log=print, preview: bool = True) -> RunResult:
     build = Path(build).resolve()
     build.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
@@ -150,6 +150,13 @@ def run_build(cfg: BuildConfig, build: Path, *, executor: str | None = None, wor
     ok_envs = [r["env_id"] for r in results if r.get("status") == "ok"]
     merge_pairs(build, ok_envs)
     shutil.rmtree(build / WORK_DIR, ignore_errors=True)
+    if ok_envs and preview:
+        try:  # pictures of the kept/dropped boxes and pairs; a failure here is reported, not fatal
+            from ..preview import write_preview
+
+            write_preview(build, sorted(ok_envs), max_views=12)
+        except Exception as e:  # pragma: no cover
+            problems.append({"env_id": None, "status": "error", "stage": "preview", "error": f"{type(e).__name__}: {e}"})
     rr = RunResult(results=sorted(results, key=lambda r: r["env_id"]), problems=problems, seconds=time.time() - t0)
     from .report import write_report
 
