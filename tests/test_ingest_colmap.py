@@ -16,7 +16,8 @@ from test_ingest_fixtures import home, write_rendered_env  # noqa: F401  (home i
 
 def test_export_colmap_round_trips_to_the_same_poses(tmp_path, home):
     build = tmp_path / "b"
-    poses = write_rendered_env(build, "home", home, n=5, depth=False)
+    ids = ["f0-0002_r60", "f0-0002_0", "f0-0001_l60", "a", "b"]  # not in name order, as rendered ids need not be
+    poses = write_rendered_env(build, "home", home, n=5, depth=False, view_ids=ids)
     proj = tmp_path / "proj"
     assert main(["export-colmap", str(build), "home", "--out", str(proj)]) == 0
     assert main(["ingest", "colmap", str(proj / "sparse" / "0"), str(proj / "images"), "--out", str(build),
@@ -24,7 +25,7 @@ def test_export_colmap_round_trips_to_the_same_poses(tmp_path, home):
     a = read_jsonl(env_dir(build, "home") / "views.jsonl", View)
     b = read_jsonl(env_dir(build, "again") / "views.jsonl", View)
     assert len(b) == 5
-    for va, vb, T in zip(a, b, poses):  # images are taken in name order, which is view order here
+    for va, vb, T in zip(a, b, poses):  # image id order is the exported view order
         np.testing.assert_allclose(np.asarray(vb.camera_to_world), T, atol=1e-9)
         assert vb.intrinsics == va.intrinsics
         assert vb.scale_known  # the export marker says metres

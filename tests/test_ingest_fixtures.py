@@ -221,7 +221,7 @@ def write_robot_log(path, home: Home, *, n_images=12, width=320, height=240, blu
 
 
 # -- a small rendered environment (views.jsonl + images + depth), written through the ingest writer ----------
-def write_rendered_env(build, env_id: str, home: Home, n=6, width=320, height=240, depth=True):
+def write_rendered_env(build, env_id: str, home: Home, n=6, width=320, height=240, depth=True, view_ids=None):
     """Views on a small circle in the middle of the room, looking outwards."""
     from ltrrie.ingest.writer import EnvWriter
 
@@ -234,8 +234,9 @@ def write_rendered_env(build, env_id: str, home: Home, n=6, width=320, height=24
         p = c + (0.5 * math.cos(a), 0.5 * math.sin(a), 0.05 * k)
         T = look_at(p, c + (3 * math.cos(a + 0.7), 3 * math.sin(a + 0.7), -0.1))
         rgb, dep = home.render(T, intr)
-        w.add_view(rgb, intr, T, depth=dep if depth else None, viewpoint_id=f"{env_id}_vp{k // 3}",
+        w.add_view(rgb, intr, T, depth=dep if depth else None, viewpoint_id=f"vp{k // 3}",
+                   view_id=view_ids[k] if view_ids else None,
                    yaw_offset_deg=[-60.0, 0.0, 60.0][k % 3], renderer="test-raycast")
         poses.append(T)
-    w.finish(scene_id=env_id, files={}, world_frame="world: test room", report={}, source="generic")
+    w.finish(scene_id=env_id, files={}, world_frame="world: demo home", report={}, source="generic")
     return poses

@@ -132,7 +132,7 @@ def test_stop_points_keep_only_frames_there(tmp_path, home):
     assert rc == 0
     views = _views(tmp_path / "b", "s")
     assert [v.timestamp_ns for v in views] == [stamps[5], stamps[6], stamps[7]]  # within 6 cm of the stop
-    assert {v.viewpoint_id for v in views} == {"s_stop000"}
+    assert {v.viewpoint_id for v in views} == {"stop000"}
 
 
 # -- bad input -------------------------------------------------------------------------------------------------

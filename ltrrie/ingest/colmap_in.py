@@ -103,10 +103,11 @@ def export_marker(model_dir: Path) -> Optional[dict]:
 
 def write_views(rec, images_dir: Path, writer: EnvWriter, *, scale: Optional[float], scale_known: bool,
                 renderer: str) -> tuple[dict, list]:
-    """Add a view per registered image (sorted by name); returns ({image name: view id}, [dropped])."""
+    """Add a view per registered image in image id order (export-colmap's view order, COLMAP's import order);
+    returns ({image name: view id}, [dropped])."""
     names, dropped = {}, []
     s = 1.0 if scale is None else float(scale)
-    for image in sorted(rec.images.values(), key=lambda im: im.name):
+    for image in sorted(rec.images.values(), key=lambda im: im.image_id):
         if not image.has_pose:
             dropped.append({"image": image.name, "reason": "not registered by COLMAP"})
             continue
@@ -141,7 +142,7 @@ def ingest_colmap(model_dir, images_dir, build, env_id: str, scale: Optional[flo
     scale_known = scale is not None or bool(marker and marker.get("scale_known"))
     notes = []
     models = sorted({c.model.name for c in rec.cameras.values()})
-    with EnvWriter(build, env_id, overwrite=overwrite) as writer, tempfile.TemporaryDirectory() as tmp, colmap_log():
+    with EnvWriter(build, env_id, overwrite=overwrite, view_prefix="image") as writer, tempfile.TemporaryDirectory() as tmp, colmap_log():
         if set(models) - PINHOLE_MODELS:
             notes.append(f"cameras {models} undistorted to PINHOLE with COLMAP's undistorter")
             rec, images_dir = undistort(model_dir, images_dir, Path(tmp))

@@ -308,7 +308,7 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
                 notes.append(f"{missing} kept frames have no depth frame within {DEPTH_MAX_DT_NS / 1e6:g} ms")
 
     # pass 3: write the kept frames (colour frames wait for their depth frame, and are written in order)
-    writer = EnvWriter(build, env_id, overwrite=overwrite)
+    writer = EnvWriter(build, env_id, overwrite=overwrite, view_prefix="frame")
     with writer:
         undistort = Undistorter()
         by_index = {k.index: k for k in kept}
@@ -326,7 +326,7 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
             def flush(final: bool = False):
                 while ready and (final or not waiting or min(ready) < min(waiting)):
                     i = min(ready)
-                    _write(writer, frames[i], by_index[i], ready.pop(i), env_id)
+                    _write(writer, frames[i], by_index[i], ready.pop(i))
                     advance()
 
             for topic, sname, log_t, msg in log.iter(topics):
@@ -415,8 +415,7 @@ def _world_frame(tf: TfBuffer, given: Optional[str], camera_frame: str, path, wh
         raise InputError(path, f"{where}: {e}") from None
 
 
-def _write(writer: EnvWriter, frame: FrameInfo, k, item, env_id: str) -> None:
+def _write(writer: EnvWriter, frame: FrameInfo, k, item) -> None:
     rgb, jpeg, cam, depth = item
-    viewpoint = f"{env_id}_{k.viewpoint}" if k.viewpoint else None
-    writer.add_view(rgb, cam.intrinsics(), frame.camera_to_world, jpeg=jpeg, depth=depth, viewpoint_id=viewpoint,
+    writer.add_view(rgb, cam.intrinsics(), frame.camera_to_world, jpeg=jpeg, depth=depth, viewpoint_id=k.viewpoint,
                     yaw_offset_deg=k.yaw_offset_deg, timestamp_ns=frame.t_ns, renderer="mcap")

@@ -52,9 +52,13 @@ def check_target(build, env_id: str, overwrite: bool = False) -> Path:
 
 
 class EnvWriter:
-    def __init__(self, build, env_id: str, overwrite: bool = False):
+    """View ids are local to the environment, as rendered ones are (``<view_prefix>00000``, ...); datasets prefix
+    them with the environment id themselves."""
+
+    def __init__(self, build, env_id: str, overwrite: bool = False, view_prefix: str = "view"):
         self.final = check_target(build, env_id, overwrite)
         self.env_id = env_id
+        self.view_prefix = view_prefix
         self.build = Path(build)
         (self.build / SCENES).mkdir(parents=True, exist_ok=True)
         self.tmp = self.build / SCENES / f".{env_id}.ingest-{os.getpid()}"
@@ -70,7 +74,7 @@ class EnvWriter:
         return self.tmp
 
     def next_view_id(self) -> str:
-        return f"{self.env_id}_{len(self.views):05d}"
+        return f"{self.view_prefix}{len(self.views):05d}"
 
     def add_view(self, rgb: Optional[np.ndarray], intrinsics: dict, camera_to_world, *, jpeg: Optional[bytes] = None,
                  depth: Optional[np.ndarray] = None, view_id: Optional[str] = None, viewpoint_id: Optional[str] = None,
