@@ -142,7 +142,8 @@ def ingest_colmap(model_dir, images_dir, build, env_id: str, scale: Optional[flo
     scale_known = scale is not None or bool(marker and marker.get("scale_known"))
     notes = []
     models = sorted({c.model.name for c in rec.cameras.values()})
-    with EnvWriter(build, env_id, overwrite=overwrite, view_prefix="image") as writer, tempfile.TemporaryDirectory() as tmp, colmap_log():
+    with (EnvWriter(build, env_id, overwrite=overwrite, view_prefix="image") as writer,
+          tempfile.TemporaryDirectory() as tmp, colmap_log()):
         if set(models) - PINHOLE_MODELS:
             notes.append(f"cameras {models} undistorted to PINHOLE with COLMAP's undistorter")
             rec, images_dir = undistort(model_dir, images_dir, Path(tmp))

@@ -113,8 +113,8 @@ def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = Non
     names = list_photos(photo_dir)
     if scale is not None and not scale > 0:
         raise InputError("--scale", f"scale must be positive (metres per model unit), got {scale}")
-    with (EnvWriter(build, env_id, overwrite=overwrite, view_prefix="photo") as writer, tempfile.TemporaryDirectory() as tmp,
-          colmap_log(verbose)):
+    with (EnvWriter(build, env_id, overwrite=overwrite, view_prefix="photo") as writer,
+          tempfile.TemporaryDirectory() as tmp, colmap_log(verbose)):
         work = Path(tmp)
         rec, stats = pose_photos(photo_dir, names, work, matcher=matcher, camera_model=camera_model,
                                  num_threads=num_threads, max_features=max_features)
