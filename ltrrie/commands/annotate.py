@@ -73,27 +73,25 @@ def register(sub) -> None:
 
 
 def _db(args, migrate: bool = False):
+    """The database of ``args.db``: migrated (init) or checked to be at the current schema (every other action).
+    Errors name the database (a URL without its password)."""
     require("sqlalchemy", "web", "the annotation site")
     require("alembic", "web", "the annotation site")
-    from annotation_site.db import Database
+    from annotation_site.db import Database, current_revision, head_revision, redact
     from annotation_site.db import migrate as run_migrations
 
+    where = redact(args.db) if "://" in str(args.db) else args.db
     try:
         db = Database(args.db)
         if migrate:
             run_migrations(db)
+        rev = current_revision(db)
     except Exception as e:  # noqa: BLE001 - a bad URL, an unreachable server, a file we can't open
-        if isinstance(e, InputError):
-            raise
-        raise InputError(args.db, f"cannot open the database: {e.__class__.__name__}: {str(e).splitlines()[0]}") from None
+        first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        raise InputError(where, f"cannot open the database: {e.__class__.__name__}: {first}") from None
+    if rev != head_revision():
+        raise InputError(where, "not an annotation database at the current schema: run `ltrrie annotate init DB` first")
     return db
-
-
-def _check_schema(db, path):
-    from annotation_site.db import current_revision, head_revision
-
-    if current_revision(db) != head_revision():
-        raise InputError(path, "not an annotation database at the current schema: run `ltrrie annotate init DB` first")
 
 
 def _init(args) -> int:
@@ -135,7 +133,6 @@ def _serve(args) -> int:
     import uvicorn
 
     db = _db(args)
-    _check_schema(db, args.db)
     db.dispose()
     from annotation_site.app import DB_ENV
 
@@ -153,7 +150,6 @@ def _invite(args) -> int:
     if args.count < 1 or args.count > 100000:
         raise InputError("--count", "N must be 1..100000")
     db = _db(args)
-    _check_schema(db, args.db)
     tokens = studies.create_invites(db, args.study, args.count)
     base = args.base_url.rstrip("/")
     for t in tokens:
@@ -175,7 +171,6 @@ def _export(args) -> int:
     if bad or not statuses:
         raise InputError("--status", f"unknown status {bad}; use {', '.join(EXPORT_STATUSES)}")
     db = _db(args)
-    _check_schema(db, args.db)
     n = export_jsonl(db, args.out, args.study, statuses, args.include_gold)
     print(f"wrote {n} annotations to {args.out}", file=sys.stderr)
     if statuses == ["accepted"]:
@@ -195,7 +190,6 @@ def _import(args) -> int:
     from annotation_site.sosci import import_sosci
 
     db = _db(args)
-    _check_schema(db, args.db)
     report = import_sosci(db, args.file, args.study, args.map)
     print(json.dumps(report.to_dict()))
     if report.unknown_columns:
@@ -211,7 +205,6 @@ def _pairs(args) -> int:
     from annotation_site.models import Pair
 
     db = _db(args)
-    _check_schema(db, args.db)
     with db.read() as s:
         study = studies.get_study(s, args.study)
         for seq, pid, gold in s.execute(select(Pair.seq, Pair.pair_id, Pair.is_gold)

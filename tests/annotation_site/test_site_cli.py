@@ -109,8 +109,8 @@ def test_import_sosci(db_url, build, tmp_path, capsys):
     db.dispose()
 
 
-def test_import_sosci_rejects_other_files(tmp_path, build, capsys):
-    db = str(tmp_path / "x.db")
+def test_import_sosci_rejects_other_files(db_url, tmp_path, build, capsys):
+    db = db_url
     assert main(["annotate", "init", db, "--pairs", str(build)]) == 0
     capsys.readouterr()
     bad = tmp_path / "bad.csv"
@@ -119,8 +119,13 @@ def test_import_sosci_rejects_other_files(tmp_path, build, capsys):
     assert "bad.csv" in capsys.readouterr().err
 
 
-def test_cli_errors_are_clear(tmp_path, capsys):
-    assert main(["annotate", "export", str(tmp_path / "none.db"), "--out", str(tmp_path / "o.jsonl")]) == 2
+def test_cli_errors_are_clear(db_url, tmp_path, capsys):
+    assert main(["annotate", "export", db_url, "--out", str(tmp_path / "o.jsonl")]) == 2  # an empty database
     assert "annotate init" in capsys.readouterr().err
+    if db_url.startswith("postgresql"):
+        gone = db_url.rsplit("/", 1)[0] + "/ltrrie_no_such_database"
+        assert main(["annotate", "export", gone, "--out", str(tmp_path / "o.jsonl")]) == 2
+        err = capsys.readouterr().err
+        assert "cannot open the database" in err and "ltrrie_no_such_database" in err
     assert main(["annotate", "init", str(tmp_path / "x.db"), "--pairs", str(tmp_path / "missing.jsonl")]) == 2
     assert "missing.jsonl" in capsys.readouterr().err

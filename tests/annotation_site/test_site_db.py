@@ -74,14 +74,15 @@ def _edit(build, fn):
     (lambda ls: ls[5].update(pair_id=ls[0]["pair_id"]), "also on line 1", 6),
     (lambda ls: ls[0].pop("env_id"), "env_id", 1),
 ])
-def test_pairs_file_errors_name_the_line(tmp_path, build, edit, message, line):
+def test_pairs_file_errors_name_the_line(db_url, build, edit, message, line):
     _edit(build, edit)
-    db = Database(str(tmp_path / "e.db"))
+    db = Database(db_url)
     migrate(db)
     with pytest.raises(InputError) as e:
         studies.init_study(db, "s1", build, 2)
     assert message in str(e.value) and e.value.line == line
     assert counts(db) == (0, 0)  # nothing stored
+    db.dispose()
 
 
 def test_image_sizes_read_when_missing(tmp_path, build):
@@ -90,13 +91,14 @@ def test_image_sizes_read_when_missing(tmp_path, build):
     assert rows[0][0]["target"]["width"] == 320 and rows[0][0]["target"]["height"] == 240
 
 
-def test_settings(tmp_path, build):
+def test_settings(db_url, build):
     assert studies.parse_setting("qc.min_seconds=4.5") == ("qc.min_seconds", 4.5)
     assert studies.parse_setting("completion_url=https://x/y?cc={code}")[1] == "https://x/y?cc={code}"
     with pytest.raises(InputError, match="unknown setting"):
         studies.parse_setting("nonsense=1")
-    db = make_site(str(tmp_path / "x.db"), build, **{"qc.min_words": 2, "tasks_per_session": 4})
+    db = make_site(db_url, build, **{"qc.min_words": 2, "tasks_per_session": 4})
     with db.read() as s:
         cfg = studies.merged_config(studies.get_study(s, "s1").config)
     assert cfg["qc"]["min_words"] == 2 and cfg["tasks_per_session"] == 4 and cfg["qc"]["min_seconds"] == 10.0
     assert cfg["completion_code"]
+    db.dispose()
