@@ -115,14 +115,26 @@ def test_rgb_bilinear_between_texel_centres():
     assert abs(vals[0] - 100) <= 8 and vals[1] <= 8 and vals[2] >= 192
 
 
-def _id_texture_scene(separate_semantic_mesh: bool):
+def _grid_mesh(n: int, size: float = 2.0) -> TexturedMesh:
+    """An n x n grid of quads on the square [0, size]^2 (z = 0), uv = xy / size."""
+    g = np.linspace(0, size, n + 1)
+    X, Y = np.meshgrid(g, g)
+    v = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
+    i = np.arange(n * (n + 1)).reshape(n, n + 1)[:, :n].ravel()
+    f = np.concatenate([np.stack([i, i + 1, i + n + 2], 1), np.stack([i, i + n + 2, i + n + 1], 1)])
+    return TexturedMesh(vertices=v, faces=f, uv=v[:, :2] / size, face_texture=np.zeros(len(f), np.int32))
+
+
+def _id_texture_scene(separate_semantic_mesh):
     """An HM3D-style scene: the colour quad is untextured grey; the semantic mesh carries an 8x8 id texture whose
     neighbouring texels all differ."""
     ids = (np.arange(64, dtype=np.int32).reshape(8, 8) * 7 + 3)
     colour = textured_quad(np.full((4, 4, 3), 90, np.uint8), size=2.0)
     m = colour.color
     sem_mesh = m
-    if separate_semantic_mesh:  # a different triangulation of the same square
+    if separate_semantic_mesh == "fine":  # every triangle inside one texel: ids per face, exactly
+        sem_mesh = _grid_mesh(16)
+    elif separate_semantic_mesh:  # a different triangulation of the same square
         v = np.array([[0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0], [1, 1, 0]], float)
         f = np.array([[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]])
         uv = v[:, :2] / 2.0
@@ -132,11 +144,13 @@ def _id_texture_scene(separate_semantic_mesh: bool):
     return LoadedScene(record=colour.record, color=m, semantic=SemanticLayer(mesh=sem_mesh, id_textures=[ids])), ids
 
 
-@pytest.mark.parametrize("separate", [False, True])
+@pytest.mark.parametrize("separate", [False, True, "fine"])
 def test_hm3d_style_id_texture_is_sampled_nearest_at_the_pixels_uv(separate):
     scene, ids = _id_texture_scene(separate)
     be = RaycastBackend(scene)
     assert be.sem_shares_hits is (not separate)
+    one_texel = (be.sem_face_constant >= 0).mean()  # faces inside one texel take the per-face path
+    assert (0.2 < one_texel < 1) if separate == "fine" else one_texel == 0
     intr = intrinsics_from_hfov(256, 256, 80)
     T = camera_to_world_from_yaw([1.03, 0.97, 1.2], math.radians(90), math.radians(-90))
     r = be.render(intr, T)
@@ -304,3 +318,40 @@ def test_unknown_backend_is_a_usage_error(rendered_build, capsys):
     build, _ = rendered_build
     assert main(["render", str(build), "--backend", "nope"]) == 2
     assert "known: filament, raycast" in capsys.readouterr().err
+
+
+def test_tiling_uvs_and_several_textures_of_two_sizes():
+    """Atlas pages: textures of one size share a page, another size gets its own; uvs beyond [0, 1] repeat."""
+    quad = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    verts, faces, uvs, ftex = [], [], [], []
+    tiles = {0: 3.0, 1: 1.0, 2: 2.0}  # texture k repeated this many times across its quad
+    for k, rep in tiles.items():
+        verts.append(quad + [1.5 * k, 0, 0])
+        faces += [[4 * k, 4 * k + 1, 4 * k + 2], [4 * k, 4 * k + 2, 4 * k + 3]]
+        uvs.append(np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float) * rep - [0, rep - 1])  # v from 1-rep to 1
+        ftex += [k, k]
+
+    def quadrants(a, b, n):
+        t = np.zeros((n, n, 3), np.uint8)
+        t[: n // 2] = a  # top half
+        t[n // 2:] = b
+        return t
+
+    textures = [quadrants((255, 0, 0), (0, 0, 255), 16), quadrants((0, 255, 0), (255, 255, 0), 16),
+                quadrants((255, 0, 255), (0, 255, 255), 8)]
+    mesh = TexturedMesh(vertices=np.concatenate(verts), faces=np.array(faces), uv=np.concatenate(uvs),
+                        face_texture=np.array(ftex), textures=textures)
+    scene = LoadedScene(record=Scene(env_id="generic-tiles", source="generic", scene_id="tiles"), color=mesh)
+    be = RaycastBackend(scene)
+    assert len(be.atlas.pages) == 2 and be.atlas.wrap
+    intr = intrinsics_from_hfov(400, 200, 100)
+    T = camera_to_world_from_yaw([2.0, 0.5, 2.5], math.radians(90), math.radians(-90))
+    r = be.render(intr, T)
+    for k, rep in tiles.items():
+        for i in range(int(rep)):
+            for frac, half in ((0.25, 1), (0.75, 0)):  # within a period: lower part = bottom half of the image
+                y = (i + frac) / rep
+                uv, _ = project(np.array([[1.5 * k + 0.5, y, 0.0]]), T, intr)
+                want = textures[k][-1 if half else 0, 0]
+                assert 0 <= uv[0, 0] < 400 and 0 <= uv[0, 1] < 200
+                assert tuple(r.rgb[int(uv[0, 1]), int(uv[0, 0])]) == tuple(want), (k, i, frac)

@@ -56,11 +56,16 @@ class PixelDirections:
         return self._d
 
     def rays(self, intr: dict, camera_to_world, out: Optional[np.ndarray] = None) -> np.ndarray:
-        """(H*W, 6) float32 rays (origin, direction with camera-z 1), written into ``out`` when given."""
+        """(H*W, 6) float32 rays (origin, direction with camera-z 1), written into ``out`` when given: one threaded
+        cv2.transform with a 6x4 affine matrix (rows 0-2: the origin, rows 3-5: the rotation)."""
+        import cv2
+
         d = self.camera(intr)
         T = np.asarray(camera_to_world, dtype=np.float64)
+        M = np.zeros((6, 4), np.float64)
+        M[:3, 3] = T[:3, 3]
+        M[3:, :3] = T[:3, :3]
         if out is None or out.shape != (len(d), 6):
             out = np.empty((len(d), 6), dtype=np.float32)
-        out[:, :3] = T[:3, 3].astype(np.float32)
-        out[:, 3:] = d @ T[:3, :3].T.astype(np.float32)
+        cv2.transform(d.reshape(-1, 1, 3), M, dst=out.reshape(-1, 1, 6))
         return out
