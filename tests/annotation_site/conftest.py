@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from annotation_site import loadgen, studies
-from annotation_site.db import Database, migrate
+from annotation_site import loadgen
 from annotation_site.synthetic import make_build
+from site_helpers import make_site
 
 PG_ENV = "LTRRIE_TEST_PG_URL"
 PG_DEFAULT = "postgresql://postgres@127.0.0.1:5432/postgres"
@@ -50,13 +50,6 @@ def db_url(request, tmp_path) -> str:
 def build(tmp_path) -> Path:
     """A made-up build: tmp/build/pairs.jsonl with 12 pairs and their JPEGs (320x240)."""
     return make_build(tmp_path / "build", n_pairs=12)
-
-
-def make_site(db_url: str, pairs, per_pair: int = 2, study: str = "s1", **settings) -> Database:
-    db = Database(db_url)
-    migrate(db)
-    studies.init_study(db, study, pairs, per_pair, settings=settings)
-    return db
 
 
 @pytest.fixture

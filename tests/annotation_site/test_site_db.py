@@ -11,7 +11,7 @@ from annotation_site.db import Database, current_revision, head_revision, migrat
 from annotation_site.models import Base, Pair, Task
 from ltrrie.errors import InputError
 
-from conftest import make_site
+from site_helpers import make_site
 
 
 def test_migrations_match_models(db_url):

@@ -14,7 +14,7 @@ from annotation_site.models import Lease, Task
 from annotation_site.synthetic import make_build
 from ltrrie.cli import main
 
-from conftest import make_site
+from site_helpers import make_site
 
 
 def exported_ids(url, tmp_path) -> set[str]:

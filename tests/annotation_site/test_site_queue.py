@@ -13,7 +13,7 @@ from annotation_site.models import Annotation, Study, Task
 from annotation_site.queue import QueueError, Submission
 from annotation_site.security import load_keys
 
-from conftest import make_site
+from site_helpers import make_site
 
 TEXT = "Please carry the red cup next to the lamp to the wooden table by the window"
 
