@@ -109,9 +109,16 @@ class TextureAtlas:
         y = t[:, 4] * b1
         y += t[:, 5] * b2
         y += t[:, 3]
-        if self.wrap:
-            h = np.take(self.face_height, prim, mode="clip")
-            np.mod(y, h, out=y)
+        if self.wrap:  # y mod H (a page's textures share H): y - H * floor(y / H), then the tile's row offset
+            if self.single_page:
+                H = np.float32(self.pages[0].height)
+                w = y * (np.float32(1.0) / H)
+            else:
+                H = np.take(self.face_height, prim, mode="clip")
+                w = y / H
+            np.floor(w, out=w)
+            w *= H
+            y -= w
             y += np.take(self.face_row, prim, mode="clip")
         return x, y
 
