@@ -87,6 +87,7 @@ def test_sigkill_during_load_loses_nothing_and_leases_expire(db_url, tmp_path):
         task = tasks[open_at_kill[lid]]
         assert task.lease_id != lid, "a lease open at the kill should have expired and its task gone to someone else"
         newer = leases[task.lease_id]
-        assert newer.created_at >= killed_at + 2.5 and newer.annotator_id != leases[lid].annotator_id
+        assert newer.created_at >= leases[lid].expires_at  # handed out again only once the old lease expired
+        assert newer.created_at > killed_at and newer.annotator_id != leases[lid].annotator_id
     assert all(t.state == "done" for t in tasks.values()), "the queue should be worked off after the restart"
     db.dispose()
