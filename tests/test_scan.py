@@ -159,8 +159,10 @@ def test_registry_entry_point_source(tmp_path, monkeypatch):
 
             return g
 
-    monkeypatch.setattr(registry.metadata, "entry_points", lambda group: [EP()] if group == "ltrrie.sources" else [])
-    monkeypatch.setattr(registry, "_cache", {})
+    from ltrrie import plugins
+
+    monkeypatch.setattr(plugins.metadata, "entry_points", lambda group: [EP()] if group == "ltrrie.sources" else [])
+    monkeypatch.setattr(registry._REGISTRY, "_loaded", {})
     assert "toy" in known_sources()
     assert get_source("toy").NAME == "generic"
     with pytest.raises(registry.UnknownSource) as e:

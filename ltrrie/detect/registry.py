@@ -3,10 +3,8 @@
 so a missing optional extra (torch for owlv2) only matters to whoever uses that detector."""
 from __future__ import annotations
 
-import importlib
-from importlib.metadata import entry_points
-
 from ..errors import LtrrieError
+from ..plugins import Registry
 
 ENTRY_POINT_GROUP = "ltrrie.detectors"
 
@@ -21,27 +19,17 @@ class UnknownDetector(LtrrieError):
     pass
 
 
-def _entry_points() -> dict:
-    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+_REGISTRY = Registry("detector", ENTRY_POINT_GROUP, BUILTIN, UnknownDetector)
 
 
 def names() -> list[str]:
     """Every known detector name (built-in first wins on a clash), sorted."""
-    return sorted(set(BUILTIN) | set(_entry_points()))
+    return _REGISTRY.names()
 
 
 def get(name: str):
     """The detector class called ``name``; an unknown name raises an error listing the known ones."""
-    if name in BUILTIN:
-        mod, attr = BUILTIN[name].split(":")
-        return getattr(importlib.import_module(mod), attr)
-    eps = _entry_points()
-    if name in eps:
-        try:
-            return eps[name].load()
-        except Exception as e:
-            raise LtrrieError(f"detector '{name}' (entry point {eps[name].value}) failed to load: {e}") from e
-    raise UnknownDetector(f"unknown detector '{name}'; known detectors: {', '.join(names())}")
+    return _REGISTRY.get(name)
 
 
 def create(name: str, options: dict | None = None):

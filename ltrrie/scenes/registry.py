@@ -7,12 +7,11 @@ again from the files a ``scene.json`` names). ``SceneRef.load()`` returns a :cla
 """
 from __future__ import annotations
 
-import importlib
-from importlib import metadata
 from pathlib import Path
 from typing import Union
 
 from ..errors import InputError, LtrrieError
+from ..plugins import Registry
 from ..records import Scene
 from .base import LoadedScene
 
@@ -20,39 +19,25 @@ ENTRY_POINT_GROUP = "ltrrie.sources"
 BUILTIN = {"hm3d": "ltrrie.scenes.hm3d", "mp3d": "ltrrie.scenes.mp3d", "generic": "ltrrie.scenes.generic"}
 # ``scan --source auto`` tries these in order; a later source skips folders an earlier one claimed.
 AUTO_ORDER = ("hm3d", "mp3d", "generic")
-_cache: dict = {}
 
 
 class UnknownSource(LtrrieError):
     pass
 
 
-def _entry_points() -> dict:
-    try:
-        return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
-    except Exception:  # pragma: no cover - broken metadata must not break the built-in sources
-        return {}
+_REGISTRY = Registry("scene source", ENTRY_POINT_GROUP, BUILTIN, UnknownSource)
 
 
 def known_sources() -> list[str]:
-    return sorted(set(BUILTIN) | set(_entry_points()))
+    return _REGISTRY.names()
 
 
 def get_source(name: str):
     """The source called ``name``; an unknown name raises UnknownSource listing the known ones."""
-    if name in _cache:
-        return _cache[name]
-    if name in BUILTIN:
-        src = importlib.import_module(BUILTIN[name])
-    else:
-        ep = _entry_points().get(name)
-        if ep is None:
-            raise UnknownSource(f"unknown scene source {name!r}; known: {', '.join(known_sources())}")
-        src = ep.load()
+    src = _REGISTRY.get(name)
     for attr in ("discover", "ref_from_files"):
         if not callable(getattr(src, attr, None)):
             raise UnknownSource(f"scene source {name!r} ({src!r}) has no {attr}()")
-    _cache[name] = src
     return src
 
 
