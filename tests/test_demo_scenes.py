@@ -26,7 +26,7 @@ from PIL import Image
 from ltrrie.cli import main
 from ltrrie.scenes.demo import generate
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference"
+REFERENCE = Path(__file__).resolve().parent / "data" / "reference"  # copy of the public tables (see its README)
 HOUSE_FIELDS = {"H": 29, "L": 18, "R": 20, "S": 22, "V": 13, "I": 41, "C": 11, "O": 24, "E": 19}
 HOUSE_P = {15: "portal", 13: "panorama"}
 
@@ -334,7 +334,6 @@ def test_objects_on_and_in_furniture(homes):
         assert len(h.rooms) >= 3 * h.num_floors
 
 
-@pytest.mark.skipif(not REFERENCE.is_dir(), reason="shared/reference tables not present")
 def test_raw_names_are_in_the_reference_tables(homes):
     def norm(s):
         return " ".join(sorted(re.sub(r"[^a-z0-9]+", " ", s.lower()).split()))

@@ -1,5 +1,5 @@
 """The class vocabulary: counts, lookups a person would expect, alias tables, the CLI. Reads only the package's own
-data files (ltrrie/vocab/data/); the reference tables in /work/shared are used by one freshness check when present."""
+data files (ltrrie/vocab/data/); the reference tables (a copy in tests/data/reference) are used by the freshness check."""
 import csv
 import json
 from importlib import resources
@@ -11,7 +11,7 @@ from ltrrie import vocab
 from ltrrie.cli import main
 from ltrrie.vocab import build
 
-REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
+REFERENCE = Path(__file__).resolve().parent / "data" / "reference"  # copy of the public tables (see its README)
 
 
 def _data_rows(name):
@@ -208,7 +208,6 @@ def test_cli_table_and_lookup(capsys):
                    {"raw": "wall", "class": None, "role": None}]
 
 
-@pytest.mark.skipif(not REFERENCE.is_dir(), reason="reference tables not present (CI clone)")
 def test_data_files_are_fresh(tmp_path):
     """Rebuilding from the reference tables gives the checked-in files (python -m ltrrie.vocab.build REF)."""
     out = tmp_path / "data"
