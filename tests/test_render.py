@@ -355,3 +355,26 @@ def test_tiling_uvs_and_several_textures_of_two_sizes():
                 want = textures[k][-1 if half else 0, 0]
                 assert 0 <= uv[0, 0] < 400 and 0 <= uv[0, 1] < 200
                 assert tuple(r.rgb[int(uv[0, 1]), int(uv[0, 0])]) == tuple(want), (k, i, frac)
+
+
+def test_render_workers_render_environments_in_parallel(rendered_build, tmp_path):
+    import shutil
+
+    from ltrrie.cli import main
+
+    build, _ = rendered_build
+    copy = tmp_path / "build"
+    shutil.copytree(build, copy)
+    src = copy / "scenes" / "generic-house"
+    twin = copy / "scenes" / "generic-twin"
+    shutil.copytree(src, twin)
+    for name in ("scene.json", "viewpoints.jsonl"):
+        (twin / name).write_text((twin / name).read_text().replace('"generic-house"', '"generic-twin"'))
+    for d in ("images", "depth", "instances"):
+        shutil.rmtree(twin / d)
+    (twin / "views.jsonl").unlink()
+    assert main(["render", str(copy), "--workers", "2", "--width", "64", "--height", "48", "--quiet"]) == 0
+    for env in (src, twin):
+        views = [json.loads(x) for x in (env / "views.jsonl").read_text().splitlines()]
+        assert len(views) == 18 and all(v["width"] == 64 for v in views)
+        assert all((env / v["image"]).exists() for v in views)

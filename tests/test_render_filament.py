@@ -25,7 +25,8 @@ def _filament(scene):
 
 
 def test_backends_agree_on_depth():
-    scene = box_house(2)
+    # subdivided: llvmpipe is very slow on the few huge triangles of the plain box house near the camera
+    scene = box_house(2, subdivide=3)
     intr = intrinsics_from_hfov(W, H, 60)
     fil = _filament(scene)
     ray = RaycastBackend(scene)

@@ -94,9 +94,7 @@ def run(args) -> dict:
         ray = RaycastBackend(loaded)
         t_build = time.perf_counter() - t0
         raycast_vps, ray_out = _timed(lambda K, T: ray.render(K, T), views, args.repeat)
-        import open3d as o3d
-
-        rays = {id(T): o3d.core.Tensor(ray.rays(K, T).copy()) for K, T in views}  # made before the clock starts
+        rays = {id(T): ray.rays(K, T) for K, T in views}  # made before the clock starts
         cast_vps, _ = _timed(lambda K, T: ray.caster.scene.cast_rays(rays[id(T)], nthreads=ray.nthreads), views,
                              args.repeat)
 

@@ -8,18 +8,17 @@ vertex colours, or the face colour. Instance ids
 come from the semantic layer: per-face labels, or the id texture sampled with nearest-texel lookup at the pixel's
 own UV on the semantic mesh. When the semantic mesh has the colour mesh's triangles (HM3D's ``.semantic.glb``, the
 generic source) the colour hits are reused; otherwise (MP3D's ``_semantic.ply``) a second cast is made against it.
-Pixels with no hit: depth 0, id 0, black, counted. After the cast (which holds the GIL and uses every core), the
-shading runs on row bands in parallel threads (numpy and cv2 release the GIL).
+Pixels with no hit: depth 0, id 0, black, counted. The rays come from open3d (C++); the cast uses every core
+(open3d's threads; it holds the GIL, so Python threads cannot overlap it); cv2.remap samples with its own threads.
 """
 from __future__ import annotations
 
-import os
 from typing import Optional
 
 import numpy as np
 
 from ..geometry.raycast import Caster
-from .base import Backend, PixelDirections, RenderResult
+from .base import Backend, RenderResult
 from .textures import TextureAtlas
 
 UNTEXTURED_GREY = 128
@@ -36,10 +35,7 @@ class RaycastBackend(Backend):
         self.caster = Caster(color, nthreads=nthreads)
         self.nthreads = self.caster.nthreads
         self.background = np.asarray(background, np.uint8)
-        self.directions = PixelDirections()
-        self._rays: Optional[np.ndarray] = None
-        self._pool = None
-        self.post_threads = self.nthreads or os.cpu_count() or 1  # threads shading row bands after each cast
+        self._rays = None
         textures = [np.ascontiguousarray(t[..., :3], dtype=np.uint8) for t in (color.textures or [])]
         self.atlas = None
         if color.uv is not None and color.face_texture is not None and textures:
@@ -71,6 +67,7 @@ class RaycastBackend(Backend):
             id_textures = [np.ascontiguousarray(t, dtype=np.int32) for t in sem.id_textures]
             self.sem_atlas = TextureAtlas(id_textures, m.uv, m.faces, face_texture)
             self.sem_face_constant = self.sem_atlas.face_constants(id_textures)
+            self.sem_all_constant = bool((self.sem_face_constant >= 0).all())
         else:
             self.renders_instances = False
 
@@ -82,7 +79,7 @@ class RaycastBackend(Backend):
         else:
             # faces inside one texel have one id; the others are looked up pixel by pixel at the pixel's uv
             ids = np.take(self.sem_face_constant, prim, mode="clip")
-            per_pixel = np.flatnonzero(ids < 0)
+            per_pixel = () if self.sem_all_constant else np.flatnonzero(ids < 0)
             if len(per_pixel) == len(ids):
                 ids, _ = self.sem_atlas.sample(prim, bary, cv2.INTER_NEAREST, shape, fill=0)
             elif len(per_pixel):
@@ -115,66 +112,51 @@ class RaycastBackend(Backend):
         return rgb
 
     # -- a view ---------------------------------------------------------------------------------------------------
-    def rays(self, intrinsics: dict, camera_to_world) -> np.ndarray:
-        self._rays = self.directions.rays(intrinsics, camera_to_world, self._rays)
-        return self._rays
+    def rays(self, intrinsics: dict, camera_to_world):
+        """(H, W, 6) rays through the pixel centres as an open3d tensor: origin, direction with camera-frame z = 1
+        (so a hit distance is the depth), made by open3d in C++ (pixel centres at +0.5, as
+        :func:`ltrrie.geometry.frames.pixel_rays`)."""
+        o3d = self.caster._o3d
+        K = np.array([[intrinsics["fx"], 0, intrinsics["cx"]], [0, intrinsics["fy"], intrinsics["cy"]], [0, 0, 1.0]])
+        extrinsic = np.linalg.inv(np.asarray(camera_to_world, dtype=np.float64))
+        return o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+            o3d.core.Tensor(K), o3d.core.Tensor(extrinsic), int(intrinsics["width"]), int(intrinsics["height"]))
 
     def cast(self, intrinsics: dict, camera_to_world):
-        return self.caster.cast_rays(self.rays(intrinsics, camera_to_world))
+        self._rays = self.rays(intrinsics, camera_to_world)
+        return self.caster.scene.cast_rays(self._rays, nthreads=self.nthreads)
 
     def render(self, intrinsics: dict, camera_to_world, rgb: bool = True, instances: bool = True) -> RenderResult:
         W, H = int(intrinsics["width"]), int(intrinsics["height"])
         r = self.cast(intrinsics, camera_to_world)
-        depth = r["t_hit"].numpy()  # the hit distance is the depth (directions have camera z = 1)
-        prim = r["primitive_ids"].numpy()  # INVALID where missed: np.take(..., mode="clip") keeps it in range
-        bary = r["primitive_uvs"].numpy()
+        depth = r["t_hit"].numpy().reshape(-1)  # the hit distance is the depth (directions have camera z = 1)
+        prim = r["primitive_ids"].numpy().reshape(-1)  # INVALID where missed: np.take(mode="clip") keeps it in range
+        bary = r["primitive_uvs"].numpy().reshape(-1, 2)
         miss = np.isinf(depth)
         n_miss = int(np.count_nonzero(miss))
         if n_miss:
             depth[miss] = 0.0
-        want_ids = instances and self.renders_instances
-        sem = None
-        if want_ids and not self.sem_shares_hits:
-            rs = self.sem_caster.cast_rays(self._rays)
-            sem_miss = np.isinf(rs["t_hit"].numpy())
-            sem = (sem_miss | miss, rs["primitive_ids"].numpy(), rs["primitive_uvs"].numpy())
-        out_rgb = np.empty((H * W, 3), np.uint8) if rgb else None
-        ids = np.empty(H * W, np.int32) if want_ids else None
-
-        def band(r0: int, r1: int) -> None:  # numpy and cv2 release the GIL: bands run in parallel
-            a, b = r0 * W, r1 * W
-            p, bc = prim[a:b], bary[a:b]
-            if rgb:
-                out_rgb[a:b] = self._rgb(p, bc, (r1 - r0, W))
+        else:
+            miss = None
+        out_rgb = None
+        if rgb:
+            out_rgb = self._rgb(prim, bary, (H, W))
+            if n_miss:
+                out_rgb[miss] = self.background
+            out_rgb = out_rgb.reshape(H, W, 3)
+        ids = None
+        if instances and self.renders_instances:
+            if self.sem_shares_hits:
+                ids = self._instances(miss, prim, bary, (H, W))
+            else:
+                rs = self.sem_caster.scene.cast_rays(self._rays, nthreads=self.nthreads)
+                sem_miss = np.isinf(rs["t_hit"].numpy().reshape(-1))
                 if n_miss:
-                    out_rgb[a:b][miss[a:b]] = self.background
-            if want_ids:
-                if sem is None:
-                    ids[a:b] = self._instances(miss[a:b] if n_miss else None, p, bc, (r1 - r0, W))
-                else:
-                    ids[a:b] = self._instances(sem[0][a:b], sem[1][a:b], sem[2][a:b], (r1 - r0, W))
-
-        self._run_bands(band, H)
-        return RenderResult(rgb=None if out_rgb is None else out_rgb.reshape(H, W, 3), depth=depth.reshape(H, W),
-                            instances=None if ids is None else ids.reshape(H, W), no_hit_pixels=n_miss)
-
-    def _run_bands(self, band, H: int) -> None:
-        n = self.post_threads
-        if n <= 1 or H < 2 * n:
-            band(0, H)
-            return
-        if self._pool is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="ltrrie-raycast")
-        edges = np.linspace(0, H, n + 1).astype(int)
-        for f in [self._pool.submit(band, int(edges[i]), int(edges[i + 1])) for i in range(n)]:
-            f.result()
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+                    sem_miss |= miss
+                ids = self._instances(sem_miss, rs["primitive_ids"].numpy().reshape(-1),
+                                      rs["primitive_uvs"].numpy().reshape(-1, 2), (H, W))
+            ids = ids.reshape(H, W)
+        return RenderResult(rgb=out_rgb, depth=depth.reshape(H, W), instances=ids, no_hit_pixels=n_miss)
 
 
 def same_triangles(a, b, atol: float = 1e-5, chunk: int = 1 << 18) -> bool:

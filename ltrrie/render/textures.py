@@ -66,6 +66,9 @@ class TextureAtlas:
         # vertical wrapping is needed when some face's corners leave its tile (tiling textures)
         H_f = size[:, 0:1]
         self.wrap = bool(ok.any() and ((y[ok] < -0.5 - 1e-6) | (y[ok] > H_f[ok] - 0.5 + 1e-6)).any())
+        # cv2.remap takes a slow border path for every tap outside the page: bring x into [0, W) first
+        W_f = size[:, 1:2]
+        self.wrap_x = bool(ok.any() and ((x[ok] < -0.5 - 1e-6) | (x[ok] > W_f[ok] - 0.5 + 1e-6)).any())
         row = np.where(ok, self.tex_row[fti] if n else 0.0, 0.0)
         if not self.wrap:
             y = y + row[:, None]  # fold the tile offset in: no per-pixel wrap or offset
@@ -109,6 +112,12 @@ class TextureAtlas:
         y = t[:, 4] * b1
         y += t[:, 5] * b2
         y += t[:, 3]
+        if self.wrap_x and self.single_page:
+            Wp = np.float32(self.pages[0].width)
+            w = x * (np.float32(1.0) / Wp)
+            np.floor(w, out=w)
+            w *= Wp
+            x -= w
         if self.wrap:  # y mod H (a page's textures share H): y - H * floor(y / H), then the tile's row offset
             if self.single_page:
                 H = np.float32(self.pages[0].height)
