@@ -38,10 +38,28 @@ def _one(cfg_overrides: list[str], out: Path, workers: int) -> dict:
     stage_s = env.get("stage_seconds", {})
     views = int(env["counts"].get("views", 0))
     work = sum(stage_s.values())
-    return {"views": views, "triangles": env["counts"].get("triangles"), "seconds_total": round(total, 3),
-            "seconds_env": round(env.get("seconds", work), 3), "seconds_per_stage": stage_s,
+    return {"views": views, "triangles": env["counts"].get("triangles"),
+            "seconds_total": round(env.get("seconds", work), 3),  # scan -> pair of the home (worker wall time)
+            "seconds_wall_with_generation": round(total, 3),  # + generating the demo home, planning, report
+            "seconds_per_stage": stage_s,
             "views_per_s": round(views / max(work, 1e-9), 2), "peak_rss_mb": env.get("peak_rss_mb"),
             "pairs": env["counts"].get("pairs")}
+
+
+def _render_only(build: Path, env_id: str, backend: str, width: int, height: int, out: Path) -> dict:
+    """The render stage alone with another backend on the same scene and viewpoints."""
+    import shutil
+
+    from .. import layout
+    from ..render import RenderOptions, render_env
+
+    src, dst = layout.env_dir(build, env_id), layout.env_dir(out, env_id)
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in (layout.SCENE_JSON, layout.VIEWPOINTS):
+        shutil.copy2(src / name, dst / name)
+    t0 = time.time()
+    counts = render_env(out, env_id, RenderOptions(backend=backend, width=width, height=height), 0)
+    return {"render_seconds": round(time.time() - t0, 3), "counts": counts}
 
 
 def run(args) -> dict:
@@ -52,9 +70,13 @@ def run(args) -> dict:
         result = _one(base + ["render.backend=raycast"], root / "raycast", args.workers)
         result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast"})
         if args.compare != "none":
-            other = _one(base + [f"render.backend={args.compare}"], root / args.compare, args.workers)
-            result[args.compare] = other
-            result[f"render_speedup_vs_{args.compare}"] = round(
-                other["seconds_per_stage"].get("render", 0) / max(result["seconds_per_stage"].get("render", 1e-9), 1e-9), 2)
-            result[f"total_speedup_vs_{args.compare}"] = round(other["seconds_env"] / max(result["seconds_env"], 1e-9), 2)
+            # The semantic detector needs instance ids, which filament does not render: compare the render stage
+            # on the same scene and viewpoints, and what the whole build would take with it.
+            env_id = json.loads((root / "raycast" / "report.json").read_text())["per_environment"][0]["env_id"]
+            other = _render_only(root / "raycast", env_id, args.compare, args.width, args.height, root / args.compare)
+            ours = result["seconds_per_stage"]["render"]
+            result[f"{args.compare}_render_seconds"] = other["render_seconds"]
+            result[f"render_speedup_vs_{args.compare}"] = round(other["render_seconds"] / max(ours, 1e-9), 2)
+            result[f"seconds_total_with_{args.compare}_render"] = round(
+                result["seconds_total"] - ours + other["render_seconds"], 3)
     return result

@@ -2,7 +2,9 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import pkgutil
+import sys
 
 
 def register(sub) -> None:
@@ -22,6 +24,16 @@ def register(sub) -> None:
 
 
 def _run(mod, args) -> int:
-    result = mod.run(args)
+    # Native libraries (Filament, Embree, Ray) print to file descriptor 1: send all of that to stderr while the
+    # benchmark runs, so that stdout carries exactly one JSON document.
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        result = mod.run(args)
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
     print(json.dumps(result, indent=None if args.json else 2))
     return 0
