@@ -5,7 +5,8 @@
 The scene is a demo HM3D home (``--size large`` by default: about a million triangles, 2048 px textures) built with
 the real stages (demo-scenes -> scan -> load_scene -> viewpoints); the synthetic box house stands in when the demo
 generator is not there. Each backend renders every view once untimed first (warm-up: caches, shader compilation),
-then ``--repeat`` timed passes; the best pass is reported. Setup (scene build) is reported separately.
+then timed passes (``--repeat`` for raycast and cast_rays, interleaved; one for filament); the best pass is
+reported. Setup (scene build) is reported separately.
 """
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ HELP = "views/s of the raycast renderer (RGB+depth+ids) vs filament (RGB+depth) 
 def add_arguments(p) -> None:
     p.add_argument("--size", choices=["small", "large"], default="large", help="demo home size (default large)")
     p.add_argument("--views", type=int, default=24, help="views rendered per backend per pass")
-    p.add_argument("--repeat", type=int, default=2, help="timed passes per backend (best reported)")
+    p.add_argument("--repeat", type=int, default=3, help="timed passes of raycast and cast_rays, interleaved (best "
+                   "reported); filament: one (it is slow)")
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--hfov", type=float, default=60.0)
@@ -68,15 +70,18 @@ def _views(loaded, n: int, args, seed: int):
              np.asarray(v.camera_to_world)) for v in views]
 
 
-def _timed(fn, views, repeat: int) -> tuple[float, list]:
-    out = [fn(K, T) for K, T in views]  # warm-up pass, kept for the comparisons
-    best = math.inf
+def _timed(fns: dict, views, repeat: int) -> tuple[dict, dict]:
+    """Views per second of each function (best pass), the passes of the functions interleaved so that a change in
+    the machine's load hits them alike; the first (warm-up) pass's outputs are returned for comparisons."""
+    outs = {name: [fn(K, T) for K, T in views] for name, fn in fns.items()}
+    best = {name: math.inf for name in fns}
     for _ in range(max(1, repeat)):
-        t0 = time.perf_counter()
-        for K, T in views:
-            fn(K, T)
-        best = min(best, time.perf_counter() - t0)
-    return len(views) / best, out
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for K, T in views:
+                fn(K, T)
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return {name: len(views) / b for name, b in best.items()}, outs
 
 
 def run(args) -> dict:
@@ -93,10 +98,11 @@ def run(args) -> dict:
         t0 = time.perf_counter()
         ray = RaycastBackend(loaded)
         t_build = time.perf_counter() - t0
-        raycast_vps, ray_out = _timed(lambda K, T: ray.render(K, T), views, args.repeat)
         rays = {id(T): ray.rays(K, T) for K, T in views}  # made before the clock starts
-        cast_vps, _ = _timed(lambda K, T: ray.caster.scene.cast_rays(rays[id(T)], nthreads=ray.nthreads), views,
-                             args.repeat)
+        rates, outs = _timed({"raycast": lambda K, T: ray.render(K, T),
+                              "cast_rays": lambda K, T: ray.caster.scene.cast_rays(rays[id(T)], nthreads=ray.nthreads)},
+                             views, args.repeat)
+        raycast_vps, cast_vps, ray_out = rates["raycast"], rates["cast_rays"], outs["raycast"]
 
         result = {
             "scene": what,
@@ -123,7 +129,8 @@ def run(args) -> dict:
             try:
                 fil.render(*views[0])
                 t_fil = time.perf_counter() - t0
-                fil_vps, fil_out = _timed(lambda K, T: fil.render(K, T), views, args.repeat)
+                rates, outs = _timed({"filament": lambda K, T: fil.render(K, T)}, views, 1)
+                fil_vps, fil_out = rates["filament"], outs["filament"]
                 agree = [np.mean(np.abs(a.depth - b.depth)[(a.depth > 0) & (b.depth > 0)] < 0.02)
                          for a, b in zip(ray_out, fil_out)]
                 result.update({
