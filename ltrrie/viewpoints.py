@@ -163,6 +163,8 @@ def viewpoints_env(build, env_id: str, opts: Optional[ViewpointOptions] = None, 
     caster = Caster(loaded.color)
     vps, grids, counts = compute_viewpoints(loaded, opts, seed, caster)
     write_jsonl(env / layout.VIEWPOINTS, vps)
+    for old in env.glob("topdown_floor*.png"):
+        old.unlink()
     if opts.topdown:
         from .render.topdown import write_topdown
 

@@ -10,9 +10,30 @@ backends' RGB agree up to filtering and 8-bit rounding in the darks.
 """
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+
 import numpy as np
 
 from .base import Backend, RenderResult
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Send what native code writes to file descriptor 1 to descriptor 2 for a while."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError):  # pragma: no cover - no real stdout
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 class FilamentBackend(Backend):
@@ -34,7 +55,8 @@ class FilamentBackend(Backend):
                 cls._renderer.scene.clear_geometry()
                 del cls._renderer
                 cls._renderer = None
-            cls._renderer = rendering.OffscreenRenderer(W, H)
+            with _stdout_to_stderr():  # Filament logs to stdout, where a `--json` command's output goes
+                cls._renderer = rendering.OffscreenRenderer(W, H)
             cls._size = (W, H)
             self._scene_added = False
         r = cls._renderer
@@ -88,8 +110,9 @@ class FilamentBackend(Backend):
         K = np.array([[intrinsics["fx"], 0, intrinsics["cx"]], [0, intrinsics["fy"], intrinsics["cy"]], [0, 0, 1.0]])
         extrinsic = np.linalg.inv(np.asarray(camera_to_world, dtype=np.float64))  # world -> camera (OpenCV axes)
         r.setup_camera(K, extrinsic, W, H)
-        rgb = _OUTPUT_LUT[np.asarray(r.render_to_image())[..., :3]]
-        depth = np.asarray(r.render_to_depth_image(z_in_view_space=True)).astype(np.float32)
+        with _stdout_to_stderr():
+            rgb = _OUTPUT_LUT[np.asarray(r.render_to_image())[..., :3]]
+            depth = np.asarray(r.render_to_depth_image(z_in_view_space=True)).astype(np.float32)
         miss = ~np.isfinite(depth)
         depth[miss] = 0.0
         rgb[miss] = 0

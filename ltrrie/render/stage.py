@@ -83,6 +83,7 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
         raise InputError(vp_path, "no viewpoints: run `ltrrie viewpoints` first")
     scene = read_json(env / layout.SCENE_JSON, Scene)
     viewpoints = read_jsonl(vp_path, Viewpoint)
+    _clear(env, (f"{layout.IMAGES_DIR}/*", f"{layout.DEPTH_DIR}/*", f"{layout.INSTANCES_DIR}/*"))
     t0 = time.perf_counter()
     loaded = load_scene(scene)
     t_load = time.perf_counter() - t0
@@ -106,6 +107,14 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
     return {"views": len(records), "renderer": opts.backend, "no_hit_pixels": no_hit,
             "load_s": round(t_load, 3), "render_s": round(seconds, 3),
             "views_per_s": round(len(records) / seconds, 2) if seconds > 0 and records else None}
+
+
+def _clear(env, patterns) -> None:
+    """Remove an earlier run's files, so a rerun (another backend, fewer viewpoints) never mixes old and new."""
+    for pattern in patterns:
+        for p in env.glob(pattern):
+            if p.is_file() or p.is_symlink():
+                p.unlink()
 
 
 def _finish(env, view: View, result, quality: int, write_view_files) -> View:
