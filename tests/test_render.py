@@ -378,3 +378,25 @@ def test_render_workers_render_environments_in_parallel(rendered_build, tmp_path
         views = [json.loads(x) for x in (env / "views.jsonl").read_text().splitlines()]
         assert len(views) == 18 and all(v["width"] == 64 for v in views)
         assert all((env / v["image"]).exists() for v in views)
+
+
+def test_untextured_faces_beside_textured_ones_use_their_colours():
+    tex = np.full((4, 4, 3), 200, np.uint8)
+    quad = textured_quad(tex, size=2.0).color
+    v = np.concatenate([quad.vertices, quad.vertices + [2.0, 0, 0]])
+    f = np.concatenate([quad.faces, quad.faces + 4])
+    mesh = TexturedMesh(vertices=v, faces=f, uv=np.concatenate([quad.uv, quad.uv]),
+                        face_texture=np.array([0, 0, -1, -1]), textures=[tex],
+                        face_colors=np.array([[0, 0, 0], [0, 0, 0], [10, 20, 30], [10, 20, 30]], np.uint8))
+    scene = LoadedScene(record=Scene(env_id="generic-mixed", source="generic", scene_id="mixed"), color=mesh)
+    intr = intrinsics_from_hfov(200, 100, 100)
+    T = camera_to_world_from_yaw([2.0, 1.0, 1.5], math.radians(90), math.radians(-90))
+    be = RaycastBackend(scene)
+    r = be.render(intr, T)
+    (left, right), _ = project(np.array([[1.0, 1.0, 0.0], [3.0, 1.0, 0.0]]), T, intr)
+    assert tuple(r.rgb[int(left[1]), int(left[0])]) == (200, 200, 200)
+    assert tuple(r.rgb[int(right[1]), int(right[0])]) == (10, 20, 30)
+    # every pixel on an untextured face
+    T2 = camera_to_world_from_yaw([3.0, 1.0, 0.5], math.radians(90), math.radians(-90))
+    r2 = be.render(intrinsics_from_hfov(32, 32, 60), T2)
+    assert (r2.rgb.reshape(-1, 3) == (10, 20, 30)).all()

@@ -16,6 +16,7 @@ import sys
 
 import numpy as np
 
+from ..geometry.frames import K_matrix
 from .base import Backend, RenderResult
 
 
@@ -107,7 +108,7 @@ class FilamentBackend(Backend):
     def render(self, intrinsics: dict, camera_to_world) -> RenderResult:
         W, H = int(intrinsics["width"]), int(intrinsics["height"])
         r = self._ensure(W, H)
-        K = np.array([[intrinsics["fx"], 0, intrinsics["cx"]], [0, intrinsics["fy"], intrinsics["cy"]], [0, 0, 1.0]])
+        K = K_matrix(intrinsics)
         extrinsic = np.linalg.inv(np.asarray(camera_to_world, dtype=np.float64))  # world -> camera (OpenCV axes)
         r.setup_camera(K, extrinsic, W, H)
         with _stdout_to_stderr():

@@ -17,6 +17,7 @@ from typing import Optional
 
 import numpy as np
 
+from ..geometry.frames import K_matrix
 from ..geometry.raycast import Caster
 from .base import Backend, RenderResult
 from .textures import TextureAtlas
@@ -116,8 +117,9 @@ class RaycastBackend(Backend):
         """(H, W, 6) rays through the pixel centres as an open3d tensor: origin, direction with camera-frame z = 1
         (so a hit distance is the depth), made by open3d in C++ (pixel centres at +0.5, as
         :func:`ltrrie.geometry.frames.pixel_rays`)."""
-        o3d = self.caster._o3d
-        K = np.array([[intrinsics["fx"], 0, intrinsics["cx"]], [0, intrinsics["fy"], intrinsics["cy"]], [0, 0, 1.0]])
+        import open3d as o3d
+
+        K = K_matrix(intrinsics)
         extrinsic = np.linalg.inv(np.asarray(camera_to_world, dtype=np.float64))
         return o3d.t.geometry.RaycastingScene.create_rays_pinhole(
             o3d.core.Tensor(K), o3d.core.Tensor(extrinsic), int(intrinsics["width"]), int(intrinsics["height"]))

@@ -132,8 +132,8 @@ class TextureAtlas:
         return x, y
 
     def sample(self, prim: np.ndarray, bary: np.ndarray, interpolation: int, shape=None, fill=None):
-        """Samples at the hits: (n, C) or (n,), with ``fill`` where the face has no texture (None: leave to the
-        caller, who gets the mask of those pixels as the second value)."""
+        """Samples at the hits: (n, C) or (n,), and the pixels whose face has no texture (indices, a slice for all,
+        or None for none), which get ``fill`` when given (else they are left for the caller)."""
         x, y = self.coords(prim, bary)
         if self.single_page:
             return remap(self.pages[0].image, x, y, interpolation, shape), None
@@ -143,7 +143,7 @@ class TextureAtlas:
         untextured = None
         for p, idx in group(page, len(self.pages)):
             if p < 0:
-                untextured = idx
+                untextured = slice(None) if idx is None else idx
                 if fill is not None:
                     out[idx] = fill
                 continue
