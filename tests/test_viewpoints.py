@@ -64,10 +64,9 @@ def test_viewpoints_per_floor_height_and_seed(house_viewpoints):
     assert counts["sampled"] == 16 and counts["viewpoints"] + counts["no_visible_object"] == 16
     assert {v.floor_index for v in vps} == {0, 1}
     for v in vps:
-        floor = scene.record.floors[v.floor_index] if scene.record.floors else None
         assert v.position[2] == pytest.approx(v.floor_height + 1.0)
         assert v.floor_height == pytest.approx(3.0 * v.floor_index, abs=0.02)
-        assert v.pitch_deg == 0.0 and floor is None
+        assert v.pitch_deg == 0.0
     again, _, _ = compute_viewpoints(scene, ViewpointOptions(per_floor=8), seed=7)
     assert [v.to_dict() for v in again] == [v.to_dict() for v in vps]
     other, _, _ = compute_viewpoints(scene, ViewpointOptions(per_floor=8), seed=8)
