@@ -60,7 +60,7 @@ def _pixel_rays_from_record(view: dict, rows, cols):
 def test_registry_lists_known_renderers():
     assert {"raycast", "filament"} <= set(known_renderers())
     assert get_renderer("raycast") is RaycastBackend
-    with pytest.raises(UnknownRenderer, match="known: .*raycast"):
+    with pytest.raises(UnknownRenderer, match="known renderers: .*raycast"):
         get_renderer("povray")
 
 
@@ -317,7 +317,7 @@ def test_unknown_backend_is_a_usage_error(rendered_build, capsys):
 
     build, _ = rendered_build
     assert main(["render", str(build), "--backend", "nope"]) == 2
-    assert "known: filament, raycast" in capsys.readouterr().err
+    assert "known renderers: filament, raycast" in capsys.readouterr().err
 
 
 def test_tiling_uvs_and_several_textures_of_two_sizes():

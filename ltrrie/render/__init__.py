@@ -7,9 +7,8 @@ group ``ltrrie.renderers`` (a class like :class:`ltrrie.render.base.Backend`), i
 """
 from __future__ import annotations
 
-import importlib
-
 from ..errors import LtrrieError
+from ..plugins import Registry
 
 ENTRY_POINT_GROUP = "ltrrie.renderers"
 BUILTIN = {
@@ -22,25 +21,16 @@ class UnknownRenderer(LtrrieError):
     pass
 
 
-def _entry_points() -> dict:
-    from importlib.metadata import entry_points
-
-    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+_REGISTRY = Registry("renderer", ENTRY_POINT_GROUP, BUILTIN, UnknownRenderer)
 
 
 def known_renderers() -> list[str]:
-    return sorted(set(BUILTIN) | set(_entry_points()))
+    return _REGISTRY.names()
 
 
 def get_renderer(name: str):
     """The backend class registered as ``name``; an unknown name lists the known ones."""
-    if name in BUILTIN:
-        mod, attr = BUILTIN[name].split(":")
-        return getattr(importlib.import_module(mod), attr)
-    eps = _entry_points()
-    if name in eps:
-        return eps[name].load()
-    raise UnknownRenderer(f"unknown renderer '{name}'; known: {', '.join(known_renderers())}")
+    return _REGISTRY.get(name)
 
 
 def __getattr__(name):  # the stage's names, imported on first use (keeps `import ltrrie.render` light)
