@@ -102,6 +102,7 @@ class Stored:
 class LoadResult:
     stored: list[Stored] = field(default_factory=list)
     round_trips_ms: list[float] = field(default_factory=list)
+    round_trip_starts: list[float] = field(default_factory=list)  # time.monotonic() when each round trip began
     requests: int = 0
     errors: dict[str, int] = field(default_factory=dict)
     double_submits: int = 0
@@ -112,10 +113,13 @@ class LoadResult:
     def error(self, kind: str) -> None:
         self.errors[kind] = self.errors.get(kind, 0) + 1
 
-    def percentile(self, q: float) -> Optional[float]:
-        if not self.round_trips_ms:
+    def percentile(self, q: float, after: Optional[float] = None) -> Optional[float]:
+        """Percentile of the round-trip times, of those that began at or after ``after`` (monotonic) if given."""
+        xs = self.round_trips_ms if after is None else [
+            ms for ms, t in zip(self.round_trips_ms, self.round_trip_starts) if t >= after]
+        if not xs:
             return None
-        xs = sorted(self.round_trips_ms)
+        xs = sorted(xs)
         return xs[min(len(xs) - 1, int(round(q / 100 * (len(xs) - 1))))]
 
 
@@ -193,6 +197,7 @@ async def _annotator(i: int, base: str, study: str, session, result: LoadResult,
             if status in (200, 201):
                 result.stored.append(Stored(body["annotation_id"], task_id, annotator, key))
                 result.round_trips_ms.append((time.perf_counter() - t0) * 1000)
+                result.round_trip_starts.append(time.monotonic() - (time.perf_counter() - t0))
             else:
                 result.error(f"submit:{status}:{(body or {}).get('error')}")
             if think[1] > 0:
