@@ -15,6 +15,7 @@ from typing import Any, Optional
 from sqlalchemy import delete, func, select
 
 from ltrrie.errors import InputError
+from ltrrie.io import iter_jsonl_numbered
 from ltrrie.records import Pair as PairRecord
 
 from .db import Database
@@ -155,32 +156,25 @@ def read_pairs(pairs_path: Path, gold: bool = False) -> list[tuple[dict, Optiona
     out, seen = [], {}
     if not pairs_path.is_file():
         raise InputError(pairs_path, "file not found")
-    with open(pairs_path, encoding="utf-8") as f:
-        for lineno, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            try:
-                obj = json.loads(line)
-            except json.JSONDecodeError as e:
-                raise InputError(pairs_path, f"not valid JSON ({e.msg})", lineno) from None
-            expect = None
-            if gold and isinstance(obj, dict) and "pair" in obj:
-                expect = obj.get("expect") or {}
-                obj = obj["pair"]
-            try:
-                rec = PairRecord.model_validate(obj).to_dict()
-            except Exception as e:  # pydantic ValidationError
-                first = e.errors()[0] if hasattr(e, "errors") else {"loc": (), "msg": str(e)}
-                loc = ".".join(str(x) for x in first["loc"])
-                raise InputError(pairs_path, f"not a valid Pair: {loc}: {first['msg']}", lineno) from None
-            if rec["pair_id"] in seen:
-                raise InputError(pairs_path, f"pair_id {rec['pair_id']!r} also on line {seen[rec['pair_id']]}", lineno)
-            seen[rec["pair_id"]] = lineno
-            for name in ("target", "receptacle"):
-                _check_side(pairs_path, lineno, root, name, rec[name])
-            if gold:
-                expect = _gold_expectation(rec, expect)
-            out.append((rec, expect))
+    for lineno, obj in iter_jsonl_numbered(pairs_path):
+        expect = None
+        if gold and isinstance(obj, dict) and "pair" in obj:
+            expect = obj.get("expect") or {}
+            obj = obj["pair"]
+        try:
+            rec = PairRecord.model_validate(obj).to_dict()
+        except Exception as e:  # pydantic ValidationError
+            first = e.errors()[0] if hasattr(e, "errors") else {"loc": (), "msg": str(e)}
+            loc = ".".join(str(x) for x in first["loc"])
+            raise InputError(pairs_path, f"not a valid Pair: {loc}: {first['msg']}", lineno) from None
+        if rec["pair_id"] in seen:
+            raise InputError(pairs_path, f"pair_id {rec['pair_id']!r} also on line {seen[rec['pair_id']]}", lineno)
+        seen[rec["pair_id"]] = lineno
+        for name in ("target", "receptacle"):
+            _check_side(pairs_path, lineno, root, name, rec[name])
+        if gold:
+            expect = _gold_expectation(rec, expect)
+        out.append((rec, expect))
     return out
 
 

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..io import read_jsonl, write_json
-from ..layout import VIEWS, env_dir
+from ..io import write_json
 from ..records import View
+from . import read_env_views
 
 MARKER = "ltrrie_export.json"
 
@@ -46,12 +46,7 @@ def build_reconstruction(views: list[View]):
 
 
 def export_colmap(build, env_id: str, out, text: bool = False, copy_images: bool = True) -> dict:
-    env = env_dir(build, env_id)
-    if not (env / VIEWS).exists():
-        raise InputError(env / VIEWS, "no views: render or ingest the environment first")
-    views = read_jsonl(env / VIEWS, View)
-    if not views:
-        raise InputError(env / VIEWS, "the environment has no views")
+    env, views = read_env_views(build, env_id)
     out = Path(out)
     sparse = out / "sparse" / "0"
     sparse.mkdir(parents=True, exist_ok=True)

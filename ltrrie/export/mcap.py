@@ -23,9 +23,8 @@ from scipy.spatial.transform import Rotation
 
 from .. import __version__
 from ..errors import InputError
-from ..io import read_jsonl
-from ..layout import VIEWS, env_dir
 from ..records import View
+from . import read_env_views
 
 WORLD_FRAME_ID = "world"
 CAMERA_FRAME_ID = "camera_optical_frame"
@@ -160,12 +159,7 @@ def export_mcap(build, env_id: str, out) -> dict:
     """Write ``out``; returns counts per topic."""
     from mcap.writer import CompressionType, Writer
 
-    env = env_dir(build, env_id)
-    if not (env / VIEWS).exists():
-        raise InputError(env / VIEWS, "no views: render or ingest the environment first")
-    views = read_jsonl(env / VIEWS, View)
-    if not views:
-        raise InputError(env / VIEWS, "the environment has no views")
+    env, views = read_env_views(build, env_id)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")
