@@ -132,7 +132,7 @@ def test_cli_ok_exit_and_source_filter(tmp_path, capsys):
     assert set(_report(build)) == {f"mp3d-{SCAN}", "mp3d-2azQ1b91cZZ"}
     assert "2 scenes: 2 ok, 0 failed" in capsys.readouterr().out
     assert main(["scan", str(root), "--out", str(build), "--source", "nope"]) == 2
-    assert "known: generic, hm3d, mp3d" in capsys.readouterr().err
+    assert "known scene sources: generic, hm3d, mp3d" in capsys.readouterr().err
 
 
 def test_scan_in_parallel_matches_serial(tmp_path):
