@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
+import uuid
 from pathlib import Path
 from typing import Iterable, Iterator, Optional, TypeVar
 
@@ -23,13 +25,18 @@ def _read_umask() -> int:
 _UMASK = _read_umask()
 
 
+def default_file_mode() -> int:
+    """The mode open() gives a new file under the process's umask."""
+    return 0o666 & ~_UMASK
+
+
 def atomic_write_bytes(path, data: bytes) -> None:
     """Write to a temporary file in the same folder, fsync, then rename over ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; give them the mode open() would
+        os.fchmod(fd, default_file_mode())  # mkstemp makes 0600 files; give them the mode open() would
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -41,6 +48,22 @@ def atomic_write_bytes(path, data: bytes) -> None:
         except FileNotFoundError:
             pass
         raise
+
+
+def replace_dir(tmp, final, park=None) -> Path:
+    """Put the finished folder ``tmp`` at ``final``: an existing ``final`` is renamed aside (into ``park``, default
+    beside it) first, then ``tmp`` is renamed in and the old one removed. A reader sees the old complete folder, then
+    (for an instant, if killed there: nothing) the new complete one, never a half-written one."""
+    tmp, final = Path(tmp), Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    old = None
+    if final.exists():
+        old = Path(park or final.parent) / f".{final.name}.old-{uuid.uuid4().hex[:8]}"
+        os.replace(final, old)
+    os.replace(tmp, final)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
 
 
 def atomic_write_text(path, text: str) -> None:

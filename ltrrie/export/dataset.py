@@ -29,7 +29,7 @@ from typing import Optional
 
 from .. import __version__, layout
 from ..errors import InputError
-from ..io import iter_jsonl, read_json, write_json
+from ..io import default_file_mode, iter_jsonl, read_json, replace_dir, write_json
 from ..samples import read_samples
 from ..split import SPLITS, read_split
 
@@ -184,17 +184,10 @@ def collect(build) -> DatasetRecords:
     return DatasetRecords(build, records, images, split_doc)
 
 
-def _file_mode() -> int:
-    """The mode a new file gets under the current umask (atomic writes make 0600 temporary files)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
 def _place_images(data: DatasetRecords, out: Path) -> str:
     """Hard-link the images into out/images; copy where linking is not possible or the BUILD file's mode is
     narrower than a new file's (a link shares the mode: the dataset stays readable as the umask allows)."""
-    want = _file_mode()
+    want = default_file_mode()
     methods = set()
     for e in data.images.values():
         dst = out / e.path
@@ -210,14 +203,6 @@ def _place_images(data: DatasetRecords, out: Path) -> str:
         os.chmod(dst, want)
         methods.add("copy")
     return "+".join(sorted(methods)) or "none"
-
-
-def _normalise_modes(out: Path) -> None:
-    """Files written through temporary files are 0600: give every file of the dataset the umask's mode."""
-    want = _file_mode()
-    for p in out.rglob("*"):
-        if p.is_file() and not p.is_symlink() and p.stat().st_nlink == 1:
-            os.chmod(p, want)
 
 
 def write_manifest(data: DatasetRecords, out: Path, formats: list[str], files: dict, image_method: str) -> None:
@@ -266,14 +251,7 @@ def export(build, out, formats: list[str], quiet: bool = True) -> dict:
         if "croissant" in formats:
             files["croissant"] = croissant.write(data, tmp)
         write_manifest(data, tmp, formats, files, image_method)
-        _normalise_modes(tmp)
-        old = None
-        if out.exists():
-            old = out.parent / f".{out.name}.old-{os.getpid()}"
-            os.replace(out, old)
-        os.replace(tmp, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        replace_dir(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

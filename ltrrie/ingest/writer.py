@@ -18,7 +18,7 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..geometry.frames import DEPTH_SCALE_MM
-from ..io import write_json, write_jsonl
+from ..io import replace_dir, write_json, write_jsonl
 from ..layout import DEPTH_DIR, IMAGES_DIR, SCENE_JSON, SCENES, VIEWS, env_dir
 from ..records import Intrinsics, Scene, View
 from ..render.encode import encode_depth, encode_jpeg
@@ -130,14 +130,7 @@ class EnvWriter:
         write_jsonl(self.tmp / VIEWS, self.views)
         write_json(self.tmp / REPORT, {"env_id": self.env_id, "views": len(self.views), **report})
         write_json(self.tmp / SCENE_JSON, scene.to_dict())
-        old = None
-        if self.final.exists():
-            old = self.final.with_name(f".{self.env_id}.old-{os.getpid()}")
-            os.replace(self.final, old)
-        os.replace(self.tmp, self.final)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-        return self.final
+        return replace_dir(self.tmp, self.final)
 
     def abort(self) -> None:
         shutil.rmtree(self.tmp, ignore_errors=True)

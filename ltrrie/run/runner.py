@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import time
 import uuid
@@ -11,7 +10,7 @@ from pathlib import Path
 
 from .. import __version__, layout
 from ..config import BuildConfig, canonical_hash
-from ..io import atomic_write_text, read_json, write_json
+from ..io import atomic_write_text, read_json, replace_dir, write_json
 from ..seeds import derive_seed
 from . import sources
 from .executors import default_workers, make_executor, threads_for
@@ -57,15 +56,7 @@ def read_marker(env_dir: Path) -> dict | None:
 
 def move_into_place(build: Path, env_id: str, tmp_env: Path) -> None:
     """Swap the finished temporary folder in; a kill in between leaves no env folder (rebuilt next run)."""
-    final = layout.env_dir(build, env_id)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    old = None
-    if final.exists():
-        old = build / WORK_DIR / f"{env_id}.old.{uuid.uuid4().hex[:8]}"
-        os.rename(final, old)
-    os.rename(tmp_env, final)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    replace_dir(tmp_env, layout.env_dir(build, env_id), park=build / WORK_DIR)  # leftovers there are cleared
     shutil.rmtree(tmp_env.parent.parent, ignore_errors=True)
 
 

@@ -6,7 +6,7 @@ import shutil
 from pathlib import Path
 
 from ..config import BuildConfig, canonical_hash
-from ..io import read_json, write_json
+from ..io import read_json, replace_dir, write_json
 
 DEMO_MARKER = ".ltrrie-demo.json"
 
@@ -30,10 +30,7 @@ def ensure_demo(cfg: BuildConfig, build: Path, log=print) -> Path | None:
     log(f"generating demo homes: {settings}")
     demo.generate(tmp, hm3d=settings["hm3d"], mp3d=settings["mp3d"], seed=settings["seed"], size=settings["size"])
     write_json(tmp / DEMO_MARKER, {"hash": want, "settings": settings})
-    if root.exists():
-        shutil.rmtree(root)
-    tmp.rename(root)
-    return root
+    return replace_dir(tmp, root)
 
 
 def ref_to_dict(ref) -> dict:

@@ -16,7 +16,7 @@ import traceback
 from pathlib import Path
 
 from .. import layout
-from ..io import write_json
+from ..io import iter_jsonl, write_json
 from .stages import STAGES, clear_outputs
 
 MARKER = ".ltrrie-done.json"
@@ -78,11 +78,8 @@ def env_counts(env_dir: Path) -> dict:
     counts["detections"] = _count_lines(env_dir / layout.DETECTIONS)
     counts["candidates"] = _count_lines(env_dir / layout.CANDIDATES)
     reasons: collections.Counter = collections.Counter()
-    dropped = env_dir / layout.DROPPED
-    if dropped.exists():
-        for line in dropped.read_text().splitlines():
-            if line.strip():
-                reasons[json.loads(line).get("reason", "?")] += 1
+    if (env_dir / layout.DROPPED).exists():
+        reasons.update(d.get("reason", "?") for d in iter_jsonl(env_dir / layout.DROPPED))
     counts["dropped"] = dict(sorted(reasons.items()))
     counts["pairs"] = _count_lines(env_dir / layout.PAIRS)
     return counts
