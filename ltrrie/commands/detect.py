@@ -19,6 +19,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from .. import layout
     from ..detect import DetectOptions, detect_env, parse_key_values, registry
+    from ._per_env import exit_code, for_each_env
 
     if args.list:
         for name in registry.names():
@@ -29,10 +30,9 @@ def run(args) -> int:
         return 2
     opts = DetectOptions(detector=args.detector, options=parse_key_values(args.options))
     detector = None if opts.detector == "auto" else registry.create(opts.detector, opts.options)
-    total = 0
-    for env_id in layout.select_envs(args.build, args.env):
-        s = detect_env(args.build, env_id, opts, detector=detector)
-        total += s["detections"]
+    done, failed = for_each_env(layout.select_envs(args.build, args.env),
+                                lambda env_id: detect_env(args.build, env_id, opts, detector=detector), "detect")
+    for env_id, s in done:
         if args.json:
             print(json.dumps(s))
         else:
@@ -40,5 +40,5 @@ def run(args) -> int:
             print(f"{env_id}: {s['detector']}: {s['views']} views -> {s['detections']} detections "
                   f"{s['by_role']} visible fraction by {s['visible_method']}{note}")
     if not args.json:
-        print(f"detections: {total}")
-    return 0
+        print(f"detections: {sum(s['detections'] for _, s in done)}")
+    return exit_code(failed)

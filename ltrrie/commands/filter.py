@@ -45,16 +45,16 @@ def load_options(config: str | None, overrides: list[str]):
 def run(args) -> int:
     from .. import layout
     from ..filters import filter_env, summary_lines
+    from ._per_env import exit_code, for_each_env
 
     opts = load_options(args.config, args.set)
-    results = []
-    for env_id in layout.select_envs(args.build, args.env):
-        r = filter_env(args.build, env_id, opts)
-        results.append(r)
+    done, failed = for_each_env(layout.select_envs(args.build, args.env),
+                                lambda env_id: filter_env(args.build, env_id, opts), "filter")
+    for env_id, r in done:
         if args.json:
             print(json.dumps(r))
         else:
             print(f"{env_id}: kept {r['kept']} of {r['detections']}  dropped {r['reasons']}")
     if not args.json:
-        print("\n".join(summary_lines(results)))
-    return 0
+        print("\n".join(summary_lines([r for _, r in done])))
+    return exit_code(failed)

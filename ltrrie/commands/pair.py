@@ -23,12 +23,15 @@ def run(args) -> int:
     from ..pairing import PairOptions, pair_env
     from ..run.runner import merge_pairs
     from ..seeds import derive_seed
+    from ._per_env import exit_code, for_each_env
 
     given = {"per_env": args.per_env, "max_image_uses": args.max_image_uses}
     opts = PairOptions(**{k: v for k, v in given.items() if v is not None})
     targets, receptacles = collections.Counter(), collections.Counter()
-    for env_id in layout.select_envs(args.build, args.env):
-        r = pair_env(args.build, env_id, opts, derive_seed(args.seed, env_id))
+    done, failed = for_each_env(layout.select_envs(args.build, args.env),
+                                lambda env_id: pair_env(args.build, env_id, opts, derive_seed(args.seed, env_id)),
+                                "pair")
+    for env_id, r in done:
         targets.update(r["target_classes"])
         receptacles.update(r["receptacle_classes"])
         print(json.dumps(r) if args.json else f"{env_id}: {r['pairs']} pairs")
@@ -39,4 +42,4 @@ def run(args) -> int:
             total = sum(counter.values())
             top = ", ".join(f"{c} {100.0 * k / total:.0f}%" for c, k in counter.most_common(5)) if total else "-"
             print(f"  {name} classes: {len(counter)}; most used: {top}")
-    return 0
+    return exit_code(failed)

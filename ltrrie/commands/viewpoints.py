@@ -20,23 +20,18 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from .. import layout
-    from ..progress import progress
     from ..viewpoints import ViewpointOptions, viewpoints_env
+    from ._per_env import exit_code, for_each_env
 
     given = {"spacing": args.spacing, "per_floor": args.per_floor, "fraction": args.fraction,
              "camera_height": args.camera_height, "pitch_deg": args.pitch}
     opts = ViewpointOptions(**{k: v for k, v in given.items() if v is not None})
-    envs = layout.select_envs(args.build, args.env)
-    failed = 0
-    with progress("viewpoints", len(envs), args.quiet) as advance:
-        for env_id in envs:
-            try:
-                c = viewpoints_env(args.build, env_id, opts, args.seed)
-                if not args.quiet:
-                    print(f"{env_id}: {c['floors']} floor(s), {c['grid_points']} grid points, {c['viewpoints']} "
-                          f"viewpoints ({c['no_visible_object']} sampled points saw no object)", file=sys.stderr)
-            except Exception as e:  # one bad environment does not stop the others
-                failed += 1
-                print(f"{env_id}: error: {e}", file=sys.stderr)
-            advance()
-    return 1 if failed else 0
+    def one(env_id: str) -> dict:
+        c = viewpoints_env(args.build, env_id, opts, args.seed)
+        if not args.quiet:
+            print(f"{env_id}: {c['floors']} floor(s), {c['grid_points']} grid points, {c['viewpoints']} "
+                  f"viewpoints ({c['no_visible_object']} sampled points saw no object)", file=sys.stderr)
+        return c
+
+    _, failed = for_each_env(layout.select_envs(args.build, args.env), one, "viewpoints", args.quiet)
+    return exit_code(failed)
