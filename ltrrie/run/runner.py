@@ -20,14 +20,18 @@ from .worker import MARKER
 WORK_DIR = ".work"
 
 
-def stage_hashes(cfg: BuildConfig, ref: dict) -> dict:
+def stage_options(cfg: BuildConfig) -> dict:
+    """Each stage's validated options with their defaults filled in (what a stage hash covers)."""
+    return {s.name: s.make_options(getattr(cfg, s.name)).model_dump(mode="json") for s in STAGES}
+
+
+def stage_hashes(cfg: BuildConfig, ref: dict, opts: dict) -> dict:
     """One hash per stage over its own options and everything upstream: a change reruns only what it affects."""
     out = {}
     prev = canonical_hash({"scan": ref["source"], "fp": sources.fingerprint(ref), "seed": cfg.seed, "v": __version__})
     out["scan"] = prev
     for stage in STAGES:
-        opts = stage.make_options(getattr(cfg, stage.name)).model_dump(mode="json")
-        prev = canonical_hash({"stage": stage.name, "opts": opts, "up": prev})
+        prev = canonical_hash({"stage": stage.name, "opts": opts[stage.name], "up": prev})
         out[stage.name] = prev
     return out
 
@@ -99,11 +103,12 @@ def run_build(cfg: BuildConfig, build: Path, *, executor: str | None = None, wor
     n_workers = max(1, min(n_workers, max(1, len(refs))))
     threads = threads_for(n_workers, ex_cfg.threads_per_worker)
     options = {s.name: getattr(cfg, s.name) for s in STAGES}
+    resolved = stage_options(cfg)
     config_hash = canonical_hash(cfg.model_dump(mode="json"))
     tasks, results = [], []
     for ref in refs:
         env_id = ref["env_id"]
-        want = stage_hashes(cfg, ref)
+        want = stage_hashes(cfg, ref, resolved)
         marker = read_marker(layout.env_dir(build, env_id))
         first = 0 if force else first_stale_stage(marker, want)
         if first is None:

@@ -34,9 +34,12 @@ class Stage:
         model = self.load_options_model()
         return set(model.model_fields) | {f.alias for f in model.model_fields.values() if f.alias}
 
+    def unknown_options(self, section: dict) -> list[str]:
+        return sorted(set(section or {}) - self.known_options())
+
     def make_options(self, section: dict):
         """Validate a config section; unknown keys are errors even where the model itself would ignore them."""
-        unknown = sorted(set(section or {}) - self.known_options())
+        unknown = self.unknown_options(section)
         if unknown:
             raise InputError(self.name, f"unknown option(s) {unknown}; known: {sorted(self.known_options())}")
         return self.load_options_model().model_validate(section or {})
@@ -58,7 +61,7 @@ def validate_stage_options(cfg, path) -> None:
     for stage in STAGES:
         section = getattr(cfg, stage.name) or {}
         msgs = [f"key '{stage.name}.{k}': unknown option (known: {', '.join(sorted(stage.known_options()))})"
-                for k in sorted(set(section) - stage.known_options())]
+                for k in stage.unknown_options(section)]
         if not msgs:
             try:
                 stage.make_options(section)
