@@ -343,7 +343,7 @@ def test_tiling_uvs_and_several_textures_of_two_sizes():
                         face_texture=np.array(ftex), textures=textures)
     scene = LoadedScene(record=Scene(env_id="generic-tiles", source="generic", scene_id="tiles"), color=mesh)
     be = RaycastBackend(scene)
-    assert len(be.atlas.pages) == 2 and be.atlas.wrap
+    assert be.atlas.textures == 3 and be.atlas.wrap
     intr = intrinsics_from_hfov(400, 200, 100)
     T = camera_to_world_from_yaw([2.0, 0.5, 2.5], math.radians(90), math.radians(-90))
     r = be.render(intr, T)
@@ -400,3 +400,45 @@ def test_untextured_faces_beside_textured_ones_use_their_colours():
     T2 = camera_to_world_from_yaw([3.0, 1.0, 0.5], math.radians(90), math.radians(-90))
     r2 = be.render(intrinsics_from_hfov(32, 32, 60), T2)
     assert (r2.rgb.reshape(-1, 3) == (10, 20, 30)).all()
+
+
+def test_far_fine_texture_is_averaged_by_mip_levels_near_one_keeps_its_texels():
+    """A 1-texel black/white checkerboard: seen up close (under a texel per pixel) the full-size texture is sampled
+    (bilinear: black and white texel centres with ramps between); seen from far away (many texels per pixel) the
+    pixels take a mip level's average (grey), not an aliased mix of black and white pixels."""
+    from ltrrie.render.textures import mip_chain
+
+    n = 256
+    checker = ((np.indices((n, n)).sum(0) % 2) * 255).astype(np.uint8)
+    tex = np.repeat(checker[..., None], 3, axis=2)
+    chain = mip_chain(tex)
+    assert [c.shape[0] for c in chain] == [256, 128, 64, 32, 16, 8, 4, 2, 1]
+    assert abs(int(chain[3].mean()) - 127) <= 1
+
+    scene = textured_quad(tex, size=2.0)  # 128 texels per metre
+    be = RaycastBackend(scene)
+    intr = intrinsics_from_hfov(64, 64, 60)  # focal ~55 px
+    near = be.render(intr, camera_to_world_from_yaw([1.0, 1.0, 0.2], math.radians(90), math.radians(-90)))
+    far = be.render(intr, camera_to_world_from_yaw([1.0, 1.0, 1.9], math.radians(90), math.radians(-90)))
+    # near: 0.2 m away, 128 * 0.2 / 55 = 0.46 texels per pixel: level 0, near-black and near-white pixels
+    centre = near.rgb[16:48, 16:48, 0].astype(int)
+    assert centre.min() < 40 and centre.max() > 215 and centre.std() > 25
+    # far: 1.9 m away, 4.4 texels per pixel: level 2, every pixel close to the average
+    body = far.rgb[8:56, 8:56, 0].astype(int)
+    assert np.abs(body - 127).max() <= 12, np.abs(body - 127).max()
+
+
+def test_raycast_rays_equal_open3d_pinhole_rays():
+    """The compiled pinhole rays are open3d's create_rays_pinhole (pixel centres at +0.5, camera-frame z = 1)."""
+    import open3d as o3d
+
+    from ltrrie.geometry.frames import K_matrix
+
+    be = RaycastBackend(box_house(1))
+    intr = intrinsics_from_hfov(96, 64, 70)
+    T = camera_to_world_from_yaw([2.0, 1.5, 1.0], math.radians(35), math.radians(-10))
+    ours = be.rays(intr, T).numpy()
+    ref = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+        o3d.core.Tensor(K_matrix(intr)), o3d.core.Tensor(np.linalg.inv(T)), 96, 64).numpy()
+    assert ours.shape == ref.shape == (64, 96, 6)
+    assert np.abs(ours - ref).max() < 1e-5

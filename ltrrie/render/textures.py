@@ -1,97 +1,95 @@
-"""Per-pixel texture sampling for the raycast renderer: texture atlases sampled with one cv2.remap per view.
+"""Per-pixel texture sampling for the raycast renderer: a mesh's textures (with their mip levels for colour) as one
+flat texel buffer plus per-face tables, sampled by the compiled kernels of :mod:`ltrrie.render.kernels` (one pass
+per view).
 
-Textures of one size are stacked vertically into pages (at most 32767 rows, cv2.remap's limit), each tile with a
-one-row wrap border above and below (the texture's last and first rows), so that bilinear filtering across a tile's
-top or bottom edge is glTF's REPEAT; across the left and right edges cv2's BORDER_WRAP does it, every tile of a page
-being the page's full width. A face's corner texture coordinates are precomputed in texel units (x = u * W - 0.5,
-y = (1 - v) * H - 0.5: texel centres at integers, row 0 the top of the image); a hit's coordinate is interpolated
-with its barycentrics, wrapped vertically (only when some face's coordinates leave its tile) and offset into the
-page. Colour: bilinear. Ids: nearest (cv2 rounds to the nearest texel centre, i.e. texel floor(u * W)).
+A face's corner texture coordinates are precomputed in texel units of its own texture (x = u * W - 0.5,
+y = (1 - v) * H - 0.5: texel centres at integers, row 0 the top of the image) as (x0, x1 - x0, x2 - x0, y0, y1 - y0,
+y2 - y0), so that a hit's coordinate is x0 + b1 * (x1 - x0) + b2 * (x2 - x0) with its barycentrics (b1, b2).
+Texel indices wrap on both axes (glTF REPEAT). Colour: mipmapped (each level the previous one halved with area
+averaging, down to 1 texel), the level chosen per pixel from its footprint (texels per pixel = the face's texel
+density per metre x depth / focal length; obliqueness is not counted, so grazing surfaces are filtered less than a
+GPU's isotropic filter would), bilinear within the level: far, finely textured surfaces are averaged instead of
+aliased, and a small working set keeps it fast. Ids: nearest texel of the full-size texture (texel floor(u * W),
+floor((1 - v) * H)). Textures of any size and number, no size limit beyond memory.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-
-MAX_ROWS = 32767  # cv2.remap: source rows and columns must be below SHRT_MAX
-
-
-@dataclass
-class Page:
-    image: np.ndarray  # (rows, W[, C]) the stacked tiles
-    height: int  # H of its textures
-    width: int
 
 
 class TextureAtlas:
-    """Textures (list of (H, W[, C]) arrays) + a mesh's per-face texture index and uvs -> per-pixel samples."""
+    """Textures (list of (H, W[, C]) arrays of one dtype and channel count) + a mesh's per-face texture index and
+    uvs -> the kernels' tables."""
 
-    def __init__(self, textures: list, uv: np.ndarray, faces: np.ndarray, face_texture: np.ndarray):
-        self.pages: list[Page] = []
+    def __init__(self, textures: list, uv: np.ndarray, faces: np.ndarray, face_texture: np.ndarray,
+                 vertices: np.ndarray | None = None, mipmaps: bool = False):
+        """``vertices`` (with ``mipmaps``): the mesh's vertices, for the faces' texel density (without them every
+        pixel samples the full-size texture)."""
         n = len(textures)
-        self.tex_page = np.full(n, -1, np.int16)
-        self.tex_row = np.zeros(n, np.float64)  # atlas row of the texture's row 0
-        by_size: dict = {}
-        for i, t in enumerate(textures):
-            by_size.setdefault(tuple(t.shape), []).append(i)
-        for shape, ids in sorted(by_size.items()):
-            H, W = shape[0], shape[1]
-            per_page = max(1, MAX_ROWS // (H + 2))
-            if H + 2 > MAX_ROWS or W >= MAX_ROWS:
-                raise ValueError(f"texture of {W}x{H} texels is too large for cv2.remap")
-            for s in range(0, len(ids), per_page):
-                chunk = ids[s:s + per_page]
-                img = np.empty(((H + 2) * len(chunk),) + shape[1:], dtype=textures[chunk[0]].dtype)
-                for k, i in enumerate(chunk):
-                    t = textures[i]
-                    o = k * (H + 2)
-                    img[o] = t[H - 1]
-                    img[o + 1:o + 1 + H] = t
-                    img[o + 1 + H] = t[0]
-                    self.tex_page[i] = len(self.pages)
-                    self.tex_row[i] = o + 1
-                self.pages.append(Page(img, H, W))
+        self.textures = n
+        self.channels = 1 if not n or textures[0].ndim == 2 else int(textures[0].shape[2])
+        shapes = [t.shape[:2] for t in textures]
+        self.tex_h = np.array([s[0] for s in shapes], np.int64)
+        self.tex_w = np.array([s[1] for s in shapes], np.int64)
+        sizes = self.tex_h * self.tex_w * self.channels
+        self.tex_off = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64) if n else np.zeros(0, np.int64)
+        dtype = textures[0].dtype if n else np.uint8
+        chains = [mip_chain(t) if mipmaps else [t] for t in textures]
+        L = max([len(ch) for ch in chains], default=1)
+        self.n_levels = np.array([len(ch) for ch in chains], np.int64)
+        self.lvl_off = np.zeros((n, L), np.int64)
+        self.lvl_w = np.ones((n, L), np.int64)
+        self.lvl_h = np.ones((n, L), np.int64)
+        self.lvl_scale = np.ones((n, L, 2), np.float32)
+        parts, o = [], 0
+        for k, ch in enumerate(chains):
+            for lv, img in enumerate(ch):
+                img = np.ascontiguousarray(img, dtype=dtype)
+                self.lvl_off[k, lv] = o
+                self.lvl_h[k, lv], self.lvl_w[k, lv] = img.shape[:2]
+                self.lvl_scale[k, lv] = (img.shape[1] / ch[0].shape[1], img.shape[0] / ch[0].shape[0])
+                parts.append(img.reshape(-1))
+                o += img.size
+        self.tex_off = self.lvl_off[:, 0].copy()
+        self.texels = np.concatenate(parts) if n else np.zeros(1, dtype)
         ft = np.asarray(face_texture).astype(np.int64)
         ok = (ft >= 0) & (ft < n)
+        self.face_tex = np.where(ok, ft, -1).astype(np.int32)
         fti = np.where(ok, ft, 0)
-        self.face_page = np.where(ok, self.tex_page[fti] if n else -1, -1).astype(np.int16)
-        size = np.zeros((len(ft), 2))
+        size = np.ones((len(ft), 2))
         if n:
-            hw = np.array([t.shape[:2] for t in textures], dtype=np.float64)
-            size[ok] = hw[fti[ok]]
+            size[ok] = np.stack([self.tex_h, self.tex_w], 1)[fti[ok]]
         c = np.asarray(uv, dtype=np.float64)[np.asarray(faces)]  # (M, 3, 2)
         x = c[..., 0] * size[:, 1:2] - 0.5
         y = (1.0 - c[..., 1]) * size[:, 0:1] - 0.5
-        # vertical wrapping is needed when some face's corners leave its tile (tiling textures)
-        H_f = size[:, 0:1]
-        self.wrap = bool(ok.any() and ((y[ok] < -0.5 - 1e-6) | (y[ok] > H_f[ok] - 0.5 + 1e-6)).any())
-        # cv2.remap takes a slow border path for every tap outside the page: bring x into [0, W) first
-        W_f = size[:, 1:2]
-        self.wrap_x = bool(ok.any() and ((x[ok] < -0.5 - 1e-6) | (x[ok] > W_f[ok] - 0.5 + 1e-6)).any())
-        row = np.where(ok, self.tex_row[fti] if n else 0.0, 0.0)
-        if not self.wrap:
-            y = y + row[:, None]  # fold the tile offset in: no per-pixel wrap or offset
+        # whether some face's corners leave its texture (tiling uvs: the kernels wrap every texel index anyway)
+        self.wrap = bool(ok.any() and ((x[ok] < -0.5 - 1e-6) | (x[ok] > size[ok, 1:2] - 0.5 + 1e-6)
+                                       | (y[ok] < -0.5 - 1e-6) | (y[ok] > size[ok, 0:1] - 0.5 + 1e-6)).any())
         t = np.stack([x[:, 0], x[:, 1] - x[:, 0], x[:, 2] - x[:, 0], y[:, 0], y[:, 1] - y[:, 0], y[:, 2] - y[:, 0]],
                      axis=1)
         t[~ok] = 0.0
-        self.table = t.astype(np.float32)
-        if self.wrap:
-            self.face_height = np.where(ok, size[:, 0], 1.0).astype(np.float32)
-            self.face_row = row.astype(np.float32)
-        self.single_page = len(self.pages) == 1 and bool(ok.all())
-        self._corners = (x, y, ok, fti, size)  # for face_constants(); dropped once used
+        self.table = np.ascontiguousarray(t, dtype=np.float32)
+        self.face_density = np.zeros(len(ft), np.float32)  # texels per metre; 0: always the full-size level
+        if mipmaps and vertices is not None and n:
+            v = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
+            world = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+            texel_area = 0.5 * np.abs(t[:, 1] * t[:, 5] - t[:, 2] * t[:, 4])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                d = np.sqrt(texel_area / world)
+            self.face_density = np.where(ok & np.isfinite(d), d, 0.0).astype(np.float32)
+        self.faces = np.ascontiguousarray(np.concatenate(
+            [self.table, self.face_density[:, None], self.face_tex[:, None].astype(np.float32)], axis=1)) if mipmaps \
+            else None  # shade_rgb's per-face record
+        self._corners = (x, y, ok, fti)  # for face_constants(); dropped once used
 
     def face_constants(self, textures: list) -> np.ndarray:
         """Per face, the texel value when the whole triangle lies inside one texel (all corners' nearest texel
         is the same, unwrapped: a texel is convex), else -1: such faces need no per-pixel lookup for nearest
         sampling. Exact, not an estimate. Values must be >= 0 (instance ids)."""
-        x, y, ok, fti, size = self._corners
+        x, y, ok, fti = self._corners
         self._corners = None
         cx = np.floor(x + 0.5)  # texel of x = u * W - 0.5 is floor(u * W) = floor(x + 0.5)
         cy = np.floor(y + 0.5)
-        if not self.wrap:
-            cy = cy - np.where(ok, self.tex_row[fti] if len(textures) else 0.0, 0.0)[:, None]
         one = ok & (cx == cx[:, :1]).all(axis=1) & (cy == cy[:, :1]).all(axis=1)
         out = np.full(len(ok), -1, np.int64)
         for k, t in enumerate(textures):
@@ -101,82 +99,40 @@ class TextureAtlas:
                 out[sel] = t[(cy[sel, 0].astype(np.int64) % H), (cx[sel, 0].astype(np.int64) % W)]
         return out.astype(np.int32)
 
-    def coords(self, prim: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Page coordinates (x, y) of the hits (faces ``prim``, barycentrics ``bary`` (n, 2))."""
-        t = np.take(self.table, prim, axis=0, mode="clip")
-        b1 = bary[:, 0]
-        b2 = bary[:, 1]
-        x = t[:, 1] * b1
-        x += t[:, 2] * b2
-        x += t[:, 0]
-        y = t[:, 4] * b1
-        y += t[:, 5] * b2
-        y += t[:, 3]
-        if self.wrap_x and self.single_page:
-            Wp = np.float32(self.pages[0].width)
-            w = x * (np.float32(1.0) / Wp)
-            np.floor(w, out=w)
-            w *= Wp
-            x -= w
-        if self.wrap:  # y mod H (a page's textures share H): y - H * floor(y / H), then the tile's row offset
-            if self.single_page:
-                H = np.float32(self.pages[0].height)
-                w = y * (np.float32(1.0) / H)
-            else:
-                H = np.take(self.face_height, prim, mode="clip")
-                w = y / H
-            np.floor(w, out=w)
-            w *= H
-            y -= w
-            y += np.take(self.face_row, prim, mode="clip")
-        return x, y
+    def image(self, k: int, level: int = 0) -> np.ndarray:
+        """Texture k (at a mip level) as an (H, W[, C]) view of the flat buffer."""
+        h, w, c = int(self.lvl_h[k, level]), int(self.lvl_w[k, level]), self.channels
+        o = int(self.lvl_off[k, level])
+        a = self.texels[o:o + h * w * c]
+        return a.reshape(h, w, c) if c > 1 else a.reshape(h, w)
 
-    def sample(self, prim: np.ndarray, bary: np.ndarray, interpolation: int, shape=None, fill=None):
-        """Samples at the hits: (n, C) or (n,), and the pixels whose face has no texture (indices, a slice for all,
-        or None for none), which get ``fill`` when given (else they are left for the caller)."""
-        x, y = self.coords(prim, bary)
-        if self.single_page:
-            return remap(self.pages[0].image, x, y, interpolation, shape), None
-        page = np.take(self.face_page, prim, mode="clip")
-        first = self.pages[0].image if self.pages else np.zeros((1, 1), np.int32)
-        out = np.empty((len(prim),) + first.shape[2:], dtype=first.dtype)
-        untextured = None
-        for p, idx in group(page, len(self.pages)):
-            if p < 0:
-                untextured = slice(None) if idx is None else idx
-                if fill is not None:
-                    out[idx] = fill
-                continue
-            if idx is None:
-                out[:] = remap(self.pages[p].image, x, y, interpolation, shape)
-            else:
-                out[idx] = remap(self.pages[p].image, x[idx], y[idx], interpolation)
-        return out, untextured
+    def mip_args(self) -> tuple:
+        """shade_rgb's texture arguments after inv_f: texels, lvl_off, lvl_w, lvl_h, lvl_scale, n_levels."""
+        return self.texels, self.lvl_off, self.lvl_w, self.lvl_h, self.lvl_scale, self.n_levels
+
+    def args(self) -> tuple:
+        """The arguments the kernels take after the per-view ones: table, face_tex, texels, tex_off, tex_w, tex_h."""
+        return self.table, self.face_tex, self.texels, self.tex_off, self.tex_w, self.tex_h
+
+    @staticmethod
+    def empty(n_faces: int, dtype=np.uint8, mipmaps: bool = False) -> "TextureAtlas":
+        """No textures: every face untextured."""
+        atlas = TextureAtlas([], np.zeros((1, 2)), np.zeros((n_faces, 3), np.int64), np.full(n_faces, -1),
+                             mipmaps=mipmaps)
+        atlas.texels = np.zeros(1, dtype)
+        return atlas
 
 
-def group(key: np.ndarray, n: int):
-    """[(key value or -1, pixel indices, or None for all pixels)] for int16 keys in -1..n-1."""
-    counts = np.bincount(key + 1, minlength=n + 1)
-    present = np.flatnonzero(counts)
-    if len(present) == 1:
-        return [(int(present[0]) - 1, None)]
-    order = np.argsort(key, kind="stable")  # radix sort for int16
-    ends = np.cumsum(counts)
-    return [(int(k) - 1, order[ends[k] - counts[k]:ends[k]]) for k in present]
-
-
-def remap(image: np.ndarray, x: np.ndarray, y: np.ndarray, interpolation: int, shape=None) -> np.ndarray:
-    """cv2.remap of ``image`` at coordinates (x, y) with horizontal wrapping; ``shape``: the (rows, cols) of a
-    full band of pixels (else any length, padded to rows of 1024). Returns (n, C) or (n,)."""
+def mip_chain(texture: np.ndarray) -> list:
+    """The texture and its mip levels: each the previous halved (floor, at least 1) by area averaging, down to a
+    single texel."""
     import cv2
 
-    n = len(x)
-    if shape is None:
-        cols = 1024
-        pad = (-n) % cols
-        if pad:
-            x = np.concatenate([x, np.zeros(pad, np.float32)])
-            y = np.concatenate([y, np.zeros(pad, np.float32)])
-        shape = (len(x) // cols, cols)
-    out = cv2.remap(image, x.reshape(shape), y.reshape(shape), interpolation, borderMode=cv2.BORDER_WRAP)
-    return (out.reshape(-1, out.shape[2]) if out.ndim == 3 else out.reshape(-1))[:n]
+    out = [texture]
+    t = texture
+    while t.shape[0] > 1 or t.shape[1] > 1:
+        t = cv2.resize(t, (max(1, t.shape[1] // 2), max(1, t.shape[0] // 2)), interpolation=cv2.INTER_AREA)
+        if t.ndim < texture.ndim:  # cv2 drops a channel axis of length 1
+            t = t[..., None]
+        out.append(t)
+    return out
