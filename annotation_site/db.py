@@ -21,7 +21,7 @@ from typing import Iterator
 
 from sqlalchemy import create_engine, event, text
 from sqlalchemy.engine import Engine, make_url
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
@@ -53,7 +53,9 @@ class Database:
                                         connect_args={"check_same_thread": False, "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
             _sqlite_events(self.engine)
         elif self.dialect == "postgresql":
-            self.engine = create_engine(self.url, pool_size=pool_size, max_overflow=pool_size, pool_pre_ping=True)
+            # no pre-ping (a round trip per checkout): a connection the server dropped fails its first statement,
+            # SQLAlchemy then refreshes the whole pool, and run() retries a transaction once on such a failure
+            self.engine = create_engine(self.url, pool_size=pool_size, max_overflow=pool_size, pool_recycle=1800)
         else:
             raise ValueError(f"unsupported database {redact(db)!r}: give a SQLite file path or a postgresql:// URL")
         self._sessions = sessionmaker(self.engine, expire_on_commit=False)
@@ -95,8 +97,14 @@ class Database:
                     if self._committer is None:
                         self._committer = GroupCommitter(self)
             return self._committer.run(fn)
-        with self.write() as s:
-            return fn(s)
+        for attempt in (0, 1):
+            try:
+                with self.write() as s:
+                    return fn(s)
+            except DBAPIError as e:  # the connection was gone (server restarted); every transaction here is
+                # idempotent (claims return the active lease, submissions are keyed), so one retry is safe
+                if not (e.connection_invalidated and attempt == 0):
+                    raise
 
     @contextmanager
     def read(self) -> Iterator[Session]:

@@ -168,7 +168,9 @@ async def _annotator(i: int, base: str, study: str, session, result: LoadResult,
         annotator = body["annotator"]
         while time.monotonic() < deadline:
             t0 = time.perf_counter()
+            started = time.monotonic()
             status, body = await call("POST", "/api/v1/tasks/claim", headers=headers)
+            claim_ms = (time.perf_counter() - t0) * 1000
             if status != 200:
                 result.error(f"claim:{status}")
                 await asyncio.sleep(0.1)
@@ -185,6 +187,9 @@ async def _annotator(i: int, base: str, study: str, session, result: LoadResult,
             if rng.random() < 0.2 and body["task"]["target"]["candidates"]:
                 payload["target_candidate"] = body["task"]["target"]["candidates"][0]["index"]
             url = f"/api/v1/tasks/{task_id}/submit"
+            if think[1] > 0:  # looking at the images and writing, the task leased meanwhile
+                await asyncio.sleep(rng.uniform(*think))
+            t1 = time.perf_counter()
             if rng.random() < double_rate:  # a double click: the same submission twice at once
                 (s1, b1), (s2, b2) = await asyncio.gather(call("POST", url, json=payload, headers=headers),
                                                           call("POST", url, json=payload, headers=headers))
@@ -196,12 +201,10 @@ async def _annotator(i: int, base: str, study: str, session, result: LoadResult,
                 status, body = await call("POST", url, json=payload, headers=headers)
             if status in (200, 201):
                 result.stored.append(Stored(body["annotation_id"], task_id, annotator, key))
-                result.round_trips_ms.append((time.perf_counter() - t0) * 1000)
-                result.round_trip_starts.append(time.monotonic() - (time.perf_counter() - t0))
+                result.round_trips_ms.append(claim_ms + (time.perf_counter() - t1) * 1000)
+                result.round_trip_starts.append(started)
             else:
                 result.error(f"submit:{status}:{(body or {}).get('error')}")
-            if think[1] > 0:
-                await asyncio.sleep(rng.uniform(*think))
     except NetworkDown:
         return
 
@@ -209,8 +212,11 @@ async def _annotator(i: int, base: str, study: str, session, result: LoadResult,
 async def simulate(base: str, study: str, annotators: int, seconds: float, think: tuple[float, float] = (0.0, 0.0),
                    double_rate: float = 0.05, quit_on_error: float = 0.0, until_empty: bool = False,
                    seed: int = 0, prefix: Optional[str] = None, ramp_s: float = 0.5) -> LoadResult:
-    """``annotators`` simulated workers claiming and submitting for ``seconds``. A share ``quit_on_error`` of them
-    walks away at the first network error (their leases are left to expire); the others retry."""
+    """``annotators`` simulated workers claiming and submitting for ``seconds``. Between a claim and its submit
+    each one takes a ``think`` time (uniform in the range: looking at the images and writing, as a worker holds a
+    task), then claims the next task at once. A round trip is the claim's time plus the submit's (the think time
+    between them not counted). A share ``quit_on_error`` of them walks away at the first network error (their
+    leases are left to expire); the others retry."""
     import aiohttp
 
     rng = random.Random(seed)

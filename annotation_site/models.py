@@ -140,6 +140,7 @@ class Annotation(Base):
               postgresql_where=text("status != 'rejected' AND task_id IS NOT NULL")),
         Index("ix_annotations_study_norm", "study_id", "norm_hash"),
         Index("ix_annotations_study_created", "study_id", "created_at"),
+        Index("ix_annotations_session", "session_id"),
     )
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
     study_id: Mapped[int] = mapped_column(ForeignKey("studies.id"))

@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Optional
 
-from sqlalchemy import exists, func, select, update
+from sqlalchemy import bindparam, exists, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
 from . import qc
@@ -124,10 +124,90 @@ def _claim(db: Database, study: Study, session_id: str, annotator_id: int, now: 
     return db.run(lambda s: _claim_tx(s, db, study, session_id, annotator_id, now, lease_s, quota, cfg, pg))
 
 
+# -- the statements of the hot path, built once (bind parameters): SQLAlchemy then reuses their compiled form and
+# cache keys instead of building and hashing expressions on every request
+_P = bindparam
+_LOCK_ANNOTATOR = select(Annotator.id).where(Annotator.id == _P("annotator")).with_for_update()
+_COMPLETED = select(func.count()).select_from(Annotation).where(Annotation.session_id == _P("session")) \
+    .scalar_subquery()
+_SESSION_START = select(_COMPLETED.label("completed"), Lease.id).select_from(select(1).subquery()) \
+    .outerjoin(Lease, (Lease.session_id == _P("session")) & (Lease.state == "active"))
+_NOT_SEEN = ~exists().where(Lease.pair_id == Task.pair_id, Lease.annotator_id == _P("annotator"))
+_PICK = select(Task.id, Task.pair_id, Task.lease_id, Pair.id.label("pair_pk"), Pair.pub, Pair.data, Pair.is_gold) \
+    .join(Pair, Pair.id == Task.pair_id)
+_PICK_EXPIRED = _PICK.where(Task.study_id == _P("study"), Task.state == "leased", Task.lease_expires_at < _P("now"),
+                            _NOT_SEEN).order_by(Task.lease_expires_at).limit(1)
+_PICK_OPEN = _PICK.where(Task.study_id == _P("study"), Task.state == "open", _NOT_SEEN) \
+    .order_by(Task.slot, Task.order_key).limit(1)
+_PICKS = {False: (_PICK_EXPIRED, _PICK_OPEN),
+          True: tuple(q.with_for_update(skip_locked=True, of=Task) for q in (_PICK_EXPIRED, _PICK_OPEN))}
+_INSERT_LEASE = insert(Lease)
+_EXPIRE_LEASE = update(Lease).where(Lease.id == _P("old"), Lease.state == "active").values(state="expired")
+_LEASE_TASK = update(Task).where(Task.id == _P("task")).values(state="leased", lease_id=_P("lease"),
+                                                                 lease_expires_at=_P("until"))
+_TASK_OF_LEASE = select(Task.id, Task.state, Task.lease_id).where(
+    Task.id == select(Lease.task_id).where(Lease.id == _P("lease")).scalar_subquery()).with_for_update()
+_TASK = select(Task.id, Task.state, Task.lease_id).where(Task.id == _P("task"))
+_LEASE_PAIR = select(Lease.id, Lease.study_id, Lease.task_id, Lease.annotator_id, Lease.session_id, Lease.state,
+                     Lease.created_at, Pair.id.label("pair_pk"), Pair.pub, Pair.data, Pair.is_gold, Pair.gold) \
+    .join(Pair, Pair.id == Lease.pair_id).where(Lease.id == _P("lease"))
+_LEASE_PAIRS = {False: _LEASE_PAIR, True: _LEASE_PAIR.with_for_update(of=Lease)}
+_OWN = select(Annotation.id, Annotation.lease_id, Annotation.submission_key, Annotation.instruction,
+              Annotation.norm_hash).where(Annotation.annotator_id == _P("annotator"))
+_DUPLICATE_IN_STUDY = select(Annotation.id).where(Annotation.study_id == _P("study"), Annotation.norm_hash == _P("h"),
+                                                  Annotation.annotator_id != _P("annotator")).limit(1)
+_INSERT_ANNOTATION = insert(Annotation)
+_SUBMIT_LEASE = update(Lease).where(Lease.id == _P("lease")).values(state="submitted")
+_FILL_TASK = update(Task).where(Task.id == _P("task")).values(state="done", lease_expires_at=None)
+
+
+def _pair(row) -> Pair:
+    """A detached Pair from a row with pair_pk, pub, data, is_gold (what the task page and the box checks read)."""
+    return Pair(id=row.pair_pk, pub=row.pub, data=row.data, is_gold=row.is_gold)
+
+
 def _claim_tx(s, db, study, session_id, annotator_id, now, lease_s, quota, cfg, pg) -> ClaimResult:
+    """Few round trips, no ORM flush on the common path: (PostgreSQL: lock the annotator,) read the session's
+    active lease and count in one statement, pick a slot with its pair in one, insert the lease, mark the slot."""
     now = time.time() if now is None else now
     if pg:
-        s.execute(select(Annotator.id).where(Annotator.id == annotator_id).with_for_update())
+        s.execute(_LOCK_ANNOTATOR, {"annotator": annotator_id})
+    first = s.execute(_SESSION_START, {"session": session_id}).all()
+    completed = int(first[0].completed or 0)
+    if any(r.id is not None for r in first):
+        resumed = _resume(s, db, session_id, now, lease_s, quota, completed)
+        if resumed is not None:
+            return resumed
+    if completed >= quota:
+        return _done(s, session_id, completed, quota, "quota", now)
+    gold = _gold_due(s, cfg, study, session_id, annotator_id)
+    if gold is not None:
+        lease = Lease(id=new_id(), study_id=study.id, pair_id=gold, task_id=None, annotator_id=annotator_id,
+                      session_id=session_id, state="active", created_at=now, expires_at=now + lease_s)
+        s.add(lease)
+        return ClaimResult(lease, s.get(Pair, gold), completed, quota, False, None)
+
+    picked = None
+    params = {"study": study.id, "annotator": annotator_id, "now": now}
+    for q in _PICKS[pg]:
+        picked = s.execute(q, params).first()
+        if picked is not None:
+            break
+    if picked is None:
+        return _done(s, session_id, completed, quota, "no_tasks", now)
+    values = dict(id=new_id(), study_id=study.id, pair_id=picked.pair_id, task_id=picked.id,
+                  annotator_id=annotator_id, session_id=session_id, state="active", created_at=now,
+                  expires_at=now + lease_s)
+    s.execute(_INSERT_LEASE, values)
+    if picked.lease_id:
+        s.execute(_EXPIRE_LEASE, {"old": picked.lease_id})
+    s.execute(_LEASE_TASK, {"task": picked.id, "lease": values["id"], "until": now + lease_s})
+    return ClaimResult(Lease(**values), _pair(picked), completed, quota, False, None)
+
+
+def _resume(s, db, session_id, now, lease_s, quota, completed) -> Optional[ClaimResult]:
+    """The session's active lease again (a reload, a second tab), its reservation renewed if it ran out; None
+    when every active lease lost its slot (they are marked expired)."""
     for lease in s.scalars(select(Lease).where(Lease.session_id == session_id, Lease.state == "active")).all():
         if lease.task_id is not None:
             task = s.get(Task, lease.task_id, **_locking(db))
@@ -139,45 +219,13 @@ def _claim_tx(s, db, study, session_id, annotator_id, now, lease_s, quota, cfg, 
                 lease.expires_at = now + lease_s
         elif lease.expires_at < now:
             lease.expires_at = now + lease_s
-        return ClaimResult(lease, s.get(Pair, lease.pair_id), _completed(s, session_id), quota, False, None)
-
-    completed = _completed(s, session_id)
-    if completed >= quota:
-        return _done(s, session_id, completed, quota, "quota", now)
-    gold = _gold_due(s, cfg, study, session_id, annotator_id)
-    if gold is not None:
-        lease = Lease(id=new_id(), study_id=study.id, pair_id=gold, task_id=None, annotator_id=annotator_id,
-                      session_id=session_id, state="active", created_at=now, expires_at=now + lease_s)
-        s.add(lease)
-        return ClaimResult(lease, s.get(Pair, gold), completed, quota, False, None)
-
-    not_seen = ~exists().where(Lease.pair_id == Task.pair_id, Lease.annotator_id == annotator_id)
-    picked = None
-    for cond, order in ((Task.state == "leased") & (Task.lease_expires_at < now), (Task.lease_expires_at,)), \
-                       ((Task.state == "open"), (Task.slot, Task.order_key)):
-        q = select(Task.id, Task.pair_id, Task.lease_id).where(Task.study_id == study.id, cond, not_seen) \
-            .order_by(*order).limit(1)
-        if pg:
-            q = q.with_for_update(skip_locked=True, of=Task)
-        picked = s.execute(q).first()
-        if picked is not None:
-            break
-    if picked is None:
-        return _done(s, session_id, completed, quota, "no_tasks", now)
-    task_id, pair_pk, old_lease = picked
-    lease = Lease(id=new_id(), study_id=study.id, pair_id=pair_pk, task_id=task_id, annotator_id=annotator_id,
-                  session_id=session_id, state="active", created_at=now, expires_at=now + lease_s)
-    s.add(lease)
-    if old_lease:
-        s.execute(update(Lease).where(Lease.id == old_lease, Lease.state == "active").values(state="expired"))
-    s.execute(update(Task).where(Task.id == task_id).values(state="leased", lease_id=lease.id,
-                                                             lease_expires_at=now + lease_s))
+        return ClaimResult(lease, s.get(Pair, lease.pair_id), completed, quota, False, None)
     s.flush()
-    return ClaimResult(lease, s.get(Pair, pair_pk), completed, quota, False, None)
+    return None
 
 
 def _completed(s, session_id: str) -> int:
-    return s.scalar(select(func.count()).select_from(Annotation).where(Annotation.session_id == session_id)) or 0
+    return s.scalar(select(_COMPLETED), {"session": session_id}) or 0
 
 
 def _done(s, session_id, completed, quota, reason, now) -> ClaimResult:
@@ -201,11 +249,37 @@ def _gold_due(s, cfg: dict, study: Study, session_id: str, annotator_id: int) ->
                     .order_by(Pair.seq).limit(1))
 
 
-def progress(db: Database, study: Study, session_id: str) -> tuple[int, int, Optional[float]]:
+@dataclass
+class SessionState:
+    completed: int
+    quota: int
+    completed_at: Optional[float]
+    params: dict
+    annotator_hash: str
+    active_lease: Optional[str]
+
+
+def session_state(db: Database, study: Study, session_id: str) -> Optional[SessionState]:
+    """A session's progress, completion time, entry parameters, annotator hash and active lease, in one read."""
     cfg = merged_config(study.config)
+    active = select(Lease.id).where(Lease.session_id == session_id, Lease.state == "active").limit(1) \
+        .scalar_subquery()
     with db.read() as s:
-        ws = s.get(WorkSession, session_id)
-        return _completed(s, session_id), int(cfg["tasks_per_session"]), ws.completed_at if ws else None
+        row = s.execute(select(WorkSession.completed_at, WorkSession.params, Annotator.hash,
+                               _COMPLETED.label("completed"), active.label("active"))
+                        .join(Annotator, Annotator.id == WorkSession.annotator_id)
+                        .where(WorkSession.id == session_id), {"session": session_id}).first()
+    if row is None:
+        return None
+    return SessionState(int(row.completed or 0), int(cfg["tasks_per_session"]), row.completed_at,
+                        dict(row.params or {}), row.hash, row.active)
+
+
+def progress(db: Database, study: Study, session_id: str) -> tuple[int, int, Optional[float]]:
+    st = session_state(db, study, session_id)
+    if st is None:
+        return 0, int(merged_config(study.config)["tasks_per_session"]), None
+    return st.completed, st.quota, st.completed_at
 
 
 def active_lease(db: Database, session_id: str) -> Optional[str]:
@@ -288,66 +362,68 @@ def _submit(db, study, session_id, annotator_id, lease_id, sub: Submission, now)
 
 
 def _submit_tx(s, db, study, annotator_id, lease_id, sub: Submission, now, cfg) -> tuple[Annotation, bool]:
+    """Few round trips, no ORM flush: (PostgreSQL: lock the slot,) the lease with its pair (locked after the slot:
+    the one order every transaction here uses), the annotator's own annotations (the retry check and the QC
+    comparisons in one read), the study-wide duplicate check, then the insert and two updates."""
     now = time.time() if now is None else now
-    lease = s.get(Lease, lease_id) if isinstance(lease_id, str) and len(lease_id) <= 64 else None
+    if not (isinstance(lease_id, str) and len(lease_id) <= 64):
+        raise QueueError(404, "no_such_task", "no such task")
+    pg = not db.is_sqlite
+    task = None
+    if pg:  # the slot first (if the lease has one), then the lease
+        task = s.execute(_TASK_OF_LEASE, {"lease": lease_id}).first()
+    lease = s.execute(_LEASE_PAIRS[pg], {"lease": lease_id}).first()
     if lease is None or lease.study_id != study.id:
         raise QueueError(404, "no_such_task", "no such task")
     if lease.annotator_id != annotator_id:
         raise QueueError(403, "not_your_task", "this task belongs to another annotator")
-    # PostgreSQL row locks in the one order every transaction here uses: task, then lease
-    task = s.get(Task, lease.task_id, **_locking(db)) if lease.task_id is not None else None
-    if not db.is_sqlite:
-        s.refresh(lease, with_for_update=True)
-    existing = s.scalar(select(Annotation).where(Annotation.annotator_id == annotator_id,
-                                                 Annotation.submission_key == sub.submission_key))
+    if not pg and lease.task_id is not None:
+        task = s.execute(_TASK, {"task": lease.task_id}).first()
+    own = s.execute(_OWN, {"annotator": annotator_id}).all()
+    existing = next((a for a in own if a.submission_key == sub.submission_key), None)
     if existing is not None:
         if existing.lease_id != lease_id:
             raise QueueError(409, "key_reused", "this submission key was already used for another task")
-        return existing, False
+        return s.get(Annotation, existing.id), False
     if lease.state == "submitted":
-        done = s.scalar(select(Annotation.id).where(Annotation.lease_id == lease_id))
+        done = next((a.id for a in own if a.lease_id == lease_id), None)
         raise QueueError(409, "already_submitted", "this task was already submitted", annotation_id=done)
     if task is not None:
         if not (task.state == "leased" and task.lease_id == lease.id):
             raise QueueError(409, "lease_lost", "the time for this task ran out and it was given to someone "
                                                 "else; please take the next task")
-    pair = s.get(Pair, lease.pair_id)
+    pair = lease
     target = choose_box(pair.data["target"], "target", sub.target_candidate, sub.target_bbox)
     receptacle = choose_box(pair.data["receptacle"], "receptacle", sub.receptacle_candidate, sub.receptacle_bbox)
     seconds = round(now - lease.created_at, 3)
     text = sub.instruction
     h = qc.norm_hash(text)
     flags = set(qc.local_flags(text, seconds, cfg["qc"]))
-    own = s.execute(select(Annotation.instruction, Annotation.norm_hash)
-                    .where(Annotation.annotator_id == annotator_id)).all()
-    if any(oh == h for _, oh in own):
+    if any(a.norm_hash == h for a in own):
         flags.add("duplicate_own")
     elif own:
         sh = qc.shingles(text)
-        if any(qc.jaccard(sh, qc.shingles(o)) >= float(cfg["qc"]["near_duplicate"]) for o, _ in own):
+        if any(qc.jaccard(sh, qc.shingles(a.instruction)) >= float(cfg["qc"]["near_duplicate"]) for a in own):
             flags.add("near_duplicate_own")
-    if s.scalar(select(Annotation.id).where(Annotation.study_id == study.id, Annotation.norm_hash == h,
-                                            Annotation.annotator_id != annotator_id).limit(1)):
+    if s.scalar(_DUPLICATE_IN_STUDY, {"study": study.id, "h": h, "annotator": annotator_id}):
         flags.add("duplicate_study")
     if pair.is_gold and qc.gold_failed(pair.gold, text, target["instance_id"], receptacle["instance_id"]):
         flags.add("gold_failed")
     order = {n: i for i, n in enumerate(qc.ANNOTATION_FLAGS)}
-    ann = Annotation(
-        id=new_id(), study_id=study.id, pair_id=pair.id, task_id=lease.task_id, lease_id=lease.id,
+    values = dict(
+        id=new_id(), study_id=study.id, pair_id=pair.pair_pk, task_id=lease.task_id, lease_id=lease.id,
         annotator_id=annotator_id, session_id=lease.session_id, submission_key=sub.submission_key,
         instruction=text, norm_hash=h, target_bbox=target["bbox"], receptacle_bbox=receptacle["bbox"],
         target_instance_id=target["instance_id"], receptacle_instance_id=receptacle["instance_id"],
         target_class=target["class"], receptacle_class=receptacle["class"], target_choice=target["choice"],
         receptacle_choice=receptacle["choice"], seconds=seconds, client_seconds=sub.client_seconds,
         status="pending", qc_flags=sorted(flags, key=order.get), is_gold=pair.is_gold, origin="site",
-        created_at=now)
-    s.add(ann)
-    lease.state = "submitted"
+        created_at=now, reviewed_at=None)
+    s.execute(_INSERT_ANNOTATION, values)
+    s.execute(_SUBMIT_LEASE, {"lease": lease.id})
     if task is not None:
-        task.state = "done"
-        task.lease_expires_at = None
-    s.flush()
-    return ann, True
+        s.execute(_FILL_TASK, {"task": task.id})
+    return Annotation(**values), True
 
 
 # -- reviewing -------------------------------------------------------------------------------------------------

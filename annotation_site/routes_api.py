@@ -193,17 +193,15 @@ def create_session(body: SessionIn, request: Request):
             summary="Progress of this session")
 def me(request: Request):
     from .app import current_worker
-    from .models import Annotator
 
     w = current_worker(request)
-    db = request.app.state.site.db
-    completed, quota, completed_at = queue.progress(db, w.study, w.session_id)
-    with db.read() as s:
-        h = s.get(Annotator, w.annotator_id).hash
-    done = completed_at is not None
-    code, url = completion(w.study, session_params(request, w.session_id), completed, done)
-    return {"annotator": h, "study": w.study.name, "completed": completed, "quota": quota, "done": done,
-            "task_id": queue.active_lease(db, w.session_id), "completion_code": code, "completion_url": url}
+    st = queue.session_state(request.app.state.site.db, w.study, w.session_id)
+    if st is None:
+        raise QueueError(401, "bad_session", "no valid session: open your study link again")
+    done = st.completed_at is not None
+    code, url = completion(w.study, st.params, st.completed, done)
+    return {"annotator": st.annotator_hash, "study": w.study.name, "completed": st.completed, "quota": st.quota,
+            "done": done, "task_id": st.active_lease, "completion_code": code, "completion_url": url}
 
 
 @router.post("/api/v1/tasks/claim", response_model=ClaimOut, responses=ERRORS, tags=["annotator"],

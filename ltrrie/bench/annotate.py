@@ -1,8 +1,9 @@
 """``ltrrie bench annotate``: simulated annotators claiming and submitting over HTTP against a real
 ``ltrrie annotate serve`` process, on SQLite and PostgreSQL, 50 and 200 annotators. Prints one object per run:
-rps (claim + submit round trips per second), p50_ms / p99_ms of a round trip, and the integrity counts lost,
-over_k, duplicates checked against the database afterwards. Each annotator waits ``--think-ms`` (uniform between
-half and one and a half of it) between tasks; 0 measures saturation. Annotators arrive spread over one think time
+rps (claim + submit round trips per second), p50_ms / p99_ms of a round trip (the claim's time plus the
+submit's), and the integrity counts lost, over_k, duplicates checked against the database afterwards. Each
+annotator holds a task for ``--think-ms`` (uniform between half and one and a half of it: looking and writing)
+between its claim and its submit, then claims the next; 0 measures saturation. Annotators arrive spread over one think time
 (as a crowd does, not all in the same second); p50_ms / p99_ms are over the round trips that began after that
 ramp (steady state), p99_ms_with_ramp over all. Server and load generator share the machine.
 The default think time, 10 s, is about a third of what a crowd worker takes to look at two images and write an
@@ -22,7 +23,8 @@ def add_arguments(p) -> None:
     p.add_argument("--annotators", default="50,200", help="comma-separated counts (default 50,200)")
     p.add_argument("--db", default="sqlite,postgresql", help="which databases (default sqlite,postgresql)")
     p.add_argument("--think-ms", type=float, default=10000.0,
-                   help="mean pause between tasks (default 10000, a third of a real worker's; 0: none)")
+                   help="mean time a task is held between claim and submit (default 10000, a third of a real "
+                   "worker's; 0: none)")
     p.add_argument("--workers", type=int, default=1, help="server processes (default 1)")
     p.add_argument("--pg-url", default=os.environ.get(PG_ENV, "postgresql://postgres@127.0.0.1:5432/postgres"),
                    help=f"PostgreSQL server to create a scratch database on (default ${PG_ENV} or local)")

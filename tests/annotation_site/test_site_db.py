@@ -6,7 +6,7 @@ import json
 import pytest
 from sqlalchemy import func, select
 
-from annotation_site import studies
+from annotation_site import loadgen, studies
 from annotation_site.db import Database, current_revision, head_revision, migrate
 from annotation_site.models import Base, Pair, Task
 from ltrrie.errors import InputError
@@ -102,3 +102,22 @@ def test_settings(db_url, build):
     assert cfg["qc"]["min_words"] == 2 and cfg["tasks_per_session"] == 4 and cfg["qc"]["min_seconds"] == 10.0
     assert cfg["completion_code"]
     db.dispose()
+
+
+def test_a_dropped_postgresql_connection_costs_no_transaction(pg_server):
+    """The server ends the pooled connections (a restart, an idle timeout): the next write transaction runs on a
+    fresh connection instead of failing (no pre-ping round trip is spent on every checkout for this)."""
+    import psycopg
+    from sqlalchemy import text
+
+    url = loadgen.create_pg_database(pg_server, "ltrrie_test")
+    db = Database(url)
+    try:
+        with db.engine.connect() as c:
+            pid = c.execute(text("SELECT pg_backend_pid()")).scalar()
+        with psycopg.connect(pg_server.replace("postgresql+psycopg://", "postgresql://"), autocommit=True) as admin:
+            admin.execute("SELECT pg_terminate_backend(%s)", (pid,))
+        assert db.run(lambda s: s.execute(text("SELECT pg_backend_pid()")).scalar()) != pid
+    finally:
+        db.dispose()
+        loadgen.drop_pg_database(pg_server, url)
