@@ -133,8 +133,8 @@ _COMPLETED = select(func.count()).select_from(Annotation).where(Annotation.sessi
 _SESSION_START = select(_COMPLETED.label("completed"), Lease.id).select_from(select(1).subquery()) \
     .outerjoin(Lease, (Lease.session_id == _P("session")) & (Lease.state == "active"))
 _NOT_SEEN = ~exists().where(Lease.pair_id == Task.pair_id, Lease.annotator_id == _P("annotator"))
-_PICK = select(Task.id, Task.pair_id, Task.lease_id, Pair.id.label("pair_pk"), Pair.pub, Pair.data, Pair.is_gold) \
-    .join(Pair, Pair.id == Task.pair_id)
+_PICK = select(Task.id, Task.pair_id, Task.lease_id, Pair.id.label("pair_pk"), Pair.pair_id.label("pair_name"),
+               Pair.study_id.label("pair_study"), Pair.pub, Pair.data, Pair.is_gold).join(Pair, Pair.id == Task.pair_id)
 _PICK_EXPIRED = _PICK.where(Task.study_id == _P("study"), Task.state == "leased", Task.lease_expires_at < _P("now"),
                             _NOT_SEEN).order_by(Task.lease_expires_at).limit(1)
 _PICK_OPEN = _PICK.where(Task.study_id == _P("study"), Task.state == "open", _NOT_SEEN) \
@@ -162,8 +162,9 @@ _FILL_TASK = update(Task).where(Task.id == _P("task")).values(state="done", leas
 
 
 def _pair(row) -> Pair:
-    """A detached Pair from a row with pair_pk, pub, data, is_gold (what the task page and the box checks read)."""
-    return Pair(id=row.pair_pk, pub=row.pub, data=row.data, is_gold=row.is_gold)
+    """A detached Pair from a picked row: its ids, public id, record and gold flag (what callers read)."""
+    return Pair(id=row.pair_pk, pair_id=row.pair_name, study_id=row.pair_study, pub=row.pub, data=row.data,
+                is_gold=row.is_gold)
 
 
 def _claim_tx(s, db, study, session_id, annotator_id, now, lease_s, quota, cfg, pg) -> ClaimResult:
