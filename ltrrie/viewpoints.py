@@ -6,14 +6,19 @@ Aiming: the camera sits ``camera_height`` above the floor point. Candidates are 
 box centre in the floor's band) between ``min_distance`` and ``max_distance`` (3D distance from the camera to the
 object's axis-aligned box), whose centre is within ``max_elevation_deg`` of the horizon (so it is in the picture
 without pitching) and which are visible: a ray from the camera to the box centre, or to one of eight points half way
-to its corners, first hits something inside the box. The nearest candidate wins; the heading points at its centre.
-A grid point with no visible object is dropped and counted (``no_visible_object``).
+to its corners, first hits something inside the box. The nearest candidate wins (``aim: nearest``, the paper's
+rule); with ``aim: nearest_framed`` the nearest candidate whose whole box is in the picture of the aimed view (its
+eight corners inside the image of ``framing_hfov_deg`` and ``framing_aspect``, the render camera) wins, and the
+nearest visible one only where none is framed, so that fewer aimed objects come out clipped at the image edge (up
+close, a chair seen from 1 m height without pitch rarely fits). The heading points at the winner's centre.
+A grid point with no visible object is dropped and counted (``no_visible_object``); ``framed`` counts the
+viewpoints whose aimed object's box fits the picture.
 """
 from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -41,6 +46,12 @@ class ViewpointOptions(BaseModel):
     max_distance: float = Field(8.0, gt=0)
     max_elevation_deg: float = Field(20.0, gt=0, le=90,
                                      description="aimed object centre at most this far above/below the optical axis")
+    aim: Literal["nearest", "nearest_framed"] = Field(
+        "nearest", description="nearest: the nearest visible object (the paper); nearest_framed: the nearest visible "
+        "one whose box fits the aimed view, else the nearest")
+    framing_hfov_deg: float = Field(60.0, gt=1, lt=179, description="horizontal field of view the framing check "
+                                    "assumes (the render camera's hfov_deg)")
+    framing_aspect: float = Field(4 / 3, gt=0, description="width / height the framing check assumes")
     topdown: bool = Field(True, description="write topdown_floor<k>.png")
 
     def nav_params(self) -> NavParams:
@@ -78,13 +89,41 @@ def _ray_box_entry(origins, dirs, lo, hi):
     return np.where(tmax >= tmin, tmin, np.inf)
 
 
+def framed(cams: np.ndarray, lo: np.ndarray, hi: np.ndarray, pitch_deg: float, hfov_deg: float,
+           aspect: float, margin_px: float = 1.0, width: float = 640.0) -> np.ndarray:
+    """For camera centres (P, 3) each aimed at the centre of its box [lo, hi] (P, 3) (heading to the centre, the
+    given pitch): whether all eight corners of the box project inside the image, ``margin_px`` (of ``width``)
+    inside its edges, and in front of the camera. The camera axes are those of
+    :func:`ltrrie.geometry.frames.camera_to_world_from_yaw`."""
+    centre = 0.5 * (lo + hi)
+    yaw = np.arctan2(centre[:, 1] - cams[:, 1], centre[:, 0] - cams[:, 0])
+    p = math.radians(pitch_deg)
+    forward = np.stack([np.cos(yaw) * math.cos(p), np.sin(yaw) * math.cos(p), np.full_like(yaw, math.sin(p))], 1)
+    right = np.stack([np.sin(yaw), -np.cos(yaw), np.zeros_like(yaw)], 1)
+    down = np.cross(forward, right)
+    signs = np.array([[sx, sy, sz] for sx in (0, 1) for sy in (0, 1) for sz in (0, 1)], float)
+    corners = lo[:, None, :] + signs[None] * (hi - lo)[:, None, :]  # (P, 8, 3)
+    rel = corners - cams[:, None, :]
+    z = np.einsum("pkc,pc->pk", rel, forward)
+    x = np.einsum("pkc,pc->pk", rel, right)
+    y = np.einsum("pkc,pc->pk", rel, down)
+    tx = math.tan(math.radians(hfov_deg) / 2) * (1 - 2 * margin_px / width)
+    ty = math.tan(math.radians(hfov_deg) / 2) / aspect * (1 - 2 * margin_px * aspect / width)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside = (z > 1e-6) & (np.abs(x) <= tx * z) & (np.abs(y) <= ty * z)
+    return inside.all(axis=1)
+
+
 def aim(caster: Caster, cams: np.ndarray, objects, opts: ViewpointOptions):
-    """For each camera centre (K, 3): (index into ``objects`` or -1, distance) of the nearest visible object."""
+    """For each camera centre (K, 3): (index into ``objects`` or -1, distance, framed) of the aimed object: the
+    nearest visible one, or with ``aim: nearest_framed`` the nearest visible one whose box fits the aimed view,
+    else the nearest visible one."""
     K, M = len(cams), len(objects)
     best = np.full(K, -1)
     best_d = np.full(K, np.inf)
+    best_framed = np.zeros(K, bool)
     if K == 0 or M == 0:
-        return best, best_d
+        return best, best_d, best_framed
     lo = np.array([o.aabb[0] for o in objects], float)
     hi = np.array([o.aabb[1] for o in objects], float)
     centre = 0.5 * (lo + hi)
@@ -95,7 +134,7 @@ def aim(caster: Caster, cams: np.ndarray, objects, opts: ViewpointOptions):
     ok = (d >= opts.min_distance) & (d <= opts.max_distance) & (np.abs(elev) <= opts.max_elevation_deg) & (horiz > 1e-6)
     ki, mi = np.nonzero(ok)
     if len(ki) == 0:
-        return best, best_d
+        return best, best_d, best_framed
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
     offsets = np.concatenate([np.zeros((1, 3)), 0.25 * signs])  # centre, and half way to each corner
     half = 0.5 * (hi - lo)
@@ -107,14 +146,19 @@ def aim(caster: Caster, cams: np.ndarray, objects, opts: ViewpointOptions):
     length = np.linalg.norm(dirs, axis=-1)
     visible = (hits.t >= entry - 0.02 / np.maximum(length, 1e-9)).any(axis=1)
     dv = np.where(visible, d[ki, mi], np.inf)
-    order = np.lexsort((dv, ki))  # by camera, nearest first
+    fits = framed(cams[ki], lo[mi], hi[mi], opts.pitch_deg, opts.framing_hfov_deg, opts.framing_aspect)
+    if opts.aim == "nearest_framed":  # by camera, framed first, nearest first
+        order = np.lexsort((dv, ~fits, ki))
+    else:  # by camera, nearest first
+        order = np.lexsort((dv, ki))
     first = np.ones(len(order), bool)
     first[1:] = ki[order][1:] != ki[order][:-1]
     sel = order[first]
     sel = sel[np.isfinite(dv[sel])]
     best[ki[sel]] = mi[sel]
     best_d[ki[sel]] = dv[sel]
-    return best, best_d
+    best_framed[ki[sel]] = fits[sel]
+    return best, best_d, best_framed
 
 
 def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Optional[Caster] = None):
@@ -124,7 +168,8 @@ def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Option
     floors = list(scene.floors) or detect_floors(loaded, caster=caster)
     viewpoints: list[Viewpoint] = []
     grids: dict[int, NavGrid] = {}
-    counts = {"floors": len(floors), "grid_points": 0, "sampled": 0, "no_visible_object": 0, "viewpoints": 0}
+    counts = {"floors": len(floors), "grid_points": 0, "sampled": 0, "no_visible_object": 0, "viewpoints": 0,
+              "framed": 0}
     for floor in floors:
         grid = navigable_grid(loaded, floor, opts.nav_params(), caster)
         grids[floor.index] = grid
@@ -134,11 +179,12 @@ def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Option
         counts["sampled"] += len(idx)
         objects = _objects_on_floor(scene, floor, floors)
         cams = grid.points[idx] + np.array([0.0, 0.0, opts.camera_height])
-        best, dist = aim(caster, cams, objects, opts)
-        for n, (gi, cam, b, dd) in enumerate(zip(idx, cams, best, dist)):
+        best, dist, fits = aim(caster, cams, objects, opts)
+        for n, (gi, cam, b, dd, fit) in enumerate(zip(idx, cams, best, dist, fits)):
             if b < 0:
                 counts["no_visible_object"] += 1
                 continue
+            counts["framed"] += int(fit)
             obj = objects[b]
             c = 0.5 * (np.asarray(obj.aabb[0]) + np.asarray(obj.aabb[1]))
             yaw = math.degrees(math.atan2(c[1] - cam[1], c[0] - cam[0]))

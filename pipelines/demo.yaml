@@ -9,6 +9,7 @@ demo:
 scenes: []       # add real scan roots here, e.g. - {root: /data/hm3d/val, source: hm3d}
 viewpoints:
   per_floor: 8   # viewpoints sampled per floor (x3 views); default grid: 0.5 m, robot radius 0.25 m, camera 1.0 m
+  # aim: nearest_framed   # aim at the nearest object that fits the picture (default nearest: the paper's rule)
 render:
   backend: raycast
 detect:

@@ -6,7 +6,7 @@ import pytest
 from ltrrie.geometry.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
 from ltrrie.geometry.raycast import Caster
 from ltrrie.render.synthetic import SceneBuilder, box_house
-from ltrrie.viewpoints import ViewpointOptions, aim, compute_viewpoints
+from ltrrie.viewpoints import ViewpointOptions, aim, compute_viewpoints, framed
 
 
 def _room(builder, size=(10.0, 6.0)):
@@ -29,7 +29,7 @@ def test_nearest_visible_object_wins_over_a_nearer_hidden_one():
     caster = Caster(scene.color)
     objs = [o for o in scene.record.objects if o.role]
     cam = np.array([[1.5, 3.0, 1.0]])
-    best, dist = aim(caster, cam, objs, ViewpointOptions())
+    best, dist, _ = aim(caster, cam, objs, ViewpointOptions())
     assert objs[best[0]].instance_id == visible != hidden
     # without the partition the cup is nearer and is chosen
     b2 = SceneBuilder()
@@ -38,7 +38,7 @@ def test_nearest_visible_object_wins_over_a_nearer_hidden_one():
     b2.box((1.0, 5.0, 0.6), (1.3, 5.3, 1.1), "vase", "vase", "target")
     s2 = b2.build()
     objs2 = [o for o in s2.record.objects if o.role]
-    best2, _ = aim(Caster(s2.color), cam, objs2, ViewpointOptions())
+    best2, _, _ = aim(Caster(s2.color), cam, objs2, ViewpointOptions())
     assert objs2[best2[0]].instance_id == cup
 
 
@@ -48,8 +48,52 @@ def test_objects_out_of_the_vertical_view_are_not_aimed_at():
     b.box((2.0, 3.0, 0.0), (2.1, 3.1, 0.1), "cup", "cup", "target")  # on the floor, 0.5 m away: 60 deg below
     scene = b.build()
     objs = [o for o in scene.record.objects if o.role]
-    best, _ = aim(Caster(scene.color), np.array([[1.5, 3.0, 1.0]]), objs, ViewpointOptions())
+    best, _, _ = aim(Caster(scene.color), np.array([[1.5, 3.0, 1.0]]), objs, ViewpointOptions())
     assert best[0] == -1
+
+
+def test_framed_means_every_box_corner_projects_inside_the_aimed_image():
+    """framed() against the renderer's own projection of the box corners, for boxes in many places."""
+    rng = np.random.default_rng(3)
+    cams = rng.uniform([0, 0, 0.8], [1, 1, 1.3], (400, 3))
+    centre = cams + np.column_stack([rng.uniform(0.5, 4, 400) * np.cos(a := rng.uniform(0, 6.3, 400)),
+                                     rng.uniform(0.5, 4, 400) * np.sin(a), rng.uniform(-0.8, 0.3, 400)])
+    half = rng.uniform(0.05, 1.0, (400, 3))
+    lo, hi = centre - half, centre + half
+    for pitch in (0.0, -15.0):
+        got = framed(cams, lo, hi, pitch, 60.0, 4 / 3)
+        intr = intrinsics_from_hfov(640, 480, 60.0)
+        want = []
+        for c, l, h in zip(cams, lo, hi):
+            ctr = 0.5 * (l + h)
+            T = camera_to_world_from_yaw(c, math.atan2(ctr[1] - c[1], ctr[0] - c[0]), math.radians(pitch))
+            corners = np.array([[x, y, z] for x in (l[0], h[0]) for y in (l[1], h[1]) for z in (l[2], h[2])])
+            uv, z = project(corners, T, intr)
+            want.append(bool((z > 0).all() and (uv >= 1).all() and (uv[:, 0] <= 639).all() and (uv[:, 1] <= 479).all()))
+        want = np.array(want)
+        assert 0.1 < want.mean() < 0.9  # both kinds present
+        assert (got == want).mean() > 0.98, (got != want).sum()
+
+
+def test_nearest_framed_prefers_an_object_that_fits_the_picture():
+    """A wardrobe 0.5 m away does not fit a 60 degree view; a vase 3 m away does: nearest aims at the wardrobe,
+    nearest_framed at the vase."""
+    b = SceneBuilder()
+    _room(b)
+    wardrobe = b.box((2.0, 2.2, 0.0), (2.6, 3.8, 2.2), "wardrobe", "wardrobe", "receptacle")
+    vase = b.box((1.3, 0.5, 0.8), (1.6, 0.8, 1.2), "vase", "vase", "target")
+    scene = b.build()
+    objs = [o for o in scene.record.objects if o.role]
+    cam = np.array([[1.5, 3.0, 1.0]])
+    caster = Caster(scene.color)
+    best, _, fit = aim(caster, cam, objs, ViewpointOptions())
+    assert objs[best[0]].instance_id == wardrobe and not fit[0]
+    best, _, fit = aim(caster, cam, objs, ViewpointOptions(aim="nearest_framed"))
+    assert objs[best[0]].instance_id == vase and fit[0]
+    # nothing fits: the nearest visible object, as with nearest
+    only_wardrobe = [o for o in objs if o.instance_id == wardrobe]
+    best, _, fit = aim(caster, cam, only_wardrobe, ViewpointOptions(aim="nearest_framed"))
+    assert best[0] == 0 and not fit[0]
 
 
 @pytest.fixture(scope="module")

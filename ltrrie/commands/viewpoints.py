@@ -12,6 +12,9 @@ def register(sub) -> None:
     p.add_argument("--fraction", type=float, default=None, help="fraction of grid points sampled per floor")
     p.add_argument("--camera-height", type=float, default=None, help="camera above the floor in metres (default 1.0)")
     p.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees, positive up (default 0)")
+    p.add_argument("--aim", choices=["nearest", "nearest_framed"], default=None,
+                   help="nearest: the nearest visible object (default, the paper); nearest_framed: the nearest "
+                   "visible one whose box fits the aimed view, else the nearest")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--env", nargs="+", default=None, metavar="E", help="only these environments")
     p.add_argument("--quiet", action="store_true")
@@ -24,13 +27,14 @@ def run(args) -> int:
     from ._per_env import exit_code, for_each_env
 
     given = {"spacing": args.spacing, "per_floor": args.per_floor, "fraction": args.fraction,
-             "camera_height": args.camera_height, "pitch_deg": args.pitch}
+             "camera_height": args.camera_height, "pitch_deg": args.pitch, "aim": args.aim}
     opts = ViewpointOptions(**{k: v for k, v in given.items() if v is not None})
     def one(env_id: str) -> dict:
         c = viewpoints_env(args.build, env_id, opts, args.seed)
         if not args.quiet:
             print(f"{env_id}: {c['floors']} floor(s), {c['grid_points']} grid points, {c['viewpoints']} "
-                  f"viewpoints ({c['no_visible_object']} sampled points saw no object)", file=sys.stderr)
+                  f"viewpoints, {c['framed']} with the aimed object's box in the picture "
+                  f"({c['no_visible_object']} sampled points saw no object)", file=sys.stderr)
         return c
 
     _, failed = for_each_env(layout.select_envs(args.build, args.env), one, "viewpoints", args.quiet)
