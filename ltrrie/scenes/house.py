@@ -2,8 +2,9 @@
 V vertices, P panoramas, I images, C categories, O objects (oriented boxes), E segments.
 
 Fields are whitespace separated; the trailing ``0`` fields are ignored (a line may omit them). Two record kinds
-share the letter ``P``: portals come first (before the S/V lines), panoramas after; the H line's portal count
-decides where the portals end when there are no S/V lines between them. Category names use ``#`` for spaces.
+share the letter ``P``: a panorama's field 1 is its name, a portal's field 4 its label, which tells them apart
+whatever the H counts say; only a line where both read as numbers goes by position (portals come first, before
+the S/V lines, up to the H line's portal count). Category names use ``#`` for spaces.
 Every problem raises :class:`~ltrrie.errors.InputError` with the file and line.
 """
 from __future__ import annotations
@@ -217,6 +218,25 @@ class _Line:
         return tuple(self.float(j) for j in range(i, i + k))
 
 
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+def _p_kind(t: list, seen_after_portals: bool, portals_left: bool) -> str:
+    """Portal (``P index region0 region1 label ...``) or panorama (``P name index region 0 ...``) by content: a
+    panorama's field 1 is a name, a portal's field 4 a label; only when both read as numbers does the position
+    decide (portals before any S/V/I/C/O/E line and while the H line's portal count is not reached)."""
+    if len(t) > 1 and not t[1].lstrip("-").isdigit():
+        return "P_pano"
+    if len(t) > 4 and not _is_number(t[4]):
+        return "P_portal"
+    return "P_portal" if (not seen_after_portals and portals_left) else "P_pano"
+
+
 def parse_house(path) -> House:
     path = Path(path)
     if not path.exists():
@@ -236,8 +256,7 @@ def parse_house(path) -> House:
             continue
         kind = t[0]
         if kind == "P":
-            portals_left = len(h.portals) < h.counts.get("portals", 1 << 30)
-            kind = "P_portal" if (not seen_after_portals and portals_left) else "P_pano"
+            kind = _p_kind(t, seen_after_portals, len(h.portals) < h.counts.get("portals", 1 << 30))
         elif kind in ("S", "V", "I", "C", "O", "E"):
             seen_after_portals = True
         if kind not in _MIN_TOKENS:
