@@ -7,12 +7,15 @@ Used for MP3D ``<scan>_semantic.ply`` (vertex ``float x,y,z`` + ``uchar red,gree
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+
+_END_HEADER = re.compile(rb"^end_header[ \t]*\r?$", re.MULTILINE)
 
 _TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2", "ushort": "u2",
@@ -37,7 +40,8 @@ class _Element:
 
 
 def _header(path: Path, data: bytes):
-    end = data.find(b"end_header")
+    m = _END_HEADER.search(data)  # the line 'end_header', not the word inside a comment
+    end = m.start() if m else -1
     if not data.startswith(b"ply") or end < 0:
         raise InputError(path, "not a PLY file (no 'ply' magic or no end_header)")
     nl = data.find(b"\n", end)
