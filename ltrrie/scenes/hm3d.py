@@ -4,7 +4,8 @@
   textures transcoded with opengl-basisu).
 - identity: ``<hash>.semantic.txt`` (``<id>,<RRGGBB>,"<raw name>",<region>``, split on the double quotes) and
   ``<hash>.semantic.glb``, whose *texture colours* are the instance ids: each texture decodes to an (H, W) int32
-  id image (colours not in the txt -> 0), sampled nearest-texel at a pixel's own UV by the renderer.
+  id image (colours not in the txt -> 0), sampled nearest-texel at a pixel's own UV by the renderer. Object
+  boxes come from the faces, sampled at interior points, since one face's texels may show several instances.
 - Vertices are Z-up in the files; only the files' own node transforms are applied.
 
 A real download splits a scene over several trees (``hm3d-train-glb-v0.2/00000-x/``,
@@ -181,6 +182,51 @@ def estimate_face_ids(mesh: TexturedMesh, id_textures: list) -> np.ndarray:
     return out
 
 
+# barycentric weights of 10 points inside a triangle (every weight >= 1/6: away from the atlas seams)
+_SAMPLE_W = np.array([(i, j, 6 - i - j) for i in range(1, 5) for j in range(1, 6 - i)], np.float32) / 6.0
+
+
+def sampled_instance_boxes(mesh: TexturedMesh, id_textures: list, face_ids: np.ndarray,
+                           chunk: int = 1 << 18) -> dict[int, np.ndarray]:
+    """Boxes per instance id. A face's texels may show several ids: each face is sampled at 10 interior points;
+    a face whose samples all show its own id (or 0) gives its id its whole triangle, a mixed face gives every id
+    it shows only that id's sample points. So an instance with texels in faces it does not own still gets a box,
+    and the owner of a mixed face does not take the whole face."""
+    face_ids = np.asarray(face_ids)
+    if mesh.uv is None or mesh.face_texture is None or not id_textures:
+        return instance_boxes(mesh.vertices, mesh.faces, face_ids)
+    uv = np.asarray(mesh.uv, np.float32)
+    verts = np.asarray(mesh.vertices, np.float32)
+    mixed = np.zeros(len(face_ids), bool)
+    pid_parts, pts_parts = [], []
+    for t, ids_img in enumerate(id_textures):
+        sel_all = np.flatnonzero(mesh.face_texture == t)
+        for s0 in range(0, len(sel_all), chunk):
+            sel = sel_all[s0:s0 + chunk]
+            f = mesh.faces[sel]
+            suv = np.einsum("kc,ncd->nkd", _SAMPLE_W, uv[f])  # (n, 10, 2)
+            ids = ids_img[texel_index(suv, *ids_img.shape)]  # (n, 10)
+            mix = ((ids > 0) & (ids != face_ids[sel][:, None])).any(axis=1)
+            if not mix.any():
+                continue
+            mixed[sel[mix]] = True
+            n_idx, k_idx = np.nonzero(ids[mix] > 0)
+            pts_parts.append(np.einsum("mc,mcd->md", _SAMPLE_W[k_idx], verts[f[mix][n_idx]]))
+            pid_parts.append(ids[mix][n_idx, k_idx])
+    boxes = instance_boxes(mesh.vertices, mesh.faces, np.where(mixed, 0, face_ids))
+    if pid_parts:
+        pid, pts = np.concatenate(pid_parts), np.concatenate(pts_parts).astype(np.float64)
+        order = np.argsort(pid, kind="stable")
+        pid, pts = pid[order], pts[order]
+        starts = np.flatnonzero(np.r_[True, pid[1:] != pid[:-1]])
+        lo, hi = np.minimum.reduceat(pts, starts, axis=0), np.maximum.reduceat(pts, starts, axis=0)
+        for i, a_, b_ in zip(pid[starts], lo, hi):
+            old = boxes.get(int(i))
+            boxes[int(i)] = np.stack([a_, b_]) if old is None else np.stack([np.minimum(old[0], a_),
+                                                                              np.maximum(old[1], b_)])
+    return boxes
+
+
 def load_semantics(glb: Path, txt: Path) -> tuple[SemanticLayer, list[TxtEntry]]:
     entries = read_semantic_txt(txt)
     mesh, _ = load_mesh(glb)
@@ -214,7 +260,7 @@ def load(ref: SceneRef) -> LoadedScene:
             raise InputError(folder / f"{hash_}.semantic.glb", "missing: the scene has a .semantic.txt but no .semantic.glb")
         semantic, entries = load_semantics(Path(sem_glb), Path(sem_txt))
         used.update(semantic_glb=sem_glb, semantic_txt=sem_txt)
-        boxes = instance_boxes(semantic.mesh.vertices, semantic.mesh.faces, semantic.face_instance_estimate)
+        boxes = sampled_instance_boxes(semantic.mesh, semantic.id_textures, semantic.face_instance_estimate)
         missing = []
         for e in entries:
             box = boxes.get(e.instance_id)
