@@ -133,6 +133,14 @@ def test_malformed_semantic_txt_line_names_file_and_line(tmp_path, bad_line, rea
     assert d.exists()
 
 
+def test_an_explicit_black_unknown_line_is_accepted_and_adds_nothing(tmp_path):
+    """Id 0 is implicit; a file that spells it out as 0,000000 loads as if it didn't."""
+    fx.write_hm3d_scene(tmp_path / "a")
+    fx.write_hm3d_scene(tmp_path / "b", txt=fx.SEM_TXT.replace("\n", '\n0,000000,"unknown",-1\n', 1))
+    (_, a), (_, b) = _load(tmp_path / "a"), _load(tmp_path / "b")
+    assert a.record.objects and [o.model_dump() for o in a.record.objects] == [o.model_dump() for o in b.record.objects]
+
+
 def test_semantic_txt_header_required(tmp_path):
     fx.write_hm3d_scene(tmp_path, txt='1,FF0000,"chair",0\n')
     with pytest.raises(InputError) as e:

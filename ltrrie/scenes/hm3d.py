@@ -127,8 +127,10 @@ def read_semantic_txt(path) -> list[TxtEntry]:
         if not (head and tail):
             raise InputError(path, f'expected <instance id>,<RRGGBB hex>,"<raw category>",<region id>; got {line!r}', n)
         iid, hx, name, region = int(head.group(1)), head.group(2).upper(), line[first + 1:last], int(tail.group(1))
+        if iid == 0 and hx == "000000":  # the implicit unknown (black) spelled out: nothing to add
+            continue
         if iid <= 0:
-            raise InputError(path, f"instance id {iid}: ids start at 1 (0 is the implicit unknown)", n)
+            raise InputError(path, f"instance id {iid}: ids start at 1 (0 is the implicit unknown, black 000000)", n)
         if iid in by_id:
             raise InputError(path, f"instance id {iid} repeats line {by_id[iid]}", n)
         rgb = int(hx, 16)
