@@ -36,6 +36,34 @@ class SceneRoot(Strict):
     limit: Optional[int] = Field(None, ge=1, description="keep the first N environments (sorted by env id)")
 
 
+class McapIngest(Strict):
+    """Options of a robot log's ingestion (as ``ltrrie ingest mcap``'s flags)."""
+    image_topic: Optional[str] = None
+    camera_info_topic: Optional[str] = None
+    depth_topic: Optional[str] = Field(None, description="default: the one depth image topic; '' : no depth")
+    frame: Optional[str] = Field(None, description="world frame (default: map, else odom, else the tf tree's root)")
+    camera_frame: Optional[str] = None
+    blur_threshold: float = Field(30.0, ge=0)
+    min_translation: float = Field(0.3, ge=0)
+    min_rotation: float = Field(15.0, ge=0, description="degrees")
+    stops: Optional[str] = Field(None, description="stop points file (JSON or lines), as --stops")
+    stop_radius: float = Field(0.3, gt=0)
+    stop_yaw_tolerance: float = Field(10.0, gt=0)
+
+
+class RobotSource(Strict):
+    """A real environment captured by a robot or a camera, ingested into BUILD/scenes/<env>/ (instead of scanned
+    and rendered), then detected, filtered and paired like the others."""
+    kind: Literal["mcap", "photos", "colmap"] = Field(description="a ROS 2 MCAP log, a photo folder (poses by "
+                                                     "pycolmap), or a COLMAP model")
+    path: str = Field(description="the .mcap file, the photo folder, or the COLMAP model folder")
+    env: str = Field(description="environment name (its folder name)")
+    images: Optional[str] = Field(None, description="colmap: the images the model names")
+    scale: Optional[float] = Field(None, gt=0, description="photos/colmap: metres per model unit (default unknown)")
+    matcher: Literal["auto", "exhaustive", "sequential"] = "auto"
+    mcap: McapIngest = Field(default_factory=McapIngest)
+
+
 class ExecutorConfig(Strict):
     kind: Literal["local", "ray"] = "local"
     workers: Optional[int] = Field(None, ge=1, description="default: number of cores")
@@ -48,6 +76,7 @@ class BuildConfig(Strict):
     seed: int = 0
     demo: Optional[DemoSource] = None
     scenes: list[SceneRoot] = Field(default_factory=list)
+    robot: list[RobotSource] = Field(default_factory=list, description="robot logs, photo folders, COLMAP models")
     viewpoints: dict[str, Any] = Field(default_factory=dict)
     render: dict[str, Any] = Field(default_factory=dict)
     detect: dict[str, Any] = Field(default_factory=dict)

@@ -43,3 +43,11 @@ def test_overrides_and_relative_roots(tmp_path):
     assert apply_overrides({}, ["a.0.b=1"]) == {"a": [{"b": 1}]}
     with pytest.raises(InputError):
         apply_overrides({}, ["novalue"])
+
+
+def test_robot_pipeline_config_is_valid():
+    cfg = load_config("pipelines/robot.yaml")
+    assert cfg.robot[0].kind == "mcap" and cfg.robot[0].env == "lab-run1" and not cfg.scenes
+    with pytest.raises(InputError) as e:
+        load_config("pipelines/robot.yaml", ["robot.0.kind=bag"])
+    assert "robot.0.kind" in str(e.value)

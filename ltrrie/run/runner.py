@@ -14,7 +14,7 @@ from ..io import atomic_write_text, read_json, replace_dir, write_json
 from ..seeds import derive_seed
 from . import sources
 from .executors import default_workers, make_executor, threads_for
-from .stages import STAGES
+from .stages import STAGES, stages_for
 from .worker import MARKER
 
 WORK_DIR = ".work"
@@ -30,18 +30,19 @@ def stage_hashes(cfg: BuildConfig, ref: dict, opts: dict) -> dict:
     out = {}
     prev = canonical_hash({"scan": ref["source"], "fp": sources.fingerprint(ref), "seed": cfg.seed, "v": __version__})
     out["scan"] = prev
-    for stage in STAGES:
+    for stage in stages_for(ref):
         prev = canonical_hash({"stage": stage.name, "opts": opts[stage.name], "up": prev})
         out[stage.name] = prev
     return out
 
 
 def first_stale_stage(marker: dict | None, want: dict) -> int | None:
-    """None when everything is up to date; 0 when scan must rerun; i for STAGES[i-1] onwards."""
+    """None when everything is up to date; 0 when scan (or ingest) must rerun; i for the environment's i-th stage
+    (``stages_for``) onwards. ``want``: its stage hashes, in order."""
     if not marker or marker.get("code_version") != __version__:
         return 0
     have = marker.get("stage_hashes") or {}
-    names = ["scan"] + [s.name for s in STAGES]
+    names = list(want)
     for i, name in enumerate(names):
         if have.get(name) != want[name]:
             return i

@@ -50,6 +50,15 @@ def discover(cfg: BuildConfig, build: Path, log=print) -> tuple[list[dict], list
         roots.append((s.root, s.source, s.only, s.limit))
     refs: dict[str, dict] = {}
     problems: list[dict] = []
+    for r in cfg.robot:
+        ref = robot_ref(r)
+        if isinstance(ref, str):
+            problems.append({"env_id": r.env, "status": "error", "stage": "discover", "error": ref})
+        elif ref["env_id"] in refs:
+            problems.append({"env_id": r.env, "status": "error", "stage": "discover",
+                             "error": f"{r.path}: environment name {r.env!r} is used twice"})
+        else:
+            refs[ref["env_id"]] = ref
     for root, source, only, limit in roots:
         if not Path(root).exists():
             problems.append({"env_id": None, "status": "error", "stage": "discover", "error": f"{root}: scene root not found"})
@@ -68,6 +77,28 @@ def discover(cfg: BuildConfig, build: Path, log=print) -> tuple[list[dict], list
     return [refs[k] for k in sorted(refs)], problems
 
 
+def robot_ref(r) -> dict | str:
+    """The reference of a robot source (its input files fingerprinted like a scene's), or why it can't be read."""
+    from ..ingest.writer import check_env_name
+    from ..errors import InputError
+
+    try:
+        check_env_name(r.env)
+    except InputError as e:
+        return str(e)
+    path = Path(r.path)
+    if not path.exists():
+        return f"{path}: {r.kind} source not found"
+    files = {"input": str(path)}
+    if path.is_dir():  # a photo folder or a model: every file in it counts
+        files = {f"input/{p.relative_to(path)}": str(p) for p in sorted(path.rglob("*")) if p.is_file()}
+    if r.images:
+        files.update({f"images/{p.relative_to(r.images)}": str(p) for p in sorted(Path(r.images).rglob("*"))
+                      if p.is_file()})
+    return {"env_id": r.env, "source": "robot", "path": str(path), "files": files, "split_hint": None,
+            "robot": r.model_dump(mode="json")}
+
+
 def fingerprint(ref: dict) -> str:
     """Changes when a source file of the scene changes (name, size, modification time)."""
     h = hashlib.sha256()
@@ -79,7 +110,41 @@ def fingerprint(ref: dict) -> str:
 
 
 def scan_into(ref: dict, build: Path) -> None:
-    """Load one scene and write BUILD/scenes/<env>/scene.json (the scan stage for one environment)."""
+    """Load one scene and write BUILD/scenes/<env>/scene.json (the scan stage for one environment); a robot
+    source is ingested instead (scene.json, views.jsonl, images/, depth/, ingest_report.json)."""
+    if ref.get("source") == "robot":
+        ingest_into(ref, build)
+        return
     from ..scan import scan_ref_dict
 
     scan_ref_dict(ref, build)
+
+
+def ingest_into(ref: dict, build: Path) -> None:
+    r = ref["robot"]
+    env = r["env"]
+    if r["kind"] == "mcap":
+        from ..ingest.keyframes import KeyframeOptions, read_stops
+        from ..ingest.mcap_ros2 import McapOptions, ingest_mcap
+
+        m = r["mcap"]
+        kf = KeyframeOptions(blur_threshold=m["blur_threshold"], min_translation=m["min_translation"],
+                             min_rotation_deg=m["min_rotation"], stop_radius=m["stop_radius"],
+                             stop_yaw_tolerance_deg=m["stop_yaw_tolerance"],
+                             stops=read_stops(m["stops"]) if m["stops"] else None)
+        opt = McapOptions(image_topic=m["image_topic"], camera_info_topic=m["camera_info_topic"],
+                          depth_topic=m["depth_topic"], world_frame=m["frame"], camera_frame=m["camera_frame"],
+                          keyframes=kf, quiet=True)
+        ingest_mcap(r["path"], build, env, opt, overwrite=True)
+    elif r["kind"] == "photos":
+        from ..ingest.photos import ingest_photos
+
+        ingest_photos(r["path"], build, env, scale=r["scale"], matcher=r["matcher"], overwrite=True)
+    else:
+        from ..ingest.colmap_in import ingest_colmap
+
+        if not r["images"]:
+            from ..errors import InputError
+
+            raise InputError(r["path"], "a colmap source needs 'images': the folder of the images the model names")
+        ingest_colmap(r["path"], r["images"], build, env, scale=r["scale"], overwrite=True)

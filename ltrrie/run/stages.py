@@ -56,6 +56,16 @@ STAGES: tuple[Stage, ...] = (
 )
 
 
+INGESTED = {"viewpoints", "render"}  # what ingesting a robot environment produces itself
+
+
+def stages_for(ref: dict) -> tuple[Stage, ...]:
+    """The stages an environment runs after its first step (scan, or ingest for a robot source)."""
+    if ref.get("source") == "robot":
+        return tuple(s for s in STAGES if s.name not in INGESTED)
+    return STAGES
+
+
 def validate_stage_options(cfg, path) -> None:
     """Validate every stage section with its options model; errors name the full key."""
     for stage in STAGES:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from .. import layout
 from ..io import iter_jsonl, write_json
-from .stages import STAGES, clear_outputs
+from .stages import clear_outputs, stages_for
 
 MARKER = ".ltrrie-done.json"
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS", "LTRRIE_THREADS")
@@ -108,19 +108,22 @@ def run_env_task(task: dict) -> dict:
         if tmp_build.exists():
             shutil.rmtree(tmp_build)
         tmp_env.mkdir(parents=True)
-        first = int(task["first_stage"])  # 0 = scan, i = STAGES[i-1]
+        stages = stages_for(task["ref"])
+        first = int(task["first_stage"])  # 0 = scan (ingest for a robot source), i = stages[i-1]
         if first > 0:
             _hardlink_tree(layout.env_dir(build, env_id), tmp_env)
-            for stage in STAGES[first - 1:]:
+            for stage in stages[first - 1:]:
                 clear_outputs(tmp_env, stage)
         else:
-            current = "scan"
+            current = "ingest" if task["ref"].get("source") == "robot" else "scan"
             t0 = time.time()
             from .sources import scan_into
 
+            if current == "ingest":
+                tmp_env.rmdir()  # ingestion writes the environment folder itself
             scan_into(task["ref"], tmp_build)
-            stage_seconds["scan"] = round(time.time() - t0, 3)
-        for stage in STAGES[max(first, 1) - 1:]:
+            stage_seconds[current] = round(time.time() - t0, 3)
+        for stage in stages[max(first, 1) - 1:]:
             current = stage.name
             t0 = time.time()
             opts = stage.make_options(task["options"].get(stage.name) or {})
@@ -136,7 +139,7 @@ def run_env_task(task: dict) -> dict:
             "seed": task["seed"],
             "counts": counts,
             "stage_seconds": stage_seconds,
-            "reused_stages": [s.name for s in STAGES[: max(first, 1) - 1]],
+            "reused_stages": [s.name for s in stages[: max(first, 1) - 1]],
         }
         write_json(tmp_env / MARKER, marker)
         return {"env_id": env_id, "status": "ok", "counts": counts, "stage_seconds": stage_seconds,
