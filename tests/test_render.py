@@ -442,3 +442,18 @@ def test_raycast_rays_equal_open3d_pinhole_rays():
         o3d.core.Tensor(K_matrix(intr)), o3d.core.Tensor(np.linalg.inv(T)), 96, 64).numpy()
     assert ours.shape == ref.shape == (64, 96, 6)
     assert np.abs(ours - ref).max() < 1e-5
+
+
+def test_texture_filter_bilinear_samples_the_full_size_texture_far_away():
+    """render.texture_filter = bilinear: no mip levels, so the far checkerboard aliases (pixels far from the mean);
+    an unknown filter is refused."""
+    n = 256
+    checker = ((np.indices((n, n)).sum(0) % 2) * 255).astype(np.uint8)
+    tex = np.repeat(checker[..., None], 3, axis=2)
+    scene = textured_quad(tex, size=2.0)
+    intr = intrinsics_from_hfov(64, 64, 60)
+    T = camera_to_world_from_yaw([1.0, 1.0, 1.9], math.radians(90), math.radians(-90))
+    body = RaycastBackend(scene, texture_filter="bilinear").render(intr, T).rgb[8:56, 8:56, 0].astype(int)
+    assert np.abs(body - 127).max() > 60
+    with pytest.raises(ValueError, match="texture_filter"):
+        RaycastBackend(scene, texture_filter="trilinear")

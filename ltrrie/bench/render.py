@@ -30,6 +30,8 @@ def add_arguments(p) -> None:
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--hfov", type=float, default=60.0)
     p.add_argument("--no-filament", action="store_true", help="skip the filament backend")
+    p.add_argument("--texture-filter", choices=["mipmap", "bilinear"], default="mipmap",
+                   help="raycast texture sampling (default mipmap)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--root", help="keep the demo home and its build here (default: a temporary folder)")
 
@@ -96,7 +98,7 @@ def run(args) -> dict:
         views = _views(loaded, args.views, args, args.seed)
 
         t0 = time.perf_counter()
-        ray = RaycastBackend(loaded)
+        ray = RaycastBackend(loaded, texture_filter=args.texture_filter)
         t_build = time.perf_counter() - t0
         rays = {id(T): ray.rays(K, T) for K, T in views}  # made before the clock starts
         rates, outs = _timed({"raycast": lambda K, T: ray.render(K, T),
@@ -114,6 +116,7 @@ def run(args) -> dict:
             "height": args.height,
             "views": len(views),
             "threads": default_threads() or "all cores",
+            "texture_filter": args.texture_filter,
             "raycast_views_per_s": round(raycast_vps, 2),
             "cast_rays_views_per_s": round(cast_vps, 2),
             "raycast_vs_cast_rays": round(raycast_vps / cast_vps, 3),

@@ -24,13 +24,18 @@ from .base import Backend, RenderResult
 from .textures import TextureAtlas
 
 UNTEXTURED_GREY = 128
+TEXTURE_FILTERS = ("mipmap", "bilinear")
 
 
 class RaycastBackend(Backend):
     name = "raycast"
     renders_instances = True
 
-    def __init__(self, loaded, nthreads: Optional[int] = None, background=(0, 0, 0)):
+    def __init__(self, loaded, nthreads: Optional[int] = None, background=(0, 0, 0), texture_filter: str = "mipmap"):
+        """``texture_filter``: ``mipmap`` (bilinear in the mip level that fits each pixel's footprint) or
+        ``bilinear`` (bilinear in the full-size texture at every pixel, however far: aliases when minified)."""
+        if texture_filter not in TEXTURE_FILTERS:
+            raise ValueError(f"texture_filter must be one of {', '.join(TEXTURE_FILTERS)}, not {texture_filter!r}")
         self.loaded = loaded
         color = loaded.color
         self.mesh = color
@@ -42,7 +47,8 @@ class RaycastBackend(Backend):
         n_faces = len(color.faces)
         textures = [np.ascontiguousarray(t[..., :3], dtype=np.uint8) for t in (color.textures or [])]
         if color.uv is not None and color.face_texture is not None and textures:
-            self.atlas = TextureAtlas(textures, color.uv, color.faces, color.face_texture, color.vertices, mipmaps=True)
+            self.atlas = TextureAtlas(textures, color.uv, color.faces, color.face_texture, color.vertices,
+                                      mipmaps=texture_filter == "mipmap")
         else:
             self.atlas = TextureAtlas.empty(n_faces, mipmaps=True)
         self.vc_table = np.zeros((1, 9), np.float32)

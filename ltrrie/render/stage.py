@@ -12,7 +12,7 @@ import math
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
-from typing import Iterator, Optional
+from typing import Iterator, Literal, Optional
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -32,6 +32,9 @@ class RenderOptions(BaseModel):
     yaw_offsets_deg: list[float] = Field(default_factory=lambda: [-60.0, 0.0, 60.0])
     jpeg_quality: int = Field(95, ge=1, le=100)
     write_threads: int = Field(2, ge=1, description="threads encoding and writing files")
+    texture_filter: Literal["mipmap", "bilinear"] = Field(
+        "mipmap", description="raycast colour sampling: bilinear in the mip level that fits each pixel's footprint "
+        "(GPU-style bilinear filtering), or bilinear in the full-size texture everywhere (aliases far away)")
 
 
 def view_tag(offset: float) -> str:
@@ -60,7 +63,7 @@ def render_views(loaded, views: list[View], opts: RenderOptions, backend=None):
     from . import get_renderer
 
     own = backend is None
-    backend = backend or get_renderer(opts.backend)(loaded)
+    backend = backend or get_renderer(opts.backend)(loaded, texture_filter=opts.texture_filter)
     try:
         for v in views:
             yield v, backend.render(v.intrinsics.model_dump(), np.asarray(v.camera_to_world))

@@ -77,9 +77,7 @@ class TextureAtlas:
             with np.errstate(divide="ignore", invalid="ignore"):
                 d = np.sqrt(texel_area / world)
             self.face_density = np.where(ok & np.isfinite(d), d, 0.0).astype(np.float32)
-        self.faces = np.ascontiguousarray(np.concatenate(
-            [self.table, self.face_density[:, None], self.face_tex[:, None].astype(np.float32)], axis=1)) if mipmaps \
-            else None  # shade_rgb's per-face record
+        self._faces = None
         self._corners = (x, y, ok, fti)  # for face_constants(); dropped once used
 
     def face_constants(self, textures: list) -> np.ndarray:
@@ -98,6 +96,15 @@ class TextureAtlas:
                 H, W = t.shape[:2]
                 out[sel] = t[(cy[sel, 0].astype(np.int64) % H), (cx[sel, 0].astype(np.int64) % W)]
         return out.astype(np.int32)
+
+    @property
+    def faces(self) -> np.ndarray:
+        """shade_rgb's per-face record (F, 8) float32: the table, the texel density (0: level 0 only), the texture
+        index; made on first use (an id texture's atlas never needs it)."""
+        if self._faces is None:
+            self._faces = np.ascontiguousarray(np.concatenate(
+                [self.table, self.face_density[:, None], self.face_tex[:, None].astype(np.float32)], axis=1))
+        return self._faces
 
     def image(self, k: int, level: int = 0) -> np.ndarray:
         """Texture k (at a mip level) as an (H, W[, C]) view of the flat buffer."""
