@@ -91,6 +91,24 @@ def test_original_layout(tmp_path):
     assert tex[r[0], c[0], 0] > 150 and tex[r[0], c[0], 2] < 100
 
 
+def test_a_scan_still_zipped_is_found_and_says_unzip(tmp_path):
+    """The original download is v1/scans/<scan>/house_segmentations.zip, matterport_mesh.zip, ...: the scan is
+    discovered, and loading it names the zips to unzip instead of passing it over in silence."""
+    import zipfile
+
+    d = tmp_path / "v1" / "scans" / "2azQ1b91cZZ"
+    d.mkdir(parents=True)
+    for name in ("house_segmentations.zip", "matterport_mesh.zip"):
+        with zipfile.ZipFile(d / name, "w") as z:
+            z.writestr("2azQ1b91cZZ/placeholder.txt", "x")
+    refs = list(mp3d.discover(tmp_path))
+    assert [r.env_id for r in refs] == ["mp3d-2azQ1b91cZZ"]
+    with pytest.raises(InputError) as e:
+        refs[0].load()
+    assert e.value.path.endswith("house_segmentations.zip")
+    assert "unzip house_segmentations.zip and matterport_mesh.zip" in e.value.reason
+
+
 def test_missing_house(tmp_path):
     d = habitat_scan(tmp_path)
     (d / f"{SCAN}.house").unlink()

@@ -54,6 +54,9 @@ def _layout(d: Path) -> Optional[dict]:
                 files[role] = p
         files.setdefault("obj_folder", d / "matterport_mesh")
         return files
+    zips = {f"zip_{z.stem}": z for z in (d / "house_segmentations.zip", d / "matterport_mesh.zip") if z.exists()}
+    if zips:  # the original download, not unzipped yet: found, so that loading says what to do
+        return zips
     return None
 
 
@@ -172,6 +175,10 @@ def load(ref: SceneRef) -> LoadedScene:
     scan = ref.env_id.removeprefix("mp3d-")
     warnings: list = []
     used: dict = {}
+    zipped = [p for k, p in sorted(files.items()) if k.startswith("zip_")]
+    if zipped and "house" not in files:
+        raise InputError(zipped[0], f"the scan is still zipped: unzip {' and '.join(p.name for p in zipped)} in "
+                                    f"{folder} (they hold the .house file and the mesh)")
     if "house" not in files:
         where = folder / "house_segmentations" if "obj" in files or "obj_folder" in files else folder
         raise InputError(where / f"{scan}.house", "missing: the scan has no .house file")
