@@ -77,16 +77,13 @@ def _done(env, quiet: bool) -> int:
 
 
 def run_mcap(args) -> int:
-    from ..ingest.keyframes import KeyframeOptions, read_stops
-    from ..ingest.mcap_ros2 import McapOptions, ingest_mcap
+    from ..ingest.mcap_ros2 import ingest_mcap, mcap_options
 
-    kf = KeyframeOptions(blur_threshold=args.blur_threshold, min_translation=args.min_translation,
-                         min_rotation_deg=args.min_rotation, stop_radius=args.stop_radius,
-                         stop_yaw_tolerance_deg=args.stop_yaw_tolerance,
-                         stops=read_stops(args.stops) if args.stops else None)
-    opt = McapOptions(image_topic=args.image_topic, camera_info_topic=args.camera_info_topic,
-                      depth_topic="" if args.no_depth else args.depth_topic, world_frame=args.frame,
-                      camera_frame=args.camera_frame, keyframes=kf, quiet=args.quiet)
+    opt = mcap_options(image_topic=args.image_topic, camera_info_topic=args.camera_info_topic,
+                       depth_topic="" if args.no_depth else args.depth_topic, frame=args.frame,
+                       camera_frame=args.camera_frame, blur_threshold=args.blur_threshold,
+                       min_translation=args.min_translation, min_rotation=args.min_rotation, stops=args.stops,
+                       stop_radius=args.stop_radius, stop_yaw_tolerance=args.stop_yaw_tolerance, quiet=args.quiet)
     env = ingest_mcap(args.log, args.out, args.env, opt, overwrite=args.overwrite)
     return _done(env, args.quiet)
 

@@ -40,6 +40,20 @@ class McapOptions:
     quiet: bool = False
 
 
+def mcap_options(*, image_topic=None, camera_info_topic=None, depth_topic=None, frame=None, camera_frame=None,
+                 blur_threshold=30.0, min_translation=0.3, min_rotation=15.0, stops=None, stop_radius=0.3,
+                 stop_yaw_tolerance=10.0, quiet=False) -> McapOptions:
+    """McapOptions from the flat settings that ``ltrrie ingest mcap``'s flags and a build config's ``robot.mcap``
+    both give (``stops``: the stop points file, read here)."""
+    from .keyframes import KeyframeOptions, read_stops
+
+    kf = KeyframeOptions(blur_threshold=blur_threshold, min_translation=min_translation,
+                         min_rotation_deg=min_rotation, stop_radius=stop_radius,
+                         stop_yaw_tolerance_deg=stop_yaw_tolerance, stops=read_stops(stops) if stops else None)
+    return McapOptions(image_topic=image_topic, camera_info_topic=camera_info_topic, depth_topic=depth_topic,
+                       world_frame=frame, camera_frame=camera_frame, keyframes=kf, quiet=quiet)
+
+
 def _t(t_ns: int) -> str:
     return f"t={t_ns / 1e9:.6f}s"
 

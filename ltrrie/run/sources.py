@@ -124,18 +124,9 @@ def ingest_into(ref: dict, build: Path) -> None:
     r = ref["robot"]
     env = r["env"]
     if r["kind"] == "mcap":
-        from ..ingest.keyframes import KeyframeOptions, read_stops
-        from ..ingest.mcap_ros2 import McapOptions, ingest_mcap
+        from ..ingest.mcap_ros2 import ingest_mcap, mcap_options
 
-        m = r["mcap"]
-        kf = KeyframeOptions(blur_threshold=m["blur_threshold"], min_translation=m["min_translation"],
-                             min_rotation_deg=m["min_rotation"], stop_radius=m["stop_radius"],
-                             stop_yaw_tolerance_deg=m["stop_yaw_tolerance"],
-                             stops=read_stops(m["stops"]) if m["stops"] else None)
-        opt = McapOptions(image_topic=m["image_topic"], camera_info_topic=m["camera_info_topic"],
-                          depth_topic=m["depth_topic"], world_frame=m["frame"], camera_frame=m["camera_frame"],
-                          keyframes=kf, quiet=True)
-        ingest_mcap(r["path"], build, env, opt, overwrite=True)
+        ingest_mcap(r["path"], build, env, mcap_options(**r["mcap"], quiet=True), overwrite=True)
     elif r["kind"] == "photos":
         from ..ingest.photos import ingest_photos
 
