@@ -457,3 +457,31 @@ def test_texture_filter_bilinear_samples_the_full_size_texture_far_away():
     assert np.abs(body - 127).max() > 60
     with pytest.raises(ValueError, match="texture_filter"):
         RaycastBackend(scene, texture_filter="trilinear")
+
+
+def test_mip_level_counts_how_slanted_the_surface_is():
+    """shade_rgb on two hand-made pixels of one face (2 texels per metre, depth 0.6 m, focal 1 px: 1.2 texels per
+    pixel head-on): seen head-on the full-size texel (red) is sampled; seen at a slant (cos 0.25) the footprint's
+    geometric mean is 2.4 texels, so level 1 (the 2x2 texture's average, grey) is."""
+    from ltrrie.render import kernels
+    from ltrrie.render.textures import TextureAtlas
+
+    tex = np.array([[[255, 0, 0], [0, 255, 0]], [[0, 0, 255], [255, 255, 255]]], np.uint8)
+    uv = np.array([[0.25, 0.75], [0.75, 0.75], [0.25, 0.25]])  # texel coordinates (0, 0), (1, 0), (0, 1)
+    verts = np.array([[0, 0, 0], [0.5, 0, 0], [0, 0.5, 0]], float)  # 0.125 m^2 for 0.5 texel^2: 2 texels/m
+    atlas = TextureAtlas([tex], uv, np.array([[0, 1, 2]]), np.array([0]), verts, mipmaps=True)
+    assert atlas.face_density[0] == pytest.approx(2.0)
+    t_hit = np.full((1, 2), 0.6, np.float32)
+    prim = np.zeros((1, 2), np.uint32)
+    bary = np.zeros((1, 2, 2), np.float32)  # corner 0: texel (0, 0)
+    normals = np.array([[[0, 0, 1], [0, 0, 1]]], np.float32)
+    rays = np.zeros((1, 2, 6), np.float32)
+    rays[0, 0, 3:] = (0, 0, 1)
+    rays[0, 1, 3:] = (1, 0, 0.2582)  # cos = 0.25
+    out = np.zeros((1, 2, 3), np.uint8)
+    n = kernels.shade_rgb(t_hit, prim, bary, normals, rays, atlas.faces, np.float32(1.0), *atlas.mip_args(),
+                          kernels.GREY, np.zeros((1, 3), np.uint8), np.zeros((1, 9), np.float32),
+                          np.zeros(3, np.uint8), out)
+    assert n == 0
+    assert tuple(out[0, 0]) == (255, 0, 0)
+    assert np.abs(out[0, 1].astype(int) - 128).max() <= 1

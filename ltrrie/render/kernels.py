@@ -58,7 +58,7 @@ FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 
 @njit(parallel=True, cache=True, nogil=True, error_model="numpy", fastmath=FAST)
-def shade_rgb(t_hit, prim, bary, faces, inv_f, texels, lvl_off, lvl_w, lvl_h, lvl_scale,
+def shade_rgb(t_hit, prim, bary, normals, rays, faces, inv_f, texels, lvl_off, lvl_w, lvl_h, lvl_scale,
               n_levels, colour_mode, face_colours, vc_table, background, out):  # pragma: no cover - compiled
     """RGB (H, W, 3) uint8 into ``out`` and depth in place (``t_hit`` (H, W), infinite -> 0, ``background``);
     returns the number of missed pixels.
@@ -66,8 +66,9 @@ def shade_rgb(t_hit, prim, bary, faces, inv_f, texels, lvl_off, lvl_w, lvl_h, lv
     ``faces`` (F, 8) float32 per face, one record so that a new face costs one cache line: x0, x1 - x0, x2 - x0,
     y0, y1 - y0, y2 - y0 (texel units of level 0: the hit's texel coordinate), the texel density (texels per
     metre on the face) and the texture index (-1: none). Textured faces: the mip level is round(log2(texels per
-    pixel)) with texels per pixel = density * depth * ``inv_f`` (1 / focal length in pixels), clamped to the
-    texture's ``n_levels``; bilinear within that level, texel indices wrapped (REPEAT). Texture k level L is
+    pixel)) with texels per pixel = density * depth * ``inv_f`` (1 / focal length in pixels), divided (where it
+    exceeds 1) by the square root of |cos| between the hit's ``normals`` (H, W, 3) and the ray direction (``rays``
+    (H, W, 6), the cast's input) (at most a factor 4), clamped to the texture's ``n_levels``; bilinear within that level, texel indices wrapped (REPEAT). Texture k level L is
     at ``lvl_off[k, L]`` in the flat uint8 ``texels``, (lvl_h, lvl_w, 3) row-major, its coordinate scale to level 0
     ``lvl_scale[k, L]``. Untextured faces: ``colour_mode`` GREY (128), FACE_COLOURS
     (``face_colours`` (F, 3) uint8) or VERTEX_COLOURS (``vc_table`` (F, 9) float32: c0, c1 - c0, c2 - c0)."""
@@ -101,6 +102,11 @@ def shade_rgb(t_hit, prim, bary, faces, inv_f, texels, lvl_off, lvl_w, lvl_h, lv
             x = faces[f, 0] + faces[f, 1] * b1 + faces[f, 2] * b2
             y = faces[f, 3] + faces[f, 4] * b1 + faces[f, 5] * b2
             footprint = faces[f, 6] * z * inv_f
+            if footprint > 1.0:  # a surface seen at a slant: the footprint's geometric mean grows by 1/sqrt(cos)
+                dx, dy, dz = rays[r, c, 3], rays[r, c, 4], rays[r, c, 5]
+                cos = abs(normals[r, c, 0] * dx + normals[r, c, 1] * dy + normals[r, c, 2] * dz) \
+                    / math.sqrt(dx * dx + dy * dy + dz * dz)
+                footprint /= math.sqrt(max(cos, 0.0625))
             L = 0
             top = n_levels[t] - 1
             while footprint > 1.4142135 and L < top:  # level round(log2(footprint)), without a log per pixel

@@ -129,7 +129,8 @@ class RaycastBackend(Backend):
                                       rs["primitive_uvs"].numpy().reshape(H, W, 2))
         out_rgb = np.empty((H, W, 3), np.uint8)
         f = float(np.sqrt(float(intrinsics["fx"]) * float(intrinsics["fy"])))
-        n_miss = kernels.shade_rgb(depth, prim, bary, self.atlas.faces, np.float32(1.0 / f), *self.atlas.mip_args(),
+        normals = r["primitive_normals"].numpy().reshape(H, W, 3)
+        n_miss = kernels.shade_rgb(depth, prim, bary, normals, self._ray_buf, self.atlas.faces, np.float32(1.0 / f), *self.atlas.mip_args(),
                                    self.colour_mode,
                                    self.face_colors, self.vc_table, self.background, out_rgb)
         return RenderResult(rgb=out_rgb if rgb else None, depth=depth, instances=ids, no_hit_pixels=int(n_miss))

@@ -7,8 +7,9 @@ y = (1 - v) * H - 0.5: texel centres at integers, row 0 the top of the image) as
 y2 - y0), so that a hit's coordinate is x0 + b1 * (x1 - x0) + b2 * (x2 - x0) with its barycentrics (b1, b2).
 Texel indices wrap on both axes (glTF REPEAT). Colour: mipmapped (each level the previous one halved with area
 averaging, down to 1 texel), the level chosen per pixel from its footprint (texels per pixel = the face's texel
-density per metre x depth / focal length; obliqueness is not counted, so grazing surfaces are filtered less than a
-GPU's isotropic filter would), bilinear within the level: far, finely textured surfaces are averaged instead of
+density per metre x depth / focal length, over the square root of the cosine between the surface normal and the
+ray where that is over a texel: the geometric mean of the footprint's two axes, between a GPU's isotropic filter,
+which takes the longer axis and blurs slanted floors, and none, which aliases them), bilinear within the level: far, finely textured surfaces are averaged instead of
 aliased, and a small working set keeps it fast. Ids: nearest texel of the full-size texture (texel floor(u * W),
 floor((1 - v) * H)). Textures of any size and number, no size limit beyond memory.
 """
