@@ -23,7 +23,6 @@ from ..geometry.raycast import Caster
 from .base import Backend, RenderResult
 from .textures import TextureAtlas
 
-UNTEXTURED_GREY = 128
 TEXTURE_FILTERS = ("mipmap", "bilinear")
 
 

@@ -107,13 +107,6 @@ class TextureAtlas:
                 [self.table, self.face_density[:, None], self.face_tex[:, None].astype(np.float32)], axis=1))
         return self._faces
 
-    def image(self, k: int, level: int = 0) -> np.ndarray:
-        """Texture k (at a mip level) as an (H, W[, C]) view of the flat buffer."""
-        h, w, c = int(self.lvl_h[k, level]), int(self.lvl_w[k, level]), self.channels
-        o = int(self.lvl_off[k, level])
-        a = self.texels[o:o + h * w * c]
-        return a.reshape(h, w, c) if c > 1 else a.reshape(h, w)
-
     def mip_args(self) -> tuple:
         """shade_rgb's texture arguments after inv_f: texels, lvl_off, lvl_w, lvl_h, lvl_scale, n_levels."""
         return self.texels, self.lvl_off, self.lvl_w, self.lvl_h, self.lvl_scale, self.n_levels
