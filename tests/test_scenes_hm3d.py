@@ -300,3 +300,29 @@ def test_required_extension_we_cannot_read(tmp_path):
     with pytest.raises(InputError) as e:
         load_mesh(p)
     assert "KHR_draco_mesh_compression" in e.value.reason
+
+
+def test_semantic_glb_with_vertex_colours_only_takes_ids_from_them(tmp_path):
+    """A .semantic.glb without an id texture but with COLOR_0 (linear, converted to sRGB before matching a hex):
+    the left half's vertices are red (instance 1), the right half's green (instance 2); the renderer gets per-face
+    ids and the objects their boxes."""
+    d = fx.write_hm3d_scene(tmp_path)
+    spos = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [1, 0, 0], [2, 0, 0], [2, 1, 0], [1, 1, 0]], float)
+    stri = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    colors = np.array([[1.0, 0, 0]] * 4 + [[0, 1.0, 0]] * 4)  # linear 1.0 -> sRGB 255: FF0000, 00FF00
+    fx.write_glb(d / "TEEsavR23oF.semantic.glb", [{"positions": spos, "indices": stri, "colors": colors}])
+    _, loaded = _load(tmp_path)
+    assert loaded.semantic.face_instance.tolist() == [1, 1, 2, 2]
+    boxes = {o.instance_id: o.aabb for o in loaded.record.objects}
+    assert set(boxes) == {1, 2}
+    assert boxes[1][0][0] == pytest.approx(0.0) and boxes[1][1][0] == pytest.approx(1.0)
+    assert boxes[2][0][0] == pytest.approx(1.0) and boxes[2][1][0] == pytest.approx(2.0)
+
+
+def test_semantic_glb_without_texture_or_matching_vertex_colours_fails_clearly(tmp_path):
+    d = fx.write_hm3d_scene(tmp_path)
+    pos, tri, _ = fx.quad(0, 0, 2, 1)
+    fx.write_glb(d / "TEEsavR23oF.semantic.glb", [{"positions": pos, "indices": tri}])
+    with pytest.raises(InputError) as e:
+        _load(tmp_path)
+    assert e.value.path.endswith("TEEsavR23oF.semantic.glb") and "match none" in e.value.reason

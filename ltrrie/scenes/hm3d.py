@@ -234,7 +234,16 @@ def load_semantics(glb: Path, txt: Path) -> tuple[SemanticLayer, list[TxtEntry]]
     mesh, _ = load_mesh(glb)
     check_geometry(glb, mesh)
     if not mesh.textures:
-        raise InputError(glb, "the semantic glb has no base-colour textures (instance ids are texture colours)")
+        if mesh.vertex_colors is None:
+            raise InputError(glb, "the semantic glb has neither base-colour textures nor vertex colours (instance "
+                                  "ids are texture colours)")
+        # no id texture: the identity the mesh also carries in its vertex colours (COLOR_0, linear, read as sRGB)
+        ids = decode_ids(np.asarray(mesh.vertex_colors)[:, :3], entries)[np.asarray(mesh.faces)]  # (M, 3)
+        face = np.where((ids[:, 1] == ids[:, 2]) & (ids[:, 1] != ids[:, 0]), ids[:, 1], ids[:, 0])  # majority
+        if entries and not face.any():
+            raise InputError(glb, "the semantic glb has no base-colour texture, and its vertex colours match none "
+                                  "of the .semantic.txt colours (instance ids are texture colours)")
+        return SemanticLayer(mesh=mesh, face_instance=face.astype(np.int32)), entries
     id_textures = [decode_ids(t, entries) for t in mesh.textures]
     layer = SemanticLayer(mesh=mesh, id_textures=id_textures)
     layer.face_instance_estimate = estimate_face_ids(mesh, id_textures)
@@ -262,7 +271,9 @@ def load(ref: SceneRef) -> LoadedScene:
             raise InputError(folder / f"{hash_}.semantic.glb", "missing: the scene has a .semantic.txt but no .semantic.glb")
         semantic, entries = load_semantics(Path(sem_glb), Path(sem_txt))
         used.update(semantic_glb=sem_glb, semantic_txt=sem_txt)
-        boxes = sampled_instance_boxes(semantic.mesh, semantic.id_textures, semantic.face_instance_estimate)
+        boxes = (sampled_instance_boxes(semantic.mesh, semantic.id_textures, semantic.face_instance_estimate)
+                 if semantic.id_textures else instance_boxes(semantic.mesh.vertices, semantic.mesh.faces,
+                                                             semantic.face_instance))
         missing = []
         for e in entries:
             box = boxes.get(e.instance_id)
