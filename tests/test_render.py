@@ -149,7 +149,7 @@ def test_hm3d_style_id_texture_is_sampled_nearest_at_the_pixels_uv(separate):
     scene, ids = _id_texture_scene(separate)
     be = RaycastBackend(scene)
     assert be.sem_shares_hits is (not separate)
-    one_texel = (be.sem_face_constant >= 0).mean()  # faces inside one texel take the per-face path
+    one_texel = (be.sem_face_value >= 0).mean()  # faces inside one texel take the per-face path
     assert (0.2 < one_texel < 1) if separate == "fine" else one_texel == 0
     intr = intrinsics_from_hfov(256, 256, 80)
     T = camera_to_world_from_yaw([1.03, 0.97, 1.2], math.radians(90), math.radians(-90))

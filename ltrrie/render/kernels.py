@@ -47,6 +47,14 @@ def pinhole_rays(fx, fy, cx, cy, T, out):  # pragma: no cover - compiled
 
 
 @njit(inline="always")
+def _texel_xy(faces, f, b1, b2):
+    """The hit's texel coordinate (level 0) from face f's record (x0, x1 - x0, x2 - x0, y0, y1 - y0, y2 - y0, ...)
+    and its barycentrics."""
+    return (faces[f, 0] + faces[f, 1] * b1 + faces[f, 2] * b2,
+            faces[f, 3] + faces[f, 4] * b1 + faces[f, 5] * b2)
+
+
+@njit(inline="always")
 def _wrap(i, n):
     if 0 <= i < n:  # the common case: no integer division
         return i
@@ -99,8 +107,7 @@ def shade_rgb(t_hit, prim, bary, normals, rays, faces, inv_f, texels, lvl_off, l
                     for k in range(3):
                         out[r, c, k] = 128
                 continue
-            x = faces[f, 0] + faces[f, 1] * b1 + faces[f, 2] * b2
-            y = faces[f, 3] + faces[f, 4] * b1 + faces[f, 5] * b2
+            x, y = _texel_xy(faces, f, b1, b2)
             footprint = faces[f, 6] * z * inv_f
             if footprint > 1.0:  # a surface seen at a slant: the footprint's geometric mean grows by 1/sqrt(cos)
                 dx, dy, dz = rays[r, c, 3], rays[r, c, 4], rays[r, c, 5]
@@ -147,11 +154,12 @@ def shade_rgb(t_hit, prim, bary, normals, rays, faces, inv_f, texels, lvl_off, l
 
 
 @njit(parallel=True, cache=True, nogil=True, error_model="numpy")
-def shade_ids(t_hit, prim, bary, face_value, table, face_tex, texels, tex_off, tex_w, tex_h,
+def shade_ids(t_hit, prim, bary, face_value, faces, texels, tex_off, tex_w, tex_h,
               out):  # pragma: no cover - compiled
     """Instance ids (H, W) int32 into ``out``: 0 where ``t_hit`` is infinite; else ``face_value[f]`` when >= 0
     (per-face labels, or a face inside one texel), else the nearest texel of the face's id texture at the pixel's
-    uv (texel floor(u * W), floor((1 - v) * H), wrapped), 0 for a face without one. ``texels`` flat int32."""
+    uv (texel floor(u * W), floor((1 - v) * H), wrapped), 0 for a face without one. ``faces``: the per-face record
+    of ``shade_rgb``; ``texels`` flat int32, texture k at ``tex_off[k]``, (tex_h[k], tex_w[k])."""
     H, W = t_hit.shape[0], t_hit.shape[1]
     for r in prange(H):
         for c in range(W):
@@ -163,14 +171,11 @@ def shade_ids(t_hit, prim, bary, face_value, table, face_tex, texels, tex_off, t
             if v >= 0:
                 out[r, c] = v
                 continue
-            t = face_tex[f]
+            t = np.int64(faces[f, 7])
             if t < 0:
                 out[r, c] = 0
                 continue
-            b1 = bary[r, c, 0]
-            b2 = bary[r, c, 1]
-            x = table[f, 0] + table[f, 1] * b1 + table[f, 2] * b2
-            y = table[f, 3] + table[f, 4] * b1 + table[f, 5] * b2
+            x, y = _texel_xy(faces, f, bary[r, c, 0], bary[r, c, 1])
             w, h = tex_w[t], tex_h[t]
             ix = _wrap(np.int64(math.floor(x + 0.5)), w)
             iy = _wrap(np.int64(math.floor(y + 0.5)), h)

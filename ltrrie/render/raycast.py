@@ -49,7 +49,7 @@ class RaycastBackend(Backend):
             self.atlas = TextureAtlas(textures, color.uv, color.faces, color.face_texture, color.vertices,
                                       mipmaps=texture_filter == "mipmap")
         else:
-            self.atlas = TextureAtlas.empty(n_faces, mipmaps=True)
+            self.atlas = TextureAtlas.empty(n_faces)
         self.vc_table = np.zeros((1, 9), np.float32)
         self.face_colors = np.zeros((1, 3), np.uint8)
         if color.vertex_colors is not None:
@@ -68,7 +68,6 @@ class RaycastBackend(Backend):
     def _init_semantic(self, sem) -> None:
         self.sem = sem
         self.sem_caster = None
-        self.sem_face_constant = None
         if sem is None:
             self.renders_instances = False
             return
@@ -84,7 +83,7 @@ class RaycastBackend(Backend):
             id_textures = [np.ascontiguousarray(t, dtype=np.int32) for t in sem.id_textures]
             self.sem_atlas = TextureAtlas(id_textures, m.uv, m.faces, face_texture)
             # faces inside one texel have one id; the others are looked up pixel by pixel at the pixel's uv
-            self.sem_face_constant = self.sem_face_value = self.sem_atlas.face_constants(id_textures)
+            self.sem_face_value = self.sem_atlas.face_constants(id_textures)
         else:
             self.renders_instances = False
 
@@ -129,9 +128,9 @@ class RaycastBackend(Backend):
         out_rgb = np.empty((H, W, 3), np.uint8)
         f = float(np.sqrt(float(intrinsics["fx"]) * float(intrinsics["fy"])))
         normals = r["primitive_normals"].numpy().reshape(H, W, 3)
-        n_miss = kernels.shade_rgb(depth, prim, bary, normals, self._ray_buf, self.atlas.faces, np.float32(1.0 / f), *self.atlas.mip_args(),
-                                   self.colour_mode,
-                                   self.face_colors, self.vc_table, self.background, out_rgb)
+        n_miss = kernels.shade_rgb(depth, prim, bary, normals, self._ray_buf, self.atlas.faces, np.float32(1.0 / f),
+                                   *self.atlas.mip_args(), self.colour_mode, self.face_colors, self.vc_table,
+                                   self.background, out_rgb)
         return RenderResult(rgb=out_rgb if rgb else None, depth=depth, instances=ids, no_hit_pixels=int(n_miss))
 
     def _instances(self, t_hit: np.ndarray, prim: np.ndarray, bary: np.ndarray) -> np.ndarray:

@@ -32,8 +32,6 @@ class TextureAtlas:
         shapes = [t.shape[:2] for t in textures]
         self.tex_h = np.array([s[0] for s in shapes], np.int64)
         self.tex_w = np.array([s[1] for s in shapes], np.int64)
-        sizes = self.tex_h * self.tex_w * self.channels
-        self.tex_off = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64) if n else np.zeros(0, np.int64)
         dtype = textures[0].dtype if n else np.uint8
         chains = [mip_chain(t) if mipmaps else [t] for t in textures]
         L = max([len(ch) for ch in chains], default=1)
@@ -78,7 +76,9 @@ class TextureAtlas:
             with np.errstate(divide="ignore", invalid="ignore"):
                 d = np.sqrt(texel_area / world)
             self.face_density = np.where(ok & np.isfinite(d), d, 0.0).astype(np.float32)
-        self._faces = None
+        # the kernels' per-face record (one cache line per new face): the table, the density, the texture index
+        self.faces = np.ascontiguousarray(np.concatenate(
+            [self.table, self.face_density[:, None], self.face_tex[:, None].astype(np.float32)], axis=1))
         self._corners = (x, y, ok, fti)  # for face_constants(); dropped once used
 
     def face_constants(self, textures: list) -> np.ndarray:
@@ -98,28 +98,18 @@ class TextureAtlas:
                 out[sel] = t[(cy[sel, 0].astype(np.int64) % H), (cx[sel, 0].astype(np.int64) % W)]
         return out.astype(np.int32)
 
-    @property
-    def faces(self) -> np.ndarray:
-        """shade_rgb's per-face record (F, 8) float32: the table, the texel density (0: level 0 only), the texture
-        index; made on first use (an id texture's atlas never needs it)."""
-        if self._faces is None:
-            self._faces = np.ascontiguousarray(np.concatenate(
-                [self.table, self.face_density[:, None], self.face_tex[:, None].astype(np.float32)], axis=1))
-        return self._faces
-
     def mip_args(self) -> tuple:
         """shade_rgb's texture arguments after inv_f: texels, lvl_off, lvl_w, lvl_h, lvl_scale, n_levels."""
         return self.texels, self.lvl_off, self.lvl_w, self.lvl_h, self.lvl_scale, self.n_levels
 
     def args(self) -> tuple:
-        """The arguments the kernels take after the per-view ones: table, face_tex, texels, tex_off, tex_w, tex_h."""
-        return self.table, self.face_tex, self.texels, self.tex_off, self.tex_w, self.tex_h
+        """shade_ids' texture arguments after face_value: faces, texels, tex_off, tex_w, tex_h (level 0)."""
+        return self.faces, self.texels, self.tex_off, self.tex_w, self.tex_h
 
     @staticmethod
-    def empty(n_faces: int, dtype=np.uint8, mipmaps: bool = False) -> "TextureAtlas":
+    def empty(n_faces: int, dtype=np.uint8) -> "TextureAtlas":
         """No textures: every face untextured."""
-        atlas = TextureAtlas([], np.zeros((1, 2)), np.zeros((n_faces, 3), np.int64), np.full(n_faces, -1),
-                             mipmaps=mipmaps)
+        atlas = TextureAtlas([], np.zeros((1, 2)), np.zeros((n_faces, 3), np.int64), np.full(n_faces, -1))
         atlas.texels = np.zeros(1, dtype)
         return atlas
 
