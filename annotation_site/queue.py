@@ -260,16 +260,17 @@ class SessionState:
     active_lease: Optional[str]
 
 
+_ACTIVE_LEASE = select(Lease.id).where(Lease.session_id == _P("session"), Lease.state == "active").limit(1)
+_SESSION_STATE = select(WorkSession.completed_at, WorkSession.params, Annotator.hash, _COMPLETED.label("completed"),
+                        _ACTIVE_LEASE.scalar_subquery().label("active")) \
+    .join(Annotator, Annotator.id == WorkSession.annotator_id).where(WorkSession.id == _P("session"))
+
+
 def session_state(db: Database, study: Study, session_id: str) -> Optional[SessionState]:
     """A session's progress, completion time, entry parameters, annotator hash and active lease, in one read."""
     cfg = merged_config(study.config)
-    active = select(Lease.id).where(Lease.session_id == session_id, Lease.state == "active").limit(1) \
-        .scalar_subquery()
     with db.read() as s:
-        row = s.execute(select(WorkSession.completed_at, WorkSession.params, Annotator.hash,
-                               _COMPLETED.label("completed"), active.label("active"))
-                        .join(Annotator, Annotator.id == WorkSession.annotator_id)
-                        .where(WorkSession.id == session_id), {"session": session_id}).first()
+        row = s.execute(_SESSION_STATE, {"session": session_id}).first()
     if row is None:
         return None
     return SessionState(int(row.completed or 0), int(cfg["tasks_per_session"]), row.completed_at,
@@ -281,11 +282,6 @@ def progress(db: Database, study: Study, session_id: str) -> tuple[int, int, Opt
     if st is None:
         return 0, int(merged_config(study.config)["tasks_per_session"]), None
     return st.completed, st.quota, st.completed_at
-
-
-def active_lease(db: Database, session_id: str) -> Optional[str]:
-    with db.read() as s:
-        return s.scalar(select(Lease.id).where(Lease.session_id == session_id, Lease.state == "active").limit(1))
 
 
 def get_lease(db: Database, lease_id: str, annotator_id: int) -> tuple[Lease, Pair]:

@@ -151,17 +151,10 @@ def claim_out(request: Request, w) -> dict:
     if r.lease is not None:
         out["task"] = task_view(w.study, r.lease, r.pair, r.completed, r.quota)
     else:
-        code, url = completion(w.study, session_params(request, w.session_id), r.completed, r.done)
+        st = queue.session_state(db, w.study, w.session_id)
+        code, url = completion(w.study, st.params if st else {}, r.completed, r.done)
         out.update(completion_code=code, completion_url=url)
     return out
-
-
-def session_params(request: Request, session_id: str) -> dict:
-    from .models import WorkSession
-
-    with request.app.state.site.db.read() as s:
-        ws = s.get(WorkSession, session_id)
-        return dict(ws.params or {}) if ws else {}
 
 
 def do_submit(request: Request, w, task_id: str, body: SubmitIn) -> tuple[dict, bool]:

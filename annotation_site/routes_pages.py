@@ -11,7 +11,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse
 from . import queue
 from .app import SESSION_COOKIE, check_csrf, clean_instruction, current_worker, is_https
 from .queue import QueueError, Submission
-from .routes_api import completion, invite_study, session_params, task_view
+from .routes_api import completion, invite_study, task_view
 from .security import new_id
 from .studies import merged_config
 
@@ -88,11 +88,17 @@ def instructions(study_name: str, request: Request):
     w = current_worker(request)
     if w.study.name != study_name:
         return RedirectResponse(f"/s/{w.study.name}/start", status_code=303)
-    db = request.app.state.site.db
-    completed, quota, completed_at = queue.progress(db, w.study, w.session_id)
+    st = _state(request, w)
     return render(request, "instructions.html", study=w.study, cfg=merged_config(w.study.config), preview=False,
-                  csrf=request.app.state.site.keys().csrf(w.csrf_scope), completed=completed, quota=quota,
-                  resume=queue.active_lease(db, w.session_id), finished=completed_at is not None)
+                  csrf=request.app.state.site.keys().csrf(w.csrf_scope), completed=st.completed, quota=st.quota,
+                  resume=st.active_lease, finished=st.completed_at is not None)
+
+
+def _state(request: Request, w) -> queue.SessionState:
+    st = queue.session_state(request.app.state.site.db, w.study, w.session_id)
+    if st is None:  # the session row is gone (current_worker found it moments ago)
+        raise QueueError(401, "bad_session", "no valid session: open your study link again")
+    return st
 
 
 async def _form(request: Request) -> dict:
@@ -187,14 +193,13 @@ async def task_form(task_id: str, request: Request):
 def done(request: Request):
     w = current_worker(request)
     site = request.app.state.site
-    resume = queue.active_lease(site.db, w.session_id)
-    if resume:
-        return RedirectResponse(f"/task/{resume}", status_code=303)
-    completed, quota, completed_at = queue.progress(site.db, w.study, w.session_id)
-    finished = completed_at is not None
-    code, url = completion(w.study, session_params(request, w.session_id), completed, finished)
+    st = _state(request, w)
+    if st.active_lease:
+        return RedirectResponse(f"/task/{st.active_lease}", status_code=303)
+    finished = st.completed_at is not None
+    code, url = completion(w.study, st.params, st.completed, finished)
     if url:
         return RedirectResponse(url, status_code=303)
-    return render(request, "done.html", study=w.study, code=code, completed=completed, quota=quota,
+    return render(request, "done.html", study=w.study, code=code, completed=st.completed, quota=st.quota,
                   finished=finished, no_tasks=request.query_params.get("r") == "no_tasks",
                   csrf=site.keys().csrf(w.csrf_scope))
