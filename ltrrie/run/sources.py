@@ -112,7 +112,9 @@ def fingerprint(ref: dict) -> str:
 def scan_into(ref: dict, build: Path) -> None:
     """Load one scene and write BUILD/scenes/<env>/scene.json (the scan stage for one environment); a robot
     source is ingested instead (scene.json, views.jsonl, images/, depth/, ingest_report.json)."""
-    if ref.get("source") == "robot":
+    from .stages import ingested
+
+    if ingested(ref):
         ingest_into(ref, build)
         return
     from ..scan import scan_ref_dict

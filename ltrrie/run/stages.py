@@ -59,9 +59,14 @@ STAGES: tuple[Stage, ...] = (
 INGESTED = {"viewpoints", "render"}  # what ingesting a robot environment produces itself
 
 
+def ingested(ref: dict) -> bool:
+    """Whether the environment's first step ingests a robot source (else it scans a scene)."""
+    return ref.get("source") == "robot"
+
+
 def stages_for(ref: dict) -> tuple[Stage, ...]:
     """The stages an environment runs after its first step (scan, or ingest for a robot source)."""
-    if ref.get("source") == "robot":
+    if ingested(ref):
         return tuple(s for s in STAGES if s.name not in INGESTED)
     return STAGES
 

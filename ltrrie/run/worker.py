@@ -17,7 +17,7 @@ from pathlib import Path
 
 from .. import layout
 from ..io import iter_jsonl, write_json
-from .stages import clear_outputs, stages_for
+from .stages import clear_outputs, ingested, stages_for
 
 MARKER = ".ltrrie-done.json"
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS", "LTRRIE_THREADS")
@@ -115,7 +115,7 @@ def run_env_task(task: dict) -> dict:
             for stage in stages[first - 1:]:
                 clear_outputs(tmp_env, stage)
         else:
-            current = "ingest" if task["ref"].get("source") == "robot" else "scan"
+            current = "ingest" if ingested(task["ref"]) else "scan"
             t0 = time.time()
             from .sources import scan_into
 
