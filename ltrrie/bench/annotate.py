@@ -3,8 +3,8 @@
 rps (claim + submit round trips per second), p50_ms / p99_ms of a round trip (the claim's time plus the
 submit's), and the integrity counts lost, over_k, duplicates checked against the database afterwards. Each
 annotator holds a task for ``--think-ms`` (uniform between half and one and a half of it: looking and writing)
-between its claim and its submit, then claims the next; 0 measures saturation. Annotators arrive spread over one think time
-(as a crowd does, not all in the same second); p50_ms / p99_ms are over the round trips that began after that
+between its claim and its submit, then claims the next; 0 measures saturation. Annotators arrive spread over one
+think time (as a crowd does, not all in the same second); p50_ms / p99_ms are over the round trips that began after that
 ramp (steady state), p99_ms_with_ramp over all. Server and load generator share the machine.
 The default think time, 10 s, is about a third of what a crowd worker takes to look at two images and write an
 instruction, so 200 simulated annotators load the server like about 600 real ones."""
