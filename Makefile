@@ -33,7 +33,7 @@ demo: setup
 	$(BIN)/ltrrie build pipelines/demo.yaml --out $(DEMO_OUT)
 
 test: setup
-	$(BIN)/python -m pytest -n 2 --dist loadfile $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n 2 --dist loadfile --durations=25 $(PYTEST_ARGS)
 
 schemas: setup
 	$(BIN)/ltrrie schemas --write

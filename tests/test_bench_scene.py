@@ -17,3 +17,18 @@ def test_bench_scene_prints_one_json_object():
     assert r["seconds_total"] >= sum(r["seconds_per_stage"].values()) * 0.99
     assert r["views_per_s"] > 0 and r["peak_rss_mb"] > 0 and r["filament_render_seconds"] > 0
     assert r["render_speedup_vs_filament"] > 0
+
+
+def test_bench_render_prints_both_backends_and_the_ceiling():
+    out = subprocess.run([sys.executable, "-m", "ltrrie", "bench", "render", "--size", "small", "--views", "3",
+                          "--repeat", "1", "--width", "160", "--height", "120", "--json"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r = json.loads(out.stdout)
+    assert "filament_error" not in r, r.get("filament_error")
+    assert (r["width"], r["height"], r["views"]) == (160, 120, 3) and r["triangles"] > 1000
+    for k in ("raycast_views_per_s", "filament_views_per_s", "cast_rays_views_per_s", "peak_rss_mb"):
+        assert r[k] > 0, k
+    ratio = r["raycast_views_per_s"] / r["filament_views_per_s"]  # both already rounded to 0.01
+    assert abs(r["raycast_vs_filament"] - ratio) < 0.01 * ratio
+    assert r["depth_within_2cm_fraction"] > 0.95  # the two renderers see the same home

@@ -1,6 +1,6 @@
 """The filament backend (open3d OffscreenRenderer, headless on mesa's software Vulkan) against the raycast one.
 
-Both tests share one process-wide Filament renderer (one size), so they live in one module and run in order."""
+Each backend runs its engine in a child process of its own (see ltrrie.render.filament)."""
 import math
 
 import numpy as np
@@ -13,15 +13,10 @@ from ltrrie.render.synthetic import box_house, textured_quad
 W, H = 160, 120
 
 
-def _filament(scene):
+def _filament(scene, **kw):
     from ltrrie.render.filament import FilamentBackend
 
-    be = FilamentBackend(scene)
-    try:
-        be.render(intrinsics_from_hfov(W, H, 60), np.eye(4))
-    except Exception as e:  # pragma: no cover - a machine without a Vulkan/EGL driver
-        pytest.skip(f"open3d OffscreenRenderer unavailable here: {e}")
-    return be
+    return FilamentBackend(scene, **kw)
 
 
 def test_backends_agree_on_depth():
@@ -54,3 +49,30 @@ def test_filament_texture_orientation_matches_raycast():
         got = b.rgb[int(uv[0, 1]), int(uv[0, 0])].astype(int)
         assert np.abs(got - colour).max() < 40, ((x, y), got)
     fil.close()
+
+
+def test_a_child_that_gives_no_answer_is_killed_and_the_view_fails_clearly():
+    from ltrrie.render.filament import FilamentTimeout
+
+    fil = _filament(box_house(1), start_timeout_s=0.01, timeout_s=0.01)  # no engine starts in 10 ms
+    with pytest.raises(FilamentTimeout, match="no answer in 0.01 s, twice"):
+        fil.render(intrinsics_from_hfov(W, H, 60), np.eye(4))
+    assert fil.restarts == 1 and fil._proc is None  # one fresh engine was tried, and nothing is left running
+    fil.close()
+
+
+def test_a_dead_child_is_replaced_and_a_new_size_gets_a_fresh_engine():
+    scene = box_house(1)
+    fil = _filament(scene)
+    T = camera_to_world_from_yaw([2.0, 1.5, 1.0], math.radians(30))
+    first = fil.render(intrinsics_from_hfov(W, H, 60), T)
+    fil._proc.kill()
+    fil._proc.join()
+    again = fil.render(intrinsics_from_hfov(W, H, 60), T)
+    assert np.array_equal(first.depth, again.depth) and fil.restarts == 0
+    wide = fil.render(intrinsics_from_hfov(2 * W, 2 * H, 60), T)
+    assert wide.depth.shape == (2 * H, 2 * W)
+    centre = first.depth[H // 2, W // 2]
+    assert abs(wide.depth[H, W] - centre) < 0.05 * centre
+    fil.close()
+    assert fil._proc is None

@@ -3,16 +3,22 @@
 Headless on the CPU: with no X display open3d falls back to headless mode and Filament picks its Vulkan backend on
 mesa's software driver (llvmpipe, Debian packages ``libvulkan1 mesa-vulkan-drivers``); nothing needs setting on a
 machine that has those. Where several Vulkan drivers are installed, ``VK_ICD_FILENAMES`` can point at
-``/usr/share/vulkan/icd.d/lvp_icd.x86_64.json`` to force llvmpipe. One renderer per process (Filament's engine is a
-singleton); it is built on the first view of a size and reused. Everything is drawn unlit, as the raycast backend
-does, with post-processing off; the colour response is undone by a table (see ``_UNLIT_SCALE``), so the two
-backends' RGB agree up to filtering and 8-bit rounding in the darks.
+``/usr/share/vulkan/icd.d/lvp_icd.x86_64.json`` to force llvmpipe.
+
+The engine runs in a child process of its own (spawned, so none of the parent's threads, OpenMP pools or locks are
+in it), one per backend: Filament allows one engine per process and building a second one in the same process is
+unreliable, and a render that never returns (seen once on a loaded CI machine: the first ``render_to_image`` of a
+process gave no answer in 300 s) must not hang the run. Each answer is awaited for at most ``timeout_s`` (the first,
+which starts the engine and uploads the scene, ``start_timeout_s``); a child that does not answer in time, or dies,
+is killed and a fresh one is asked again once, then the view fails with a clear error. A different image size also
+starts a fresh child. Everything is drawn unlit, as the raycast backend does, with post-processing off; the colour
+response is undone by a table (see ``_UNLIT_SCALE``), so the two backends' RGB agree up to filtering and 8-bit
+rounding in the darks.
 """
 from __future__ import annotations
 
-import contextlib
+import multiprocessing as mp
 import os
-import sys
 
 import numpy as np
 
@@ -20,110 +26,177 @@ from ..geometry.frames import K_matrix
 from .base import Backend, RenderResult
 
 
-@contextlib.contextmanager
-def _stdout_to_stderr():
-    """Send what native code writes to file descriptor 1 to descriptor 2 for a while."""
-    try:
-        sys.stdout.flush()
-        saved = os.dup(1)
-    except (OSError, ValueError):  # pragma: no cover - no real stdout
-        yield
-        return
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+class FilamentTimeout(RuntimeError):
+    pass
 
 
 class FilamentBackend(Backend):
     name = "filament"
     renders_instances = False
-    _renderer = None  # process-wide (Filament allows one engine)
-    _size = None
 
-    def __init__(self, loaded, **_):
+    def __init__(self, loaded, timeout_s: float = 120.0, start_timeout_s: float = 300.0, **_):
         self.loaded = loaded
-        self._scene_added = False
+        self.timeout_s, self.start_timeout_s = float(timeout_s), float(start_timeout_s)
+        self._parts = None
+        self._proc = self._conn = None
+        self._size = None
+        self._fresh = True
+        self.restarts = 0  # children killed for giving no answer in time
 
-    def _ensure(self, W: int, H: int):
-        import open3d.visualization.rendering as rendering
+    # -- the child process -------------------------------------------------------------------------------------
+    def _start(self, W: int, H: int) -> None:
+        self._stop()
+        if self._parts is None:
+            self._parts = _parts(self.loaded)
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_serve, args=(child, W, H), daemon=True, name="ltrrie-filament")
+        self._proc.start()
+        child.close()
+        self._conn.send(("scene", self._parts))
+        self._size = (W, H)
+        self._fresh = True
 
-        cls = type(self)
-        if cls._renderer is None or cls._size != (W, H):
-            if cls._renderer is not None:
-                cls._renderer.scene.clear_geometry()
-                del cls._renderer
-                cls._renderer = None
-            with _stdout_to_stderr():  # Filament logs to stdout, where a `--json` command's output goes
-                cls._renderer = rendering.OffscreenRenderer(W, H)
-            cls._size = (W, H)
-            self._scene_added = False
-        r = cls._renderer
-        if not self._scene_added:
-            r.scene.clear_geometry()
-            r.scene.set_background([0.0, 0.0, 0.0, 1.0])
-            r.scene.view.set_post_processing(False)
-            for name, geom, mat in self._geometries(rendering):
-                r.scene.add_geometry(name, geom, mat)
-            self._scene_added = True
-        return r
+    def _stop(self) -> None:
+        if self._proc is not None:
+            try:
+                self._conn.send(("close",))
+            except (OSError, EOFError, BrokenPipeError):
+                pass
+            self._proc.join(timeout=5)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join(timeout=5)
+            self._conn.close()
+        self._proc = self._conn = None
+        self._size = None
 
-    def _geometries(self, rendering):
-        """Legacy open3d meshes, one per texture (unshared corners carry the uvs) and one for the untextured faces
-        (vertex or face colours, grey otherwise), each with an unlit material."""
-        import open3d as o3d
-
-        m = self.loaded.color
-        V = np.asarray(m.vertices, dtype=np.float64)
-        F = np.asarray(m.faces, dtype=np.int64)
-        tex_of_face = (np.asarray(m.face_texture) if m.face_texture is not None and m.uv is not None
-                       else np.full(len(F), -1))
-        out = []
-        for t in np.unique(tex_of_face):
-            sel = np.flatnonzero(tex_of_face == t)
-            corners = F[sel]
-            g = o3d.geometry.TriangleMesh()
-            g.vertices = o3d.utility.Vector3dVector(V[corners].reshape(-1, 3))
-            g.triangles = o3d.utility.Vector3iVector(np.arange(3 * len(sel), dtype=np.int32).reshape(-1, 3))
-            mat = rendering.MaterialRecord()
-            mat.shader = "defaultUnlit"
-            if t >= 0 and t < len(m.textures):
-                uv = np.asarray(m.uv, dtype=np.float64)[corners].reshape(-1, 2)
-                g.triangle_uvs = o3d.utility.Vector2dVector(uv)  # open3d takes GL-style uv (v up), as TexturedMesh
-                g.triangle_material_ids = o3d.utility.IntVector(np.zeros(len(sel), dtype=np.int32))
-                mat.albedo_img = o3d.geometry.Image(_rgba(m.textures[t]))
-            else:
-                if m.vertex_colors is not None:
-                    c = np.asarray(m.vertex_colors)[:, :3][corners].reshape(-1, 3) / 255.0
-                elif m.face_colors is not None:
-                    c = np.repeat(np.asarray(m.face_colors)[sel, :3], 3, axis=0) / 255.0
-                else:
-                    c = np.full((3 * len(sel), 3), 128 / 255.0)
-                g.vertex_colors = o3d.utility.Vector3dVector(_UNLIT_SCALE * srgb_to_linear(c))
-            out.append((f"part{int(t)}", g, mat))
-        return out
+    def _ask(self, msg):
+        """Send one request and wait for its answer; None when the child gave none in time (it is then killed)."""
+        timeout = self.start_timeout_s if self._fresh else self.timeout_s
+        try:
+            self._conn.send(msg)
+            if self._conn.poll(timeout):
+                answer = self._conn.recv()
+                self._fresh = False
+                return answer
+        except (OSError, EOFError, BrokenPipeError):
+            pass
+        self._proc.kill()
+        self._proc.join(timeout=5)
+        return None
 
     def render(self, intrinsics: dict, camera_to_world) -> RenderResult:
         W, H = int(intrinsics["width"]), int(intrinsics["height"])
-        r = self._ensure(W, H)
         K = K_matrix(intrinsics)
         extrinsic = np.linalg.inv(np.asarray(camera_to_world, dtype=np.float64))  # world -> camera (OpenCV axes)
-        r.setup_camera(K, extrinsic, W, H)
-        with _stdout_to_stderr():
-            rgb = _OUTPUT_LUT[np.asarray(r.render_to_image())[..., :3]]
-            depth = np.asarray(r.render_to_depth_image(z_in_view_space=True)).astype(np.float32)
+        for attempt in range(2):
+            if self._proc is None or self._size != (W, H) or not self._proc.is_alive():
+                self._start(W, H)
+            answer = self._ask(("render", K, extrinsic))
+            if answer is not None and answer[0] == "ok":
+                break
+            if answer is not None:  # the engine itself failed (no Vulkan/EGL driver, say): no point in asking again
+                self._stop()
+                raise RuntimeError(f"filament renderer failed: {answer[1]}")
+            waited = self.start_timeout_s if self._fresh else self.timeout_s
+            self._stop()
+            if attempt:
+                raise FilamentTimeout(f"filament renderer gave no answer in {waited:g} s, twice (a fresh engine "
+                                      "was tried once): is mesa's Vulkan driver (llvmpipe) working here?")
+            self.restarts += 1
+        _, raw, depth = answer
+        rgb = _OUTPUT_LUT[raw]
         miss = ~np.isfinite(depth)
         depth[miss] = 0.0
         rgb[miss] = 0
         return RenderResult(rgb=rgb, depth=depth, instances=None, no_hit_pixels=int(miss.sum()))
 
     def close(self) -> None:
-        # keep the process-wide renderer (building another engine in the same process is unreliable)
-        if type(self)._renderer is not None:
-            type(self)._renderer.scene.clear_geometry()
-        self._scene_added = False
+        self._stop()
+
+    def __del__(self):  # pragma: no cover - interpreter shutdown
+        try:
+            self._stop()
+        except Exception:
+            pass
+
+
+def _parts(loaded) -> list[dict]:
+    """The scene as plain arrays, one part per texture (unshared corners carry the uvs) and one for the untextured
+    faces (vertex or face colours, grey otherwise)."""
+    m = loaded.color
+    V = np.asarray(m.vertices, dtype=np.float64)
+    F = np.asarray(m.faces, dtype=np.int64)
+    tex_of_face = (np.asarray(m.face_texture) if m.face_texture is not None and m.uv is not None
+                   else np.full(len(F), -1))
+    out = []
+    for t in np.unique(tex_of_face):
+        sel = np.flatnonzero(tex_of_face == t)
+        corners = F[sel]
+        part = {"name": f"part{int(t)}", "vertices": V[corners].reshape(-1, 3)}
+        if 0 <= t < len(m.textures):
+            part["uv"] = np.asarray(m.uv, dtype=np.float64)[corners].reshape(-1, 2)
+            part["texture"] = _rgba(m.textures[t])
+        else:
+            if m.vertex_colors is not None:
+                c = np.asarray(m.vertex_colors)[:, :3][corners].reshape(-1, 3) / 255.0
+            elif m.face_colors is not None:
+                c = np.repeat(np.asarray(m.face_colors)[sel, :3], 3, axis=0) / 255.0
+            else:
+                c = np.full((3 * len(sel), 3), 128 / 255.0)
+            part["colors"] = _UNLIT_SCALE * srgb_to_linear(c)
+        out.append(part)
+    return out
+
+
+def _serve(conn, W: int, H: int) -> None:  # pragma: no cover - runs in the child process
+    """The child: build the renderer and scene, then answer render requests until told to close."""
+    os.dup2(2, 1)  # Filament logs to stdout, where a `--json` command's output goes
+    renderer = None
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg[0] == "close":
+            return
+        try:
+            if msg[0] == "scene":
+                import open3d.visualization.rendering as rendering
+
+                renderer = rendering.OffscreenRenderer(W, H)
+                renderer.scene.set_background([0.0, 0.0, 0.0, 1.0])
+                renderer.scene.view.set_post_processing(False)
+                for part in msg[1]:
+                    renderer.scene.add_geometry(part["name"], *_geometry(part, rendering))
+                continue  # answered with the first render
+            _, K, extrinsic = msg
+            renderer.setup_camera(K, extrinsic, W, H)
+            raw = np.asarray(renderer.render_to_image())[..., :3].copy()
+            depth = np.asarray(renderer.render_to_depth_image(z_in_view_space=True)).astype(np.float32)
+            conn.send(("ok", raw, depth))
+        except Exception as e:
+            conn.send(("error", f"{type(e).__name__}: {e}"))
+
+
+def _geometry(part: dict, rendering):
+    """A legacy open3d mesh and its unlit material for one part."""
+    import open3d as o3d
+
+    n = len(part["vertices"])
+    g = o3d.geometry.TriangleMesh()
+    g.vertices = o3d.utility.Vector3dVector(part["vertices"])
+    g.triangles = o3d.utility.Vector3iVector(np.arange(n, dtype=np.int32).reshape(-1, 3))
+    mat = rendering.MaterialRecord()
+    mat.shader = "defaultUnlit"
+    if "texture" in part:
+        g.triangle_uvs = o3d.utility.Vector2dVector(part["uv"])  # open3d takes GL-style uv (v up), as TexturedMesh
+        g.triangle_material_ids = o3d.utility.IntVector(np.zeros(n // 3, dtype=np.int32))
+        mat.albedo_img = o3d.geometry.Image(part["texture"])
+    else:
+        g.vertex_colors = o3d.utility.Vector3dVector(part["colors"])
+    return g, mat
 
 
 # Without post-processing, Filament's unlit output here is 0.5 x the linear value of an sRGB texture, written
