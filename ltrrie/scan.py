@@ -7,6 +7,7 @@ the others from :func:`ltrrie.geometry.floors.detect_floors`.
 """
 from __future__ import annotations
 
+import multiprocessing
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor
@@ -120,7 +121,10 @@ def scan(root, out, source: str = "auto", workers: int = 1, quiet: bool = True) 
                 report[i] = scan_one(r, out)
                 advance(1)
         else:
-            with ProcessPoolExecutor(max_workers=min(workers, len(unique))) as ex:
+            # forkserver, not fork: a forked child would inherit the parent's OpenMP / TBB thread pools (from an
+            # earlier render in the same process), which are not fork-safe
+            with ProcessPoolExecutor(max_workers=min(workers, len(unique)),
+                                     mp_context=multiprocessing.get_context("forkserver")) as ex:
                 for i, line in enumerate(ex.map(_scan_one_star, [(r, out) for r in unique])):
                     report[i] = line
                     advance(1)
