@@ -16,7 +16,8 @@ W, H = 160, 120
 def _filament(scene, **kw):
     from ltrrie.render.filament import FilamentBackend
 
-    return FilamentBackend(scene, **kw)
+    # a hung engine start is given 90 s, so that the one fresh engine it then gets fits in the test's 300 s
+    return FilamentBackend(scene, **{"start_timeout_s": 90.0, "timeout_s": 60.0, **kw})
 
 
 def test_backends_agree_on_depth():
