@@ -1,7 +1,8 @@
 """Compiled per-pixel kernels of the raycast renderer (numba, parallel over image rows, cached on disk).
 
 One pass per view and output replaces a dozen numpy passes: the pinhole rays; RGB and depth (per hit pixel the
-face's texture coordinate, interpolated from its corners with the hit's barycentrics, wrapped: glTF REPEAT, then a
+face's texture coordinate, interpolated from its corners with the hit's barycentrics, wrapped (the texture's glTF
+sampler modes per axis: REPEAT, CLAMP_TO_EDGE or MIRRORED_REPEAT), then a
 bilinear texel of the mip level that fits the pixel's footprint, or the face's vertex / flat colour); ids (the
 nearest texel of level 0, or the face's label). Texture coordinates are in texel units with texel centres
 at integers (x = u * W - 0.5, y = (1 - v) * H - 0.5, row 0 the top of the image, see
@@ -54,11 +55,39 @@ def _texel_xy(faces, f, b1, b2):
             faces[f, 3] + faces[f, 4] * b1 + faces[f, 5] * b2)
 
 
+# wrap modes, as ltrrie.scenes.base.WRAP_REPEAT, WRAP_CLAMP, WRAP_MIRROR
+REPEAT, CLAMP, MIRROR = 0, 1, 2
+
+
 @njit(inline="always")
-def _wrap(i, n):
+def _wrap(i, n, mode):
+    """A texel index wrapped into 0..n-1."""
     if 0 <= i < n:  # the common case: no integer division
         return i
-    return i % n  # numba follows Python: the result has the sign of n
+    if mode == CLAMP:
+        return 0 if i < 0 else n - 1
+    if mode == MIRROR:
+        m = i % (2 * n)  # numba follows Python: the result has the sign of the divisor
+        return m if m < n else 2 * n - 1 - m
+    return i % n
+
+
+@njit(inline="always")
+def _wrap_coord(x, fn, mode):
+    """A texel coordinate (centres at integers) on an axis of fn texels, for bilinear sampling: REPEAT maps it into
+    [0, fn) (the right neighbour of the last texel is the first); CLAMP and MIRROR into [0, fn - 1] (the last
+    texel's right neighbour is itself)."""
+    if mode == REPEAT:
+        if x < 0 or x >= fn:
+            x -= fn * math.floor(x / fn)
+        return x
+    if mode == MIRROR and (x < -0.5 or x >= fn - 0.5):
+        p = x + 0.5
+        p -= 2.0 * fn * math.floor(p / (2.0 * fn))
+        if p >= fn:
+            p = 2.0 * fn - p
+        x = p - 0.5
+    return min(max(x, 0.0), fn - 1.0)
 
 
 # fast-math without the no-NaN / no-infinity assumptions: a missed pixel is an infinite hit distance
@@ -67,7 +96,7 @@ FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 @njit(parallel=True, cache=True, nogil=True, error_model="numpy", fastmath=FAST)
 def shade_rgb(t_hit, prim, bary, normals, rays, faces, inv_f, texels, lvl_off, lvl_w, lvl_h, lvl_scale,
-              n_levels, colour_mode, face_colours, vc_table, background, out):  # pragma: no cover - compiled
+              n_levels, wrap_mode, colour_mode, face_colours, vc_table, background, out):  # pragma: no cover
     """RGB (H, W, 3) uint8 into ``out`` and depth in place (``t_hit`` (H, W), infinite -> 0, ``background``);
     returns the number of missed pixels.
 
@@ -76,7 +105,8 @@ def shade_rgb(t_hit, prim, bary, normals, rays, faces, inv_f, texels, lvl_off, l
     metre on the face) and the texture index (-1: none). Textured faces: the mip level is round(log2(texels per
     pixel)) with texels per pixel = density * depth * ``inv_f`` (1 / focal length in pixels), divided (where it
     exceeds 1) by the square root of |cos| between the hit's ``normals`` (H, W, 3) and the ray direction (``rays``
-    (H, W, 6), the cast's input) (at most a factor 4), clamped to the texture's ``n_levels``; bilinear within that level, texel indices wrapped (REPEAT). Texture k level L is
+    (H, W, 6), the cast's input) (at most a factor 4), clamped to the texture's ``n_levels``; bilinear within that level, texel coordinates wrapped by
+    ``wrap_mode[k]`` (u, v: REPEAT, CLAMP or MIRROR). Texture k level L is
     at ``lvl_off[k, L]`` in the flat uint8 ``texels``, (lvl_h, lvl_w, 3) row-major, its coordinate scale to level 0
     ``lvl_scale[k, L]``. Untextured faces: ``colour_mode`` GREY (128), FACE_COLOURS
     (``face_colours`` (F, 3) uint8) or VERTEX_COLOURS (``vc_table`` (F, 9) float32: c0, c1 - c0, c2 - c0)."""
@@ -124,19 +154,17 @@ def shade_rgb(t_hit, prim, bary, normals, rays, faces, inv_f, texels, lvl_off, l
                 sx, sy = lvl_scale[t, L, 0], lvl_scale[t, L, 1]
                 x = (x + 0.5) * sx - 0.5
                 y = (y + 0.5) * sy - 0.5
-            fw, fh = np.float32(w), np.float32(h)
-            if x < 0 or x >= fw:
-                x -= fw * math.floor(x / fw)
-            if y < 0 or y >= fh:
-                y -= fh * math.floor(y / fh)
+            mu, mv = wrap_mode[t, 0], wrap_mode[t, 1]
+            x = _wrap_coord(x, np.float32(w), mu)
+            y = _wrap_coord(y, np.float32(h), mv)
             fx0 = math.floor(x)
             fy0 = math.floor(y)
             ax = x - fx0
             ay = y - fy0
             x0 = min(max(np.int64(fx0), 0), w - 1)
             y0 = min(max(np.int64(fy0), 0), h - 1)
-            x1 = x0 + 1 if x0 + 1 < w else 0
-            y1 = y0 + 1 if y0 + 1 < h else 0
+            x1 = x0 + 1 if x0 + 1 < w else (0 if mu == REPEAT else w - 1)
+            y1 = y0 + 1 if y0 + 1 < h else (0 if mv == REPEAT else h - 1)
             base = lvl_off[t, L]
             p00 = base + (y0 * w + x0) * 3
             p10 = base + (y0 * w + x1) * 3
@@ -154,11 +182,11 @@ def shade_rgb(t_hit, prim, bary, normals, rays, faces, inv_f, texels, lvl_off, l
 
 
 @njit(parallel=True, cache=True, nogil=True, error_model="numpy")
-def shade_ids(t_hit, prim, bary, face_value, faces, texels, tex_off, tex_w, tex_h,
+def shade_ids(t_hit, prim, bary, face_value, faces, texels, tex_off, tex_w, tex_h, wrap_mode,
               out):  # pragma: no cover - compiled
     """Instance ids (H, W) int32 into ``out``: 0 where ``t_hit`` is infinite; else ``face_value[f]`` when >= 0
     (per-face labels, or a face inside one texel), else the nearest texel of the face's id texture at the pixel's
-    uv (texel floor(u * W), floor((1 - v) * H), wrapped), 0 for a face without one. ``faces``: the per-face record
+    uv (texel floor(u * W), floor((1 - v) * H), wrapped by ``wrap_mode``), 0 for a face without one. ``faces``: the per-face record
     of ``shade_rgb``; ``texels`` flat int32, texture k at ``tex_off[k]``, (tex_h[k], tex_w[k])."""
     H, W = t_hit.shape[0], t_hit.shape[1]
     for r in prange(H):
@@ -177,8 +205,8 @@ def shade_ids(t_hit, prim, bary, face_value, faces, texels, tex_off, tex_w, tex_
                 continue
             x, y = _texel_xy(faces, f, bary[r, c, 0], bary[r, c, 1])
             w, h = tex_w[t], tex_h[t]
-            ix = _wrap(np.int64(math.floor(x + 0.5)), w)
-            iy = _wrap(np.int64(math.floor(y + 0.5)), h)
+            ix = _wrap(np.int64(math.floor(x + 0.5)), w, wrap_mode[t, 0])
+            iy = _wrap(np.int64(math.floor(y + 0.5)), h, wrap_mode[t, 1])
             out[r, c] = texels[tex_off[t] + iy * w + ix]
     return out
 

@@ -4,7 +4,7 @@ Per view: the rays (a compiled kernel, into a buffer reused across views), one `
 colour mesh (the scene is built once per environment), then one compiled pass over the pixels per output
 (:mod:`ltrrie.render.kernels`): the hit distance is the depth directly (ray directions have camera-frame z = 1);
 the per-pixel texture coordinate is interpolated from the hit triangle's corner UVs with the hit's barycentrics and
-RGB sampled bilinearly in the mip level that fits the pixel's footprint (glTF REPEAT wrapping:
+RGB sampled bilinearly in the mip level that fits the pixel's footprint (wrapped as the glTF sampler says:
 :mod:`ltrrie.render.textures`) from the face's texture, or interpolated from vertex colours, or the face colour. Instance ids come from the semantic layer: per-face labels,
 or the id texture sampled with nearest-texel lookup at the pixel's own UV on the semantic mesh. When the semantic
 mesh has the colour mesh's triangles (HM3D's ``.semantic.glb``, the generic source) the colour hits are reused;
@@ -47,7 +47,7 @@ class RaycastBackend(Backend):
         textures = [np.ascontiguousarray(t[..., :3], dtype=np.uint8) for t in (color.textures or [])]
         if color.uv is not None and color.face_texture is not None and textures:
             self.atlas = TextureAtlas(textures, color.uv, color.faces, color.face_texture, color.vertices,
-                                      mipmaps=texture_filter == "mipmap")
+                                      mipmaps=texture_filter == "mipmap", wrap=color.texture_wrap)
         else:
             self.atlas = TextureAtlas.empty(n_faces)
         self.vc_table = np.zeros((1, 9), np.float32)
@@ -81,7 +81,7 @@ class RaycastBackend(Backend):
         elif sem.id_textures is not None:
             face_texture = m.face_texture if m.face_texture is not None else np.zeros(len(m.faces), np.int16)
             id_textures = [np.ascontiguousarray(t, dtype=np.int32) for t in sem.id_textures]
-            self.sem_atlas = TextureAtlas(id_textures, m.uv, m.faces, face_texture)
+            self.sem_atlas = TextureAtlas(id_textures, m.uv, m.faces, face_texture, wrap=m.texture_wrap)
             # faces inside one texel have one id; the others are looked up pixel by pixel at the pixel's uv
             self.sem_face_value = self.sem_atlas.face_constants(id_textures)
         else:

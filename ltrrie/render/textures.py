@@ -5,7 +5,8 @@ per view).
 A face's corner texture coordinates are precomputed in texel units of its own texture (x = u * W - 0.5,
 y = (1 - v) * H - 0.5: texel centres at integers, row 0 the top of the image) as (x0, x1 - x0, x2 - x0, y0, y1 - y0,
 y2 - y0), so that a hit's coordinate is x0 + b1 * (x1 - x0) + b2 * (x2 - x0) with its barycentrics (b1, b2).
-Texel indices wrap on both axes (glTF REPEAT). Colour: mipmapped (each level the previous one halved with area
+Texel indices wrap per texture and axis as its glTF sampler says (REPEAT, the default; CLAMP_TO_EDGE;
+MIRRORED_REPEAT). Colour: mipmapped (each level the previous one halved with area
 averaging, down to 1 texel), the level chosen per pixel from its footprint (texels per pixel = the face's texel
 density per metre x depth / focal length, over the square root of the cosine between the surface normal and the
 ray where that is over a texel: the geometric mean of the footprint's two axes, between a GPU's isotropic filter,
@@ -17,16 +18,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..scenes.base import wrap_index
+
 
 class TextureAtlas:
     """Textures (list of (H, W[, C]) arrays of one dtype and channel count) + a mesh's per-face texture index and
     uvs -> the kernels' tables."""
 
     def __init__(self, textures: list, uv: np.ndarray, faces: np.ndarray, face_texture: np.ndarray,
-                 vertices: np.ndarray | None = None, mipmaps: bool = False):
+                 vertices: np.ndarray | None = None, mipmaps: bool = False, wrap: np.ndarray | None = None):
         """``vertices`` (with ``mipmaps``): the mesh's vertices, for the faces' texel density (without them every
-        pixel samples the full-size texture)."""
+        pixel samples the full-size texture). ``wrap``: (len(textures), 2) (u, v) wrap modes
+        (:data:`ltrrie.scenes.base.WRAP_REPEAT` ...), None for REPEAT everywhere."""
         n = len(textures)
+        self.wrap_mode = (np.zeros((n, 2), np.int64) if wrap is None
+                          else np.ascontiguousarray(np.asarray(wrap, np.int64).reshape(n, 2)))
         self.textures = n
         self.channels = 1 if not n or textures[0].ndim == 2 else int(textures[0].shape[2])
         shapes = [t.shape[:2] for t in textures]
@@ -95,16 +101,19 @@ class TextureAtlas:
             sel = np.flatnonzero(one & (fti == k))
             if len(sel):
                 H, W = t.shape[:2]
-                out[sel] = t[(cy[sel, 0].astype(np.int64) % H), (cx[sel, 0].astype(np.int64) % W)]
+                ws, wt = self.wrap_mode[k]
+                out[sel] = t[wrap_index(cy[sel, 0], H, wt), wrap_index(cx[sel, 0], W, ws)]
         return out.astype(np.int32)
 
     def mip_args(self) -> tuple:
-        """shade_rgb's texture arguments after inv_f: texels, lvl_off, lvl_w, lvl_h, lvl_scale, n_levels."""
-        return self.texels, self.lvl_off, self.lvl_w, self.lvl_h, self.lvl_scale, self.n_levels
+        """shade_rgb's texture arguments after inv_f: texels, lvl_off, lvl_w, lvl_h, lvl_scale, n_levels,
+        wrap_mode."""
+        return self.texels, self.lvl_off, self.lvl_w, self.lvl_h, self.lvl_scale, self.n_levels, self.wrap_mode
 
     def args(self) -> tuple:
-        """shade_ids' texture arguments after face_value: faces, texels, tex_off, tex_w, tex_h (level 0)."""
-        return self.faces, self.texels, self.tex_off, self.tex_w, self.tex_h
+        """shade_ids' texture arguments after face_value: faces, texels, tex_off, tex_w, tex_h (level 0),
+        wrap_mode."""
+        return self.faces, self.texels, self.tex_off, self.tex_w, self.tex_h, self.wrap_mode
 
     @staticmethod
     def empty(n_faces: int, dtype=np.uint8) -> "TextureAtlas":

@@ -26,6 +26,8 @@ class TexturedMesh:
     face_texture: per-face index into ``textures`` (-1: untextured, use vertex/face colours or grey).
     textures: images as uint8 arrays (H, W, 3), row 0 = top of the image, sRGB.
     vertex_colors: (N, 3) uint8 sRGB, optional. face_colors: (M, 3) uint8 sRGB, optional.
+    texture_wrap: (len(textures), 2) wrap modes (u, v) per texture (WRAP_REPEAT, WRAP_CLAMP, WRAP_MIRROR: glTF's
+        sampler wrapS / wrapT), optional: None = REPEAT on both axes (glTF's default).
     """
 
     vertices: np.ndarray
@@ -35,10 +37,17 @@ class TexturedMesh:
     textures: list = field(default_factory=list)
     vertex_colors: Optional[np.ndarray] = None
     face_colors: Optional[np.ndarray] = None
+    texture_wrap: Optional[np.ndarray] = None
 
     @property
     def triangle_count(self) -> int:
         return int(len(self.faces))
+
+    def wrap_of(self, texture: int) -> tuple[int, int]:
+        """(u, v) wrap modes of one texture."""
+        if self.texture_wrap is None:
+            return WRAP_REPEAT, WRAP_REPEAT
+        return int(self.texture_wrap[texture][0]), int(self.texture_wrap[texture][1])
 
     def bounds(self) -> np.ndarray:
         return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
@@ -61,14 +70,32 @@ class SemanticLayer:
     face_instance_estimate: Optional[np.ndarray] = None
 
 
-def texel_index(uv: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+# texture wrap modes per axis, as glTF samplers name them (wrapS: u, wrapT: v)
+WRAP_REPEAT, WRAP_CLAMP, WRAP_MIRROR = 0, 1, 2
+GLTF_WRAP = {10497: WRAP_REPEAT, 33071: WRAP_CLAMP, 33648: WRAP_MIRROR}  # REPEAT, CLAMP_TO_EDGE, MIRRORED_REPEAT
+
+
+def wrap_index(i: np.ndarray, n: int, mode: int = WRAP_REPEAT) -> np.ndarray:
+    """Texel indices ``i`` (any integers) of an axis of ``n`` texels, wrapped by ``mode``."""
+    i = np.asarray(i, dtype=np.int64)
+    if mode == WRAP_CLAMP:
+        return np.clip(i, 0, n - 1)
+    if mode == WRAP_MIRROR:
+        m = i % (2 * n)
+        return np.where(m < n, m, 2 * n - 1 - m)
+    return i % n
+
+
+def texel_index(uv: np.ndarray, height: int, width: int,
+                wrap: tuple[int, int] = (WRAP_REPEAT, WRAP_REPEAT)) -> tuple[np.ndarray, np.ndarray]:
     """Nearest texel (row, col) of OpenGL-style ``uv`` (v up, as stored in TexturedMesh.uv) in an (H, W) image.
 
-    col = floor(u * W), row = floor((1 - v) * H), wrapped (glTF's default REPEAT sampler); no filtering.
+    col = floor(u * W), row = floor((1 - v) * H), wrapped by the (u, v) modes (default: glTF's REPEAT); no
+    filtering.
     """
     uv = np.asarray(uv)
-    col = np.floor(uv[..., 0] * width).astype(np.int64) % width
-    row = np.floor((1.0 - uv[..., 1]) * height).astype(np.int64) % height
+    col = wrap_index(np.floor(uv[..., 0] * width), width, wrap[0])
+    row = wrap_index(np.floor((1.0 - uv[..., 1]) * height), height, wrap[1])
     return row, col
 
 

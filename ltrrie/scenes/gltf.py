@@ -23,7 +23,7 @@ from typing import Optional
 import numpy as np
 
 from ..errors import InputError
-from .base import TexturedMesh
+from .base import GLTF_WRAP, WRAP_REPEAT, TexturedMesh
 
 GLB_MAGIC = b"glTF"
 CHUNK_JSON = 0x4E4F534A
@@ -266,6 +266,26 @@ def image_source(g: GltfFile, texture_index: int) -> Optional[int]:
     return tex.get("source")
 
 
+def texture_wrap(g: GltfFile, texture_index: int) -> tuple[int, int]:
+    """(u, v) wrap modes of a texture from its sampler's wrapS / wrapT (REPEAT where not given)."""
+    tex = g.doc["textures"][texture_index]
+    s = tex.get("sampler")
+    if s is None:
+        return WRAP_REPEAT, WRAP_REPEAT
+    try:
+        sampler = g.doc["samplers"][s]
+    except (KeyError, IndexError, TypeError):
+        raise InputError(g.path, f"texture {texture_index}: sampler {s} does not exist") from None
+    out = []
+    for axis in ("wrapS", "wrapT"):
+        v = sampler.get(axis, 10497)
+        if v not in GLTF_WRAP:
+            raise InputError(g.path, f"sampler {s}: {axis} is {v!r}, not a glTF wrap mode (10497 REPEAT, "
+                                     "33071 CLAMP_TO_EDGE, 33648 MIRRORED_REPEAT)")
+        out.append(GLTF_WRAP[v])
+    return out[0], out[1]
+
+
 def image_bytes(g: GltfFile, image_index: int) -> tuple[bytes, str]:
     try:
         img = g.doc["images"][image_index]
@@ -314,14 +334,15 @@ def linear_to_srgb_u8(c: np.ndarray) -> np.ndarray:
 def load_mesh(path, decode_textures: bool = True) -> tuple[TexturedMesh, GltfFile]:
     """All triangle primitives of the default scene, node transforms applied, concatenated into one mesh.
 
-    ``mesh.textures`` holds each base-colour image once (``face_texture`` indexes it). Untextured primitives get
+    ``mesh.textures`` holds each base-colour image once per sampler wrap mode (``face_texture`` indexes it,
+    ``texture_wrap`` has the modes). Untextured primitives get
     ``face_texture = -1`` and vertex colours from ``COLOR_0`` (linear -> sRGB) or the material's baseColorFactor.
     """
     g = read_gltf(path)
     doc = g.doc
     materials = doc.get("materials", [])
     verts, faces, uvs, ftex, colors = [], [], [], [], []
-    tex_slot: dict[int, int] = {}
+    tex_slot: dict[tuple[int, int, int], int] = {}  # (image, wrap u, wrap v) -> texture slot
     need_colors = False
     skipped_modes = 0
     nv = 0
@@ -359,7 +380,7 @@ def load_mesh(path, decode_textures: bool = True) -> tuple[TexturedMesh, GltfFil
                 if tc in attrs and src is not None:
                     uv = read_accessor(g, attrs[tc]).astype(np.float32)
                     uv = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)  # glTF v down -> ours v up
-                    slot = tex_slot.setdefault(src, len(tex_slot))
+                    slot = tex_slot.setdefault((src, *texture_wrap(g, bct["index"])), len(tex_slot))
             if uv is None:
                 uv = np.zeros((len(pos), 2), np.float32)
             if "COLOR_0" in attrs:
@@ -391,13 +412,17 @@ def load_mesh(path, decode_textures: bool = True) -> tuple[TexturedMesh, GltfFil
             vertex_colors=np.ascontiguousarray(np.concatenate(colors)) if need_colors else None,
         )
     order = sorted(tex_slot, key=tex_slot.get)
-    if decode_textures and len(order) > 1:
+    images = list(dict.fromkeys(src for src, _, _ in order))  # an image with two samplers is decoded once
+    if decode_textures and len(images) > 1:
         from concurrent.futures import ThreadPoolExecutor  # the decoders release the GIL
 
-        with ThreadPoolExecutor(max_workers=min(8, len(order))) as ex:
-            mesh.textures = list(ex.map(lambda i: decode_image(g, i), order))
+        with ThreadPoolExecutor(max_workers=min(8, len(images))) as ex:
+            decoded = dict(zip(images, ex.map(lambda i: decode_image(g, i), images)))
     else:
-        mesh.textures = [decode_image(g, i) for i in order] if decode_textures else []
+        decoded = {i: decode_image(g, i) for i in images} if decode_textures else {}
+    mesh.textures = [decoded[src] for src, _, _ in order] if decode_textures else []
+    if any(ws or wt for _, ws, wt in order):
+        mesh.texture_wrap = np.array([[ws, wt] for _, ws, wt in order], np.int64)
     return mesh, g
 
 

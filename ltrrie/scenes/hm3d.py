@@ -174,12 +174,13 @@ def estimate_face_ids(mesh: TexturedMesh, id_textures: list) -> np.ndarray:
         f = mesh.faces[sel]
         corners = [uv[f[:, k]] for k in range(3)]
         cen = (corners[0] + corners[1] + corners[2]) / 3.0
-        ids = ids_img[texel_index(cen, *ids_img.shape)]
+        wrap = mesh.wrap_of(t)
+        ids = ids_img[texel_index(cen, *ids_img.shape, wrap)]
         for c in corners:
             miss = np.flatnonzero(ids == 0)
             if not len(miss):
                 break
-            ids[miss] = ids_img[texel_index(0.6 * c[miss] + 0.4 * cen[miss], *ids_img.shape)]
+            ids[miss] = ids_img[texel_index(0.6 * c[miss] + 0.4 * cen[miss], *ids_img.shape, wrap)]
         out[sel] = ids
     return out
 
@@ -207,7 +208,7 @@ def sampled_instance_boxes(mesh: TexturedMesh, id_textures: list, face_ids: np.n
             sel = sel_all[s0:s0 + chunk]
             f = mesh.faces[sel]
             suv = np.einsum("kc,ncd->nkd", _SAMPLE_W, uv[f])  # (n, 10, 2)
-            ids = ids_img[texel_index(suv, *ids_img.shape)]  # (n, 10)
+            ids = ids_img[texel_index(suv, *ids_img.shape, mesh.wrap_of(t))]  # (n, 10)
             mix = ((ids > 0) & (ids != face_ids[sel][:, None])).any(axis=1)
             if not mix.any():
                 continue
