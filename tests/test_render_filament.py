@@ -16,8 +16,8 @@ W, H = 160, 120
 def _filament(scene, **kw):
     from ltrrie.render.filament import FilamentBackend
 
-    # a hung engine start is given 90 s, so that the one fresh engine it then gets fits in the test's 300 s
-    return FilamentBackend(scene, **{"start_timeout_s": 90.0, "timeout_s": 60.0, **kw})
+    # a first frame that never ends (it happens) is given up on after 20 s, and a fresh engine asked
+    return FilamentBackend(scene, **{"start_timeout_s": 60.0, "timeout_s": 20.0, **kw})
 
 
 def test_backends_agree_on_depth():
@@ -56,9 +56,9 @@ def test_a_child_that_gives_no_answer_is_killed_and_the_view_fails_clearly():
     from ltrrie.render.filament import FilamentTimeout
 
     fil = _filament(box_house(1), start_timeout_s=0.01, timeout_s=0.01)  # no engine starts in 10 ms
-    with pytest.raises(FilamentTimeout, match="no answer in 0.01 s, twice"):
+    with pytest.raises(FilamentTimeout, match=r"gave no answer in 0.01 s \(3 engines tried\)"):
         fil.render(intrinsics_from_hfov(W, H, 60), np.eye(4))
-    assert fil.restarts == 1 and fil._proc is None  # one fresh engine was tried, and nothing is left running
+    assert fil.restarts == 3 and fil._proc is None  # two fresh engines were tried, and nothing is left running
     fil.close()
 
 
@@ -68,12 +68,42 @@ def test_a_dead_child_is_replaced_and_a_new_size_gets_a_fresh_engine():
     T = camera_to_world_from_yaw([2.0, 1.5, 1.0], math.radians(30))
     first = fil.render(intrinsics_from_hfov(W, H, 60), T)
     fil._proc.kill()
-    fil._proc.join()
+    fil._proc.wait()
     again = fil.render(intrinsics_from_hfov(W, H, 60), T)
-    assert np.array_equal(first.depth, again.depth) and fil.restarts == 0
+    assert np.array_equal(first.depth, again.depth)
     wide = fil.render(intrinsics_from_hfov(2 * W, 2 * H, 60), T)
     assert wide.depth.shape == (2 * H, 2 * W)
     centre = first.depth[H // 2, W // 2]
     assert abs(wide.depth[H, W] - centre) < 0.05 * centre
     fil.close()
     assert fil._proc is None
+
+
+def test_the_engine_log_stays_out_of_the_output_and_a_failure_shows_it(capfd):
+    from ltrrie.render.filament import FilamentBackend
+
+    fil = _filament(box_house(1))
+    fil.render(intrinsics_from_hfov(W, H, 60), np.eye(4))
+    log = fil._log
+    out, err = capfd.readouterr()
+    assert "FEngine" not in out + err  # Filament's start-up banner went to the child's log, not to our streams
+    assert "FEngine" in open(log).read()
+    fil._proc.kill()  # a dead engine is replaced by a fresh one, which here answers an error
+    fil._proc.wait()
+    original = FilamentBackend._start
+
+    def start_and_die(self, w, h):
+        why = original(self, w, h)
+        self._conn.send(("die",))  # not a request the child knows: it answers an error, then is asked to render
+        return why
+
+    FilamentBackend._start = start_and_die
+    try:
+        with pytest.raises(RuntimeError, match="filament renderer failed: .*the engine printed"):
+            fil.render(intrinsics_from_hfov(W, H, 60), np.eye(4))
+    finally:
+        FilamentBackend._start = original
+    fil.close()
+    import os
+
+    assert not os.path.exists(log)  # the log goes with its engine

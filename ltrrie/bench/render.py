@@ -141,6 +141,8 @@ def run(args) -> dict:
                     "raycast_vs_filament": round(raycast_vps / fil_vps, 2),
                     "filament_setup_s": round(t_fil, 3),
                     "depth_within_2cm_fraction": round(float(np.mean(agree)), 4),
+                    # engines given up on (a first frame that never ended): each one's wait is in filament's time
+                    "filament_restarts": fil.restarts,
                 })
             except Exception as e:  # pragma: no cover - no Vulkan/EGL driver
                 result["filament_error"] = f"{type(e).__name__}: {e}"

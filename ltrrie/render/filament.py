@@ -5,20 +5,28 @@ mesa's software driver (llvmpipe, Debian packages ``libvulkan1 mesa-vulkan-drive
 machine that has those. Where several Vulkan drivers are installed, ``VK_ICD_FILENAMES`` can point at
 ``/usr/share/vulkan/icd.d/lvp_icd.x86_64.json`` to force llvmpipe.
 
-The engine runs in a child process of its own (spawned, so none of the parent's threads, OpenMP pools or locks are
-in it), one per backend: Filament allows one engine per process and building a second one in the same process is
-unreliable, and a render that never returns (seen once on a loaded CI machine: the first ``render_to_image`` of a
-process gave no answer in 300 s) must not hang the run. Each answer is awaited for at most ``timeout_s`` (the first,
-which starts the engine and uploads the scene, ``start_timeout_s``); a child that does not answer in time, or dies,
-is killed and a fresh one is asked again once, then the view fails with a clear error. A different image size also
-starts a fresh child. Everything is drawn unlit, as the raycast backend does, with post-processing off; the colour
+The engine runs in a child process of its own (``python -m ltrrie.render.filament``: none of the parent's threads,
+OpenMP pools or locks are in it, and no main module is imported again), one per backend, its output (Filament's
+banner, driver messages) in a log that an error message quotes. Filament allows one engine per process, and its
+first frame sometimes never ends (on llvmpipe, 2 cores: 2 of 15 fresh engines waited forever in
+``FilamentRenderer::BeginFrame``; CI once timed out after 300 s there), so no wait is unbounded: the scene upload
+is given ``start_timeout_s``, each view ``timeout_s``; an engine that does not answer in time, or dies, is killed
+and a fresh one asked again, up to ``attempts`` engines, then the view fails with a clear error. A different image size
+starts a fresh engine. Everything is drawn unlit, as the raycast backend does, with post-processing off; the colour
 response is undone by a table (see ``_UNLIT_SCALE``), so the two backends' RGB agree up to filtering and 8-bit
 rounding in the darks.
 """
 from __future__ import annotations
 
-import multiprocessing as mp
+import contextlib
 import os
+import socket
+import subprocess
+import sys
+import tempfile
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -34,78 +42,98 @@ class FilamentBackend(Backend):
     name = "filament"
     renders_instances = False
 
-    def __init__(self, loaded, timeout_s: float = 120.0, start_timeout_s: float = 300.0, **_):
+    def __init__(self, loaded, timeout_s: float = 30.0, start_timeout_s: float = 300.0, attempts: int = 3, **_):
         self.loaded = loaded
         self.timeout_s, self.start_timeout_s = float(timeout_s), float(start_timeout_s)
+        self.attempts = max(1, int(attempts))
         self._parts = None
         self._proc = self._conn = None
+        self._log = None
         self._size = None
-        self._fresh = True
-        self.restarts = 0  # children killed for giving no answer in time
+        self._answer = None
+        self.restarts = 0  # engines given up on (no answer in time, or died)
 
     # -- the child process -------------------------------------------------------------------------------------
-    def _start(self, W: int, H: int) -> None:
+    def _start(self, W: int, H: int) -> Optional[str]:
+        """Start an engine of this size with the scene; None when it is ready, else why not (it is then gone)."""
         self._stop()
         if self._parts is None:
             self._parts = _parts(self.loaded)
-        ctx = mp.get_context("spawn")
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(child, W, H), daemon=True, name="ltrrie-filament")
-        self._proc.start()
-        child.close()
-        self._conn.send(("scene", self._parts))
+        fd, self._log = tempfile.mkstemp(prefix="ltrrie-filament-", suffix=".log")
+        ours, theirs = socket.socketpair()
+        with ours, theirs, os.fdopen(fd, "wb") as log:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "ltrrie.render.filament", str(theirs.fileno()), str(W), str(H)],
+                pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
+            self._conn = Connection(os.dup(ours.fileno()))
         self._size = (W, H)
-        self._fresh = True
+        return self._ask(("scene", self._parts), self.start_timeout_s, "ready")
 
     def _stop(self) -> None:
         if self._proc is not None:
-            try:
+            with contextlib.suppress(OSError, EOFError, ValueError):
                 self._conn.send(("close",))
-            except (OSError, EOFError, BrokenPipeError):
-                pass
-            self._proc.join(timeout=5)
-            if self._proc.is_alive():
+            try:
+                self._proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
                 self._proc.kill()
-                self._proc.join(timeout=5)
+                self._proc.wait(timeout=5)
             self._conn.close()
         self._proc = self._conn = None
         self._size = None
+        if self._log:
+            with contextlib.suppress(OSError):
+                os.unlink(self._log)
+            self._log = None
 
-    def _ask(self, msg):
-        """Send one request and wait for its answer; None when the child gave none in time (it is then killed)."""
-        timeout = self.start_timeout_s if self._fresh else self.timeout_s
+    def _log_tail(self, n: int = 1500) -> str:
+        """The end of what the engine printed (Filament, open3d, the Vulkan driver), for an error message."""
+        try:
+            text = Path(self._log).read_text(errors="replace").strip()
+        except (OSError, TypeError):
+            return ""
+        return f"; the engine printed: ...{text[-n:]}" if text else ""
+
+    def _ask(self, msg, timeout: float, expect: str):
+        """Send one request and wait for its answer: None when it is ``expect``ed, else why not. An engine that gave
+        no answer in time is killed and gone; one that answered an error is stopped and the error raised."""
         try:
             self._conn.send(msg)
             if self._conn.poll(timeout):
-                answer = self._conn.recv()
-                self._fresh = False
-                return answer
-        except (OSError, EOFError, BrokenPipeError):
+                self._answer = self._conn.recv()
+                if self._answer[0] == expect:
+                    return None
+                why = f"filament renderer failed: {self._answer[1]}{self._log_tail()}"
+                self._stop()
+                raise RuntimeError(why)  # the engine itself failed (no Vulkan/EGL driver, say): no point in retrying
+        except (OSError, EOFError):
             pass
+        dead = self._proc.poll()
         self._proc.kill()
-        self._proc.join(timeout=5)
-        return None
+        self._proc.wait(timeout=5)
+        why = f"gave no answer in {timeout:g} s" if dead is None else f"died (exit code {dead})"
+        why += self._log_tail()
+        self._stop()
+        return why
 
     def render(self, intrinsics: dict, camera_to_world) -> RenderResult:
         W, H = int(intrinsics["width"]), int(intrinsics["height"])
         K = K_matrix(intrinsics)
         extrinsic = np.linalg.inv(np.asarray(camera_to_world, dtype=np.float64))  # world -> camera (OpenCV axes)
-        for attempt in range(2):
-            if self._proc is None or self._size != (W, H) or not self._proc.is_alive():
-                self._start(W, H)
-            answer = self._ask(("render", K, extrinsic))
-            if answer is not None and answer[0] == "ok":
+        for attempt in range(self.attempts):
+            why = None
+            if self._proc is None or self._size != (W, H) or self._proc.poll() is not None:
+                why = self._start(W, H)
+            if why is None:
+                why = self._ask(("render", K, extrinsic), self.timeout_s, "ok")
+            if why is None:
                 break
-            if answer is not None:  # the engine itself failed (no Vulkan/EGL driver, say): no point in asking again
-                self._stop()
-                raise RuntimeError(f"filament renderer failed: {answer[1]}")
-            waited = self.start_timeout_s if self._fresh else self.timeout_s
-            self._stop()
-            if attempt:
-                raise FilamentTimeout(f"filament renderer gave no answer in {waited:g} s, twice (a fresh engine "
-                                      "was tried once): is mesa's Vulkan driver (llvmpipe) working here?")
             self.restarts += 1
-        _, raw, depth = answer
+        else:
+            raise FilamentTimeout(f"filament renderer {why} ({self.attempts} engines tried): is mesa's Vulkan "
+                                  "driver (llvmpipe) working here?")
+        _, raw, depth = self._answer
+        self._answer = None
         rgb = _OUTPUT_LUT[raw]
         miss = ~np.isfinite(depth)
         depth[miss] = 0.0
@@ -150,9 +178,10 @@ def _parts(loaded) -> list[dict]:
     return out
 
 
-def _serve(conn, W: int, H: int) -> None:  # pragma: no cover - runs in the child process
-    """The child: build the renderer and scene, then answer render requests until told to close."""
-    os.dup2(2, 1)  # Filament logs to stdout, where a `--json` command's output goes
+def _serve(fd: int, W: int, H: int) -> None:  # pragma: no cover - runs in the child process
+    """The child (``python -m ltrrie.render.filament FD W H``, its output to a log): build the renderer and the
+    scene, say ready, then answer render requests on the connection ``fd`` until told to close."""
+    conn = Connection(fd)
     renderer = None
     while True:
         try:
@@ -170,7 +199,8 @@ def _serve(conn, W: int, H: int) -> None:  # pragma: no cover - runs in the chil
                 renderer.scene.view.set_post_processing(False)
                 for part in msg[1]:
                     renderer.scene.add_geometry(part["name"], *_geometry(part, rendering))
-                continue  # answered with the first render
+                conn.send(("ready",))
+                continue
             _, K, extrinsic = msg
             renderer.setup_camera(K, extrinsic, W, H)
             raw = np.asarray(renderer.render_to_image())[..., :3].copy()
@@ -223,3 +253,7 @@ def _rgba(texture) -> np.ndarray:
     out = np.full(t.shape[:2] + (4,), 255, np.uint8)
     out[..., :3] = t[..., :3]
     return out
+
+
+if __name__ == "__main__":  # pragma: no cover - the engine's child process
+    _serve(int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]))
