@@ -19,6 +19,9 @@ def test_query_metrics_by_hand():
     assert query_metrics(["a"], {"b"})["mrr"] == 0.0
 
 
+# ranx's first evaluate compiles its numba kernels (35 s here on a fresh install, and CI installs fresh): more
+# than the suite's 300 s per test on a machine a few times slower
+@pytest.mark.timeout(1200)
 def test_metrics_match_ranx_on_random_rankings():
     ranx = pytest.importorskip("ranx")
     rng = random.Random(0)
