@@ -129,6 +129,9 @@ class FilamentBackend(Backend):
             if why is None:
                 break
             self.restarts += 1
+            if attempt + 1 < self.attempts:
+                print(f"filament renderer {why.split('; the engine printed')[0]}: starting a fresh engine "
+                      f"({attempt + 2} of {self.attempts})", file=sys.stderr)
         else:
             raise FilamentTimeout(f"filament renderer {why} ({self.attempts} engines tried): is mesa's Vulkan "
                                   "driver (llvmpipe) working here?")
