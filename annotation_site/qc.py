@@ -22,10 +22,11 @@ Annotator flags (with at least ``qc.annotator_min_annotations`` annotations, exc
 from __future__ import annotations
 
 import hashlib
+import itertools
+import math
 import re
 import unicodedata
-import zlib
-from collections import defaultdict
+from collections import Counter, defaultdict
 from dataclasses import dataclass
 from typing import Iterable, Optional
 
@@ -111,46 +112,66 @@ def gold_failed(expect: Optional[dict], text: str, target_instance_id, receptacl
     return False
 
 
-# -- near-duplicates over a whole study: MinHash + banding, candidates checked by exact Jaccard -----------------
-_PRIME = (1 << 61) - 1
-_NUM_HASHES, _BANDS = 48, 12  # 12 bands of 4 rows: a candidate with p 0.998 at Jaccard 0.8, 0.09 at 0.3
-_rng = np.random.default_rng(20240607)
-_A = _rng.integers(1, _PRIME, _NUM_HASHES, dtype=np.uint64)
-_B = _rng.integers(0, _PRIME, _NUM_HASHES, dtype=np.uint64)
+# -- near-duplicates over a whole study: an exact similarity join (prefix filtering), no pair missed ---------------
+def similar_sets(sets: list, threshold: float) -> list[tuple[int, int]]:
+    """Index pairs (i < j) of the sets whose Jaccard is >= ``threshold`` (> 0), all of them: the AllPairs join.
+    Tokens are ordered rarest first; a set of n tokens is indexed by its first n - ceil(threshold * n) + 1 (two sets
+    that similar share at least ceil(threshold * max size) tokens, so one of those), sets are taken smallest first
+    and only partners of at least threshold * n tokens are checked exactly. Instructions written from one template
+    share their common 4-grams, which then sit at the end of the order and are never indexed: their candidates are
+    the few sets that share a rare 4-gram, where comparing every pair (or MinHash banding, which makes candidates of
+    Jaccard 0.6-0.7 pairs) is quadratic."""
+    from scipy import sparse
 
-
-def _minhash(sh: set[str]) -> np.ndarray:
-    if not sh:
-        return np.zeros(_NUM_HASHES, dtype=np.uint64)
-    x = np.fromiter((zlib.crc32(s.encode("utf-8")) for s in sh), dtype=np.uint64, count=len(sh))
-    # (a*x + b) mod 2^64 is enough mixing for banding; x < 2^32 so the product wraps only in the top bits
-    h = (x[None, :] * _A[:, None] + _B[:, None]) >> np.uint64(16)
-    return h.min(axis=1)
+    t = float(threshold)
+    if t <= 0:
+        raise ValueError("threshold must be > 0")
+    freq: dict = defaultdict(int)
+    for st in sets:
+        for tok in st:
+            freq[tok] += 1
+    ids = {tok: k for k, tok in enumerate(freq)}
+    sizes = np.array([len(st) for st in sets], np.int64)
+    # the sets as rows of a 0/1 matrix: a candidate batch's overlaps with one set are one sparse product
+    rows = np.repeat(np.arange(len(sets)), sizes)
+    cols = np.fromiter((ids[tok] for st in sets for tok in st), np.int64, count=int(sizes.sum()))
+    m = sparse.csr_matrix((np.ones(len(cols), np.int32), (rows, cols)), shape=(len(sets), max(1, len(ids))))
+    index: dict = defaultdict(list)
+    out = []
+    for i in np.argsort(sizes, kind="stable").tolist():
+        n = int(sizes[i])
+        if not n:
+            continue  # an empty set is similar to no non-empty one (two empty ones are the same text)
+        toks = sorted(sets[i], key=lambda x: (freq[x], x))
+        prefix = toks[:n - math.ceil(t * n - 1e-9) + 1]
+        postings = [index[tok] for tok in prefix]
+        total = sum(len(x) for x in postings)
+        for x in postings:
+            x.append(i)
+        if not total:
+            continue
+        cands = np.unique(np.fromiter(itertools.chain.from_iterable(postings), np.int64, count=total + len(prefix)))
+        cands = cands[(cands != i) & (sizes[cands] >= t * n - 1e-9)]
+        if not len(cands):
+            continue
+        inter = np.asarray((m[cands] @ m[i].T).todense()).ravel()
+        keep = cands[inter / (n + sizes[cands] - inter) >= t]
+        out.extend((min(i, j), max(i, j)) for j in keep.tolist())
+    return out
 
 
 def near_duplicate_pairs(texts: dict[str, str], threshold: float) -> list[tuple[str, str]]:
     """Pairs of ids whose texts have 4-gram Jaccard >= threshold (exact duplicates included)."""
-    sh = {k: shingles(t) for k, t in texts.items()}
-    buckets: dict[tuple, list[str]] = defaultdict(list)
-    rows = _NUM_HASHES // _BANDS
-    for k, s in sh.items():
-        sig = _minhash(s)
-        for b in range(_BANDS):
-            buckets[(b, *sig[b * rows:(b + 1) * rows].tolist())].append(k)
-    seen, out = set(), []
-    for members in buckets.values():
-        if len(members) < 2:
-            continue
-        for i in range(len(members)):
-            for j in range(i + 1, len(members)):
-                a, b = members[i], members[j]
-                key = (a, b) if a < b else (b, a)
-                if key in seen:
-                    continue
-                seen.add(key)
-                if jaccard(sh[a], sh[b]) >= threshold:
-                    out.append(key)
-    return out
+    groups: dict[frozenset, list[str]] = defaultdict(list)
+    for k, t in texts.items():
+        groups[frozenset(shingles(t))].append(k)
+    keys = list(groups)
+    out = set()
+    for members in groups.values():  # the same shingles: Jaccard 1
+        out.update((a, b) if a < b else (b, a) for x, a in enumerate(members) for b in members[x + 1:])
+    for i, j in similar_sets(keys, threshold):
+        out.update((a, b) if a < b else (b, a) for a in groups[keys[i]] for b in groups[keys[j]])
+    return sorted(out)
 
 
 @dataclass
@@ -176,32 +197,32 @@ class StudyQC:
 def compute(items: Iterable[Item], qc: dict) -> StudyQC:
     items = list(items)
     flags: dict[str, set[str]] = {it.id: set(local_flags(it.text, it.seconds, qc)) for it in items}
-    by_id = {it.id: it for it in items}
     for it in items:
         flags[it.id].update(f for f in it.stored_flags if f in STICKY_FLAGS)
     by_hash: dict[str, list[Item]] = defaultdict(list)
     for it in items:
         by_hash[norm_hash(it.text)].append(it)
-    exact = set()
     for group in by_hash.values():
         if len(group) < 2:
             continue
-        annotators = {it.annotator for it in group}
+        per = Counter(it.annotator for it in group)
         for it in group:
-            if sum(1 for o in group if o.annotator == it.annotator) > 1:
+            if per[it.annotator] > 1:
                 flags[it.id].add("duplicate_own")
-            if len(annotators) > 1:
+            if len(per) > 1:
                 flags[it.id].add("duplicate_study")
-        for i in range(len(group)):
-            for j in range(i + 1, len(group)):
-                exact.add(tuple(sorted((group[i].id, group[j].id))))
-    for a, b in near_duplicate_pairs({it.id: it.text for it in items}, float(qc["near_duplicate"])):
-        if (a, b) in exact:
-            continue
-        same = by_id[a].annotator == by_id[b].annotator
-        flag = "near_duplicate_own" if same else "near_duplicate_study"
-        flags[a].add(flag)
-        flags[b].add(flag)
+    # near-duplicates between different texts, group by group (a group: one normalised text, so one set of
+    # shingles): an item is near_duplicate_own when a similar group has its annotator, _study when another's
+    groups = list(by_hash.values())
+    annotators_of = [{it.annotator for it in g} for g in groups]
+    for gi, gj in similar_sets([frozenset(shingles(g[0].text)) for g in groups], float(qc["near_duplicate"])):
+        for mine, other in ((gi, gj), (gj, gi)):
+            theirs = annotators_of[other]
+            for it in groups[mine]:
+                if it.annotator in theirs:
+                    flags[it.id].add("near_duplicate_own")
+                if len(theirs) > 1 or it.annotator not in theirs:
+                    flags[it.id].add("near_duplicate_study")
 
     per_annotator: dict[int, list[Item]] = defaultdict(list)
     for it in items:

@@ -61,6 +61,61 @@ def test_near_duplicates_scale():
     assert time.perf_counter() - t < 20
 
 
+def _template_texts(n, seed):
+    """Instructions from one template (as crowds write them): most 4-grams shared, Jaccard 0.5-0.9 between many."""
+    import random
+
+    rng = random.Random(seed)
+    objs = "cup mug bottle vase book towel lamp plant remote bowl".split()
+    places = "table shelf desk sofa bed counter cabinet chair".split()
+    out = {}
+    for i in range(n):
+        o, p, q = rng.choice(objs), rng.choice(places), rng.choice(places)
+        text = f"Please carry the {o} on the {p} to the {q}"
+        if rng.random() < 0.5:
+            text += rng.choice([" please", " thanks", " now", " carefully", f" number {rng.randrange(50)}"])
+        out[f"t{i}"] = text
+    return out
+
+
+def test_near_duplicates_are_exact_on_template_instructions():
+    """Every pair the brute force finds (4-gram Jaccard >= t), and no other, at several thresholds."""
+    texts = _template_texts(400, seed=3)
+    sh = {k: qc.shingles(v) for k, v in texts.items()}
+    ids = sorted(texts)
+    for t in (0.5, 0.8, 0.95):
+        brute = {(a, b) for x, a in enumerate(ids) for b in ids[x + 1:] if qc.jaccard(sh[a], sh[b]) >= t}
+        assert set(qc.near_duplicate_pairs(texts, t)) == brute, t
+        assert brute  # the case is not empty
+
+
+def test_study_qc_flags_equal_the_pairwise_definition():
+    texts = _template_texts(300, seed=4)
+    items = [qc.Item(k, int(k[1:]) % 7, v, 30.0) for k, v in texts.items()]
+    res = qc.compute(items, Q)
+    sh = {it.id: qc.shingles(it.text) for it in items}
+    for it in items:
+        own = study = False
+        for o in items:
+            if o.id == it.id or qc.norm_hash(o.text) == qc.norm_hash(it.text):
+                continue  # the same text is an exact duplicate, not a near one
+            if qc.jaccard(sh[it.id], sh[o.id]) >= Q["near_duplicate"]:
+                own, study = own or o.annotator == it.annotator, study or o.annotator != it.annotator
+        got = res.annotation_flags[it.id]
+        assert ("near_duplicate_own" in got) == own and ("near_duplicate_study" in got) == study, it
+
+
+def test_near_duplicates_scale_on_template_instructions():
+    import time
+
+    texts = _template_texts(20000, seed=5)
+    t = time.perf_counter()
+    items = [qc.Item(k, int(k[1:]) % 50, v, 30.0) for k, v in texts.items()]
+    qc.compute(items, Q)
+    # comparing every pair would be 2e8 Jaccards (tens of minutes); the join takes a few seconds
+    assert time.perf_counter() - t < 60
+
+
 def test_gold_check():
     expect = {"target_instance_id": 4, "receptacle_instance_id": None, "words": [["cup", "mug"], ["table"]]}
     assert not qc.gold_failed(expect, "Put the mug on the table", 4, 9)
