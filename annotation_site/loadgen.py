@@ -144,7 +144,7 @@ async def _request(session, method: str, url: str, result: LoadResult, **kw):
 
 async def _annotator(i: int, base: str, study: str, session, result: LoadResult, deadline: float, rng: random.Random,
                      think: tuple[float, float], double_rate: float, quit_on_error: bool, until_empty: bool,
-                     start_at: float, prefix: str) -> None:
+                     start_at: float, prefix: str, arrivals: bool = False) -> None:
     async def call(method, path, **kw):
         delay = 0.05
         while True:
@@ -158,14 +158,16 @@ async def _annotator(i: int, base: str, study: str, session, result: LoadResult,
                 delay = min(delay * 2, 0.5)
 
     await asyncio.sleep(max(0.0, start_at - time.monotonic()))
+    worker = f"{prefix}{i}"
     try:
         status, body = await call("POST", "/api/v1/sessions", json={
-            "study": study, "platform": "api", "worker_id": f"{prefix}{i}", "session": "s1"})
+            "study": study, "platform": "api", "worker_id": worker, "session": "s1"})
         if status != 201:
             result.error(f"session:{status}")
             return
         headers = {"Authorization": "Bearer " + body["token"]}
         annotator = body["annotator"]
+        arrived = 0
         while time.monotonic() < deadline:
             t0 = time.perf_counter()
             started = time.monotonic()
@@ -180,7 +182,17 @@ async def _annotator(i: int, base: str, study: str, session, result: LoadResult,
                     await asyncio.sleep(0.3)
                     continue
                 result.finished_annotators += 1
-                return
+                if not (arrivals and body["reason"] != "no_tasks"):
+                    return
+                arrived += 1  # a finished worker's place is taken by a new one arriving
+                status, body = await call("POST", "/api/v1/sessions", json={
+                    "study": study, "platform": "api", "worker_id": f"{worker}-{arrived}", "session": "s1"})
+                if status != 201:
+                    result.error(f"session:{status}")
+                    return
+                headers = {"Authorization": "Bearer " + body["token"]}
+                annotator = body["annotator"]
+                continue
             task_id = body["task"]["task_id"]
             key = uuid.uuid4().hex
             payload = {"submission_key": key, "instruction": fake_instruction(rng)}
@@ -211,12 +223,14 @@ async def _annotator(i: int, base: str, study: str, session, result: LoadResult,
 
 async def simulate(base: str, study: str, annotators: int, seconds: float, think: tuple[float, float] = (0.0, 0.0),
                    double_rate: float = 0.05, quit_on_error: float = 0.0, until_empty: bool = False,
-                   seed: int = 0, prefix: Optional[str] = None, ramp_s: float = 0.5) -> LoadResult:
+                   seed: int = 0, prefix: Optional[str] = None, ramp_s: float = 0.5,
+                   arrivals: bool = False) -> LoadResult:
     """``annotators`` simulated workers claiming and submitting for ``seconds``. Between a claim and its submit
     each one takes a ``think`` time (uniform in the range: looking at the images and writing, as a worker holds a
     task), then claims the next task at once. A round trip is the claim's time plus the submit's (the think time
     between them not counted). A share ``quit_on_error`` of them walks away at the first network error (their
-    leases are left to expire); the others retry."""
+    leases are left to expire); the others retry. With ``arrivals`` a worker who has done a session's tasks is
+    replaced by a new worker (a new platform id), so ``annotators`` stay at work until ``seconds`` are over."""
     import aiohttp
 
     rng = random.Random(seed)
@@ -229,7 +243,8 @@ async def simulate(base: str, study: str, annotators: int, seconds: float, think
     async with aiohttp.ClientSession(timeout=timeout, connector=connector) as session:
         await asyncio.gather(*(
             _annotator(i, base, study, session, result, deadline, random.Random(rng.random()), think, double_rate,
-                       i < int(round(quit_on_error * annotators)), until_empty, start + ramp_s * i / annotators, prefix)
+                       i < int(round(quit_on_error * annotators)), until_empty, start + ramp_s * i / annotators, prefix,
+                       arrivals)
             for i in range(annotators)))
     result.seconds = time.monotonic() - start
     return result

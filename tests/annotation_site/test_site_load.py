@@ -3,6 +3,7 @@ the server in the middle of it. Checked against the database and the export afte
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 
@@ -27,12 +28,24 @@ def no_server_errors(result):
     return {k: v for k, v in result.errors.items() if ":5" in k}
 
 
+# how long the 200 annotators work: a few minutes by default (LTRRIE_LOAD_SECONDS shortens it for a quick local run)
+LOAD_SECONDS = float(os.environ.get("LTRRIE_LOAD_SECONDS", "120"))
+
+
 def test_200_annotators_concurrently(db_url, tmp_path):
-    pairs = make_build(tmp_path / "build", n_pairs=150, n_views=10)
-    db = make_site(db_url, pairs, per_pair=2, tasks_per_session=5, **{"qc.min_seconds": 0})
+    # more tasks than 200 annotators can do in the time (the server takes ~100 claim + submit round trips a second
+    # here), and a worker who has done a session's 5 tasks is replaced by a new one: all 200 at work to the end
+    n_pairs = int(max(150, 20 * LOAD_SECONDS))
+    pairs = make_build(tmp_path / "build", n_pairs=n_pairs, n_views=10)
+    db = make_site(db_url, pairs, per_pair=10, tasks_per_session=5, **{"qc.min_seconds": 0})
     db.dispose()
     with loadgen.Server(db_url, log_path=str(tmp_path / "server.log")) as srv:
-        result = loadgen.run_simulation(srv.url, "s1", 200, 14.0, think=(0.05, 0.3), double_rate=0.1, ramp_s=2.0)
+        result = loadgen.run_simulation(srv.url, "s1", 200, LOAD_SECONDS, think=(0.05, 0.3), double_rate=0.1,
+                                        ramp_s=2.0, arrivals=True)
+    assert result.seconds >= LOAD_SECONDS
+    # work went on to the end: round trips started in the last tenth of the time
+    assert max(result.round_trip_starts) - min(result.round_trip_starts) > 0.9 * LOAD_SECONDS - 2.0
+    assert len({x.annotator for x in result.stored}) > 200  # sessions were completed and new workers arrived
     assert not no_server_errors(result), result.errors
     assert result.double_submits > 0 and result.double_submit_mismatch == 0
     assert len(result.stored) > 100, (len(result.stored), result.errors)
