@@ -184,6 +184,7 @@ def _parts(loaded) -> list[dict]:
 def _serve(fd: int, W: int, H: int) -> None:  # pragma: no cover - runs in the child process
     """The child (``python -m ltrrie.render.filament FD W H``, its output to a log): build the renderer and the
     scene, say ready, then answer render requests on the connection ``fd`` until told to close."""
+    _die_with_parent()
     conn = Connection(fd)
     renderer = None
     while True:
@@ -211,6 +212,20 @@ def _serve(fd: int, W: int, H: int) -> None:  # pragma: no cover - runs in the c
             conn.send(("ok", raw, depth))
         except Exception as e:
             conn.send(("error", f"{type(e).__name__}: {e}"))
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child process
+    """Linux: the kernel kills this process when its parent dies, so an engine hung in a frame is never left behind
+    by a parent that was killed."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:  # the parent died before that took effect
+        os._exit(1)
 
 
 def _geometry(part: dict, rendering):
