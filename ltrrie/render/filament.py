@@ -50,12 +50,12 @@ class FilamentBackend(Backend):
         self._proc = self._conn = None
         self._log = None
         self._size = None
-        self._answer = None
+        self._last_log = ""  # the end of the last engine given up on's log
         self.restarts = 0  # engines given up on (no answer in time, or died)
 
     # -- the child process -------------------------------------------------------------------------------------
-    def _start(self, W: int, H: int) -> Optional[str]:
-        """Start an engine of this size with the scene; None when it is ready, else why not (it is then gone)."""
+    def _start(self, W: int, H: int) -> tuple[Optional[tuple], Optional[str]]:
+        """Start an engine of this size with the scene: ``_ask``'s (answer, why not)."""
         self._stop()
         if self._parts is None:
             self._parts = _parts(self.loaded)
@@ -94,27 +94,26 @@ class FilamentBackend(Backend):
             return ""
         return f"; the engine printed: ...{text[-n:]}" if text else ""
 
-    def _ask(self, msg, timeout: float, expect: str):
-        """Send one request and wait for its answer: None when it is ``expect``ed, else why not. An engine that gave
-        no answer in time is killed and gone; one that answered an error is stopped and the error raised."""
+    def _ask(self, msg, timeout: float, expect: str) -> tuple[Optional[tuple], Optional[str]]:
+        """Send one request and wait for its answer: (the answer, None) when it is ``expect``ed; (None, why not) when
+        the engine gave none in time or died (it is then killed and gone, the end of its log kept in
+        ``_last_log``); an engine that answered an error is stopped and the error raised."""
         try:
             self._conn.send(msg)
             if self._conn.poll(timeout):
-                self._answer = self._conn.recv()
-                if self._answer[0] == expect:
-                    return None
-                why = f"filament renderer failed: {self._answer[1]}{self._log_tail()}"
+                answer = self._conn.recv()
+                if answer[0] == expect:
+                    return answer, None
+                why = f"filament renderer failed: {answer[1]}{self._log_tail()}"
                 self._stop()
                 raise RuntimeError(why)  # the engine itself failed (no Vulkan/EGL driver, say): no point in retrying
         except (OSError, EOFError):
             pass
         dead = self._proc.poll()
         self._proc.kill()
-        self._proc.wait(timeout=5)
-        why = f"gave no answer in {timeout:g} s" if dead is None else f"died (exit code {dead})"
-        why += self._log_tail()
+        self._last_log = self._log_tail()
         self._stop()
-        return why
+        return None, f"gave no answer in {timeout:g} s" if dead is None else f"died (exit code {dead})"
 
     def render(self, intrinsics: dict, camera_to_world) -> RenderResult:
         W, H = int(intrinsics["width"]), int(intrinsics["height"])
@@ -123,20 +122,19 @@ class FilamentBackend(Backend):
         for attempt in range(self.attempts):
             why = None
             if self._proc is None or self._size != (W, H) or self._proc.poll() is not None:
-                why = self._start(W, H)
+                _, why = self._start(W, H)
             if why is None:
-                why = self._ask(("render", K, extrinsic), self.timeout_s, "ok")
+                answer, why = self._ask(("render", K, extrinsic), self.timeout_s, "ok")
             if why is None:
                 break
             self.restarts += 1
             if attempt + 1 < self.attempts:
-                print(f"filament renderer {why.split('; the engine printed')[0]}: starting a fresh engine "
-                      f"({attempt + 2} of {self.attempts})", file=sys.stderr)
+                print(f"filament renderer {why}: starting a fresh engine ({attempt + 2} of {self.attempts})",
+                      file=sys.stderr)
         else:
             raise FilamentTimeout(f"filament renderer {why} ({self.attempts} engines tried): is mesa's Vulkan "
-                                  "driver (llvmpipe) working here?")
-        _, raw, depth = self._answer
-        self._answer = None
+                                  f"driver (llvmpipe) working here?{self._last_log}")
+        _, raw, depth = answer
         rgb = _OUTPUT_LUT[raw]
         miss = ~np.isfinite(depth)
         depth[miss] = 0.0

@@ -55,8 +55,8 @@ def _texel_xy(faces, f, b1, b2):
             faces[f, 3] + faces[f, 4] * b1 + faces[f, 5] * b2)
 
 
-# wrap modes, as ltrrie.scenes.base.WRAP_REPEAT, WRAP_CLAMP, WRAP_MIRROR
-REPEAT, CLAMP, MIRROR = 0, 1, 2
+# wrap modes: compile-time constants here
+from ..scenes.base import WRAP_CLAMP as CLAMP, WRAP_MIRROR as MIRROR, WRAP_REPEAT as REPEAT  # noqa: E402
 
 
 @njit(inline="always")
