@@ -28,12 +28,12 @@ from fastapi.templating import Jinja2Templates
 from sqlalchemy import select
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from .db import Database, current_revision, head_revision, redact
-from .images import ImageCache
-from .models import Study, WorkSession
-from .queue import QueueError
-from .security import Keys, load_keys
-from .studies import merged_config
+from annotation_site.db import Database, current_revision, head_revision, redact
+from annotation_site.images import ImageCache
+from annotation_site.models import Study, WorkSession
+from annotation_site.queue import QueueError
+from annotation_site.security import Keys, load_keys
+from annotation_site.studies import merged_config
 
 HERE = Path(__file__).resolve().parent
 SESSION_COOKIE = "ltrrie_session"
@@ -323,7 +323,7 @@ def create_app(db: str | Database) -> FastAPI:
 
     app.state.error_page = error_page
     app.mount("/static", CachedStatic(directory=str(HERE / "static")), name="static")
-    from . import routes_admin, routes_api, routes_pages
+    from annotation_site import routes_admin, routes_api, routes_pages
 
     app.include_router(routes_api.router)
     app.include_router(routes_pages.router)

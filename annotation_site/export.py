@@ -7,12 +7,12 @@ from typing import Iterable, Optional
 
 from sqlalchemy import select
 
-from ltrrie.io import atomic_write_text
+from ltrrie.core.io import atomic_write_text
 
-from .db import Database
-from .models import Annotation, Annotator, Pair, Study
-from .review import annotation_dict, study_qc
-from .studies import get_study
+from annotation_site.db import Database
+from annotation_site.models import Annotation, Annotator, Pair, Study
+from annotation_site.review import annotation_dict, study_qc
+from annotation_site.studies import get_study
 
 EXPORT_STATUSES = ("accepted", "pending", "rejected")
 

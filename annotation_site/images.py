@@ -14,7 +14,7 @@ from typing import Optional
 import cv2
 import numpy as np
 
-from .studies import image_path
+from annotation_site.studies import image_path
 
 WIDTHS = (320, 480, 640, 960, 1280)
 DEFAULT_WIDTH = 640

@@ -16,8 +16,8 @@ from typing import Optional
 
 from sqlalchemy import func, select
 
-from .db import Database
-from .models import Annotation, Lease, Pair, Study, Task
+from annotation_site.db import Database
+from annotation_site.models import Annotation, Lease, Pair, Study, Task
 
 
 # -- the server process ----------------------------------------------------------------------------------------

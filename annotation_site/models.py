@@ -51,7 +51,7 @@ class Pair(Base):
     pub: Mapped[str] = mapped_column(String(32), unique=True, comment="random public id used in image URLs")
     env_id: Mapped[str] = mapped_column(String(256))
     image_root: Mapped[str] = mapped_column(Text, comment="folder the record's image paths are relative to")
-    data: Mapped[dict[str, Any]] = mapped_column(JSON, comment="the ltrrie.records.Pair record")
+    data: Mapped[dict[str, Any]] = mapped_column(JSON, comment="the ltrrie.core.records.Pair record")
     is_gold: Mapped[bool] = mapped_column(Boolean, default=False)
     gold: Mapped[Optional[dict[str, Any]]] = mapped_column(JSON, nullable=True, comment="what a gold task expects")
     created_at: Mapped[float] = mapped_column(Float)

@@ -17,11 +17,11 @@ from typing import Any, Optional
 from sqlalchemy import bindparam, exists, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
-from . import qc
-from .db import Database
-from .models import Annotation, Annotator, Invite, Lease, Pair, Study, Task, WorkSession
-from .security import Keys, new_id, sha256_hex
-from .studies import merged_config
+from annotation_site import qc
+from annotation_site.db import Database
+from annotation_site.models import Annotation, Annotator, Invite, Lease, Pair, Study, Task, WorkSession
+from annotation_site.security import Keys, new_id, sha256_hex
+from annotation_site.studies import merged_config
 
 PLATFORMS = ("prolific", "mturk", "invite", "sosci", "api")
 

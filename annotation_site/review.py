@@ -8,10 +8,10 @@ from typing import Optional
 
 from sqlalchemy import func, select
 
-from . import qc
-from .images import image_urls
-from .models import Annotation, Annotator, Pair, Study, Task, WorkSession
-from .studies import merged_config, study_counts
+from annotation_site import qc
+from annotation_site.images import image_urls
+from annotation_site.models import Annotation, Annotator, Pair, Study, Task, WorkSession
+from annotation_site.studies import merged_config, study_counts
 
 _cache: dict[int, tuple[tuple, qc.StudyQC]] = {}
 _cache_lock = threading.Lock()
@@ -108,7 +108,7 @@ def annotation_rows(s, study: Study, limit: int = 20, offset: int = 0, status: O
 
 
 def annotation_dict(a: Annotation, p: Pair, annotator_hash: str, study: Study, result: qc.StudyQC) -> dict:
-    """One annotation as exported: ltrrie.records.Annotation field names, plus the export's own short names."""
+    """One annotation as exported: ltrrie.core.records.Annotation field names, plus the export's own short names."""
     from datetime import datetime, timezone
 
     flags = result.annotation_flags.get(a.id, list(a.qc_flags or []))

@@ -8,12 +8,12 @@ from fastapi.responses import HTMLResponse, RedirectResponse
 from pydantic import BaseModel, ConfigDict
 from sqlalchemy import select
 
-from . import queue, review
-from .app import ADMIN_COOKIE, bearer, check_csrf, is_https
-from .models import Study
-from .queue import QueueError
-from .routes_api import ERRORS
-from .routes_pages import _form, _in_thread, render
+from annotation_site import queue, review
+from annotation_site.app import ADMIN_COOKIE, bearer, check_csrf, is_https
+from annotation_site.models import Study
+from annotation_site.queue import QueueError
+from annotation_site.routes_api import ERRORS
+from annotation_site.routes_pages import _form, _in_thread, render
 
 router = APIRouter()
 

@@ -7,12 +7,12 @@ from typing import Literal, Optional
 from fastapi import APIRouter, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from . import queue
-from .images import WIDTHS, image_urls
-from .models import Lease, Pair, Study
-from .queue import QueueError, Submission
-from .security import sha256_hex
-from .studies import merged_config
+from annotation_site import queue
+from annotation_site.images import WIDTHS, image_urls
+from annotation_site.models import Lease, Pair, Study
+from annotation_site.queue import QueueError, Submission
+from annotation_site.security import sha256_hex
+from annotation_site.studies import merged_config
 
 router = APIRouter()
 
@@ -158,7 +158,7 @@ def claim_out(request: Request, w) -> dict:
 
 
 def do_submit(request: Request, w, task_id: str, body: SubmitIn) -> tuple[dict, bool]:
-    from .app import clean_instruction
+    from annotation_site.app import clean_instruction
 
     text = clean_instruction(body.instruction, w.study)
     sub = Submission(body.submission_key, text, body.target_candidate, body.target_bbox, body.receptacle_candidate,
@@ -185,7 +185,7 @@ def create_session(body: SessionIn, request: Request):
 @router.get("/api/v1/me", response_model=MeOut, responses=ERRORS, tags=["annotator"],
             summary="Progress of this session")
 def me(request: Request):
-    from .app import current_worker
+    from annotation_site.app import current_worker
 
     w = current_worker(request)
     st = queue.session_state(request.app.state.site.db, w.study, w.session_id)
@@ -200,7 +200,7 @@ def me(request: Request):
 @router.post("/api/v1/tasks/claim", response_model=ClaimOut, responses=ERRORS, tags=["annotator"],
              summary="The current task of this session, a new one, or done")
 def claim(request: Request):
-    from .app import worker_for_change
+    from annotation_site.app import worker_for_change
 
     return claim_out(request, worker_for_change(request))
 
@@ -208,7 +208,7 @@ def claim(request: Request):
 @router.get("/api/v1/tasks/{task_id}", response_model=TaskOut, responses=ERRORS, tags=["annotator"],
             summary="One of this annotator's tasks")
 def get_task(task_id: str, request: Request):
-    from .app import current_worker
+    from annotation_site.app import current_worker
 
     w = current_worker(request)
     db = request.app.state.site.db
@@ -221,7 +221,7 @@ def get_task(task_id: str, request: Request):
              responses={**ERRORS, 200: {"model": SubmitOut, "description": "already stored under this key"}},
              tags=["annotator"], summary="Store the instruction (and any re-selected box) of a task, once")
 def submit(task_id: str, body: SubmitIn, request: Request, response: Response):
-    from .app import worker_for_change
+    from annotation_site.app import worker_for_change
 
     w = worker_for_change(request)
     out, created = do_submit(request, w, task_id, body)
@@ -258,7 +258,7 @@ def image(pub: str, side: str, name: str, request: Request):
 def invite_study(request: Request, token: str) -> Optional[Study]:
     from sqlalchemy import select
 
-    from .models import Invite
+    from annotation_site.models import Invite
 
     if not token or len(token) > 200:
         return None

@@ -8,12 +8,12 @@ from urllib.parse import parse_qsl
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
 
-from . import queue
-from .app import SESSION_COOKIE, check_csrf, clean_instruction, current_worker, is_https
-from .queue import QueueError, Submission
-from .routes_api import completion, invite_study, task_view
-from .security import new_id
-from .studies import merged_config
+from annotation_site import queue
+from annotation_site.app import SESSION_COOKIE, check_csrf, clean_instruction, current_worker, is_https
+from annotation_site.queue import QueueError, Submission
+from annotation_site.routes_api import completion, invite_study, task_view
+from annotation_site.security import new_id
+from annotation_site.studies import merged_config
 
 router = APIRouter(include_in_schema=False)
 

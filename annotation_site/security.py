@@ -12,7 +12,7 @@ from typing import Optional
 
 from sqlalchemy import select
 
-from .models import SiteSetting
+from annotation_site.models import SiteSetting
 
 SESSION_TTL_S = 7 * 24 * 3600
 ADMIN_TTL_S = 12 * 3600

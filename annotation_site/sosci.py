@@ -27,13 +27,13 @@ from typing import Optional
 
 from sqlalchemy import select
 
-from ltrrie.errors import InputError
+from ltrrie.core.errors import InputError
 
-from . import qc
-from .db import Database
-from .models import Annotation, Annotator, Pair, Task
-from .security import load_keys, new_id
-from .studies import get_study, merged_config
+from annotation_site import qc
+from annotation_site.db import Database
+from annotation_site.models import Annotation, Annotator, Pair, Task
+from annotation_site.security import load_keys, new_id
+from annotation_site.studies import get_study, merged_config
 
 COLUMN = re.compile(r"^BX(\d+)_01$")
 MISSING = {"", "-9", "-1", "-2"}

@@ -14,13 +14,13 @@ from typing import Any, Optional
 
 from sqlalchemy import delete, func, select
 
-from ltrrie.errors import InputError
-from ltrrie.io import iter_jsonl_numbered
-from ltrrie.records import Pair as PairRecord
+from ltrrie.core.errors import InputError
+from ltrrie.core.io import iter_jsonl_numbered
+from ltrrie.core.records import Pair as PairRecord
 
-from .db import Database
-from .models import Invite, Pair, Study, Task
-from .security import new_id, sha256_hex
+from annotation_site.db import Database
+from annotation_site.models import Invite, Pair, Study, Task
+from annotation_site.security import new_id, sha256_hex
 
 STUDY_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 

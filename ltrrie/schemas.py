@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .records import SCHEMA_RECORDS
+from ltrrie.core.records import SCHEMA_RECORDS
 
 SCHEMA_DIR = Path(__file__).resolve().parent.parent / "schemas"
 
@@ -22,7 +22,7 @@ def extra_schemas() -> dict[str, dict]:
 
 # (module, function) pairs returning {name: schema}; stages with their own file formats register here.
 EXTRA_SCHEMA_SOURCES: list[tuple[str, str]] = [
-    ("ltrrie.export.dataset_schema", "export_schemas"),
+    ("ltrrie.dataset.export.dataset_schema", "export_schemas"),
 ]
 
 

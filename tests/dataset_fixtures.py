@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from ltrrie import layout
-from ltrrie.io import write_json, write_jsonl
-from ltrrie.records import CandidateBox, Detection, DroppedDetection, Intrinsics, Pair, PairSide, Scene, View
+from ltrrie.core import layout
+from ltrrie.core.io import write_json, write_jsonl
+from ltrrie.core.records import CandidateBox, Detection, DroppedDetection, Intrinsics, Pair, PairSide, Scene, View
 
 TARGET_CLASSES = ["cup", "book", "pillow", "bottle", "towel"]
 RECEPTACLE_CLASSES = ["table", "shelf", "bed", "sofa"]
@@ -147,7 +147,7 @@ def many_envs(n_hm3d: int, n_mp3d: int, seed: int = 0, max_pairs: int = 4) -> di
 def synthetic_samples(n_envs: int = 800, n_samples: int = 7000, n_mp3d: int = 90, seed: int = 0):
     """Sample records (no files) for speed tests: uneven environments, as ltrrie.bench.split generates them."""
     from ltrrie.bench.split import synthetic_environments
-    from ltrrie.records import Sample, SampleSide
+    from ltrrie.core.records import Sample, SampleSide
 
     out = []
     for e in synthetic_environments(n_envs, n_samples, n_mp3d, seed):

@@ -8,8 +8,8 @@ import json
 import yaml
 
 from ltrrie.cli import main
-from ltrrie.io import read_json, read_jsonl
-from ltrrie.layout import env_dir
+from ltrrie.core.io import read_json, read_jsonl
+from ltrrie.core.layout import env_dir
 
 from test_ingest_fixtures import home, write_robot_log  # noqa: F401  (home is a fixture)
 

@@ -3,12 +3,14 @@ import json
 
 import pytest
 
-from ltrrie import layout, vocab
+from ltrrie.core import layout
+from ltrrie import vocab
 from ltrrie.cli import main
-from ltrrie.detect import detect_env, synthetic
-from ltrrie.filters import filter_env
-from ltrrie.io import read_jsonl
-from ltrrie.records import Detection
+from ltrrie.stages.detect import detect_env
+from ltrrie.synth import rooms as synthetic
+from ltrrie.stages.filters import filter_env
+from ltrrie.core.io import read_jsonl
+from ltrrie.core.records import Detection
 
 pycocotools = pytest.importorskip("pycocotools.coco")
 

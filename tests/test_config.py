@@ -1,7 +1,7 @@
 import pytest
 
-from ltrrie.config import apply_overrides, load_config
-from ltrrie.errors import InputError
+from ltrrie.run.config import apply_overrides, load_config
+from ltrrie.core.errors import InputError
 
 
 def write(tmp_path, text):

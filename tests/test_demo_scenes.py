@@ -24,7 +24,7 @@ import trimesh
 from PIL import Image
 
 from ltrrie.cli import main
-from ltrrie.scenes.demo import generate
+from ltrrie.synth.demo import generate
 
 REFERENCE = Path(__file__).resolve().parent / "data" / "reference"  # copy of the public tables (see its README)
 HOUSE_FIELDS = {"H": 29, "L": 18, "R": 20, "S": 22, "V": 13, "I": 41, "C": 11, "O": 24, "E": 19}

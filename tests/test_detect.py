@@ -7,13 +7,14 @@ import textwrap
 import numpy as np
 import pytest
 
-from ltrrie import layout
+from ltrrie.core import layout
 from ltrrie.cli import main
-from ltrrie.detect import DetectOptions, detect_env, load_env_views, registry, run_detector, synthetic
-from ltrrie.detect.semantic import SemanticDetector
-from ltrrie.errors import LtrrieError
-from ltrrie.io import read_jsonl
-from ltrrie.records import Detection
+from ltrrie.stages.detect import DetectOptions, detect_env, load_env_views, registry, run_detector
+from ltrrie.synth import rooms as synthetic
+from ltrrie.stages.detect.semantic import SemanticDetector
+from ltrrie.core.errors import LtrrieError
+from ltrrie.core.io import read_jsonl
+from ltrrie.core.records import Detection
 
 W, H = 320, 240  # hfov 90: fx = 160, cx = 160, cy = 120; camera at (0, 0, 1) looking along +X, image right = -Y
 
@@ -77,7 +78,7 @@ def test_mesh_method_uses_the_instance_triangles(tmp_path):
     """An object whose mesh is half of its 3D box: the box estimate says 0.5 visible, the mesh says all of it."""
     import cv2
 
-    from ltrrie.scenes.base import LoadedScene, SemanticLayer, TexturedMesh
+    from ltrrie.sources.base import LoadedScene, SemanticLayer, TexturedMesh
 
     env = make_known(tmp_path, write_mesh=False)
     # the table's front face as one triangle (lower-left half in the image: corners (140,100),(140,140),(180,140))
@@ -135,8 +136,8 @@ def test_entry_point_plugin_loaded_lazily(tmp_path, monkeypatch):
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fakeplug\nVersion: 0.1\n")
     (dist / "entry_points.txt").write_text("[ltrrie.detectors]\nfake = fakeplug_mod:FakeDetector\n")
     (tmp_path / "fakeplug_mod.py").write_text(textwrap.dedent("""
-        from ltrrie.detect.base import Detector
-        from ltrrie.records import Detection
+        from ltrrie.stages.detect.base import Detector
+        from ltrrie.core.records import Detection
 
         class FakeDetector(Detector):
             name = "fake"
@@ -183,8 +184,8 @@ def test_bench_pipeline_reports_both_rates(capsys):
 
 def test_face_instances_from_hm3d_id_textures():
     """HM3D: per-face ids come from the id texture under each face's UV centroid (the loader's estimate)."""
-    from ltrrie.detect.visibility import InstanceMeshes, face_instances
-    from ltrrie.scenes.base import SemanticLayer, TexturedMesh
+    from ltrrie.stages.detect.visibility import InstanceMeshes, face_instances
+    from ltrrie.sources.base import SemanticLayer, TexturedMesh
 
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 0, 0], [3, 0, 0], [2, 1, 0]], float)
     faces = np.array([[0, 1, 2], [3, 4, 5]])

@@ -3,12 +3,13 @@ import json
 
 import pytest
 
-from ltrrie import layout
+from ltrrie.core import layout
 from ltrrie.cli import main
-from ltrrie.detect import DetectOptions, detect_env, synthetic
-from ltrrie.errors import LtrrieError
-from ltrrie.io import read_jsonl
-from ltrrie.records import Detection
+from ltrrie.stages.detect import DetectOptions, detect_env
+from ltrrie.synth import rooms as synthetic
+from ltrrie.core.errors import LtrrieError
+from ltrrie.core.io import read_jsonl
+from ltrrie.core.records import Detection
 
 
 def write_coco(tmp_path, file_names):

@@ -5,17 +5,17 @@ import json
 import numpy as np
 import pytest
 
-from ltrrie import layout
+from ltrrie.core import layout
 from ltrrie.cli import main
-from ltrrie.io import read_jsonl
-from ltrrie.records import Detection, DroppedDetection, Pair, View
+from ltrrie.core.io import read_jsonl
+from ltrrie.core.records import Detection, DroppedDetection, Pair, View
 
-pytest.importorskip("ltrrie.render.stage")
+pytest.importorskip("ltrrie.stages.render.stage")
 
 
 @pytest.fixture(scope="module")
 def demo_build(tmp_path_factory):
-    from ltrrie.config import BuildConfig, apply_overrides
+    from ltrrie.run.config import BuildConfig, apply_overrides
     from ltrrie.run.runner import run_build
 
     build = tmp_path_factory.mktemp("demo-build")

@@ -6,9 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from ltrrie.detect import DetectOptions, detect_env, load_env_views, registry, synthetic
-from ltrrie.detect.owlv2 import boxes_to_pixels, nms
-from ltrrie.errors import LtrrieError, MissingExtra, require
+from ltrrie.stages.detect import DetectOptions, detect_env, load_env_views, registry
+from ltrrie.synth import rooms as synthetic
+from ltrrie.stages.detect.owlv2 import boxes_to_pixels, nms
+from ltrrie.core.errors import LtrrieError, MissingExtra, require
 
 torch = pytest.importorskip("torch")
 transformers = pytest.importorskip("transformers")

@@ -5,8 +5,8 @@ import pytest
 
 from dataset_fixtures import make_build, many_envs
 from ltrrie.cli import main
-from ltrrie.evaluate import METRICS, Query, aggregate, query_metrics
-from ltrrie.io import read_jsonl
+from ltrrie.dataset.evaluate import METRICS, Query, aggregate, query_metrics
+from ltrrie.core.io import read_jsonl
 
 
 def test_query_metrics_by_hand():

@@ -7,10 +7,10 @@ import pytest
 
 from dataset_fixtures import make_build, many_envs
 from ltrrie.cli import main
-from ltrrie.errors import InputError
-from ltrrie.export import dataset as dataset_mod
-from ltrrie.export import hf
-from ltrrie.io import read_jsonl
+from ltrrie.core.errors import InputError
+from ltrrie.dataset.export import dataset as dataset_mod
+from ltrrie.dataset.export import hf
+from ltrrie.core.io import read_jsonl
 
 TARGETS = {"val": {"environments": 2, "sources": {"hm3d": {"environments": 1}, "mp3d": {"environments": 1}}},
            "test": {"environments": 3, "sources": {"hm3d": {"environments": 2}, "mp3d": {"environments": 1}}}}
@@ -200,7 +200,7 @@ def test_export_needs_a_split(tmp_path):
 
 
 def test_exported_files_match_their_schemas(exported):
-    from ltrrie.export.dataset_schema import ExportRecord, LabRecord
+    from ltrrie.dataset.export.dataset_schema import ExportRecord, LabRecord
 
     for split in ("train", "val", "test"):
         for r in read_jsonl(exported / f"{split}.jsonl"):

@@ -6,9 +6,9 @@ import json
 import numpy as np
 
 from ltrrie.cli import main
-from ltrrie.io import read_jsonl
-from ltrrie.layout import env_dir
-from ltrrie.records import View
+from ltrrie.core.io import read_jsonl
+from ltrrie.core.layout import env_dir
+from ltrrie.core.records import View
 
 from test_ingest_fixtures import home, write_rendered_env  # noqa: F401  (home is a fixture)
 
@@ -44,7 +44,7 @@ def test_colmap_model_has_the_views_poses(tmp_path, home):
 def test_a_world_point_projects_to_the_same_pixel_in_ltrrie_and_colmap(tmp_path, home):
     import pycolmap
 
-    from ltrrie.geometry.frames import project
+    from ltrrie.core.frames import project
 
     build = tmp_path / "b"
     write_rendered_env(build, "home", home, n=2, depth=False)

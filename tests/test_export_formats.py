@@ -7,7 +7,7 @@ import pytest
 
 from dataset_fixtures import make_build, many_envs
 from ltrrie.cli import main
-from ltrrie.io import read_jsonl
+from ltrrie.core.io import read_jsonl
 
 TARGETS = {"val": {"environments": 2, "sources": {"hm3d": {"environments": 1}, "mp3d": {"environments": 1}}},
            "test": {"environments": 2, "sources": {"hm3d": {"environments": 1}, "mp3d": {"environments": 1}}}}

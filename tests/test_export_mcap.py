@@ -9,9 +9,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ltrrie.cli import main
-from ltrrie.io import read_jsonl
-from ltrrie.layout import env_dir
-from ltrrie.records import View
+from ltrrie.core.io import read_jsonl
+from ltrrie.core.layout import env_dir
+from ltrrie.core.records import View
 
 from test_ingest_fixtures import home, write_rendered_env  # noqa: F401  (home is a fixture)
 

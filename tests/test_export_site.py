@@ -5,7 +5,7 @@ from sqlalchemy import select
 
 from dataset_fixtures import make_build, many_envs
 from ltrrie.cli import main
-from ltrrie.io import read_jsonl
+from ltrrie.core.io import read_jsonl
 
 TEXTS = ["Please carry the {t} on the left to the {r} on the right side of the room",
          "Take the small {t} and put it on the {r} near the window please",

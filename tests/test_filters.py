@@ -3,13 +3,14 @@ import json
 
 import pytest
 
-from ltrrie import layout
+from ltrrie.core import layout
 from ltrrie.cli import main
-from ltrrie.detect import detect_env, synthetic
-from ltrrie.detect.base import ViewData
-from ltrrie.filters import FilterOptions, apply_filters, filter_env
-from ltrrie.io import read_jsonl
-from ltrrie.records import Detection, DroppedDetection, View
+from ltrrie.stages.detect import detect_env
+from ltrrie.synth import rooms as synthetic
+from ltrrie.stages.detect.base import ViewData
+from ltrrie.stages.filters import FilterOptions, apply_filters, filter_env
+from ltrrie.core.io import read_jsonl
+from ltrrie.core.records import Detection, DroppedDetection, View
 
 
 def det(bbox, **kw):

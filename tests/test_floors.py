@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from ltrrie.geometry.floors import detect_floors, floor_of_height, height_candidates
-from ltrrie.render.synthetic import SceneBuilder, box_house
+from ltrrie.synth.boxes import SceneBuilder, box_house
 
 
 @pytest.mark.parametrize("storeys", [1, 2, 3])
@@ -63,8 +63,8 @@ def test_empty_scene_has_no_floors():
 
 
 def test_demo_homes_floors(tmp_path):
-    demo = pytest.importorskip("ltrrie.scenes.demo")
-    scenes = pytest.importorskip("ltrrie.scenes")
+    demo = pytest.importorskip("ltrrie.synth.demo")
+    scenes = pytest.importorskip("ltrrie.sources")
     if not hasattr(scenes, "load_scene") or not hasattr(demo, "generate"):
         pytest.skip("demo generator or loaders not there yet")
     _check_demo_floors(tmp_path, demo, scenes)
@@ -72,11 +72,11 @@ def test_demo_homes_floors(tmp_path):
 
 def _check_demo_floors(tmp_path, demo, scenes):
     homes = demo.generate(tmp_path, hm3d=2, mp3d=1, seed=3, size="small")
-    from ltrrie.scan import scan
+    from ltrrie.stages.scan import scan
 
     scan(tmp_path, tmp_path / "build")
-    from ltrrie.io import read_json
-    from ltrrie.records import Scene
+    from ltrrie.core.io import read_json
+    from ltrrie.core.records import Scene
 
     checked = 0
     for scene_json in sorted((tmp_path / "build" / "scenes").glob("*/scene.json")):

@@ -13,11 +13,11 @@ import pytest
 from PIL import Image
 
 import scene_fixtures as fx
-from ltrrie.errors import InputError
-from ltrrie.scenes import hm3d, mp3d, registry
-from ltrrie.scenes.gltf import load_mesh
-from ltrrie.scenes.house import parse_house
-from ltrrie.scenes.ply import read_ply
+from ltrrie.core.errors import InputError
+from ltrrie.sources import hm3d, mp3d, registry
+from ltrrie.sources.formats.gltf import load_mesh
+from ltrrie.sources.formats.house import parse_house
+from ltrrie.sources.formats.ply import read_ply
 
 EYE = "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"
 K = "500 0 320 0 500 240 0 0 1"

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import scene_fixtures as fx
-from ltrrie.errors import InputError
-from ltrrie.scenes.house import parse_house
+from ltrrie.core.errors import InputError
+from ltrrie.sources.formats.house import parse_house
 
 EYE = " ".join(["1 0 0 0", "0 1 0 0", "0 0 1 0", "0 0 0 1"])
 K = "500 0 320 0 500 240 0 0 1"

@@ -7,9 +7,9 @@ import json
 import numpy as np
 
 from ltrrie.cli import main
-from ltrrie.io import read_json, read_jsonl
-from ltrrie.layout import env_dir
-from ltrrie.records import Scene, View
+from ltrrie.core.io import read_json, read_jsonl
+from ltrrie.core.layout import env_dir
+from ltrrie.core.records import Scene, View
 
 from test_ingest_fixtures import home, write_rendered_env  # noqa: F401  (home is a fixture)
 
@@ -54,7 +54,7 @@ def test_project_folder_and_scale(tmp_path, home):
 def test_non_pinhole_cameras_are_undistorted(tmp_path, home):
     import pycolmap
 
-    from ltrrie.export.colmap import build_reconstruction
+    from ltrrie.interop.colmap import build_reconstruction
 
     build = tmp_path / "b"
     poses = write_rendered_env(build, "home", home, n=3, depth=False)

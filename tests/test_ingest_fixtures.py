@@ -1,5 +1,5 @@
 """Shared helpers of the ingest/export tests (imported by test_ingest_*.py and test_export_{mcap,colmap}.py):
-a small demo home (ltrrie.scenes.demo) rendered with the project's raycast backend, real ROS 2 MCAP logs written
+a small demo home (ltrrie.synth.demo) rendered with the project's raycast backend, real ROS 2 MCAP logs written
 with mcap_ros2.writer.Writer of a robot driving through it, and a small rendered environment written through the
 ingest writer.
 """
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from ltrrie.geometry.frames import intrinsics_from_hfov
+from ltrrie.core.frames import intrinsics_from_hfov
 
 
 # -- a demo home and the project's renderer ---------------------------------------------------------------------
@@ -37,9 +37,10 @@ class Home:
 
 @pytest.fixture(scope="session")
 def home(tmp_path_factory) -> Home:
-    from ltrrie.render.raycast import RaycastBackend
-    from ltrrie.scan import scan
-    from ltrrie.scenes import demo, load_scene
+    from ltrrie.stages.render.raycast import RaycastBackend
+    from ltrrie.stages.scan import scan
+    from ltrrie.synth import demo
+    from ltrrie.sources import load_scene
 
     root = tmp_path_factory.mktemp("demo_home")
     (h,) = demo.generate(root / "raw", hm3d=1, mp3d=0, seed=3, size="small")
@@ -223,7 +224,7 @@ def write_robot_log(path, home: Home, *, n_images=12, width=320, height=240, blu
 # -- a small rendered environment (views.jsonl + images + depth), written through the ingest writer ----------
 def write_rendered_env(build, env_id: str, home: Home, n=6, width=320, height=240, depth=True, view_ids=None):
     """Views on a small circle in the middle of the room, looking outwards."""
-    from ltrrie.ingest.writer import EnvWriter
+    from ltrrie.sources.robot.writer import EnvWriter
 
     intr = intrinsics_from_hfov(width, height, 60.0)
     w = EnvWriter(build, env_id)

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from ltrrie.cli import main
-from ltrrie.io import read_json, read_jsonl
-from ltrrie.ingest.keyframes import KeyframeOptions
-from ltrrie.ingest.mcap_ros2 import McapOptions, ingest_mcap
-from ltrrie.layout import env_dir
-from ltrrie.records import Scene, View
+from ltrrie.core.io import read_json, read_jsonl
+from ltrrie.sources.robot.keyframes import KeyframeOptions
+from ltrrie.sources.robot.mcap_ros2 import McapOptions, ingest_mcap
+from ltrrie.core.layout import env_dir
+from ltrrie.core.records import Scene, View
 
 from test_ingest_fixtures import home, write_robot_log  # noqa: F401  (home is a fixture)
 

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from ltrrie.cli import main
-from ltrrie.geometry.frames import intrinsics_from_hfov
-from ltrrie.io import read_json, read_jsonl
-from ltrrie.layout import env_dir
-from ltrrie.records import Scene, View
+from ltrrie.core.frames import intrinsics_from_hfov
+from ltrrie.core.io import read_json, read_jsonl
+from ltrrie.core.layout import env_dir
+from ltrrie.core.records import Scene, View
 
 from test_ingest_fixtures import look_at, home  # noqa: F401  (home is a fixture)
 
@@ -93,9 +93,9 @@ def test_scale_upright_and_the_kept_model(tmp_path, monkeypatch, home):
     gives metric views, the world is turned Z-up, and the kept model re-ingests to the same views."""
     import pycolmap
 
-    from ltrrie.export.colmap import build_reconstruction
-    from ltrrie.ingest import photos
-    from ltrrie.ingest.colmap_in import ingest_colmap
+    from ltrrie.interop.colmap import build_reconstruction
+    from ltrrie.sources.robot import photos
+    from ltrrie.sources.robot.colmap import ingest_colmap
 
     from test_ingest_fixtures import write_rendered_env
 

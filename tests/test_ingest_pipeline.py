@@ -6,9 +6,9 @@ import json
 
 from ltrrie import vocab
 from ltrrie.cli import main
-from ltrrie.io import read_jsonl
-from ltrrie.layout import env_dir
-from ltrrie.records import Pair, View
+from ltrrie.core.io import read_jsonl
+from ltrrie.core.layout import env_dir
+from ltrrie.core.records import Pair, View
 
 from test_ingest_fixtures import home, write_robot_log  # noqa: F401  (home is a fixture)
 

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from ltrrie.errors import InputError
-from ltrrie.ingest import keyframes as kf
-from ltrrie.ingest.messages import (
+from ltrrie.core.errors import InputError
+from ltrrie.sources.robot import keyframes as kf
+from ltrrie.sources.robot.messages import (
     MessageError, Undistorter, camera_model, decode_colour, decode_depth, image_meta, transforms,
 )
-from ltrrie.ingest.tf import TfBuffer, TfExtrapolation, TfNoPath, matrix_to_pose, pose_matrix
+from ltrrie.sources.robot.tf import TfBuffer, TfExtrapolation, TfNoPath, matrix_to_pose, pose_matrix
 
 
 def _T(yaw_deg=0.0, t=(0, 0, 0), axis="z"):
@@ -96,7 +96,7 @@ def test_sharpness_falls_with_blur():
 
 def _cam(x, y, heading_deg):
     """A level camera at (x, y, 1) looking along world heading."""
-    from ltrrie.geometry.frames import camera_to_world_from_yaw
+    from ltrrie.core.frames import camera_to_world_from_yaw
 
     return camera_to_world_from_yaw((x, y, 1.0), math.radians(heading_deg))
 
@@ -176,7 +176,7 @@ def test_raw_depth_encodings_and_byte_order():
     msg = _raw(m, "32FC1")
     d = decode_depth(msg, image_meta(msg, "sensor_msgs/msg/Image"))
     assert d.dtype == np.float32 and np.isnan(d[0, 0]) and d[2, 3] == pytest.approx(11.0)
-    from ltrrie.ingest.writer import depth_metres
+    from ltrrie.sources.robot.writer import depth_metres
 
     assert depth_metres(d)[0, 0] == 0 and depth_metres(d)[2, 3] == pytest.approx(11.0)
     assert depth_metres(mm)[2, 3] == 11.0

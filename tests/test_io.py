@@ -1,8 +1,8 @@
 import os
 import stat
 
-from ltrrie.io import atomic_write_text, iter_jsonl
-from ltrrie.errors import InputError
+from ltrrie.core.io import atomic_write_text, iter_jsonl
+from ltrrie.core.errors import InputError
 import pytest
 
 

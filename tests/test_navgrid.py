@@ -4,7 +4,7 @@ from scipy.spatial import cKDTree
 
 from ltrrie.geometry.floors import detect_floors
 from ltrrie.geometry.navgrid import NavParams, navigable_grid, sample_points
-from ltrrie.render.synthetic import SceneBuilder, box_house
+from ltrrie.synth.boxes import SceneBuilder, box_house
 
 
 def _surface_points_in_band(scene, z_lo, z_hi, n=400_000):

@@ -5,13 +5,14 @@ import json
 
 import pytest
 
-from ltrrie import layout
+from ltrrie.core import layout
 from ltrrie.cli import main
-from ltrrie.detect import detect_env, synthetic
-from ltrrie.filters import filter_env
-from ltrrie.io import read_jsonl
-from ltrrie.pairing import PairOptions, make_pairs, rests_on_or_in
-from ltrrie.records import Detection, Pair, Scene, SceneObject, View
+from ltrrie.stages.detect import detect_env
+from ltrrie.synth import rooms as synthetic
+from ltrrie.stages.filters import filter_env
+from ltrrie.core.io import read_jsonl
+from ltrrie.stages.pairing import PairOptions, make_pairs, rests_on_or_in
+from ltrrie.core.records import Detection, Pair, Scene, SceneObject, View
 
 
 def view(vid):

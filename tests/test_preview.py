@@ -5,11 +5,12 @@ import re
 import cv2
 import numpy as np
 
-from ltrrie import layout
+from ltrrie.core import layout
 from ltrrie.cli import main
-from ltrrie.detect import detect_env, synthetic
-from ltrrie.filters import filter_env
-from ltrrie.pairing import pair_env
+from ltrrie.stages.detect import detect_env
+from ltrrie.synth import rooms as synthetic
+from ltrrie.stages.filters import filter_env
+from ltrrie.stages.pairing import pair_env
 
 
 def test_preview(tmp_path, capsys):

@@ -6,13 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from ltrrie.geometry.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
-from ltrrie.records import Scene
-from ltrrie.render import UnknownRenderer, get_renderer, known_renderers
-from ltrrie.render.encode import RGB24, UINT16, encode_instances, read_instances
-from ltrrie.render.raycast import RaycastBackend
-from ltrrie.render.synthetic import SceneBuilder, box_house, textured_quad
-from ltrrie.scenes.base import LoadedScene, SemanticLayer, TexturedMesh
+from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
+from ltrrie.core.records import Scene
+from ltrrie.stages.render import UnknownRenderer, get_renderer, known_renderers
+from ltrrie.stages.render.encode import RGB24, UINT16, encode_instances, read_instances
+from ltrrie.stages.render.raycast import RaycastBackend
+from ltrrie.synth.boxes import SceneBuilder, box_house, textured_quad
+from ltrrie.sources.base import LoadedScene, SemanticLayer, TexturedMesh
 
 
 def _trimesh_first_hits(vertices, faces, origins, dirs):
@@ -279,7 +279,7 @@ def test_render_command_writes_views_and_files(rendered_build):
 
 
 def test_written_depth_and_ids_match_an_independent_cast(rendered_build):
-    from ltrrie.render.encode import read_depth
+    from ltrrie.stages.render.encode import read_depth
 
     build, scene = rendered_build
     env = build / "scenes" / "generic-house"
@@ -406,7 +406,7 @@ def test_far_fine_texture_is_averaged_by_mip_levels_near_one_keeps_its_texels():
     """A 1-texel black/white checkerboard: seen up close (under a texel per pixel) the full-size texture is sampled
     (bilinear: black and white texel centres with ramps between); seen from far away (many texels per pixel) the
     pixels take a mip level's average (grey), not an aliased mix of black and white pixels."""
-    from ltrrie.render.textures import mip_chain
+    from ltrrie.stages.render.textures import mip_chain
 
     n = 256
     checker = ((np.indices((n, n)).sum(0) % 2) * 255).astype(np.uint8)
@@ -432,7 +432,7 @@ def test_raycast_rays_equal_open3d_pinhole_rays():
     """The compiled pinhole rays are open3d's create_rays_pinhole (pixel centres at +0.5, camera-frame z = 1)."""
     import open3d as o3d
 
-    from ltrrie.geometry.frames import K_matrix
+    from ltrrie.core.frames import K_matrix
 
     be = RaycastBackend(box_house(1))
     intr = intrinsics_from_hfov(96, 64, 70)
@@ -463,8 +463,8 @@ def test_mip_level_counts_how_slanted_the_surface_is():
     """shade_rgb on two hand-made pixels of one face (2 texels per metre, depth 0.6 m, focal 1 px: 1.2 texels per
     pixel head-on): seen head-on the full-size texel (red) is sampled; seen at a slant (cos 0.25) the footprint's
     geometric mean is 2.4 texels, so level 1 (the 2x2 texture's average, grey) is."""
-    from ltrrie.render import kernels
-    from ltrrie.render.textures import TextureAtlas
+    from ltrrie.stages.render import kernels
+    from ltrrie.stages.render.textures import TextureAtlas
 
     tex = np.array([[[255, 0, 0], [0, 255, 0]], [[0, 0, 255], [255, 255, 255]]], np.uint8)
     uv = np.array([[0.25, 0.75], [0.75, 0.75], [0.25, 0.25]])  # texel coordinates (0, 0), (1, 0), (0, 1)

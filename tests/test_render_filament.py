@@ -1,20 +1,20 @@
 """The filament backend (open3d OffscreenRenderer, headless on mesa's software Vulkan) against the raycast one.
 
-Each backend runs its engine in a child process of its own (see ltrrie.render.filament)."""
+Each backend runs its engine in a child process of its own (see ltrrie.stages.render.filament)."""
 import math
 
 import numpy as np
 import pytest
 
-from ltrrie.geometry.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
-from ltrrie.render.raycast import RaycastBackend
-from ltrrie.render.synthetic import box_house, textured_quad
+from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
+from ltrrie.stages.render.raycast import RaycastBackend
+from ltrrie.synth.boxes import box_house, textured_quad
 
 W, H = 160, 120
 
 
 def _filament(scene, **kw):
-    from ltrrie.render.filament import FilamentBackend
+    from ltrrie.stages.render.filament import FilamentBackend
 
     # a first frame that never ends (it happens) is given up on after 20 s, and a fresh engine asked
     return FilamentBackend(scene, **{"start_timeout_s": 60.0, "timeout_s": 20.0, **kw})
@@ -53,7 +53,7 @@ def test_filament_texture_orientation_matches_raycast():
 
 
 def test_a_child_that_gives_no_answer_is_killed_and_the_view_fails_clearly():
-    from ltrrie.render.filament import FilamentTimeout
+    from ltrrie.stages.render.filament import FilamentTimeout
 
     fil = _filament(box_house(1), start_timeout_s=0.01, timeout_s=0.01)  # no engine starts in 10 ms
     with pytest.raises(FilamentTimeout, match=r"gave no answer in 0.01 s \(3 engines tried\)"):
@@ -80,7 +80,7 @@ def test_a_dead_child_is_replaced_and_a_new_size_gets_a_fresh_engine():
 
 
 def test_the_engine_log_stays_out_of_the_output_and_a_failure_shows_it(capfd):
-    from ltrrie.render.filament import FilamentBackend
+    from ltrrie.stages.render.filament import FilamentBackend
 
     fil = _filament(box_house(1))
     fil.render(intrinsics_from_hfov(W, H, 60), np.eye(4))

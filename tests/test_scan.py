@@ -9,10 +9,10 @@ import pytest
 
 import scene_fixtures as fx
 from ltrrie.cli import main
-from ltrrie.errors import InputError
-from ltrrie.scan import scan
-from ltrrie.scenes import get_source, known_sources, load_scene, registry
-from ltrrie.scenes.generic import ref_for
+from ltrrie.core.errors import InputError
+from ltrrie.stages.scan import scan
+from ltrrie.sources import get_source, known_sources, load_scene, registry
+from ltrrie.sources.generic import ref_for
 from test_scenes_mp3d import SCAN, habitat_scan, original_scan
 
 
@@ -155,11 +155,11 @@ def test_registry_entry_point_source(tmp_path, monkeypatch):
         name = "toy"
 
         def load(self):
-            import ltrrie.scenes.generic as g
+            import ltrrie.sources.generic as g
 
             return g
 
-    from ltrrie import plugins
+    from ltrrie.core import plugins
 
     monkeypatch.setattr(plugins.metadata, "entry_points", lambda group: [EP()] if group == "ltrrie.sources" else [])
     monkeypatch.setattr(registry._REGISTRY, "_loaded", {})
@@ -194,8 +194,8 @@ def test_generic_labels(tmp_path):
 
 def test_scan_ref_dict_is_the_runner_scan_stage(tmp_path):
     from ltrrie.run.sources import ref_to_dict
-    from ltrrie.scan import scan_ref_dict
-    from ltrrie.scenes import discover
+    from ltrrie.stages.scan import scan_ref_dict
+    from ltrrie.sources import discover
 
     root = _mixed_root(tmp_path)
     refs = {r.env_id: r for r in discover(root)}

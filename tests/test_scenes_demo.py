@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from ltrrie import vocab
-from ltrrie.scan import scan
-from ltrrie.scenes import demo, load_scene
+from ltrrie.stages.scan import scan
+from ltrrie.synth import demo
+from ltrrie.sources import load_scene
 
 
 @pytest.fixture(scope="module")

@@ -8,10 +8,10 @@ import pytest
 
 import scene_fixtures as fx
 from ltrrie import vocab
-from ltrrie.errors import InputError
-from ltrrie.scenes import hm3d
-from ltrrie.scenes.base import texel_index
-from ltrrie.scenes.gltf import load_mesh
+from ltrrie.core.errors import InputError
+from ltrrie.sources import hm3d
+from ltrrie.sources.base import texel_index
+from ltrrie.sources.formats.gltf import load_mesh
 
 
 def _load(root):

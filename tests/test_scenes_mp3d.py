@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import scene_fixtures as fx
-from ltrrie.errors import InputError
-from ltrrie.scenes import mp3d
-from ltrrie.scenes.ply import read_ply, triangles
+from ltrrie.core.errors import InputError
+from ltrrie.sources import mp3d
+from ltrrie.sources.formats.ply import read_ply, triangles
 
 SCAN = "17DRP5sb8fy"
 
@@ -84,7 +84,7 @@ def test_original_layout(tmp_path):
     m = loaded.color
     tex = m.textures[0]
     assert tex.shape == (8, 8, 3)
-    from ltrrie.scenes.base import texel_index
+    from ltrrie.sources.base import texel_index
 
     # vertex 4 (0,2,0) has vt (0,1): OBJ v is up, so the image's top row: red
     r, c = texel_index(m.uv[m.faces[1, 2]][None] + [[0.05, -0.05]], 8, 8)

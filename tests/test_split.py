@@ -7,10 +7,10 @@ import pytest
 from dataset_fixtures import make_build, many_envs, synthetic_samples
 from ltrrie.bench.split import synthetic_environments
 from ltrrie.cli import main
-from ltrrie.errors import InputError
-from ltrrie.io import read_jsonl
-from ltrrie.samples import build_samples
-from ltrrie.split import (PAPER_TARGETS, Env, assign, choose_subset, environments_of, load_targets, naive_assign,
+from ltrrie.core.errors import InputError
+from ltrrie.core.io import read_jsonl
+from ltrrie.dataset.samples import build_samples
+from ltrrie.dataset.split import (PAPER_TARGETS, Env, assign, choose_subset, environments_of, load_targets, naive_assign,
                           parse_targets)
 
 
@@ -249,7 +249,7 @@ def test_bench_split_json(capsys):
 
 
 def test_scaled_targets_keep_the_paper_shares():
-    from ltrrie.split import scaled_targets
+    from ltrrie.dataset.split import scaled_targets
 
     envs = [Env(f"hm3d-{i}", "hm3d", 3) for i in range(70)] + [Env(f"mp3d-{i}", "mp3d", 3) for i in range(10)]
     t = scaled_targets(envs)

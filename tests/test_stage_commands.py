@@ -1,9 +1,9 @@
-"""Each stage command goes on past a bad environment and says so in its exit code (ltrrie.commands._per_env):
+"""Each stage command goes on past a bad environment and says so in its exit code (ltrrie.cli._per_env):
 2 when the bad environment's input is wrong (here a corrupt views.jsonl), as the CLI's codes say."""
 import json
 
 from ltrrie.cli import main
-from ltrrie.detect import synthetic
+from ltrrie.synth import rooms as synthetic
 
 
 def test_stage_commands_go_on_past_a_bad_environment(tmp_path, capsys):

@@ -6,8 +6,8 @@ from PIL import Image
 
 from dataset_fixtures import make_build, many_envs
 from ltrrie.cli import main
-from ltrrie.io import read_jsonl
-from ltrrie.stats import PAPER, compute, figures, histogram_png, words_of
+from ltrrie.core.io import read_jsonl
+from ltrrie.dataset.stats import PAPER, compute, figures, histogram_png, words_of
 
 
 def _rec(text, env="e1", src="hm3d", t="t1", r="r1", tc="cup", rc="table"):

@@ -6,13 +6,13 @@ import numpy as np
 import pygltflib as gl
 import pytest
 
-from ltrrie.errors import InputError
-from ltrrie.geometry.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
-from ltrrie.records import Scene
-from ltrrie.render.raycast import RaycastBackend
-from ltrrie.scenes.base import (WRAP_CLAMP, WRAP_MIRROR, WRAP_REPEAT, LoadedScene, SemanticLayer, TexturedMesh,
+from ltrrie.core.errors import InputError
+from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
+from ltrrie.core.records import Scene
+from ltrrie.stages.render.raycast import RaycastBackend
+from ltrrie.sources.base import (WRAP_CLAMP, WRAP_MIRROR, WRAP_REPEAT, LoadedScene, SemanticLayer, TexturedMesh,
                                 texel_index, wrap_index)
-from ltrrie.scenes.gltf import load_mesh
+from ltrrie.sources.formats.gltf import load_mesh
 
 # a 2x2 texture: (row, col) -> colour; row 0 is the top (v = 1)
 TEX = np.array([[[255, 0, 0], [0, 255, 0]], [[0, 0, 255], [255, 255, 255]]], np.uint8)

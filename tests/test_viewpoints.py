@@ -3,10 +3,10 @@ import math
 import numpy as np
 import pytest
 
-from ltrrie.geometry.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
+from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
 from ltrrie.geometry.raycast import Caster
-from ltrrie.render.synthetic import SceneBuilder, box_house
-from ltrrie.viewpoints import ViewpointOptions, aim, compute_viewpoints, framed
+from ltrrie.synth.boxes import SceneBuilder, box_house
+from ltrrie.stages.viewpoints import ViewpointOptions, aim, compute_viewpoints, framed
 
 
 def _room(builder, size=(10.0, 6.0)):
@@ -134,7 +134,7 @@ def test_aimed_view_looks_at_the_aimed_object(house_viewpoints):
 def test_topdown_picture(house_viewpoints, tmp_path):
     import cv2
 
-    from ltrrie.render.topdown import write_topdown
+    from ltrrie.stages.render.topdown import write_topdown
 
     scene, vps, grids, _ = house_viewpoints
     write_topdown(tmp_path / "t.png", grids[0], [v for v in vps if v.floor_index == 0], scene.record)

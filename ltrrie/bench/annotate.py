@@ -31,7 +31,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> list[dict]:
-    from ..errors import require
+    from ltrrie.core.errors import require
 
     require("aiohttp", "web", "ltrrie bench annotate")
     from annotation_site import loadgen
@@ -51,7 +51,7 @@ def run(args) -> list[dict]:
 def _one(kind: str, n: int, args) -> dict:
     from annotation_site import loadgen, studies
     from annotation_site.db import Database, migrate
-    from annotation_site.synthetic import make_build
+    from ltrrie.synth.site_builds import make_build
 
     with tempfile.TemporaryDirectory(prefix="ltrrie-bench-annotate-") as tmp:
         url = os.path.join(tmp, "site.db") if kind == "sqlite" else loadgen.create_pg_database(args.pg_url, "ltrrie_bench")

@@ -31,8 +31,8 @@ def add_arguments(p) -> None:
 
 
 def _demo_build(root: Path, args) -> tuple[Path, str, dict]:
-    from ..config import BuildConfig, apply_overrides
-    from ..run.runner import run_build
+    from ltrrie.run.config import BuildConfig, apply_overrides
+    from ltrrie.run.runner import run_build
 
     data = apply_overrides({"seed": 0, "demo": {"hm3d": 1, "mp3d": 0}},
                            [f"demo.size={args.size}", f"viewpoints.per_floor={args.per_floor}",
@@ -46,7 +46,7 @@ def _demo_build(root: Path, args) -> tuple[Path, str, dict]:
 
 
 def _synthetic_build(root: Path, args) -> tuple[Path, str, dict]:
-    from ..detect import synthetic
+    from ltrrie.synth import rooms as synthetic
 
     build = root / "synthetic"
     cams = [synthetic.Camera((x, y, 1.0), yaw) for x in (-0.5, 0.0, 0.5) for y in (-1.0, 0.0, 1.0)
@@ -60,7 +60,7 @@ def _linked_copy(build: Path, env_id: str, root: Path) -> Path:
     """A BUILD holding only ``env_id`` whose pixel folders are symlinks to the original (nothing is copied)."""
     import shutil
 
-    from .. import layout
+    from ltrrie.core import layout
 
     src, dst = layout.env_dir(build, env_id), layout.env_dir(root / "copy", env_id)
     dst.mkdir(parents=True)
@@ -73,8 +73,8 @@ def _linked_copy(build: Path, env_id: str, root: Path) -> Path:
 
 
 def _time_detect_filter(build: Path, env_id: str, repeat: int) -> dict:
-    from ..detect import DetectOptions, detect_env
-    from ..filters import filter_env
+    from ltrrie.stages.detect import DetectOptions, detect_env
+    from ltrrie.stages.filters import filter_env
 
     det_s, filt_s, last = [], [], None
     for _ in range(max(1, repeat)):
@@ -96,10 +96,10 @@ def _time_detect_filter(build: Path, env_id: str, repeat: int) -> dict:
 
 
 def _time_renderer(build: Path, env_id: str) -> dict:
-    from .. import layout
-    from ..io import read_json, read_jsonl
-    from ..records import Scene, View
-    from ..scenes import load_scene
+    from ltrrie.core import layout
+    from ltrrie.core.io import read_json, read_jsonl
+    from ltrrie.core.records import Scene, View
+    from ltrrie.sources import load_scene
 
     env = layout.env_dir(build, env_id)
     views = read_jsonl(env / layout.VIEWS, View)
@@ -109,7 +109,7 @@ def _time_renderer(build: Path, env_id: str) -> dict:
         t = time.perf_counter()
         n = _render_with_caster(loaded, views)
     else:
-        from ..render.stage import RenderOptions, render_views
+        from ltrrie.stages.render.stage import RenderOptions, render_views
 
         name = views[0].renderer or "raycast"
         opts = RenderOptions(backend=name, width=views[0].width, height=views[0].height)
@@ -123,8 +123,8 @@ def _render_with_caster(loaded, views) -> int:
     """Instance ids + depth by ray casting the whole scene per view (what the synthetic room's files came from)."""
     import numpy as np
 
-    from ..geometry.frames import pixel_rays
-    from ..geometry.raycast import Caster
+    from ltrrie.core.frames import pixel_rays
+    from ltrrie.geometry.raycast import Caster
 
     caster = Caster(loaded.semantic.mesh)
     face_ids = np.asarray(loaded.semantic.face_instance)
@@ -137,7 +137,7 @@ def _render_with_caster(loaded, views) -> int:
 
 
 def run(args) -> dict:
-    from .. import layout
+    from ltrrie.core import layout
 
     with tempfile.TemporaryDirectory(prefix="ltrrie-bench-pipeline-") as tmp:
         root = Path(args.out) if args.out else Path(tmp)

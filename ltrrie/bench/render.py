@@ -39,17 +39,17 @@ def add_arguments(p) -> None:
 def _scene(root: Path, size: str, seed: int):
     """(LoadedScene, description) of one demo HM3D home, or the synthetic box house without the generator."""
     try:
-        from ..scenes import demo
+        from ltrrie.synth import demo
     except ImportError:
         demo = None
     if demo is None:
-        from ..render.synthetic import box_house
+        from ltrrie.synth.boxes import box_house
 
         return box_house(2, subdivide=6 if size == "large" else 2), "synthetic box house (no demo generator)"
-    from ..io import read_json
-    from ..records import Scene
-    from ..scan import scan
-    from ..scenes import load_scene
+    from ltrrie.core.io import read_json
+    from ltrrie.core.records import Scene
+    from ltrrie.stages.scan import scan
+    from ltrrie.sources import load_scene
 
     homes = demo.generate(root / "raw", hm3d=1, mp3d=0, seed=seed, size=size)
     scan(root / "raw", root / "build")
@@ -58,9 +58,9 @@ def _scene(root: Path, size: str, seed: int):
 
 
 def _views(loaded, n: int, args, seed: int):
-    from ..records import Intrinsics
-    from ..render.stage import RenderOptions, plan_views
-    from ..viewpoints import ViewpointOptions, compute_viewpoints
+    from ltrrie.core.records import Intrinsics
+    from ltrrie.stages.render.stage import RenderOptions, plan_views
+    from ltrrie.stages.viewpoints import ViewpointOptions, compute_viewpoints
 
     per_floor = max(1, math.ceil(n / 3 / max(1, len(loaded.record.floors) or 1)))
     vps, _, _ = compute_viewpoints(loaded, ViewpointOptions(per_floor=per_floor), seed)
@@ -87,8 +87,8 @@ def _timed(fns: dict, views, repeat: int) -> tuple[dict, dict]:
 
 
 def run(args) -> dict:
-    from ..geometry.raycast import default_threads
-    from ..render.raycast import RaycastBackend
+    from ltrrie.geometry.raycast import default_threads
+    from ltrrie.stages.render.raycast import RaycastBackend
 
     with tempfile.TemporaryDirectory(prefix="ltrrie-bench-render-") as tmp:
         root = Path(args.root) if args.root else Path(tmp)
@@ -125,7 +125,7 @@ def run(args) -> dict:
             "no_hit_fraction": round(sum(r.no_hit_pixels for r in ray_out) / (len(views) * args.width * args.height), 4),
         }
         if not args.no_filament:
-            from ..render.filament import FilamentBackend
+            from ltrrie.stages.render.filament import FilamentBackend
 
             t0 = time.perf_counter()
             fil = FilamentBackend(loaded)

@@ -22,9 +22,9 @@ def add_arguments(p) -> None:
 
 
 def _one(cfg_overrides: list[str], out: Path, workers: int) -> dict:
-    from ..config import BuildConfig
-    from ..config import apply_overrides
-    from ..run.runner import run_build
+    from ltrrie.run.config import BuildConfig
+    from ltrrie.run.config import apply_overrides
+    from ltrrie.run.runner import run_build
 
     data = apply_overrides({"seed": 0, "demo": {"hm3d": 1, "mp3d": 0}}, cfg_overrides)
     cfg = BuildConfig.model_validate(data)
@@ -50,8 +50,8 @@ def _render_only(build: Path, env_id: str, backend: str, width: int, height: int
     """The render stage alone with another backend on the same scene and viewpoints."""
     import shutil
 
-    from .. import layout
-    from ..render import RenderOptions, render_env
+    from ltrrie.core import layout
+    from ltrrie.stages.render import RenderOptions, render_env
 
     src, dst = layout.env_dir(build, env_id), layout.env_dir(out, env_id)
     dst.mkdir(parents=True, exist_ok=True)

@@ -32,7 +32,7 @@ def _trimesh_baseline(ref) -> int:
     import numpy as np
     import trimesh
 
-    from ..scenes.hm3d import pack_rgb, read_semantic_txt
+    from ltrrie.sources.hm3d import pack_rgb, read_semantic_txt
 
     tris = 0
     for role in ("glb", "semantic_glb"):
@@ -52,7 +52,8 @@ def _trimesh_baseline(ref) -> int:
 
 
 def run(args) -> dict:
-    from ..scenes import demo, hm3d, mp3d
+    from ltrrie.synth import demo
+    from ltrrie.sources import hm3d, mp3d
 
     with tempfile.TemporaryDirectory(prefix="ltrrie-bench-load-") as tmp:
         root = Path(args.root or tmp)

@@ -11,7 +11,7 @@ HELP = "environment split: exact DP vs shuffle+greedy (time and distance to the 
 
 def synthetic_environments(n_envs: int = 800, n_samples: int = 7000, n_mp3d: int = 90, seed: int = 0):
     """Environments with uneven sample counts (at least 1 each, lognormal weights) summing to ``n_samples``."""
-    from ..split import Env
+    from ltrrie.dataset.split import Env
 
     if n_samples < n_envs:
         raise ValueError("need at least one sample per environment")
@@ -46,7 +46,7 @@ def _distance(report) -> dict:
 
 
 def run(args) -> dict:
-    from ..split import assign, load_targets, naive_assign
+    from ltrrie.dataset.split import assign, load_targets, naive_assign
 
     targets = load_targets(args.targets)
     results = {}

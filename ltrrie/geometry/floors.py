@@ -13,8 +13,8 @@ from typing import Optional
 
 import numpy as np
 
-from ..records import Floor
-from .raycast import Caster, face_normals_areas
+from ltrrie.core.records import Floor
+from ltrrie.geometry.raycast import Caster, face_normals_areas
 
 FLOOR_BAND_BELOW = 0.3  # a storey's band starts this far below its floor surface (objects on the floor, uneven scans)
 
@@ -134,7 +134,7 @@ def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
 
 def detect_floors(scene, params: Optional[FloorParams] = None, caster: Optional[Caster] = None,
                   use_house: bool = True, **overrides) -> list[Floor]:
-    """Floors of a :class:`ltrrie.scenes.base.LoadedScene`, lowest first, indexed from 0.
+    """Floors of a :class:`ltrrie.sources.base.LoadedScene`, lowest first, indexed from 0.
 
     Uses the ``.house`` levels when the scene carries a parsed house (``extras["house"]``) with levels; otherwise
     the geometry. ``overrides`` set :class:`FloorParams` fields (e.g. ``min_area_m2=3``). A caster built for the

@@ -21,9 +21,9 @@ from typing import Optional
 
 import numpy as np
 
-from ..records import Floor
-from .floors import FloorParams, floor_map
-from .raycast import Caster
+from ltrrie.core.records import Floor
+from ltrrie.geometry.floors import FloorParams, floor_map
+from ltrrie.geometry.raycast import Caster
 
 
 @dataclass

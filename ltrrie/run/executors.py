@@ -12,8 +12,8 @@ import signal
 from multiprocessing.connection import wait
 from typing import Callable
 
-from ..errors import require
-from .worker import child_main, run_env_task
+from ltrrie.core.errors import require
+from ltrrie.run.worker import child_main, run_env_task
 
 OnEvent = Callable[[dict], None]
 

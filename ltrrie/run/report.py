@@ -7,8 +7,9 @@ import platform
 import time
 from pathlib import Path
 
-from .. import __version__, layout
-from ..io import atomic_write_text, write_json
+from ltrrie import __version__
+from ltrrie.core import layout
+from ltrrie.core.io import atomic_write_text, write_json
 
 
 def _totals(results: list[dict]) -> dict:

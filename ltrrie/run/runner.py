@@ -8,14 +8,15 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .. import __version__, layout
-from ..config import BuildConfig, canonical_hash
-from ..io import atomic_write_text, read_json, replace_dir, write_json
-from ..seeds import derive_seed
-from . import sources
-from .executors import default_workers, make_executor, threads_for
-from .stages import STAGES, stages_for
-from .worker import MARKER
+from ltrrie import __version__
+from ltrrie.core import layout
+from ltrrie.run.config import BuildConfig, canonical_hash
+from ltrrie.core.io import atomic_write_text, read_json, replace_dir, write_json
+from ltrrie.core.seeds import derive_seed
+from ltrrie.run import sources
+from ltrrie.run.executors import default_workers, make_executor, threads_for
+from ltrrie.run.stages import STAGES, stages_for
+from ltrrie.run.worker import MARKER
 
 WORK_DIR = ".work"
 
@@ -149,13 +150,13 @@ def run_build(cfg: BuildConfig, build: Path, *, executor: str | None = None, wor
     shutil.rmtree(build / WORK_DIR, ignore_errors=True)
     if ok_envs and preview:
         try:  # pictures of the kept/dropped boxes and pairs; a failure here is reported, not fatal
-            from ..preview import write_preview
+            from ltrrie.stages.preview import write_preview
 
             write_preview(build, sorted(ok_envs), max_views=12)
         except Exception as e:  # pragma: no cover
             problems.append({"env_id": None, "status": "error", "stage": "preview", "error": f"{type(e).__name__}: {e}"})
     rr = RunResult(results=sorted(results, key=lambda r: r["env_id"]), problems=problems, seconds=time.time() - t0)
-    from .report import write_report
+    from ltrrie.run.report import write_report
 
     write_report(build, cfg, rr, executor=kind, workers=n_workers, threads=threads)
     return rr

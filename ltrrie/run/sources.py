@@ -5,8 +5,8 @@ import hashlib
 import shutil
 from pathlib import Path
 
-from ..config import BuildConfig, canonical_hash
-from ..io import read_json, replace_dir, write_json
+from ltrrie.run.config import BuildConfig, canonical_hash
+from ltrrie.core.io import read_json, replace_dir, write_json
 
 DEMO_MARKER = ".ltrrie-demo.json"
 
@@ -15,7 +15,7 @@ def ensure_demo(cfg: BuildConfig, build: Path, log=print) -> Path | None:
     """Generate the config's demo homes once (regenerated only when the demo settings change)."""
     if cfg.demo is None:
         return None
-    from ..scenes import demo
+    from ltrrie.synth import demo
 
     settings = cfg.demo.model_dump()
     settings["seed"] = cfg.seed if cfg.demo.seed is None else cfg.demo.seed
@@ -40,7 +40,7 @@ def ref_to_dict(ref) -> dict:
 
 def discover(cfg: BuildConfig, build: Path, log=print) -> tuple[list[dict], list[dict]]:
     """All scene references of the build (sorted by env id) and the roots/scenes that could not be read."""
-    from ..scenes import discover as discover_root
+    from ltrrie.sources import discover as discover_root
 
     roots: list[tuple[str, str, list[str], int | None]] = []
     demo_root = ensure_demo(cfg, build, log)
@@ -79,8 +79,8 @@ def discover(cfg: BuildConfig, build: Path, log=print) -> tuple[list[dict], list
 
 def robot_ref(r) -> dict | str:
     """The reference of a robot source (its input files fingerprinted like a scene's), or why it can't be read."""
-    from ..ingest.writer import check_env_name
-    from ..errors import InputError
+    from ltrrie.sources.robot.writer import check_env_name
+    from ltrrie.core.errors import InputError
 
     try:
         check_env_name(r.env)
@@ -112,12 +112,12 @@ def fingerprint(ref: dict) -> str:
 def scan_into(ref: dict, build: Path) -> None:
     """Load one scene and write BUILD/scenes/<env>/scene.json (the scan stage for one environment); a robot
     source is ingested instead (scene.json, views.jsonl, images/, depth/, ingest_report.json)."""
-    from .stages import ingested
+    from ltrrie.run.stages import ingested
 
     if ingested(ref):
         ingest_into(ref, build)
         return
-    from ..scan import scan_ref_dict
+    from ltrrie.stages.scan import scan_ref_dict
 
     scan_ref_dict(ref, build)
 
@@ -126,18 +126,18 @@ def ingest_into(ref: dict, build: Path) -> None:
     r = ref["robot"]
     env = r["env"]
     if r["kind"] == "mcap":
-        from ..ingest.mcap_ros2 import ingest_mcap, mcap_options
+        from ltrrie.sources.robot.mcap_ros2 import ingest_mcap, mcap_options
 
         ingest_mcap(r["path"], build, env, mcap_options(**r["mcap"], quiet=True), overwrite=True)
     elif r["kind"] == "photos":
-        from ..ingest.photos import ingest_photos
+        from ltrrie.sources.robot.photos import ingest_photos
 
         ingest_photos(r["path"], build, env, scale=r["scale"], matcher=r["matcher"], overwrite=True)
     else:
-        from ..ingest.colmap_in import ingest_colmap
+        from ltrrie.sources.robot.colmap import ingest_colmap
 
         if not r["images"]:
-            from ..errors import InputError
+            from ltrrie.core.errors import InputError
 
             raise InputError(r["path"], "a colmap source needs 'images': the folder of the images the model names")
         ingest_colmap(r["path"], r["images"], build, env, scale=r["scale"], overwrite=True)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from ..errors import InputError
+from ltrrie.core.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -46,13 +46,13 @@ class Stage:
 
 
 STAGES: tuple[Stage, ...] = (
-    Stage("viewpoints", "ltrrie.viewpoints:viewpoints_env", "ltrrie.viewpoints:ViewpointOptions",
+    Stage("viewpoints", "ltrrie.stages.viewpoints:viewpoints_env", "ltrrie.stages.viewpoints:ViewpointOptions",
           ("viewpoints.jsonl", "topdown_floor*.png")),
-    Stage("render", "ltrrie.render:render_env", "ltrrie.render:RenderOptions",
+    Stage("render", "ltrrie.stages.render:render_env", "ltrrie.stages.render:RenderOptions",
           ("views.jsonl", "images/*", "depth/*", "instances/*")),
-    Stage("detect", "ltrrie.detect:detect_env", "ltrrie.detect:DetectOptions", ("detections.jsonl",)),
-    Stage("filter", "ltrrie.filters:filter_env", "ltrrie.filters:FilterOptions", ("candidates.jsonl", "dropped.jsonl")),
-    Stage("pair", "ltrrie.pairing:pair_env", "ltrrie.pairing:PairOptions", ("pairs.jsonl",)),
+    Stage("detect", "ltrrie.stages.detect:detect_env", "ltrrie.stages.detect:DetectOptions", ("detections.jsonl",)),
+    Stage("filter", "ltrrie.stages.filters:filter_env", "ltrrie.stages.filters:FilterOptions", ("candidates.jsonl", "dropped.jsonl")),
+    Stage("pair", "ltrrie.stages.pairing:pair_env", "ltrrie.stages.pairing:PairOptions", ("pairs.jsonl",)),
 )
 
 

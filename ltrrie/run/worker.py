@@ -15,9 +15,9 @@ import time
 import traceback
 from pathlib import Path
 
-from .. import layout
-from ..io import iter_jsonl, write_json
-from .stages import clear_outputs, ingested, stages_for
+from ltrrie.core import layout
+from ltrrie.core.io import iter_jsonl, write_json
+from ltrrie.run.stages import clear_outputs, ingested, stages_for
 
 MARKER = ".ltrrie-done.json"
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS", "LTRRIE_THREADS")
@@ -117,7 +117,7 @@ def run_env_task(task: dict) -> dict:
         else:
             current = "ingest" if ingested(task["ref"]) else "scan"
             t0 = time.time()
-            from .sources import scan_into
+            from ltrrie.run.sources import scan_into
 
             if current == "ingest":
                 tmp_env.rmdir()  # ingestion writes the environment folder itself

@@ -26,7 +26,7 @@ import functools
 from importlib import resources
 from typing import Iterable, Optional
 
-from .normalize import compact, drop_noise, normalize, number_variants
+from ltrrie.vocab.normalize import compact, drop_noise, normalize, number_variants
 
 __all__ = ["targets", "receptacles", "normalize", "lookup", "role", "aliases", "classes", "unmapped", "TARGET", "RECEPTACLE"]
 

@@ -28,7 +28,7 @@ import sys
 from collections import Counter, defaultdict
 from pathlib import Path
 
-from .normalize import compact, drop_noise, normalize, number_variants
+from ltrrie.vocab.normalize import compact, drop_noise, normalize, number_variants
 
 N_TARGETS = 121
 N_RECEPTACLES = 48

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from annotation_site import loadgen
-from annotation_site.synthetic import make_build
+from ltrrie.synth.site_builds import make_build
 from site_helpers import make_site
 
 PG_ENV = "LTRRIE_TEST_PG_URL"

@@ -12,7 +12,7 @@ from annotation_site.models import Annotation, Study
 from annotation_site.queue import Submission
 from annotation_site.security import load_keys
 from ltrrie.cli import main
-from ltrrie.records import Annotation as AnnotationRecord
+from ltrrie.core.records import Annotation as AnnotationRecord
 
 TEXT = "Please carry the red cup next to the lamp to the wooden table by the window"
 

@@ -9,7 +9,7 @@ from sqlalchemy import func, select
 from annotation_site import loadgen, studies
 from annotation_site.db import Database, current_revision, head_revision, migrate
 from annotation_site.models import Base, Pair, Task
-from ltrrie.errors import InputError
+from ltrrie.core.errors import InputError
 
 from site_helpers import make_site
 

@@ -12,7 +12,7 @@ from sqlalchemy import func, select
 from annotation_site import loadgen
 from annotation_site.db import Database
 from annotation_site.models import Lease, Task
-from annotation_site.synthetic import make_build
+from ltrrie.synth.site_builds import make_build
 from ltrrie.cli import main
 
 from site_helpers import make_site

@@ -172,7 +172,7 @@ def test_reject_returns_task_to_queue_accept_back(db_url, build):
 
 
 def test_gold_tasks(db_url, tmp_path, build):
-    from annotation_site.synthetic import make_build
+    from ltrrie.synth.site_builds import make_build
 
     gold = make_build(tmp_path / "gold", n_pairs=2, seed=7, pairs_name="gold.jsonl", prefix="gold")
     db = make_site(db_url, build, per_pair=1, gold_every=2, tasks_per_session=6)

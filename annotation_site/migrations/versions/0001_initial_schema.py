@@ -66,7 +66,7 @@ def upgrade() -> None:
     sa.Column('pub', sa.String(length=32), nullable=False, comment='random public id used in image URLs'),
     sa.Column('env_id', sa.String(length=256), nullable=False),
     sa.Column('image_root', sa.Text(), nullable=False, comment="folder the record's image paths are relative to"),
-    sa.Column('data', sa.JSON(), nullable=False, comment='the ltrrie.records.Pair record'),
+    sa.Column('data', sa.JSON(), nullable=False, comment='the ltrrie.core.records.Pair record'),
     sa.Column('is_gold', sa.Boolean(), nullable=False),
     sa.Column('gold', sa.JSON(), nullable=True, comment='what a gold task expects'),
     sa.Column('created_at', sa.Float(), nullable=False),

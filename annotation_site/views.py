@@ -1,0 +1,43 @@
+"""What a task and a finished session look like to the annotator, the same for the JSON API and the pages."""
+from __future__ import annotations
+
+import re
+from typing import Optional
+from urllib.parse import quote
+
+from annotation_site.images import image_urls
+from annotation_site.models import Lease, Pair, Study
+from annotation_site.studies import merged_config
+
+
+def side_view(pair: Pair, side: str) -> dict:
+    d = pair.data[side]
+    url, srcset = image_urls(pair, side)
+    return {"image_url": url, "image_srcset": srcset, "width": d["width"], "height": d["height"], "bbox": d["bbox"],
+            "class": d.get("class"),
+            # largest first, so a small box drawn later (on top) stays clickable inside a large one
+            "candidates": sorted(({"index": i, "bbox": c["bbox"], "class": c.get("class")}
+                                  for i, c in enumerate(d.get("candidates") or [])),
+                                 key=lambda c: -(c["bbox"][2] - c["bbox"][0]) * (c["bbox"][3] - c["bbox"][1]))}
+
+
+def task_view(study: Study, lease: Lease, pair: Pair, completed: int, quota: int) -> dict:
+    return {"task_id": lease.id, "study": study.name, "position": completed + 1, "quota": quota,
+            "expires_at": lease.expires_at, "target": side_view(pair, "target"),
+            "receptacle": side_view(pair, "receptacle")}
+
+
+_PARAM = re.compile(r"\{(\w+)\}")
+
+
+def completion(study: Study, params: dict, completed: int, done: bool) -> tuple[Optional[str], Optional[str]]:
+    """The completion code and URL once a session is done with at least one task stored."""
+    if not done or completed < 1:
+        return None, None
+    cfg = merged_config(study.config)
+    code = cfg.get("completion_code")
+    url = cfg.get("completion_url")
+    if url:
+        values = {**{k: str(v) for k, v in (params or {}).items()}, "code": code or ""}
+        url = _PARAM.sub(lambda m: quote(values.get(m.group(1), ""), safe=""), url)
+    return code, url

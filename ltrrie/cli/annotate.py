@@ -1,0 +1,213 @@
+"""``ltrrie annotate``: the annotation site (init, serve, invite, export, import, pairs). DB is a SQLite file path
+or a ``postgresql://`` URL. Needs the 'web' extra."""
+from __future__ import annotations
+
+import json
+import sys
+
+from ltrrie.core.errors import InputError, require
+
+
+def register(sub) -> None:
+    p = sub.add_parser("annotate", help="the annotation site: crowd instructions for the image pairs of a build",
+                       description="Collect carry instructions for BUILD/pairs.jsonl from crowd workers (Prolific, "
+                                   "MTurk, invite links) or import them from SoSci Survey. DB is a SQLite file path "
+                                   "or a postgresql:// URL.")
+    asub = p.add_subparsers(dest="annotate_command", metavar="ACTION")
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+    q = asub.add_parser("init", help="create or extend a study from a pairs file (re-importing adds nothing twice)")
+    q.add_argument("db", metavar="DB")
+    q.add_argument("--pairs", help="BUILD/pairs.jsonl; its images are read relative to its folder")
+    q.add_argument("--per-pair", type=int, metavar="K", help="annotations wanted per pair (default 3 for a new study)")
+    q.add_argument("--study", default="default", help="study name (default: default)")
+    q.add_argument("--gold", metavar="FILE", help="gold / attention-check pairs (see --set gold_every=N)")
+    q.add_argument("--tasks-per-session", type=int, metavar="N", help="tasks one visit gets (default 10)")
+    q.add_argument("--lease-minutes", type=float, metavar="M", help="how long a task is reserved (default 15)")
+    q.add_argument("--completion-code", help="code shown after the last task (default: a random one)")
+    q.add_argument("--completion-url", help="redirect after the last task, e.g. "
+                   "https://app.prolific.com/submissions/complete?cc={code}")
+    q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="any study setting, e.g. qc.min_seconds=8, entry=invite, gold_every=5 (repeatable)")
+    q.add_argument("--admin-password", help="set the admin token (default: a random one, printed on first init)")
+    q.set_defaults(func=_init)
+
+    q = asub.add_parser("serve", help="run the web site")
+    q.add_argument("db", metavar="DB")
+    q.add_argument("--host", default="127.0.0.1")
+    q.add_argument("--port", type=int, default=8000)
+    q.add_argument("--workers", type=int, default=1, help="server processes (default 1)")
+    q.add_argument("--log-level", default="warning")
+    q.set_defaults(func=_serve)
+
+    q = asub.add_parser("invite", help="print N invite entry URLs, one a line")
+    q.add_argument("db", metavar="DB")
+    q.add_argument("--count", type=int, default=1, metavar="N")
+    q.add_argument("--base-url", default="http://127.0.0.1:8000", metavar="URL")
+    q.add_argument("--study", help="study name (needed when the database has several)")
+    q.add_argument("--platform-links", action="store_true",
+                   help="also print the study's Prolific and MTurk entry URL templates (to stderr)")
+    q.set_defaults(func=_invite)
+
+    q = asub.add_parser("export", help="write the accepted annotations, one JSON object a line")
+    q.add_argument("db", metavar="DB")
+    q.add_argument("--out", required=True, metavar="FILE")
+    q.add_argument("--study", help="one study (default: all)")
+    q.add_argument("--status", default="accepted",
+                   help="comma-separated statuses to export: accepted (default), pending, rejected")
+    q.add_argument("--include-gold", action="store_true", help="also export gold/attention-check annotations")
+    q.set_defaults(func=_export)
+
+    q = asub.add_parser("import", help="import instructions collected elsewhere (SoSci Survey)")
+    q.add_argument("db", metavar="DB")
+    q.add_argument("file", metavar="FILE")
+    q.add_argument("--format", required=True, choices=["sosci"])
+    q.add_argument("--study", help="study name (needed when the database has several)")
+    q.add_argument("--map", metavar="FILE", help="CSV of column,pair_id when BXnn is not the nn-th pair")
+    q.set_defaults(func=_import)
+
+    q = asub.add_parser("pairs", help="list a study's pairs with their numbers (SoSci question BXnn = pair nn)")
+    q.add_argument("db", metavar="DB")
+    q.add_argument("--study")
+    q.set_defaults(func=_pairs)
+
+
+def _db(args, migrate: bool = False):
+    """The database of ``args.db``: migrated (init) or checked to be at the current schema (every other action).
+    Errors name the database (a URL without its password)."""
+    require("sqlalchemy", "web", "the annotation site")
+    require("alembic", "web", "the annotation site")
+    from annotation_site.db import Database, current_revision, head_revision, redact
+    from annotation_site.db import migrate as run_migrations
+
+    where = redact(args.db) if "://" in str(args.db) else args.db
+    try:
+        db = Database(args.db)
+        if migrate:
+            run_migrations(db)
+        rev = current_revision(db)
+    except Exception as e:  # noqa: BLE001 - a bad URL, an unreachable server, a file we can't open
+        first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        raise InputError(where, f"cannot open the database: {e.__class__.__name__}: {first}") from None
+    if rev != head_revision():
+        raise InputError(where, "not an annotation database at the current schema: run `ltrrie annotate init DB` first")
+    return db
+
+
+def _init(args) -> int:
+    from annotation_site import security, studies
+
+    settings = dict(studies.parse_setting(s) for s in args.set)
+    if args.tasks_per_session is not None:
+        settings["tasks_per_session"] = args.tasks_per_session
+    if args.lease_minutes is not None:
+        settings["lease_seconds"] = args.lease_minutes * 60
+    if args.completion_code is not None:
+        settings["completion_code"] = args.completion_code
+    if args.completion_url is not None:
+        settings["completion_url"] = args.completion_url
+    db = _db(args, migrate=True)
+    report = studies.init_study(db, args.study, args.pairs, args.per_pair, args.gold, settings)
+    new_token = None
+    with db.write() as s:
+        security.load_keys(s)
+        if args.admin_password:
+            security.set_admin_token(s, args.admin_password)
+        elif not security.has_admin_token(s):
+            import secrets
+
+            new_token = secrets.token_urlsafe(18)
+            security.set_admin_token(s, new_token)
+    print(json.dumps(report.to_dict()))
+    for pid in report.pairs_changed_kept[:10]:
+        print(f"warning: pair {pid} differs from the stored one; kept the stored one", file=sys.stderr)
+    if new_token:
+        print(f"admin token (keep it; /admin asks for it): {new_token}", file=sys.stderr)
+    return 0
+
+
+def _serve(args) -> int:
+    require("uvicorn", "web", "the annotation site")
+    import os
+
+    import uvicorn
+
+    db = _db(args)
+    db.dispose()
+    from annotation_site.app import DB_ENV
+
+    os.environ[DB_ENV] = args.db
+    print(f"serving on http://{args.host}:{args.port}/ (admin: /admin)", file=sys.stderr, flush=True)
+    uvicorn.run("annotation_site.app:create_app_from_env", factory=True, host=args.host, port=args.port,
+                workers=max(1, args.workers), log_level=args.log_level, access_log=False,
+                timeout_graceful_shutdown=5, backlog=2048)
+    return 0
+
+
+def _invite(args) -> int:
+    from annotation_site import studies
+
+    if args.count < 1 or args.count > 100000:
+        raise InputError("--count", "N must be 1..100000")
+    db = _db(args)
+    tokens = studies.create_invites(db, args.study, args.count)
+    base = args.base_url.rstrip("/")
+    for t in tokens:
+        print(f"{base}/i/{t}")
+    if args.platform_links:
+        with db.read() as s:
+            name = studies.get_study(s, args.study).name
+        print(f"Prolific: {base}/s/{name}?PROLIFIC_PID={{{{%PROLIFIC_PID%}}}}&STUDY_ID={{{{%STUDY_ID%}}}}"
+              f"&SESSION_ID={{{{%SESSION_ID%}}}}", file=sys.stderr)
+        print(f"MTurk (ExternalQuestion): {base}/s/{name}", file=sys.stderr)
+    return 0
+
+
+def _export(args) -> int:
+    from annotation_site.export import EXPORT_STATUSES, export_jsonl
+
+    statuses = [x.strip() for x in args.status.split(",") if x.strip()]
+    bad = [x for x in statuses if x not in EXPORT_STATUSES]
+    if bad or not statuses:
+        raise InputError("--status", f"unknown status {bad}; use {', '.join(EXPORT_STATUSES)}")
+    db = _db(args)
+    n = export_jsonl(db, args.out, args.study, statuses, args.include_gold)
+    print(f"wrote {n} annotations to {args.out}", file=sys.stderr)
+    if statuses == ["accepted"]:
+        from sqlalchemy import func, select
+
+        from annotation_site.models import Annotation
+
+        with db.read() as s:
+            pending = s.scalar(select(func.count()).select_from(Annotation).where(Annotation.status == "pending"))
+        if pending:
+            print(f"{pending} annotations are still pending review (not exported): review them on /admin, or "
+                  "export them with --status accepted,pending", file=sys.stderr)
+    return 0
+
+
+def _import(args) -> int:
+    from annotation_site.sosci import import_sosci
+
+    db = _db(args)
+    report = import_sosci(db, args.file, args.study, args.map)
+    print(json.dumps(report.to_dict()))
+    if report.unknown_columns:
+        print(f"warning: columns with no pair in the study (not imported): {', '.join(report.unknown_columns)}",
+              file=sys.stderr)
+    return 0
+
+
+def _pairs(args) -> int:
+    from sqlalchemy import select
+
+    from annotation_site import studies
+    from annotation_site.models import Pair
+
+    db = _db(args)
+    with db.read() as s:
+        study = studies.get_study(s, args.study)
+        for seq, pid, gold in s.execute(select(Pair.seq, Pair.pair_id, Pair.is_gold)
+                                        .where(Pair.study_id == study.id).order_by(Pair.seq)):
+            print(f"{seq}\tBX{seq:02d}_01\t{pid}{chr(9) + 'gold' if gold else ''}")
+    return 0

@@ -1,0 +1,46 @@
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("build", help="run the whole build (scan, viewpoints, render, detect, filter, pair) from a config",
+                       description="Run scan -> floors and viewpoints -> render -> detect -> filter -> pair for every "
+                       "environment of a pipeline config and leave BUILD/pairs.jsonl for the annotation site. Each "
+                       "finished environment is moved into place atomically with a marker; a rerun skips environments "
+                       "whose marker matches and reruns only the stages a config change affects.")
+    p.add_argument("config", help="pipeline YAML (e.g. pipelines/demo.yaml)")
+    p.add_argument("--out", required=True, help="BUILD folder")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key (dotted, list items by index: scenes.0.root=/data/hm3d/val)")
+    p.add_argument("--executor", choices=["local", "ray"], help="default: the config's executor.kind (local)")
+    p.add_argument("--workers", type=int, help="parallel environments (default: number of cores)")
+    p.add_argument("--ray-address", help="Ray cluster address (with --executor ray); default: a local instance")
+    p.add_argument("--env", action="append", default=[], help="only these environment ids")
+    p.add_argument("--force", action="store_true", help="rebuild every environment even when up to date")
+    p.add_argument("--quiet", action="store_true", help="no live display")
+    p.add_argument("--log-json", metavar="FILE", help="append JSON-lines progress events to FILE")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from ltrrie.run.config import load_config
+    from ltrrie.run.display import BuildDisplay, print_summary
+    from ltrrie.run.runner import run_build
+
+    cfg = load_config(args.config, args.overrides)
+    display = BuildDisplay(quiet=args.quiet, log_json=args.log_json)
+    log = (lambda *a, **k: None) if args.quiet else (lambda msg: display.console.print(msg))
+    try:
+        rr = run_build(cfg, Path(args.out), executor=args.executor, workers=args.workers, ray_address=args.ray_address,
+                       only=args.env or None, force=args.force, display=display, log=log)
+    finally:
+        if display.live is not None and display.live.is_started:
+            display.live.stop()
+    display.finish(rr)
+    if not args.quiet:
+        print_summary(rr)
+    out = Path(args.out)
+    print(f"{sum(r.get('status') == 'ok' for r in rr.results)} environments ok, {len(rr.failed)} failed; "
+          f"pairs: {out / 'pairs.jsonl'}; report: {out / 'report.html'}")
+    return 1 if rr.failed else 0

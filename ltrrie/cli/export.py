@@ -1,0 +1,34 @@
+from __future__ import annotations
+
+import json
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "export", help="export a split BUILD as a dataset: jsonl (default), lab, hf, webdataset, croissant",
+        description="Export the samples of `ltrrie split` as a dataset folder. jsonl (always written: stats, eval and "
+        "the other formats use it): train/val/test.jsonl, val_/test_<source>.jsonl, galleries/, images/. lab: the "
+        "RelaX-Former JSON lists. hf: Parquet shards with embedded images + the dataset card's YAML header for "
+        "`datasets.load_dataset`. webdataset: tar shards. croissant: croissant.json (MLCommons Croissant 1.0). "
+        "README.md (dataset card with a datasheet) and export.json (manifest) are always written. The export is "
+        "written to a hidden temporary folder and renamed into place when complete.")
+    p.add_argument("build", help="BUILD folder (after `ltrrie split`)")
+    p.add_argument("--out", required=True, help="DATASET folder to (re)create")
+    p.add_argument("--formats", default="jsonl",
+                   help="comma-separated: jsonl,lab,hf,webdataset,croissant or all (default jsonl)")
+    p.add_argument("--json", action="store_true", help="print the manifest as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ltrrie.dataset.export.dataset import export, parse_formats
+
+    manifest = export(args.build, args.out, parse_formats(args.formats))
+    if args.json:
+        print(json.dumps(manifest))
+    else:
+        c = manifest["counts"]
+        print(f"exported {args.out} ({', '.join(manifest['formats'])}): " + ", ".join(
+            f"{s} {d['instructions']} instructions / {d['environments']} envs / {d['images']} images"
+            for s, d in c.items()))
+    return 0

@@ -1,0 +1,20 @@
+"""``ltrrie export-colmap BUILD ENV --out DIR``."""
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("export-colmap", help="an environment's views as a COLMAP project (images/ + sparse/0)")
+    p.add_argument("build", help="build folder")
+    p.add_argument("env", help="environment id (folder under BUILD/scenes/)")
+    p.add_argument("--out", required=True, help="the project folder to write")
+    p.add_argument("--text", action="store_true", help="also write the model as .txt")
+    p.add_argument("--no-images", action="store_true", help="do not copy the images into DIR/images")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ltrrie.interop.colmap import export_colmap
+
+    r = export_colmap(args.build, args.env, args.out, text=args.text, copy_images=not args.no_images)
+    print(f"wrote {r['model']}: {r['images']} images, {r['cameras']} cameras")
+    return 0

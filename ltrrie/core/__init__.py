@@ -1,0 +1,1 @@
+"""Shared core: records, frames, layout, io, errors, plugins, options; imports nothing else of ltrrie."""

@@ -1,0 +1,139 @@
+"""Small file helpers shared by every stage: atomic writes and JSONL reading with file:line errors."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import uuid
+from pathlib import Path
+from typing import Iterable, Iterator, Optional, TypeVar
+
+from pydantic import BaseModel, ValidationError
+
+from ltrrie.core.errors import InputError
+
+T = TypeVar("T", bound=BaseModel)
+
+
+def _read_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
+
+
+def default_file_mode() -> int:
+    """The mode open() gives a new file under the process's umask."""
+    return 0o666 & ~_UMASK
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write to a temporary file in the same folder, fsync, then rename over ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        os.fchmod(fd, default_file_mode())  # mkstemp makes 0600 files; give them the mode open() would
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def replace_dir(tmp, final, park=None) -> Path:
+    """Put the finished folder ``tmp`` at ``final``: an existing ``final`` is renamed aside (into ``park``, default
+    beside it) first, then ``tmp`` is renamed in and the old one removed. A reader sees the old complete folder, then
+    (for an instant, if killed there: nothing) the new complete one, never a half-written one."""
+    tmp, final = Path(tmp), Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    old = None
+    if final.exists():
+        old = Path(park or final.parent) / f".{final.name}.old-{uuid.uuid4().hex[:8]}"
+        os.replace(final, old)
+    os.replace(tmp, final)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def atomic_write_text(path, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_json(path, obj, indent: int = 2) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=indent, ensure_ascii=False) + "\n")
+
+
+def _to_dict(r) -> dict:
+    if isinstance(r, BaseModel):
+        return r.model_dump(mode="json", by_alias=True)
+    return r
+
+
+def write_jsonl(path, records: Iterable) -> int:
+    """Atomically write records (pydantic models or dicts) one JSON object per line; returns the count."""
+    lines = [json.dumps(_to_dict(r), ensure_ascii=False, separators=(",", ":")) for r in records]
+    atomic_write_text(path, "".join(line + "\n" for line in lines))
+    return len(lines)
+
+
+def iter_jsonl_numbered(path, model: Optional[type[T]] = None) -> Iterator[tuple[int, object]]:
+    """Yield (line number, record) of a JSONL file (blank lines skipped, numbers still counted); a bad line raises
+    InputError naming file and line."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "file not found")
+    with open(path, encoding="utf-8") as f:
+        for lineno, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                obj = json.loads(line)
+            except json.JSONDecodeError as e:
+                raise InputError(path, f"not valid JSON ({e.msg})", lineno) from None
+            if model is not None:
+                try:
+                    obj = model.model_validate(obj)
+                except ValidationError as e:
+                    first = e.errors()[0]
+                    loc = ".".join(str(x) for x in first["loc"])
+                    raise InputError(path, f"not a valid {model.__name__}: {loc}: {first['msg']}", lineno) from None
+            yield lineno, obj
+
+
+def iter_jsonl(path, model: Optional[type[T]] = None) -> Iterator:
+    """Yield the records of a JSONL file; a bad line raises InputError naming file and line."""
+    for _, obj in iter_jsonl_numbered(path, model):
+        yield obj
+
+
+def read_jsonl(path, model: Optional[type[T]] = None) -> list:
+    return list(iter_jsonl(path, model))
+
+
+def read_json(path, model: Optional[type[T]] = None):
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "file not found")
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise InputError(path, f"not valid JSON ({e.msg})", e.lineno) from None
+    if model is not None:
+        try:
+            obj = model.model_validate(obj)
+        except ValidationError as e:
+            first = e.errors()[0]
+            loc = ".".join(str(x) for x in first["loc"])
+            raise InputError(path, f"not a valid {model.__name__}: {loc}: {first['msg']}") from None
+    return obj

@@ -1,0 +1,1 @@
+"""Dataset building: samples, split, export, stats, evaluation."""

@@ -1,0 +1,288 @@
+"""The exported dataset, in memory: records per split, the images, the galleries; and the export driver.
+
+`collect(BUILD)` reads BUILD/samples.jsonl and split.json (``ltrrie split``), the environments' views.jsonl and
+candidates.jsonl, and builds one record per instruction:
+
+- ``image_id`` of an image is ``{env_id}_{view_id}``; the image file is ``images/{env_id}/{view_id}{ext}``.
+- ``instruction_id`` is ``{env}_target_{target view}_to_dest_{receptacle view}_{serial}`` (the lab's form), the
+  serial counting the instructions of the same image pair in sample-id order.
+- The gallery of an environment is every image that a sample of that environment uses (as target or
+  receptacle image); an environment is in one split only, so this is also "the images of its split and
+  environment". ``relevant_image_ids`` of a side are the gallery images that show the same instance (a kept
+  candidate box, or a pair box, with that instance id in that view); a box without an instance id (drawn by
+  hand) is relevant in its own image only. It always contains the side's own ``image_id``.
+
+`export(BUILD, DATASET, formats)` writes everything into a hidden temporary folder beside DATASET and renames it
+into place at the end, after ``export.json`` (the manifest that stats and eval look for) is written, so a
+half-written DATASET never looks like a finished one.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+from ltrrie import __version__
+from ltrrie.core import layout
+from ltrrie.core.errors import InputError
+from ltrrie.core.io import default_file_mode, iter_jsonl, read_json, replace_dir, write_json
+from ltrrie.dataset.samples import read_samples
+from ltrrie.dataset.split import SPLITS, read_split
+
+MANIFEST = "export.json"
+IMAGES = "images"
+GALLERIES = "galleries"
+FORMATS = ("jsonl", "lab", "hf", "webdataset", "croissant")
+SUBSET_SOURCES = ("hm3d", "mp3d")  # val_<source>.jsonl / test_<source>.jsonl are always written for these
+
+
+@dataclass
+class ImageEntry:
+    image_id: str
+    env_id: str
+    source: str
+    split: str
+    view_id: str
+    src: Path  # absolute path of the BUILD image
+    path: str  # path inside DATASET
+    width: Optional[int] = None
+    height: Optional[int] = None
+
+
+@dataclass
+class DatasetRecords:
+    build: Path
+    records: dict[str, list[dict]]  # split -> records (sorted by instruction_id)
+    images: dict[str, ImageEntry]  # image_id -> entry
+    split_doc: dict
+    info: dict = field(default_factory=dict)
+
+    def all_records(self):
+        for split in SPLITS:
+            yield from self.records.get(split, [])
+
+    def sources(self, split: Optional[str] = None) -> list[str]:
+        recs = self.records.get(split, []) if split else list(self.all_records())
+        return sorted({r["source"] for r in recs})
+
+    def gallery(self, split: str) -> dict[str, dict]:
+        return {i: {"image": e.path, "env_id": e.env_id, "source": e.source}
+                for i, e in sorted(self.images.items()) if e.split == split}
+
+    def counts(self) -> dict:
+        out = {}
+        for split in SPLITS:
+            recs = self.records.get(split, [])
+            out[split] = {"instructions": len(recs), "environments": len({r["env_id"] for r in recs}),
+                          "images": sum(1 for e in self.images.values() if e.split == split)}
+        return out
+
+
+def image_id_of(env_id: str, view_id: str) -> str:
+    return f"{env_id}_{view_id}"
+
+
+def _instance_views(build: Path, env_id: str, pairs_by_env: dict) -> dict[str, set[int]]:
+    """view_id -> instance ids shown there (kept candidates, plus the pairs' own and candidate boxes)."""
+    shown: dict[str, set[int]] = defaultdict(set)
+    cpath = layout.env_dir(build, env_id) / layout.CANDIDATES
+    if cpath.exists():
+        for c in iter_jsonl(cpath):
+            if c.get("instance_id") is not None:
+                shown[c["view_id"]].add(int(c["instance_id"]))
+    for pair in pairs_by_env.get(env_id, []):
+        for side in (pair["target"], pair["receptacle"]):
+            for box in [side, *side.get("candidates", [])]:
+                if box.get("instance_id") is not None:
+                    shown[side["view_id"]].add(int(box["instance_id"]))
+    return shown
+
+
+def _view_sizes(build: Path, env_id: str) -> dict[str, tuple[int, int]]:
+    vpath = layout.env_dir(build, env_id) / layout.VIEWS
+    if not vpath.exists():
+        return {}
+    return {v["view_id"]: (v.get("width"), v.get("height")) for v in iter_jsonl(vpath)}
+
+
+def collect(build) -> DatasetRecords:
+    build = Path(build)
+    split_doc = read_split(build)
+    samples = [s for s in read_samples(build) if s.split is not None]
+    if not samples:
+        raise InputError(build / "samples.jsonl", "no sample has a split: run `ltrrie split` first")
+    # one split per environment: the split's own guarantee, checked again here
+    env_split: dict[str, str] = {}
+    for s in samples:
+        if env_split.setdefault(s.env_id, s.split) != s.split:
+            raise InputError(build / "samples.jsonl", f"environment {s.env_id} has samples in {env_split[s.env_id]} "
+                             f"and {s.split}: rerun `ltrrie split`")
+    for split, d in split_doc["splits"].items():
+        for env_id in d["environments"]:
+            if env_id in env_split and env_split[env_id] != split:
+                raise InputError(build / "split.json", f"{env_id} is in {split} there but {env_split[env_id]} in "
+                                 "samples.jsonl: rerun `ltrrie split`")
+    pairs_by_env: dict[str, list[dict]] = defaultdict(list)
+    if (build / layout.PAIRS).exists():
+        for p in iter_jsonl(build / layout.PAIRS):
+            pairs_by_env[p["env_id"]].append(p)
+
+    by_env: dict[str, list] = defaultdict(list)
+    for s in samples:
+        by_env[s.env_id].append(s)
+    images: dict[str, ImageEntry] = {}
+    records: dict[str, list[dict]] = {split: [] for split in SPLITS}
+    for env_id in sorted(by_env):
+        env_samples = sorted(by_env[env_id], key=lambda s: s.sample_id)
+        shown = _instance_views(build, env_id, pairs_by_env)
+        sizes = _view_sizes(build, env_id)
+        gallery: dict[str, str] = {}  # view_id -> image_id
+        for s in env_samples:
+            for side in (s.target, s.receptacle):
+                if side.view_id in gallery:
+                    continue
+                iid = image_id_of(env_id, side.view_id)
+                if iid in images:
+                    raise InputError(build, f"image id {iid} names two images: environment and view ids collide")
+                src = (build / side.image).resolve()
+                if not src.exists():
+                    raise InputError(build / "samples.jsonl", f"image {side.image} of sample {s.sample_id} not found")
+                w, h = sizes.get(side.view_id, (None, None))
+                images[iid] = ImageEntry(iid, env_id, s.source, s.split, side.view_id, src,
+                                         f"{IMAGES}/{env_id}/{side.view_id}{src.suffix.lower() or '.jpg'}", w, h)
+                gallery[side.view_id] = iid
+        serial: dict[tuple, int] = defaultdict(int)
+        for s in env_samples:
+            key = (s.target.view_id, s.receptacle.view_id)
+            iid = f"{env_id}_target_{s.target.view_id}_to_dest_{s.receptacle.view_id}_{serial[key]}"
+            serial[key] += 1
+
+            def side_record(side):
+                own = gallery[side.view_id]
+                if side.instance_id is None:
+                    relevant = [own]
+                else:
+                    relevant = sorted({own} | {gallery[v] for v in gallery if side.instance_id in shown.get(v, ())})
+                e = images[own]
+                return {"image_id": own, "image": e.path, "view_id": side.view_id, "bbox": side.bbox,
+                        "class": side.class_, "instance_id": side.instance_id, "reselected": side.reselected,
+                        "width": e.width, "height": e.height, "relevant_image_ids": relevant}
+
+            records[s.split].append({
+                "instruction_id": iid, "instruction": s.instruction, "env_id": env_id, "source": s.source,
+                "split": s.split, "sample_id": s.sample_id, "pair_id": s.pair_id, "annotator": s.annotator_hash,
+                "target": side_record(s.target), "receptacle": side_record(s.receptacle),
+            })
+    for split in SPLITS:
+        records[split].sort(key=lambda r: r["instruction_id"])
+    ids = [r["instruction_id"] for split in SPLITS for r in records[split]]
+    assert len(ids) == len(set(ids)), "instruction ids are unique"
+    return DatasetRecords(build, records, images, split_doc)
+
+
+def _place_images(data: DatasetRecords, out: Path) -> str:
+    """Hard-link the images into out/images; copy where linking is not possible or the BUILD file's mode is
+    narrower than a new file's (a link shares the mode: the dataset stays readable as the umask allows)."""
+    want = default_file_mode()
+    methods = set()
+    for e in data.images.values():
+        dst = out / e.path
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if (e.src.stat().st_mode & 0o777) == want:
+            try:
+                os.link(e.src, dst)
+                methods.add("hardlink")
+                continue
+            except OSError:
+                pass
+        shutil.copyfile(e.src, dst)
+        os.chmod(dst, want)
+        methods.add("copy")
+    return "+".join(sorted(methods)) or "none"
+
+
+def write_manifest(data: DatasetRecords, out: Path, formats: list[str], files: dict, image_method: str) -> None:
+    write_json(out / MANIFEST, {
+        "dataset": "ltrrie", "ltrrie_version": __version__, "formats": formats, "counts": data.counts(),
+        "split_seed": data.split_doc.get("seed"), "split_exact": data.split_doc.get("exact"),
+        "images": image_method, "files": files, "exported_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    })
+
+
+def parse_formats(text: Optional[str]) -> list[str]:
+    if not text:
+        return ["jsonl"]
+    wanted = [f.strip() for f in text.split(",") if f.strip()]
+    if "all" in wanted:
+        wanted = list(FORMATS)
+    unknown = sorted(set(wanted) - set(FORMATS))
+    if unknown:
+        raise InputError("--formats", f"unknown format(s) {unknown}; known: {', '.join(FORMATS)} (or all)")
+    # jsonl is always written: stats, eval and the other formats' images rely on it
+    return [f for f in FORMATS if f in wanted or f == "jsonl"]
+
+
+def export(build, out, formats: list[str], quiet: bool = True) -> dict:
+    """Write DATASET atomically (temporary folder + rename); returns the manifest."""
+    from ltrrie.dataset.export import croissant, dataset_card, hf, jsonl, lab, webdataset
+
+    out = Path(out).absolute()
+    if out.exists() and any(out.iterdir()) and not (out / MANIFEST).exists():
+        raise InputError(out, f"exists, is not empty and holds no {MANIFEST}: not replacing a folder that is not an "
+                         "ltrrie export (choose another --out)")
+    data = collect(build)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    writers = {"jsonl": jsonl.write, "lab": lab.write, "hf": hf.write, "webdataset": webdataset.write}
+    try:
+        image_method = _place_images(data, tmp)
+        files: dict[str, list[str]] = {}
+        for fmt in formats:
+            if fmt in writers:
+                files[fmt] = writers[fmt](data, tmp)
+        files["card"] = dataset_card.write(data, tmp, formats)
+        if "croissant" in formats:
+            files["croissant"] = croissant.write(data, tmp)
+        write_manifest(data, tmp, formats, files, image_method)
+        replace_dir(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return read_json(out / MANIFEST)
+
+
+def open_dataset(dataset) -> Path:
+    """Check that DATASET is a finished export (its manifest exists); returns its path."""
+    dataset = Path(dataset)
+    if not (dataset / MANIFEST).exists():
+        raise InputError(dataset, f"no {MANIFEST}: not a finished `ltrrie export` folder")
+    return dataset
+
+
+def read_records(dataset, split: Optional[str] = None, source: Optional[str] = None) -> list[dict]:
+    """Records of DATASET's JSONL files (one split, or all), optionally of one source only."""
+    dataset = open_dataset(dataset)
+    splits = [split] if split else list(SPLITS)
+    out = []
+    for s in splits:
+        if s not in SPLITS:
+            raise InputError(dataset, f"unknown split {s!r}; known: {list(SPLITS)}")
+        out += [r for r in iter_jsonl(dataset / f"{s}.jsonl") if source is None or r["source"] == source]
+    return out
+
+
+def read_gallery(dataset, split: str) -> dict[str, dict]:
+    path = open_dataset(dataset) / GALLERIES / f"{split}.json"
+    return read_json(path)["images"]
+
+
+def jsonl_dump(records) -> str:
+    return "".join(json.dumps(r, ensure_ascii=False, separators=(",", ":")) + "\n" for r in records)

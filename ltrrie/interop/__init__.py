@@ -1,0 +1,1 @@
+"""Interchange formats: COCO, MCAP (Foxglove), COLMAP."""

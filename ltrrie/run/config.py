@@ -1,0 +1,156 @@
+"""The build config (``pipelines/*.yaml``): one pydantic schema, validated with errors that name the key.
+
+Stage sections (``viewpoints``, ``render``, ``detect``, ``filter``, ``pair``) are validated by the stage's own
+options model (see :data:`ltrrie.run.stages.STAGES`), so a typo anywhere is reported with its full key path.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from ltrrie.core.errors import InputError
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class DemoSource(Strict):
+    """Generate demo homes (real HM3D / MP3D on-disk formats) into BUILD/raw/demo before scanning."""
+
+    hm3d: int = Field(2, ge=0)
+    mp3d: int = Field(1, ge=0)
+    size: Literal["small", "large"] = "small"
+    seed: Optional[int] = Field(None, description="default: the run seed")
+
+
+class SceneRoot(Strict):
+    root: str = Field(description="folder to scan (HM3D split folder or root, MP3D root, or a mesh folder)")
+    source: Literal["auto", "hm3d", "mp3d", "generic"] = "auto"
+    only: list[str] = Field(default_factory=list, description="keep only these env ids (empty: all)")
+    limit: Optional[int] = Field(None, ge=1, description="keep the first N environments (sorted by env id)")
+
+
+class McapIngest(Strict):
+    """Options of a robot log's ingestion (as ``ltrrie ingest mcap``'s flags)."""
+    image_topic: Optional[str] = None
+    camera_info_topic: Optional[str] = None
+    depth_topic: Optional[str] = Field(None, description="default: the one depth image topic; '' : no depth")
+    frame: Optional[str] = Field(None, description="world frame (default: map, else odom, else the tf tree's root)")
+    camera_frame: Optional[str] = None
+    blur_threshold: float = Field(30.0, ge=0)
+    min_translation: float = Field(0.3, ge=0)
+    min_rotation: float = Field(15.0, ge=0, description="degrees")
+    stops: Optional[str] = Field(None, description="stop points file (JSON or lines), as --stops")
+    stop_radius: float = Field(0.3, gt=0)
+    stop_yaw_tolerance: float = Field(10.0, gt=0)
+
+
+class RobotSource(Strict):
+    """A real environment captured by a robot or a camera, ingested into BUILD/scenes/<env>/ (instead of scanned
+    and rendered), then detected, filtered and paired like the others."""
+    kind: Literal["mcap", "photos", "colmap"] = Field(description="a ROS 2 MCAP log, a photo folder (poses by "
+                                                     "pycolmap), or a COLMAP model")
+    path: str = Field(description="the .mcap file, the photo folder, or the COLMAP model folder")
+    env: str = Field(description="environment name (its folder name)")
+    images: Optional[str] = Field(None, description="colmap: the images the model names")
+    scale: Optional[float] = Field(None, gt=0, description="photos/colmap: metres per model unit (default unknown)")
+    matcher: Literal["auto", "exhaustive", "sequential"] = "auto"
+    mcap: McapIngest = Field(default_factory=McapIngest)
+
+
+class ExecutorConfig(Strict):
+    kind: Literal["local", "ray"] = "local"
+    workers: Optional[int] = Field(None, ge=1, description="default: number of cores")
+    threads_per_worker: Optional[int] = Field(None, ge=1, description="default: cores // workers (at least 1)")
+    ray_address: Optional[str] = None
+    max_memory_gb: Optional[float] = Field(None, gt=0, description="per-worker address-space limit (local executor)")
+
+
+class BuildConfig(Strict):
+    seed: int = 0
+    demo: Optional[DemoSource] = None
+    scenes: list[SceneRoot] = Field(default_factory=list)
+    robot: list[RobotSource] = Field(default_factory=list, description="robot logs, photo folders, COLMAP models")
+    viewpoints: dict[str, Any] = Field(default_factory=dict)
+    render: dict[str, Any] = Field(default_factory=dict)
+    detect: dict[str, Any] = Field(default_factory=dict)
+    filter: dict[str, Any] = Field(default_factory=dict)
+    pair: dict[str, Any] = Field(default_factory=dict)
+    executor: ExecutorConfig = Field(default_factory=ExecutorConfig)
+
+
+def _format_error(path, e: ValidationError) -> str:
+    parts = []
+    for err in e.errors():
+        key = ".".join(str(x) for x in err["loc"])
+        parts.append(f"key '{key}': {err['msg']}")
+    return "; ".join(parts)
+
+
+def apply_overrides(data: dict, overrides: list[str], path="--set") -> dict:
+    """Apply ``key.sub=value`` overrides (value parsed as YAML; list items by index, e.g. scenes.0.root=/x)."""
+    for item in overrides or []:
+        if "=" not in item:
+            raise InputError(path, f"override '{item}' is not key=value")
+        key, raw = item.split("=", 1)
+        value = yaml.safe_load(raw) if raw != "" else ""
+        node: Any = data
+        parts = key.split(".")
+        for i, part in enumerate(parts):
+            last = i == len(parts) - 1
+            if isinstance(node, list):
+                if not part.isdigit():
+                    raise InputError(path, f"override '{key}': '{part}' must be a list index")
+                idx = int(part)
+                while len(node) <= idx:
+                    node.append({})
+                if last:
+                    node[idx] = value
+                else:
+                    node = node[idx]
+            else:
+                if last:
+                    node[part] = value
+                else:
+                    if node.get(part) is None:
+                        node[part] = [] if parts[i + 1].isdigit() else {}
+                    node = node[part]
+    return data
+
+
+def load_config(path, overrides: list[str] | None = None) -> BuildConfig:
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "config file not found")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        line = getattr(getattr(e, "problem_mark", None), "line", None)
+        raise InputError(path, f"not valid YAML: {e}", None if line is None else line + 1) from None
+    if not isinstance(data, dict):
+        raise InputError(path, "the config must be a mapping of keys")
+    data = apply_overrides(data, overrides or [])
+    try:
+        cfg = BuildConfig.model_validate(data)
+    except ValidationError as e:
+        raise InputError(path, _format_error(path, e)) from None
+    # Resolve relative scene roots against the config file's folder.
+    for s in cfg.scenes:
+        p = Path(s.root).expanduser()
+        if not p.is_absolute():
+            p = (path.parent / p).resolve()
+        s.root = str(p)
+    from ltrrie.run.stages import validate_stage_options
+
+    validate_stage_options(cfg, path)
+    return cfg
+
+
+def canonical_hash(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str).encode()).hexdigest()[:16]

@@ -1,0 +1,126 @@
+"""In-memory scene geometry shared by the loaders (producers) and the floors/viewpoints/renderer (consumers).
+
+Every loader returns a :class:`LoadedScene`: the colour mesh (what RGB comes from), an optional semantic layer
+(what instance ids come from; it may be a different mesh, as HM3D's ``.semantic.glb`` and MP3D's
+``_semantic.ply`` are), and the :class:`ltrrie.core.records.Scene` record. All geometry is in the world frame of
+:mod:`ltrrie.core.frames` (Z up, metres).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator, Optional
+
+import numpy as np
+
+from ltrrie.core.records import Scene
+
+
+@dataclass
+class TexturedMesh:
+    """A triangle soup with optional textures.
+
+    uv: per-vertex texture coordinates in the glTF/image convention *after* trimesh's flip, i.e. OpenGL style:
+        u to the right, v **up**, (0, 0) = bottom-left of the image. Texel of (u, v) in a texture of shape (H, W):
+        col = u * W, row = (1 - v) * H.
+    face_texture: per-face index into ``textures`` (-1: untextured, use vertex/face colours or grey).
+    textures: images as uint8 arrays (H, W, 3), row 0 = top of the image, sRGB.
+    vertex_colors: (N, 3) uint8 sRGB, optional. face_colors: (M, 3) uint8 sRGB, optional.
+    texture_wrap: (len(textures), 2) wrap modes (u, v) per texture (WRAP_REPEAT, WRAP_CLAMP, WRAP_MIRROR: glTF's
+        sampler wrapS / wrapT), optional: None = REPEAT on both axes (glTF's default).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    uv: Optional[np.ndarray] = None
+    face_texture: Optional[np.ndarray] = None
+    textures: list = field(default_factory=list)
+    vertex_colors: Optional[np.ndarray] = None
+    face_colors: Optional[np.ndarray] = None
+    texture_wrap: Optional[np.ndarray] = None
+
+    @property
+    def triangle_count(self) -> int:
+        return int(len(self.faces))
+
+    def wrap_of(self, texture: int) -> tuple[int, int]:
+        """(u, v) wrap modes of one texture."""
+        if self.texture_wrap is None:
+            return WRAP_REPEAT, WRAP_REPEAT
+        return int(self.texture_wrap[texture][0]), int(self.texture_wrap[texture][1])
+
+    def bounds(self) -> np.ndarray:
+        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+
+@dataclass
+class SemanticLayer:
+    """Where instance ids come from.
+
+    Either ``face_instance`` (per-face ids, MP3D ``_semantic.ply`` / generic labels) or ``id_textures`` (per-texel
+    ids decoded from the colour-coded HM3D ``.semantic.glb`` texture; sample with nearest-texel lookup at the pixel's
+    own UV, using ``mesh.uv`` and ``mesh.face_texture``). 0 means no object.
+    """
+
+    mesh: TexturedMesh
+    face_instance: Optional[np.ndarray] = None
+    id_textures: Optional[list] = None  # list of (H, W) int32 arrays, parallel to mesh.textures
+    # HM3D only: one id per face voted from id-texture samples at the centroid and inset corners. An estimate
+    # for picking an instance's faces (boxes, per-object ray casting); pixels must use ``id_textures``.
+    face_instance_estimate: Optional[np.ndarray] = None
+
+
+# texture wrap modes per axis, as glTF samplers name them (wrapS: u, wrapT: v)
+WRAP_REPEAT, WRAP_CLAMP, WRAP_MIRROR = 0, 1, 2
+GLTF_WRAP = {10497: WRAP_REPEAT, 33071: WRAP_CLAMP, 33648: WRAP_MIRROR}  # REPEAT, CLAMP_TO_EDGE, MIRRORED_REPEAT
+
+
+def wrap_index(i: np.ndarray, n: int, mode: int = WRAP_REPEAT) -> np.ndarray:
+    """Texel indices ``i`` (any integers) of an axis of ``n`` texels, wrapped by ``mode``."""
+    i = np.asarray(i, dtype=np.int64)
+    if mode == WRAP_CLAMP:
+        return np.clip(i, 0, n - 1)
+    if mode == WRAP_MIRROR:
+        m = i % (2 * n)
+        return np.where(m < n, m, 2 * n - 1 - m)
+    return i % n
+
+
+def texel_index(uv: np.ndarray, height: int, width: int,
+                wrap: tuple[int, int] = (WRAP_REPEAT, WRAP_REPEAT)) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest texel (row, col) of OpenGL-style ``uv`` (v up, as stored in TexturedMesh.uv) in an (H, W) image.
+
+    col = floor(u * W), row = floor((1 - v) * H), wrapped by the (u, v) modes (default: glTF's REPEAT); no
+    filtering.
+    """
+    uv = np.asarray(uv)
+    col = wrap_index(np.floor(uv[..., 0] * width), width, wrap[0])
+    row = wrap_index(np.floor((1.0 - uv[..., 1]) * height), height, wrap[1])
+    return row, col
+
+
+@dataclass
+class LoadedScene:
+    record: Scene
+    color: TexturedMesh
+    semantic: Optional[SemanticLayer] = None
+    extras: dict = field(default_factory=dict)  # e.g. parsed .house for MP3D
+
+
+@dataclass
+class SceneRef:
+    """A scene found on disk by a source's ``discover``; ``load()`` reads it."""
+
+    env_id: str
+    source: str
+    path: Path  # the scene folder or main file
+    files: dict  # role -> Path
+    split_hint: Optional[str] = None
+    loader: Optional[Callable[["SceneRef"], LoadedScene]] = None
+
+    def load(self) -> LoadedScene:
+        assert self.loader is not None
+        return self.loader(self)
+
+
+DiscoverFn = Callable[[Path], Iterator[SceneRef]]

@@ -1,0 +1,1 @@
+"""Readers of the scene file formats (glTF, PLY, .house, Basis)."""

@@ -1,0 +1,225 @@
+"""Keyframe selection for image streams: drop blurred frames, frames too close in pose to the last kept one, or keep
+only the frames at given stop points. Pure functions over per-frame metadata, so they are cheap to test."""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from ltrrie.core.errors import InputError
+
+
+def sharpness(image: np.ndarray, max_side: int = 640) -> float:
+    """Variance of the Laplacian of the grey image (higher is sharper), on a copy at most ``max_side`` wide so
+    that the threshold means the same for any image size."""
+    g = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    if g.dtype != np.uint8:
+        g = cv2.normalize(g.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    h, w = g.shape[:2]
+    s = max(h, w)
+    if s > max_side:
+        f = max_side / s
+        g = cv2.resize(g, (max(1, round(w * f)), max(1, round(h * f))), interpolation=cv2.INTER_AREA)
+    return float(cv2.Laplacian(g, cv2.CV_64F).var())
+
+
+def heading_deg(camera_to_world) -> float:
+    """World heading of the optical axis (from +X towards +Y), degrees."""
+    z = np.asarray(camera_to_world, dtype=float)[:3, 2]
+    return math.degrees(math.atan2(z[1], z[0]))
+
+
+def rotation_angle_deg(T_a, T_b) -> float:
+    Ra = np.asarray(T_a, dtype=float)[:3, :3]
+    Rb = np.asarray(T_b, dtype=float)[:3, :3]
+    c = (np.trace(Ra.T @ Rb) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def _wrap_deg(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+@dataclass
+class FrameInfo:
+    """What keyframe selection knows about one frame."""
+
+    index: int
+    t_ns: int
+    camera_to_world: Optional[np.ndarray]  # None: the frame has no pose (then ``dropped`` says why)
+    sharpness: float = float("inf")
+    dropped: Optional[str] = None
+
+
+@dataclass
+class Stop:
+    stop_id: str
+    x: float
+    y: float
+    yaws_deg: list = field(default_factory=list)  # headings to keep at this stop (first one = yaw offset 0)
+    t_start_s: Optional[float] = None
+    t_end_s: Optional[float] = None
+
+
+@dataclass
+class KeyframeOptions:
+    blur_threshold: float = 30.0  # variance of Laplacian; 0 disables the blur check
+    min_translation: float = 0.3  # metres between kept frames; with min_rotation, 0 and 0 keep every sharp frame
+    min_rotation_deg: float = 15.0
+    stops: Optional[list] = None  # list[Stop]: keep only frames at these stop points
+    stop_radius: float = 0.3  # metres (horizontal) from the stop point
+    stop_yaw_tolerance_deg: float = 10.0
+
+
+@dataclass
+class Keyframe:
+    index: int
+    viewpoint: Optional[str] = None  # the stop id when stops are used
+    yaw_offset_deg: float = 0.0
+
+
+def select(frames: list[FrameInfo], opt: KeyframeOptions) -> tuple[list[Keyframe], dict[int, str]]:
+    """Returns the kept frames (in time order) and a reason for every other frame (index -> reason)."""
+    reasons: dict[int, str] = {}
+    usable = []
+    for f in frames:
+        if f.dropped:
+            reasons[f.index] = f.dropped
+        elif opt.blur_threshold > 0 and f.sharpness < opt.blur_threshold:
+            reasons[f.index] = f"blurred (variance of Laplacian {f.sharpness:.1f} < {opt.blur_threshold:g})"
+        else:
+            usable.append(f)
+    usable.sort(key=lambda f: (f.t_ns, f.index))
+    if opt.stops:
+        kept = _select_at_stops(usable, opt, reasons)
+    else:
+        kept = _select_by_motion(usable, opt, reasons)
+    kept.sort(key=lambda k: k.index)
+    return kept, reasons
+
+
+def _far_enough(T_last, T, opt: KeyframeOptions) -> bool:
+    d = float(np.linalg.norm(np.asarray(T)[:3, 3] - np.asarray(T_last)[:3, 3]))
+    return d >= opt.min_translation or rotation_angle_deg(T_last, T) >= opt.min_rotation_deg
+
+
+def _select_by_motion(usable, opt, reasons) -> list[Keyframe]:
+    kept, last = [], None
+    for f in usable:
+        if last is None or _far_enough(last.camera_to_world, f.camera_to_world, opt):
+            kept.append(Keyframe(f.index))
+            last = f
+        else:
+            d = float(np.linalg.norm(f.camera_to_world[:3, 3] - last.camera_to_world[:3, 3]))
+            a = rotation_angle_deg(last.camera_to_world, f.camera_to_world)
+            reasons[f.index] = (
+                f"too close to the last kept frame ({d:.3f} m < {opt.min_translation:g} m and "
+                f"{a:.1f} deg < {opt.min_rotation_deg:g} deg)"
+            )
+    return kept
+
+
+def _select_at_stops(usable, opt, reasons) -> list[Keyframe]:
+    at_stop: dict[int, Stop] = {}
+    for f in usable:
+        p = f.camera_to_world[:3, 3]
+        t_s = f.t_ns / 1e9
+        best = None
+        for s in opt.stops:
+            if s.t_start_s is not None and t_s < s.t_start_s or s.t_end_s is not None and t_s > s.t_end_s:
+                continue
+            d = math.hypot(p[0] - s.x, p[1] - s.y)
+            if d <= opt.stop_radius and (best is None or d < best[0]):
+                best = (d, s)
+        if best is None:
+            reasons[f.index] = f"not within {opt.stop_radius:g} m of a stop point"
+        else:
+            at_stop[f.index] = best[1]
+    kept: list[Keyframe] = []
+    for s in opt.stops:
+        members = [f for f in usable if at_stop.get(f.index) is s]
+        if s.yaws_deg:
+            chosen: dict[int, tuple] = {}
+            for f in members:
+                h = heading_deg(f.camera_to_world)
+                errs = [abs(_wrap_deg(h - y)) for y in s.yaws_deg]
+                k = int(np.argmin(errs))
+                if errs[k] > opt.stop_yaw_tolerance_deg:
+                    reasons[f.index] = (
+                        f"heading not near a stop's yaw (stop {s.stop_id}: {h:.1f} deg, not within "
+                        f"{opt.stop_yaw_tolerance_deg:g} deg of {s.yaws_deg})"
+                    )
+                    continue
+                key = (f.sharpness, -errs[k])
+                if k not in chosen or key > chosen[k][0]:
+                    if k in chosen:
+                        reasons[chosen[k][1].index] = _sharper(s, k)
+                    chosen[k] = (key, f)
+                else:
+                    reasons[f.index] = _sharper(s, k)
+            for k, (_, f) in chosen.items():
+                kept.append(Keyframe(f.index, viewpoint=s.stop_id,
+                                     yaw_offset_deg=round(_wrap_deg(s.yaws_deg[k] - s.yaws_deg[0]), 3)))
+        else:
+            first = None
+            for k in _select_by_motion(members, opt, reasons):
+                f = next(m for m in members if m.index == k.index)
+                if first is None:
+                    first = heading_deg(f.camera_to_world)
+                k.viewpoint = s.stop_id
+                k.yaw_offset_deg = round(_wrap_deg(heading_deg(f.camera_to_world) - first), 3)
+                kept.append(k)
+    return kept
+
+
+def _sharper(stop: Stop, k: int) -> str:
+    return f"a sharper frame was kept (stop {stop.stop_id}, heading {stop.yaws_deg[k]:g} deg)"
+
+
+def read_stops(path) -> list[Stop]:
+    """Stop points from a JSON file (a list, or {"stops": [...]}, of {"id"?, "x", "y", "yaw_deg"?: number or
+    list, "t_start"?, "t_end"? (seconds)}) or a text file of lines ``x y [yaw_deg ...]`` (commas allowed,
+    ``#`` comments). Coordinates are in the world frame of the ingest (``--frame``)."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "stops file not found")
+    text = path.read_text(encoding="utf-8")
+    stops: list[Stop] = []
+    if text.lstrip().startswith(("[", "{")):
+        try:
+            obj = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise InputError(path, f"not valid JSON ({e.msg})", e.lineno) from None
+        items = obj.get("stops") if isinstance(obj, dict) else obj
+        if not isinstance(items, list):
+            raise InputError(path, 'expected a list of stops or {"stops": [...]}')
+        for i, it in enumerate(items):
+            if not isinstance(it, dict) or "x" not in it or "y" not in it:
+                raise InputError(path, f"stop {i}: expected an object with x and y (metres)")
+            yaws = it.get("yaw_deg", it.get("yaws_deg", []))
+            yaws = [float(y) for y in (yaws if isinstance(yaws, list) else [yaws])]
+            stops.append(Stop(str(it.get("id", f"stop{i:03d}")), float(it["x"]), float(it["y"]), yaws,
+                              it.get("t_start"), it.get("t_end")))
+    else:
+        for lineno, line in enumerate(text.splitlines(), 1):
+            line = line.split("#", 1)[0].replace(",", " ").strip()
+            if not line:
+                continue
+            try:
+                vals = [float(v) for v in line.split()]
+            except ValueError:
+                raise InputError(path, "expected numbers: x y [yaw_deg ...]", lineno) from None
+            if len(vals) < 2:
+                raise InputError(path, "expected at least x and y", lineno)
+            stops.append(Stop(f"stop{len(stops):03d}", vals[0], vals[1], vals[2:]))
+    if not stops:
+        raise InputError(path, "no stop points in the file")
+    ids = [s.stop_id for s in stops]
+    if len(set(ids)) != len(ids):
+        raise InputError(path, f"stop ids repeat: {sorted({i for i in ids if ids.count(i) > 1})}")
+    return stops

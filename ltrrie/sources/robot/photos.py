@@ -1,0 +1,150 @@
+"""``ltrrie ingest photos``: an environment from a folder of photos, posed with pycolmap on the CPU.
+
+SIFT features -> exhaustive matching (sequential for long, ordered sets) -> incremental mapping; the largest
+model is kept. The model is turned so that the photos' mean "up" (image -y axis) is world +Z (people and robots
+hold cameras roughly level, so this makes the world Z-up like every other ltrrie environment), scaled by
+``scale`` when given (metres per model unit; otherwise ``View.scale_known`` is false), undistorted to PINHOLE,
+and kept beside the views in ``scenes/<env>/colmap/`` with image names matching ``images/<view_id>.jpg``.
+"""
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from ltrrie.core.errors import InputError
+from ltrrie.interop.colmap import MARKER
+from ltrrie.core.io import write_json
+from ltrrie.sources.robot.colmap import PINHOLE_MODELS, colmap_log, undistort, write_views
+from ltrrie.sources.robot.writer import EnvWriter, count_reasons
+
+PHOTO_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
+EXHAUSTIVE_MAX = 120  # more photos than this: sequential matching (photos in capture order)
+
+
+def list_photos(folder: Path) -> list[str]:
+    if not folder.is_dir():
+        raise InputError(folder, "photo folder not found")
+    names = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")
+                   if p.is_file() and p.suffix.lower() in PHOTO_SUFFIXES and not p.name.startswith("."))
+    if len(names) < 3:
+        raise InputError(folder, f"found {len(names)} photos ({', '.join(sorted(PHOTO_SUFFIXES))}); "
+                                 "posing needs at least 3 overlapping photos")
+    return names
+
+
+def upright_rotation(rec) -> np.ndarray:
+    """Rotation taking the mean camera up direction (world direction of image -y) to +Z."""
+    ups = []
+    for im in rec.images.values():
+        if im.has_pose:
+            R_w2c = im.cam_from_world().rotation.matrix()
+            ups.append(-R_w2c.T[:, 1])
+    up = np.mean(ups, axis=0)
+    n = np.linalg.norm(up)
+    if n < 1e-6:
+        return np.eye(3)
+    up /= n
+    z = np.array([0.0, 0.0, 1.0])
+    v, c = np.cross(up, z), float(up @ z)
+    if np.linalg.norm(v) < 1e-9:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + vx + vx @ vx * (1.0 / (1.0 + c))
+
+
+def pose_photos(photo_dir: Path, names: list[str], work: Path, *, matcher: str = "auto",
+                camera_model: str = "SIMPLE_RADIAL", num_threads: int = -1, max_features: int = 8192,
+                max_image_size: int = 3200, seed: int = 0):
+    """Run COLMAP; returns (largest reconstruction, stats)."""
+    import pycolmap
+
+    pycolmap.set_random_seed(seed)
+    db = work / "database.db"
+    sizes = set()
+    for n in names:
+        img = cv2.imread(str(photo_dir / n), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise InputError(photo_dir / n, "not a readable image")
+        sizes.add(img.shape[:2])
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = camera_model
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = num_threads
+    extraction.use_gpu = False
+    extraction.max_image_size = max_image_size
+    extraction.sift.max_num_features = max_features
+    pycolmap.extract_features(db, photo_dir, image_names=names,
+                              camera_mode=pycolmap.CameraMode.SINGLE if len(sizes) == 1 else pycolmap.CameraMode.AUTO,
+                              reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = num_threads
+    matching.use_gpu = False
+    if matcher == "auto":
+        matcher = "exhaustive" if len(names) <= EXHAUSTIVE_MAX else "sequential"
+    if matcher == "exhaustive":
+        pycolmap.match_exhaustive(db, matching_options=matching, device=pycolmap.Device.cpu)
+    elif matcher == "sequential":
+        pycolmap.match_sequential(db, matching_options=matching, device=pycolmap.Device.cpu)
+    else:
+        raise InputError("--matcher", f"unknown matcher {matcher!r} (auto, exhaustive, sequential)")
+    opts = pycolmap.IncrementalPipelineOptions()
+    opts.num_threads = num_threads
+    opts.random_seed = seed
+    models = pycolmap.incremental_mapping(db, photo_dir, work / "sparse", options=opts)
+    if not models:
+        raise InputError(photo_dir, "COLMAP could not pose the photos (too little overlap or texture between them)")
+    best = max(models.values(), key=lambda r: r.num_reg_images())
+    stats = {"matcher": matcher, "camera_model": camera_model, "models": len(models),
+             "registered": best.num_reg_images(), "points3D": best.num_points3D(),
+             "mean_reprojection_error_px": float(best.compute_mean_reprojection_error())}
+    return best, stats
+
+
+def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = None, matcher: str = "auto",
+                  camera_model: str = "SIMPLE_RADIAL", upright: bool = True, num_threads: int = -1,
+                  max_features: int = 8192, verbose: bool = False, overwrite: bool = False) -> Path:
+    import pycolmap
+
+    photo_dir = Path(photo_dir)
+    names = list_photos(photo_dir)
+    if scale is not None and not scale > 0:
+        raise InputError("--scale", f"scale must be positive (metres per model unit), got {scale}")
+    with (EnvWriter(build, env_id, overwrite=overwrite, view_prefix="photo") as writer,
+          tempfile.TemporaryDirectory() as tmp, colmap_log(verbose)):
+        work = Path(tmp)
+        rec, stats = pose_photos(photo_dir, names, work, matcher=matcher, camera_model=camera_model,
+                                 num_threads=num_threads, max_features=max_features)
+        R = upright_rotation(rec) if upright else np.eye(3)
+        s = 1.0 if scale is None else float(scale)
+        rec.transform(pycolmap.Sim3d(s, pycolmap.Rotation3d(R), np.zeros(3)))
+        images_dir = photo_dir
+        if {c.model.name for c in rec.cameras.values()} - PINHOLE_MODELS:
+            (work / "posed").mkdir()
+            rec.write(work / "posed")
+            rec, images_dir = undistort(work / "posed", photo_dir, work / "undistorted")
+        scale_known = scale is not None
+        name_to_view, dropped = write_views(rec, images_dir, writer, scale=None, scale_known=scale_known,
+                                            renderer="photos")
+        accounted = set(name_to_view) | {d["image"] for d in dropped}
+        dropped += [{"image": n, "reason": "not in the largest COLMAP model"} for n in names if n not in accounted]
+        for im in rec.images.values():  # the kept model names images like the environment does
+            if im.name in name_to_view:
+                im.name = f"{name_to_view[im.name]}.jpg"
+        kept = writer.root / "colmap"
+        kept.mkdir()
+        rec.write(kept)
+        write_json(kept / MARKER, {"env_id": env_id, "model": ".", "images": "../images", "scale_known": scale_known,
+                                   "units": "metres" if scale_known else "unknown"})
+        report = {"source": str(photo_dir.resolve()), "photos": len(names), **stats,
+                  "views": len(name_to_view), "upright_rotation": R.tolist(), "scale": scale,
+                  "scale_known": scale_known, "image_to_view": name_to_view, "dropped": dropped,
+                  "dropped_by_reason": count_reasons(d["reason"] for d in dropped),
+                  "notes": [] if scale_known else ["scale unknown: pass --scale (metres per model unit)"]}
+        world = ("world: COLMAP model of the photos, turned so the mean camera up is +Z"
+                 + (f", scaled by {s:g} to metres" if scale_known else ", scale unknown"))
+        return writer.finish(scene_id=photo_dir.resolve().name, files={"photos": photo_dir.resolve()},
+                             world_frame=world, report=report)

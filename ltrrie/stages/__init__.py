@@ -1,0 +1,1 @@
+"""The per-environment stages: scan, viewpoints, render, detect, filter, pair (and preview)."""

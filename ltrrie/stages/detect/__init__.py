@@ -1,0 +1,94 @@
+"""Detection stage: a detector plug-in (see :mod:`ltrrie.stages.detect.registry`) turns an environment's views into
+``scenes/<env>/detections.jsonl``.
+
+Built-in detectors: ``semantic`` (ground truth from instance images; the default when the scene has labels),
+``owlv2`` (open vocabulary, needs the ``owlv2`` extra and local weights), ``coco-json`` (detections computed
+elsewhere, e.g. Detic, read from a COCO results file).
+"""
+from __future__ import annotations
+
+import collections
+from pathlib import Path
+from typing import Any, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from ltrrie.core import layout
+from ltrrie.core.errors import InputError
+from ltrrie.core.io import read_json, read_jsonl, write_jsonl
+from ltrrie.core.records import Detection, Scene, View
+from ltrrie.stages.detect import registry
+from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData, parse_key_values, parse_options
+
+__all__ = ["DetectOptions", "Detector", "DetectorOptions", "ViewData", "detect_env", "load_env_views",
+           "parse_key_values", "registry", "resolve_detector_name"]
+
+CHUNK = 32  # views whose pixels are held at once
+
+
+class DetectOptions(BaseModel):
+    """The ``detect`` section of a build config (and the flags of ``ltrrie detect``)."""
+
+    model_config = ConfigDict(extra="forbid")
+    detector: str = Field("auto", description="detector name; auto = semantic when the scene has labels, else owlv2")
+    options: dict[str, Any] = Field(default_factory=dict, description="the detector's own options")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.detector != "auto":
+            cls = registry.get(self.detector)
+            model = getattr(cls, "Options", None)
+            if model is not None:
+                parse_options(model, self.options, self.detector)
+        return self
+
+
+def load_env_views(build, env_id: str) -> tuple[Scene, list[ViewData], Path]:
+    env = layout.env_dir(build, env_id)
+    scene = read_json(env / layout.SCENE_JSON, Scene)
+    views_path = env / layout.VIEWS
+    if not views_path.exists():
+        raise InputError(views_path, "no views: run `ltrrie render` first")
+    views = [ViewData(v, env) for v in read_jsonl(views_path, View)]
+    return scene, views, env
+
+
+def resolve_detector_name(name: str, scene: Scene, views: list[ViewData]) -> str:
+    if name != "auto":
+        return name
+    from ltrrie.stages.detect.semantic import scene_has_labels
+
+    return "semantic" if scene_has_labels(scene, [v.record for v in views]) else "owlv2"
+
+
+def run_detector(detector, views: list[ViewData], scene: Scene) -> list[Detection]:
+    out: list[Detection] = []
+    for i in range(0, len(views), CHUNK):
+        chunk = views[i:i + CHUNK]
+        out.extend(detector.detect(chunk, scene))
+        for v in chunk:
+            v.drop_pixels()
+    return out
+
+
+def detect_env(build, env_id: str, opts: Optional[DetectOptions] = None, seed: int = 0,
+               detector: Optional[Detector] = None) -> dict:
+    """Run the detector over one environment's views and write ``detections.jsonl``; returns a summary."""
+    opts = opts or DetectOptions()
+    scene, views, env = load_env_views(build, env_id)
+    name = resolve_detector_name(opts.detector, scene, views)
+    if detector is None or getattr(detector, "name", None) != name:
+        detector = registry.create(name, opts.options)
+    detections = run_detector(detector, views, scene)
+    for d in detections:
+        d.env_id = d.env_id or env_id
+    write_jsonl(env / layout.DETECTIONS, detections)
+    summary = {
+        "env_id": env_id, "detector": name, "views": len(views), "detections": len(detections),
+        "by_role": dict(sorted(collections.Counter(d.role for d in detections).items())),
+        "visible_method": dict(sorted(collections.Counter(d.visible_method or "unknown" for d in detections).items())),
+    }
+    note = getattr(detector, "note", None)
+    if note:
+        summary["note"] = note
+    return summary

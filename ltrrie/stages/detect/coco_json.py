@@ -1,0 +1,127 @@
+"""``coco-json``: detections computed elsewhere (e.g. Detic, the paper's detector) read from a COCO results file.
+
+Inputs:
+``results``  a COCO results list (``[{"image_id", "category_id", "bbox": [x, y, w, h], "score"}, ...]``) or a whole
+             COCO dataset dict (its ``annotations`` are the results; it may carry ``images`` and ``categories``).
+``images``   a COCO file with ``images`` (id, file_name) and ``categories`` (id, name), when ``results`` has none.
+``mapping``  optional JSON ``{file_name: view_id}``; without it an image's file name is matched to a view by its
+             path relative to the BUILD folder (``scenes/<env>/images/x.jpg``) or to the environment folder
+             (``images/x.jpg``), then by its base name, then by its stem being a view id.
+A result's category name goes through the vocabulary aliases (``ltrrie.vocab.lookup``); names with no class are
+skipped and counted in the stage summary, as are results whose image matches none of the views.
+"""
+from __future__ import annotations
+
+import collections
+import json
+from pathlib import Path, PurePosixPath
+from typing import Optional
+
+from pydantic import Field
+
+from ltrrie.core import layout
+from ltrrie.core.errors import InputError
+from ltrrie.core.records import Detection, Scene
+from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData
+
+
+class CocoJsonOptions(DetectorOptions):
+    results: str = Field(description="COCO results file (list) or COCO dataset file (dict)")
+    images: Optional[str] = Field(None, description="COCO file with the images and categories of the results")
+    mapping: Optional[str] = Field(None, description="JSON object: image file name -> view id")
+    min_score: float = Field(0.0, ge=0, le=1)
+
+
+def _load(path: str):
+    p = Path(path)
+    if not p.exists():
+        raise InputError(p, "file not found")
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise InputError(p, f"not valid JSON ({e.msg})", e.lineno) from None
+
+
+class CocoJsonDetector(Detector):
+    name = "coco-json"
+    Options = CocoJsonOptions
+
+    def __init__(self, options: Optional[CocoJsonOptions] = None, **kwargs):
+        super().__init__(options, **kwargs)
+        self._by_file: Optional[dict] = None
+        self.unmapped: collections.Counter = collections.Counter()  # category name -> results skipped, so far
+
+    @property
+    def note(self) -> Optional[str]:
+        if not self.unmapped:
+            return None
+        return "categories with no vocabulary class skipped: " + ", ".join(
+            f"{c} ({n})" for c, n in sorted(self.unmapped.items()))
+
+    def _index(self) -> dict:
+        """file name -> list of (category name, bbox xywh, score); read once."""
+        if self._by_file is not None:
+            return self._by_file
+        o = self.options
+        data = _load(o.results)
+        meta = data if isinstance(data, dict) else {}
+        results = data.get("annotations", []) if isinstance(data, dict) else data
+        if o.images:
+            meta = {**_load(o.images), **{k: v for k, v in meta.items() if k in ("images", "categories") and v}}
+        if not meta.get("images") or not meta.get("categories"):
+            raise InputError(o.images or o.results, "need 'images' and 'categories' (pass images=COCO_FILE)")
+        files = {im["id"]: im["file_name"] for im in meta["images"]}
+        cats = {c["id"]: c["name"] for c in meta["categories"]}
+        by_file: dict = collections.defaultdict(list)
+        for k, r in enumerate(results):
+            try:
+                fname = files[r["image_id"]]
+                cat = r.get("category_name") or cats[r["category_id"]]
+                by_file[fname].append((cat, [float(x) for x in r["bbox"]], float(r.get("score", 1.0))))
+            except (KeyError, TypeError, ValueError) as e:
+                raise InputError(o.results, f"result {k}: bad or unknown field ({e})") from None
+        self._by_file = dict(by_file)
+        self._mapping = {str(k): v for k, v in _load(o.mapping).items()} if o.mapping else None
+        return self._by_file
+
+    def _match(self, views: list[ViewData], env_id: str) -> dict[str, ViewData]:
+        """file name of the results -> view of this environment."""
+        by_file = self._index()
+        if self._mapping is not None:
+            ids = {v.view_id: v for v in views}
+            return {f: ids[self._mapping[f]] for f in by_file if self._mapping.get(f) in ids}
+        keys: dict[str, list[ViewData]] = collections.defaultdict(list)
+        for v in views:
+            rel = PurePosixPath(v.record.image)
+            for key in (f"{layout.SCENES}/{env_id}/{rel}", str(rel), rel.name, v.view_id):
+                keys[key].append(v)
+        out = {}
+        for f in by_file:
+            p = PurePosixPath(f.replace("\\", "/"))
+            for key in (str(p).lstrip("./"), p.name, p.stem):
+                if len(keys.get(key, [])) == 1:
+                    out[f] = keys[key][0]
+                    break
+        return out
+
+    def detect(self, views: list[ViewData], scene: Scene) -> list[Detection]:
+        from ltrrie import vocab
+
+        out: list[Detection] = []
+        by_file = self._index()
+        for fname, view in sorted(self._match(views, scene.env_id).items(), key=lambda x: x[1].view_id):
+            W, H = view.size
+            for cat, (x, y, w, h), score in by_file[fname]:
+                if score < self.options.min_score:
+                    continue
+                cls, role = vocab.lookup(cat)
+                if cls is None:
+                    self.unmapped[cat] += 1
+                    continue
+                x0, y0 = max(0.0, x), max(0.0, y)
+                x1, y1 = min(float(W), x + w), min(float(H), y + h)
+                if x1 <= x0 or y1 <= y0:
+                    continue
+                out.append(Detection(view_id=view.view_id, env_id=scene.env_id, class_=cls, role=role,
+                                     bbox=[x0, y0, x1, y1], score=score, detector=self.name))
+        return out

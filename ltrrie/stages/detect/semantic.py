@@ -1,0 +1,119 @@
+"""``semantic``: ground-truth detections from the rendered instance-id images and the scene's labelled objects.
+
+Per view, one pass over the id image (``np.bincount`` for pixel counts, ``ndimage.find_objects`` for the tight
+boxes) gives every visible instance; instances whose scene object has a vocabulary class and role become
+detections (score 1). Visible fraction and truncation: :mod:`ltrrie.stages.detect.visibility` (the instance's own
+triangles when the scene geometry loads, else its 3D box).
+"""
+from __future__ import annotations
+
+from typing import Callable, Literal, Optional
+
+import numpy as np
+from pydantic import Field
+from scipy import ndimage
+
+from ltrrie.core.errors import InputError
+from ltrrie.core.records import Detection, Scene
+from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData
+from ltrrie.stages.detect.visibility import InstanceMeshes, Visibility, aabb_visibility
+
+
+class SemanticOptions(DetectorOptions):
+    visibility: Literal["auto", "mesh", "aabb", "none"] = Field(
+        "auto", description="auto: the instance's triangles when the scene geometry loads, else its 3D box; "
+        "mesh: require the geometry; aabb: always the 3D-box estimate; none: leave visible fraction unset")
+    max_rays_per_object: int = Field(10000, ge=16, description="rays cast per instance and view at most (larger "
+                                     "projections are sampled on a regular pixel grid)")
+    min_pixels: int = Field(1, ge=1, description="ignore instances with fewer visible pixels")
+    near: float = Field(0.01, gt=0, description="near plane (m) for projecting 3D boxes")
+
+
+def load_geometry(scene: Scene):
+    """The scene's LoadedScene through the scene loaders (``ltrrie.sources.load_scene``)."""
+    from ltrrie import sources as scenes
+
+    loader = getattr(scenes, "load_scene", None)
+    if loader is None:
+        raise RuntimeError("ltrrie.sources.load_scene is not available")
+    return loader(scene)
+
+
+class SemanticDetector(Detector):
+    name = "semantic"
+    Options = SemanticOptions
+
+    def __init__(self, options: Optional[SemanticOptions] = None, geometry_loader: Optional[Callable] = None,
+                 **kwargs):
+        super().__init__(options, **kwargs)
+        self.geometry_loader = geometry_loader or load_geometry
+        self.note: Optional[str] = None  # why the mesh method was not used, for the stage summary
+        self._meshes_env: Optional[str] = None
+        self._meshes: Optional[InstanceMeshes] = None
+
+    def _instance_meshes(self, scene: Scene) -> Optional[InstanceMeshes]:
+        """The current environment's per-instance meshes (one environment is kept at a time)."""
+        if self.options.visibility not in ("auto", "mesh"):
+            return None
+        if self._meshes_env != scene.env_id:
+            meshes, note = None, None
+            try:
+                meshes = InstanceMeshes.from_loaded_scene(self.geometry_loader(scene))
+                if meshes is None:
+                    note = "the scene has no semantic mesh"
+            except Exception as e:  # the fallback is recorded on every detection and in the summary
+                note = f"geometry did not load ({type(e).__name__}: {e})"
+            if note and self.options.visibility == "mesh":
+                raise InputError(scene.files.get("mesh", scene.scene_id), f"visibility=mesh: {note}")
+            self.note = None if note is None else f"visible fraction from 3D boxes: {note}"
+            self._meshes_env, self._meshes = scene.env_id, meshes
+        return self._meshes
+
+    def detect(self, views: list[ViewData], scene: Scene) -> list[Detection]:
+        objects = {o.instance_id: o for o in scene.objects if o.class_ and o.role}
+        out: list[Detection] = []
+        if not objects:
+            return out
+        lut = np.zeros(max(objects) + 1, dtype=bool)
+        lut[list(objects)] = True
+        for view in views:
+            ids = view.instances()
+            if ids is None:
+                raise InputError(view.env_dir / "views.jsonl",
+                                 f"view {view.view_id} has no instance image: the semantic detector needs one")
+            counts = np.bincount(ids.ravel(), minlength=len(lut))
+            present = np.nonzero(counts[: len(lut)] >= self.options.min_pixels)[0]
+            present = present[(present > 0) & lut[present]]
+            if len(present) == 0:
+                continue
+            slices = ndimage.find_objects(ids, max_label=int(present.max()))
+            for iid in present.tolist():
+                rows, cols = slices[iid - 1]
+                obj = objects[iid]
+                vis = self._visibility(scene, obj, view, int(counts[iid]))
+                out.append(Detection(
+                    view_id=view.view_id, env_id=scene.env_id, class_=obj.class_, role=obj.role,
+                    bbox=[float(cols.start), float(rows.start), float(cols.stop), float(rows.stop)], score=1.0,
+                    instance_id=iid, visible_fraction=None if vis.fraction is None else round(vis.fraction, 4),
+                    truncated=vis.truncated, detector=self.name, area_px=int(counts[iid]),
+                    visible_method=vis.method,
+                ))
+        return out
+
+    def _visibility(self, scene: Scene, obj, view: ViewData, visible_px: int) -> Visibility:
+        opts = self.options
+        if opts.visibility == "none":
+            return Visibility(None, None, None)
+        meshes = self._instance_meshes(scene)
+        if meshes is not None and meshes.has(obj.instance_id):
+            vis = meshes.visibility(obj.instance_id, obj.aabb, view.record, visible_px, opts.max_rays_per_object,
+                                    opts.near)
+            if vis.method is not None:
+                return vis
+            # its triangles gave no hit (they and the instance image disagree): use the 3D box instead
+        return aabb_visibility(obj.aabb, view.record, visible_px, opts.max_rays_per_object, opts.near)
+
+
+def scene_has_labels(scene: Scene, views) -> bool:
+    """True when the semantic detector can run: labelled objects, and every view (records) has an instance image."""
+    return bool(any(o.role for o in scene.objects)) and all(v.instances for v in views)

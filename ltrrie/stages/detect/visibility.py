@@ -1,0 +1,219 @@
+"""How much of an instance a view shows, and whether its projection is cut by the image border.
+
+visible fraction = visible pixels (from the instance image) / pixels of the instance's *unoccluded* projection.
+The projection is measured in one of two ways, and the detection records which (``Detection.visible_method``):
+
+``mesh``  ray casting against only that instance's own triangles (a small RaycastingScene per instance, built the
+          first time the instance is seen), through the pixel centres inside the instance's projected 3D box. The
+          image plane is extended past the border (by ``EXTEND`` of the image size on each side), so the pixels that
+          the border cuts off count as not visible. Large projections are sampled on a regular pixel grid
+          (``max_rays`` rays at most, each standing for stride x stride pixels).
+``aabb``  the fallback when the mesh is not available: the projected silhouette of the 3D box (the convex hull of
+          its corners clipped at the near plane). The box covers at least the object, so this overestimates the
+          projection and the fraction is a lower bound.
+
+Truncation: ``mesh``: the instance's own projection reaches past the image border; ``aabb``: the projected box
+corners do (or the box reaches behind the camera).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+EXTEND = 0.5  # extra image plane on each side, as a fraction of the image size
+_EDGES = [(0, 1), (0, 2), (0, 4), (1, 3), (1, 5), (2, 3), (2, 6), (3, 7), (4, 5), (4, 6), (5, 7), (6, 7)]
+
+
+@dataclass
+class Visibility:
+    fraction: Optional[float]
+    truncated: Optional[bool]
+    method: Optional[str]
+    projection_px: Optional[float] = None
+
+
+def box_corners(aabb) -> np.ndarray:
+    lo, hi = np.asarray(aabb, dtype=float)
+    idx = np.array([[(i >> 2) & 1, (i >> 1) & 1, i & 1] for i in range(8)])
+    return np.where(idx == 1, hi, lo)
+
+
+def to_camera(points_world: np.ndarray, camera_to_world) -> np.ndarray:
+    w2c = np.linalg.inv(np.asarray(camera_to_world, dtype=float))
+    return np.asarray(points_world, dtype=float) @ w2c[:3, :3].T + w2c[:3, 3]
+
+
+def clipped_box_camera(aabb, camera_to_world, near: float) -> tuple[np.ndarray, bool]:
+    """Camera-frame vertices of the 3D box cut at the plane z = near (the part in front of the camera), and
+    whether anything was cut away."""
+    c = to_camera(box_corners(aabb), camera_to_world)
+    front = c[:, 2] >= near
+    pts = [c[front]]
+    cut = not front.all()
+    if cut:
+        for a, b in _EDGES:
+            za, zb = c[a, 2], c[b, 2]
+            if (za >= near) != (zb >= near):
+                t = (near - za) / (zb - za)
+                pts.append((c[a] + t * (c[b] - c[a]))[None])
+    return np.concatenate(pts, axis=0), cut
+
+
+def project_camera(points_cam: np.ndarray, intr) -> np.ndarray:
+    z = points_cam[:, 2]
+    return np.stack([intr.fx * points_cam[:, 0] / z + intr.cx, intr.fy * points_cam[:, 1] / z + intr.cy], axis=1)
+
+
+def extended_window(width: int, height: int) -> tuple[int, int, int, int]:
+    ex, ey = int(math.ceil(EXTEND * width)), int(math.ceil(EXTEND * height))
+    return -ex, -ey, width + ex, height + ey
+
+
+def box_projection(aabb, view, near: float):
+    """(hull points (K, 2) in pixels or None when the box is behind the camera, cut-by-near-plane flag)."""
+    pts, cut = clipped_box_camera(aabb, view.camera_to_world, near)
+    if len(pts) == 0:
+        return None, cut
+    return project_camera(pts, view.intrinsics), cut
+
+
+def pixel_window(uv: np.ndarray, width: int, height: int) -> tuple[tuple[int, int, int, int], bool]:
+    """Integer pixel rectangle [x0, y0, x1, y1) covering ``uv``, limited to the extended image plane; and whether
+    that limit cut it."""
+    wx0, wy0, wx1, wy1 = extended_window(width, height)
+    x0, y0 = np.floor(uv.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(uv.max(axis=0)).astype(int)
+    limited = x0 < wx0 or y0 < wy0 or x1 > wx1 or y1 > wy1
+    return (max(x0, wx0), max(y0, wy0), min(x1, wx1), min(y1, wy1)), limited
+
+
+def outside_image(uv: np.ndarray, width: int, height: int, tol: float = 1e-6) -> bool:
+    return bool((uv[:, 0] < -tol).any() or (uv[:, 1] < -tol).any() or (uv[:, 0] > width + tol).any()
+                or (uv[:, 1] > height + tol).any())
+
+
+def sample_grid(window: tuple[int, int, int, int], max_samples: int):
+    """Pixel columns and rows of a regular grid over ``window`` with at most about ``max_samples`` points, and the
+    number of pixels each sample stands for."""
+    x0, y0, x1, y1 = window
+    stride = max(1, int(math.ceil(math.sqrt((x1 - x0) * (y1 - y0) / max(1, max_samples)))))
+    cc, rr = np.meshgrid(np.arange(x0, x1, stride), np.arange(y0, y1, stride))
+    return cc, rr, float(stride * stride)
+
+
+def inside_convex(points: np.ndarray, hull: np.ndarray) -> np.ndarray:
+    """Which of ``points`` (..., 2) lie inside the convex polygon ``hull`` (K, 2, counter-clockwise)."""
+    inside = np.ones(points.shape[:-1], dtype=bool)
+    for a, b in zip(hull, np.roll(hull, -1, axis=0)):
+        e = b - a
+        inside &= (e[0] * (points[..., 1] - a[1]) - e[1] * (points[..., 0] - a[0])) >= 0
+    return inside
+
+
+def convex_hull(uv: np.ndarray) -> np.ndarray:
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return uv[ConvexHull(uv).vertices]  # counter-clockwise for 2-D input
+    except (QhullError, ValueError):  # degenerate (a box seen edge-on): no area
+        return uv[:0]
+
+
+def silhouette_pixels(uv: np.ndarray, window: tuple[int, int, int, int], max_samples: int) -> float:
+    """Pixels whose centre lies inside the convex hull of ``uv`` within ``window`` (sampled like the rays)."""
+    x0, y0, x1, y1 = window
+    hull = convex_hull(uv)
+    if x1 <= x0 or y1 <= y0 or len(hull) < 3:
+        return 0.0
+    cc, rr, weight = sample_grid(window, max_samples)
+    return float(inside_convex(np.stack([cc + 0.5, rr + 0.5], axis=-1), hull).sum()) * weight
+
+
+def aabb_visibility(aabb, view, visible_px: int, max_samples: int = 10000, near: float = 0.01) -> Visibility:
+    W, H = int(view.width), int(view.height)
+    uv, cut = box_projection(aabb, view, near)
+    if uv is None:
+        return Visibility(None, None, None)
+    truncated = cut or outside_image(uv, W, H)
+    window, _ = pixel_window(uv, W, H)
+    total = silhouette_pixels(uv, window, max_samples)
+    if total <= 0:
+        return Visibility(None, truncated, None)
+    return Visibility(min(1.0, visible_px / total), truncated, "aabb", float(total))
+
+
+class InstanceMeshes:
+    """Per-instance triangle sets of a scene's semantic layer, each with its own ray caster built on first use."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_instance: np.ndarray):
+        self.vertices = np.asarray(vertices, dtype=np.float32)
+        self.faces = np.asarray(faces)
+        order = np.argsort(face_instance, kind="stable")
+        ids, starts = np.unique(face_instance[order], return_index=True)
+        ends = np.append(starts[1:], len(order))
+        self._faces_of = {int(i): order[s:e] for i, s, e in zip(ids, starts, ends) if i > 0}
+        self._casters: dict = {}
+
+    @classmethod
+    def from_loaded_scene(cls, loaded) -> Optional["InstanceMeshes"]:
+        sem = getattr(loaded, "semantic", None)
+        if sem is None or sem.mesh is None:
+            return None
+        fi = face_instances(sem)
+        if fi is None:
+            return None
+        return cls(sem.mesh.vertices, sem.mesh.faces, fi)
+
+    def has(self, instance_id: int) -> bool:
+        return int(instance_id) in self._faces_of
+
+    def caster(self, instance_id: int):
+        iid = int(instance_id)
+        if iid not in self._casters:
+            from ltrrie.geometry.raycast import Caster
+
+            faces = self.faces[self._faces_of[iid]]
+            used, inverse = np.unique(faces.ravel(), return_inverse=True)
+            caster = Caster(nthreads=1)
+            caster.add(self.vertices[used], inverse.reshape(-1, 3))
+            self._casters[iid] = caster
+        return self._casters[iid]
+
+    def visibility(self, instance_id: int, aabb, view, visible_px: int, max_rays: int = 10000,
+                   near: float = 0.01) -> Visibility:
+        W, H = int(view.width), int(view.height)
+        uv, cut = box_projection(aabb, view, near)
+        if uv is None:
+            return Visibility(None, None, None)
+        (x0, y0, x1, y1), limited = pixel_window(uv, W, H)
+        if x1 <= x0 or y1 <= y0:
+            return Visibility(None, None, None)
+        cc, rr, weight = sample_grid((x0, y0, x1, y1), max_rays)
+        u, v = cc + 0.5, rr + 0.5
+        intr = view.intrinsics
+        d = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
+        T = np.asarray(view.camera_to_world, dtype=float)
+        d = d @ T[:3, :3].T  # not normalised: t is then depth along the optical axis; only hits matter here
+        hit = self.caster(instance_id).cast(T[:3, 3][None, None, :], d).hit
+        inside = (cc >= 0) & (cc < W) & (rr >= 0) & (rr < H)
+        total = float(hit.sum()) * weight
+        if total <= 0:
+            return Visibility(None, bool(cut or outside_image(uv, W, H)), None)
+        truncated = bool((hit & ~inside).any() or (limited and hit.any()))
+        return Visibility(min(1.0, visible_px / total), truncated, "mesh", total)
+
+
+def face_instances(semantic) -> Optional[np.ndarray]:
+    """Per-face instance ids of a SemanticLayer: given directly (MP3D, generic labels), or for HM3D's id textures
+    the loader's estimate (the id texel under each face's UV centroid, :func:`ltrrie.sources.hm3d.estimate_face_ids`)."""
+    if semantic.face_instance is not None:
+        return np.asarray(semantic.face_instance, dtype=np.int64)
+    estimate = getattr(semantic, "face_instance_estimate", None)
+    if estimate is None and semantic.id_textures:
+        from ltrrie.sources.hm3d import estimate_face_ids
+
+        estimate = estimate_face_ids(semantic.mesh, semantic.id_textures)
+    return None if estimate is None else np.asarray(estimate, dtype=np.int64)

@@ -1,0 +1,233 @@
+"""Box filters: each drops a detection with a named reason and a detail that says by how much.
+
+In order (the first that fails names the reason):
+
+``score``     score below ``min_score`` (off by default: 0).
+``tiny``      narrower, shorter or smaller than the minimums (defaults after MultiRankIt: 20 px, 20 px, 200 px^2 at
+              640x480; width scales with the image width, height with the height, area with both), or a smaller
+              share of the image than ``min_image_fraction``.
+``clipped``   the box reaches within ``margin_px`` of the image border (1 = it holds a border pixel), or the
+              instance's projection is cut by the border (``truncated``) when the detector knows it.
+``occluded``  visible fraction below the threshold, when the detector measured it (a separate, lower threshold
+              for the 3D-box estimate, which underestimates the fraction).
+``artifact``  the box and a margin around it (``context`` of its size) hold too many pixels with no depth (no hit:
+              a hole in the scan or open sky), or too many "pits": pixels farther than ``(1 + jump_ratio)`` times
+              both neighbours ``jump_px`` away on one axis, which is what a hole in a reconstructed surface looks like
+              (an object's silhouette edge has a near neighbour on one side only). Views without depth skip it.
+
+``ltrrie filter BUILD`` writes ``scenes/<env>/candidates.jsonl`` (kept) and ``dropped.jsonl`` (with reasons).
+"""
+from __future__ import annotations
+
+import collections
+from typing import Optional
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from ltrrie.core import layout
+from ltrrie.stages.detect.base import ViewData
+from ltrrie.core.errors import InputError
+from ltrrie.core.io import read_jsonl, write_jsonl
+from ltrrie.core.records import Detection, DroppedDetection, View
+
+REASONS = ("score", "tiny", "clipped", "occluded", "artifact")
+
+
+class _Opts(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    enabled: bool = True
+
+
+class ScoreFilter(_Opts):
+    min_score: float = Field(0.0, ge=0, le=1)
+
+
+class TinyFilter(_Opts):
+    min_width: float = Field(20, ge=0, description="pixels at the reference size")
+    min_height: float = Field(20, ge=0, description="pixels at the reference size")
+    min_area: float = Field(200, ge=0, description="square pixels at the reference size")
+    reference_size: tuple[int, int] = Field((640, 480), description="width, height the minimums are given for")
+    scale_with_resolution: bool = True
+    min_image_fraction: float = Field(0.0005, ge=0, le=1, description="box area / image area at least")
+
+
+class ClippedFilter(_Opts):
+    margin_px: float = Field(1.0, ge=0, description="drop boxes reaching within this many pixels of the border")
+    use_truncated: bool = Field(True, description="also drop when the detector says the projection is cut")
+
+
+class OccludedFilter(_Opts):
+    min_visible_fraction: float = Field(0.5, ge=0, le=1)
+    min_visible_fraction_aabb: float = Field(0.35, ge=0, le=1, description="threshold for visible_method=aabb")
+
+
+class ArtifactFilter(_Opts):
+    context: float = Field(0.15, ge=0, description="margin around the box, as a fraction of its width/height")
+    max_no_hit_fraction: float = Field(0.05, ge=0, le=1)
+    jump_ratio: float = Field(0.5, gt=0, description="a pit is farther than (1 + ratio) x both neighbours")
+    jump_px: int = Field(3, ge=1, description="distance of the neighbours compared")
+    max_jump_fraction: float = Field(0.05, ge=0, le=1)
+
+
+class FilterOptions(BaseModel):
+    """The ``filter`` section of a build config."""
+
+    model_config = ConfigDict(extra="forbid")
+    score: ScoreFilter = Field(default_factory=ScoreFilter)
+    tiny: TinyFilter = Field(default_factory=TinyFilter)
+    clipped: ClippedFilter = Field(default_factory=ClippedFilter)
+    occluded: OccludedFilter = Field(default_factory=OccludedFilter)
+    artifact: ArtifactFilter = Field(default_factory=ArtifactFilter)
+
+
+def check_score(d: Detection, o: ScoreFilter, view: ViewData) -> Optional[str]:
+    if d.score < o.min_score:
+        return f"score {d.score:.3f} < {o.min_score}"
+    return None
+
+
+def check_tiny(d: Detection, o: TinyFilter, view: ViewData) -> Optional[str]:
+    W, H = view.size
+    sx, sy = (W / o.reference_size[0], H / o.reference_size[1]) if o.scale_with_resolution else (1.0, 1.0)
+    x0, y0, x1, y1 = d.bbox
+    w, h = x1 - x0, y1 - y0
+    if w < o.min_width * sx:
+        return f"width {w:g} < {o.min_width * sx:g} px"
+    if h < o.min_height * sy:
+        return f"height {h:g} < {o.min_height * sy:g} px"
+    if w * h < o.min_area * sx * sy:
+        return f"area {w * h:g} < {o.min_area * sx * sy:g} px^2"
+    if w * h < o.min_image_fraction * W * H:
+        return f"area {w * h / (W * H):.5f} of the image < {o.min_image_fraction}"
+    return None
+
+
+def check_clipped(d: Detection, o: ClippedFilter, view: ViewData) -> Optional[str]:
+    W, H = view.size
+    x0, y0, x1, y1 = d.bbox
+    m = o.margin_px
+    sides = [name for name, bad in (("left", x0 < m), ("top", y0 < m), ("right", x1 > W - m), ("bottom", y1 > H - m))
+             if bad]
+    if sides:
+        return f"box within {m:g} px of the {'/'.join(sides)} border"
+    if o.use_truncated and d.truncated:
+        return "projection cut by the image border (truncated)"
+    return None
+
+
+def check_occluded(d: Detection, o: OccludedFilter, view: ViewData) -> Optional[str]:
+    if d.visible_fraction is None:
+        return None
+    limit = o.min_visible_fraction_aabb if d.visible_method == "aabb" else o.min_visible_fraction
+    if d.visible_fraction < limit:
+        return f"visible fraction {d.visible_fraction:.3f} < {limit} ({d.visible_method or 'detector'})"
+    return None
+
+
+class DepthStats:
+    """Integral images of a view's no-hit pixels and pits, so each box costs O(1)."""
+
+    def __init__(self, depth: np.ndarray, o: ArtifactFilter):
+        import cv2
+
+        valid = depth > 0
+        k = o.jump_px
+        pits = np.zeros(depth.shape, dtype=bool)
+        far = 1.0 + o.jump_ratio
+        for axis in (0, 1):
+            a = np.moveaxis(depth, axis, 0)
+            p = np.moveaxis(pits, axis, 0)
+            if a.shape[0] <= 2 * k:
+                continue
+            mid, lo, hi = a[k:-k], a[:-2 * k], a[2 * k:]
+            p[k:-k] |= (lo > 0) & (hi > 0) & (mid > far * np.maximum(lo, hi))
+        self.no_hit = cv2.integral((~valid).astype(np.uint8))
+        self.pits = cv2.integral(pits.astype(np.uint8))
+
+    @staticmethod
+    def _sum(ii: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> int:
+        return int(ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0])
+
+    def fractions(self, x0: int, y0: int, x1: int, y1: int) -> tuple[float, float]:
+        n = max(1, (x1 - x0) * (y1 - y0))
+        return self._sum(self.no_hit, x0, y0, x1, y1) / n, self._sum(self.pits, x0, y0, x1, y1) / n
+
+
+def check_artifact(d: Detection, o: ArtifactFilter, view: ViewData, cache: dict) -> Optional[str]:
+    if view.view_id not in cache:
+        depth = view.depth_m()
+        cache[view.view_id] = None if depth is None else DepthStats(depth, o)
+    stats = cache[view.view_id]
+    if stats is None:
+        return None
+    W, H = view.size
+    x0, y0, x1, y1 = d.bbox
+    mx, my = max(2.0, o.context * (x1 - x0)), max(2.0, o.context * (y1 - y0))
+    rx0, ry0 = max(0, int(np.floor(x0 - mx))), max(0, int(np.floor(y0 - my)))
+    rx1, ry1 = min(W, int(np.ceil(x1 + mx))), min(H, int(np.ceil(y1 + my)))
+    no_hit, pits = stats.fractions(rx0, ry0, rx1, ry1)
+    if no_hit > o.max_no_hit_fraction:
+        return f"no-hit pixels {no_hit:.3f} of the region > {o.max_no_hit_fraction}"
+    if pits > o.max_jump_fraction:
+        return f"depth-jump pixels {pits:.3f} of the region > {o.max_jump_fraction}"
+    return None
+
+
+def apply_filters(detections: list[Detection], views: dict[str, ViewData], opts: FilterOptions
+                  ) -> tuple[list[Detection], list[DroppedDetection]]:
+    """Split detections into kept and dropped (each dropped one with its reason and detail), in input order."""
+    checks = [("score", check_score), ("tiny", check_tiny), ("clipped", check_clipped), ("occluded", check_occluded)]
+    kept: list[Detection] = []
+    dropped: list[DroppedDetection] = []
+    depth_cache: dict = {}
+    for d in detections:
+        view = views.get(d.view_id)
+        if view is None:
+            dropped.append(DroppedDetection(**d.model_dump(by_alias=True), reason="unknown-view",
+                                            detail=f"view {d.view_id} is not in views.jsonl"))
+            continue
+        reason = detail = None
+        for name, fn in checks:
+            o = getattr(opts, name)
+            if o.enabled and (detail := fn(d, o, view)) is not None:
+                reason = name
+                break
+        if reason is None and opts.artifact.enabled:
+            detail = check_artifact(d, opts.artifact, view, depth_cache)
+            reason = "artifact" if detail else None
+        if reason is None:
+            kept.append(d)
+        else:
+            dropped.append(DroppedDetection(**d.model_dump(by_alias=True), reason=reason, detail=detail))
+    return kept, dropped
+
+
+def filter_env(build, env_id: str, opts: Optional[FilterOptions] = None, seed: int = 0) -> dict:
+    """Filter ``detections.jsonl`` of one environment into ``candidates.jsonl`` and ``dropped.jsonl``."""
+    opts = opts or FilterOptions()
+    env = layout.env_dir(build, env_id)
+    if not (env / layout.DETECTIONS).exists():
+        raise InputError(env / layout.DETECTIONS, "no detections: run `ltrrie detect` first")
+    detections = read_jsonl(env / layout.DETECTIONS, Detection)
+    views = {v.view_id: ViewData(v, env) for v in read_jsonl(env / layout.VIEWS, View)}
+    kept, dropped = apply_filters(detections, views, opts)
+    write_jsonl(env / layout.CANDIDATES, kept)
+    write_jsonl(env / layout.DROPPED, dropped)
+    reasons = collections.Counter(d.reason for d in dropped)
+    return {"env_id": env_id, "detections": len(detections), "kept": len(kept), "dropped": len(dropped),
+            "reasons": {r: reasons[r] for r in sorted(reasons)}}
+
+
+def summary_lines(results: list[dict]) -> list[str]:
+    total = collections.Counter()
+    kept = dets = 0
+    for r in results:
+        total.update(r["reasons"])
+        kept += r["kept"]
+        dets += r["detections"]
+    lines = [f"detections: {dets}  kept: {kept}  dropped: {dets - kept}"]
+    for reason in list(REASONS) + sorted(set(total) - set(REASONS)):
+        if total.get(reason):
+            lines.append(f"  {reason:<10} {total[reason]:>7}  ({100.0 * total[reason] / max(1, dets):.1f}%)")
+    return lines

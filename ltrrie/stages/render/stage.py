@@ -1,0 +1,125 @@
+"""The render stage: the views of every viewpoint of an environment (the aimed view and the same position turned
+60 degrees left and right by default) -> ``views.jsonl``, ``images/``, ``depth/``, ``instances/``.
+
+View ids are ``<viewpoint_id>_c`` (the aimed view), ``_l60`` (turned left: yaw offset +60, counter-clockwise seen
+from above) and ``_r60`` (turned right: offset -60). Every view of a viewpoint carries the viewpoint's aimed
+instance id; the ``_c`` view is the one looking at it. The scene is loaded and the backend built once per
+environment; files are encoded and written on a small thread pool while the next view renders.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from typing import Iterator, Literal, Optional
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from ltrrie.core import layout
+from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov
+from ltrrie.core.records import Intrinsics, Scene, View, Viewpoint
+
+
+class RenderOptions(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    backend: str = Field("raycast", description="renderer name (ltrrie.stages.render.known_renderers())")
+    width: int = Field(640, ge=8, le=8192)
+    height: int = Field(480, ge=8, le=8192)
+    hfov_deg: float = Field(60.0, gt=1, lt=179, description="horizontal field of view (HSR head camera: ~58-60)")
+    yaw_offsets_deg: list[float] = Field(default_factory=lambda: [-60.0, 0.0, 60.0])
+    jpeg_quality: int = Field(95, ge=1, le=100)
+    write_threads: int = Field(2, ge=1, description="threads encoding and writing files")
+    texture_filter: Literal["mipmap", "bilinear"] = Field(
+        "mipmap", description="raycast colour sampling: bilinear in the mip level that fits each pixel's footprint "
+        "(GPU-style bilinear filtering), or bilinear in the full-size texture everywhere (aliases far away)")
+
+
+def view_tag(offset: float) -> str:
+    o = float(offset)
+    if abs(o) < 1e-9:
+        return "c"
+    mag = f"{abs(o):g}"
+    return f"l{mag}" if o > 0 else f"r{mag}"
+
+
+def plan_views(viewpoints: list[Viewpoint], opts: RenderOptions) -> Iterator[View]:
+    """View records (without file paths) of the viewpoints, in order."""
+    intr = intrinsics_from_hfov(opts.width, opts.height, opts.hfov_deg)
+    for vp in viewpoints:
+        for off in opts.yaw_offsets_deg:
+            T = camera_to_world_from_yaw(vp.position, math.radians(vp.yaw_deg + off), math.radians(vp.pitch_deg))
+            vid = f"{vp.viewpoint_id}_{view_tag(off)}"
+            yield View(view_id=vid, env_id=vp.env_id, viewpoint_id=vp.viewpoint_id, yaw_offset_deg=float(off),
+                       aimed_instance_id=vp.aimed_instance_id, intrinsics=Intrinsics(**intr),
+                       camera_to_world=[[float(x) for x in row] for row in T], width=opts.width, height=opts.height,
+                       image=f"{layout.IMAGES_DIR}/{vid}.jpg", floor_index=vp.floor_index, renderer=opts.backend)
+
+
+def render_views(loaded, views: list[View], opts: RenderOptions, backend=None):
+    """Yield (view, RenderResult) for each planned view, with one backend for the environment."""
+    from ltrrie.stages.render import get_renderer
+
+    own = backend is None
+    backend = backend or get_renderer(opts.backend)(loaded, texture_filter=opts.texture_filter)
+    try:
+        for v in views:
+            yield v, backend.render(v.intrinsics.model_dump(), np.asarray(v.camera_to_world))
+    finally:
+        if own:
+            backend.close()
+
+
+def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: int = 0, progress=None) -> dict:
+    """Stage function: render every view of the environment's viewpoints; returns counts."""
+    from ltrrie.core.errors import InputError
+    from ltrrie.core.io import read_json, read_jsonl, write_jsonl
+    from ltrrie.sources import load_scene
+    from ltrrie.stages.render.encode import write_view_files
+
+    opts = opts or RenderOptions()
+    env = layout.env_dir(build, env_id)
+    vp_path = env / layout.VIEWPOINTS
+    if not vp_path.exists():
+        raise InputError(vp_path, "no viewpoints: run `ltrrie viewpoints` first")
+    scene = read_json(env / layout.SCENE_JSON, Scene)
+    viewpoints = read_jsonl(vp_path, Viewpoint)
+    _clear(env, (f"{layout.IMAGES_DIR}/*", f"{layout.DEPTH_DIR}/*", f"{layout.INSTANCES_DIR}/*"))
+    t0 = time.perf_counter()
+    loaded = load_scene(scene)
+    t_load = time.perf_counter() - t0
+    planned = list(plan_views(viewpoints, opts))
+    records: list[View] = []
+    no_hit = 0
+    t1 = time.perf_counter()
+    pending: deque = deque()
+    with ThreadPoolExecutor(max_workers=opts.write_threads) as pool:
+        for view, result in render_views(loaded, planned, opts):
+            while len(pending) >= 2 * opts.write_threads:  # bound the results held in memory
+                records.append(pending.popleft().result())
+            pending.append(pool.submit(_finish, env, view, result, opts.jpeg_quality, write_view_files))
+            no_hit += result.no_hit_pixels
+            if progress:
+                progress()
+        while pending:
+            records.append(pending.popleft().result())
+    write_jsonl(env / layout.VIEWS, records)
+    seconds = time.perf_counter() - t1
+    return {"views": len(records), "renderer": opts.backend, "no_hit_pixels": no_hit,
+            "load_s": round(t_load, 3), "render_s": round(seconds, 3),
+            "views_per_s": round(len(records) / seconds, 2) if seconds > 0 and records else None}
+
+
+def _clear(env, patterns) -> None:
+    """Remove an earlier run's files, so a rerun (another backend, fewer viewpoints) never mixes old and new."""
+    for pattern in patterns:
+        for p in env.glob(pattern):
+            if p.is_file() or p.is_symlink():
+                p.unlink()
+
+
+def _finish(env, view: View, result, quality: int, write_view_files) -> View:
+    paths = write_view_files(env, view.view_id, result, quality)
+    return view.model_copy(update={**paths, "no_hit_pixels": int(result.no_hit_pixels)})

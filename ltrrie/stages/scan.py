@@ -1,0 +1,133 @@
+"""``ltrrie scan``: find every scene under a root, load it, write ``BUILD/scenes/<env_id>/scene.json`` and one
+line per scene in ``BUILD/scan_report.jsonl``.
+
+A scene that fails (missing or truncated file, bad line, undecodable texture, NaN vertices, empty mesh) is
+reported with its file, line and reason; the other scenes still load. Floors: MP3D from the .house levels,
+the others from :func:`ltrrie.geometry.floors.detect_floors`.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Optional
+
+from ltrrie.core import layout
+from ltrrie.core.errors import InputError
+from ltrrie.core.io import write_json, write_jsonl
+from ltrrie.sources.base import LoadedScene, SceneRef
+from ltrrie.sources.registry import discover, get_source, known_sources
+
+FLOOR_TOLERANCE = 0.05  # an object's bottom may sit this far below its floor's surface
+
+
+def _floors(loaded: LoadedScene, warnings: list) -> list:
+    """detect_floors (it uses the .house levels of MP3D, refined by the geometry); without it, the loader's."""
+    try:
+        from ltrrie.geometry.floors import detect_floors
+    except ImportError:
+        warnings.append("ltrrie.geometry.floors.detect_floors is not available: floors only from .house files")
+        return loaded.record.floors
+    return list(detect_floors(loaded))
+
+
+def assign_floors(record) -> None:
+    """Give every object without a floor_index the floor whose band holds its bottom (objects resting on a
+    floor have their bottom a little above or below it)."""
+    if not record.floors:
+        return
+    from ltrrie.geometry.floors import floor_of_height
+
+    for o in record.objects:
+        if o.floor_index is None:
+            o.floor_index = floor_of_height(record.floors, o.aabb[0][2] + FLOOR_TOLERANCE)
+
+
+def write_scene(ref: SceneRef, out) -> tuple:
+    """Load one scene, add floors (and objects' floor_index), write BUILD/scenes/<env>/scene.json atomically.
+    Returns (record, warnings); errors propagate (InputError names file, line and reason)."""
+    loaded = ref.load()
+    rec = loaded.record
+    warnings = list(loaded.extras.get("warnings", []))
+    rec.floors = _floors(loaded, warnings)
+    assign_floors(rec)
+    write_json(layout.env_dir(out, ref.env_id) / layout.SCENE_JSON, rec.to_dict())
+    return rec, warnings
+
+
+def scan_ref_dict(ref: dict, out) -> None:
+    """The scan stage of the build runner for one scene: ``ref`` as {env_id, source, path, files, split_hint}."""
+    src = get_source(ref["source"])
+    r = src.ref_from_files(ref["env_id"], dict(ref.get("files") or {}), ref.get("split_hint"))
+    if ref.get("path"):
+        r.path = Path(ref["path"])
+    write_scene(r, out)
+
+
+def scan_one(ref: SceneRef, out) -> dict:
+    """One scene's report line; a failure is reported (file, line, reason), never raised."""
+    t0 = time.perf_counter()
+    line = {"env_id": ref.env_id, "source": ref.source, "path": str(ref.path), "status": "ok", "error": None,
+            "triangles": 0, "objects": 0, "unmapped": [], "floors": 0, "warnings": []}
+    scene_json = layout.env_dir(out, ref.env_id) / layout.SCENE_JSON
+    try:
+        rec, warnings = write_scene(ref, out)
+        line.update(triangles=rec.triangle_count, objects=len(rec.objects), unmapped=rec.unmapped_raw_categories,
+                    floors=len(rec.floors), has_semantics=rec.has_semantics, split_hint=rec.split_hint,
+                    warnings=warnings)
+    except InputError as e:
+        line.update(status="error", error=e.to_dict())
+    except Exception as e:  # a loader bug or an unforeseen file: report it with the scene, keep scanning
+        line.update(status="error", error={"file": str(ref.path), "line": None,
+                                           "reason": f"{type(e).__name__}: {e}",
+                                           "traceback": traceback.format_exc(limit=4)})
+    if line["status"] == "error" and scene_json.exists():
+        scene_json.unlink()  # a stale scene.json would make later stages process a scene that no longer loads
+        line["removed_stale_scene_json"] = True
+    line["seconds"] = round(time.perf_counter() - t0, 3)
+    return line
+
+
+def _scan_one_star(args):
+    return scan_one(*args)
+
+
+def scan(root, out, source: str = "auto", workers: int = 1, quiet: bool = True) -> list[dict]:
+    """Scan ``root`` into the build folder ``out``; returns the report lines (also in scan_report.jsonl)."""
+    from ltrrie.core.progress import progress
+
+    refs = discover(root, source)
+    if not refs:
+        raise InputError(root, f"no scenes found (sources tried: {source if source != 'auto' else ', '.join(known_sources())})")
+    seen: dict[str, SceneRef] = {}
+    unique, duplicates = [], []
+    for r in refs:  # e.g. one MP3D scan in both layouts: the first found loads, the other is reported
+        if r.env_id in seen:
+            duplicates.append({"env_id": r.env_id, "source": r.source, "path": str(r.path), "status": "error",
+                               "error": {"file": str(r.path), "line": None,
+                                         "reason": f"duplicate: {r.env_id} is also at {seen[r.env_id].path}, "
+                                                   f"which was loaded"},
+                               "triangles": 0, "objects": 0, "unmapped": []})
+            continue
+        seen[r.env_id] = r
+        unique.append(r)
+    out = Path(out)
+    report: list[Optional[dict]] = [None] * len(unique)
+    with progress("scan", len(unique), quiet=quiet) as advance:
+        if workers <= 1 or len(unique) == 1:
+            for i, r in enumerate(unique):
+                report[i] = scan_one(r, out)
+                advance(1)
+        else:
+            # forkserver, not fork: a forked child would inherit the parent's OpenMP / TBB thread pools (from an
+            # earlier render in the same process), which are not fork-safe
+            with ProcessPoolExecutor(max_workers=min(workers, len(unique)),
+                                     mp_context=multiprocessing.get_context("forkserver")) as ex:
+                for i, line in enumerate(ex.map(_scan_one_star, [(r, out) for r in unique])):
+                    report[i] = line
+                    advance(1)
+    report += duplicates
+    write_jsonl(out / layout.SCAN_REPORT, report)
+    return report

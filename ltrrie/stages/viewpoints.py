@@ -1,0 +1,219 @@
+"""Viewpoints: seeded samples of each floor's navigable grid, each aimed at the nearest visible target object or
+receptacle (objects whose ``role`` is not null), as in the paper; the renderer adds the views turned 60 degrees
+left and right of each.
+
+Aiming: the camera sits ``camera_height`` above the floor point. Candidates are the objects of that floor (their
+box centre in the floor's band) between ``min_distance`` and ``max_distance`` (3D distance from the camera to the
+object's axis-aligned box), whose centre is within ``max_elevation_deg`` of the horizon (so it is in the picture
+without pitching) and which are visible: a ray from the camera to the box centre, or to one of eight points half way
+to its corners, first hits something inside the box. The nearest candidate wins (``aim: nearest``, the paper's
+rule); with ``aim: nearest_framed`` the nearest candidate whose whole box is in the picture of the aimed view (its
+eight corners inside the image of ``framing_hfov_deg`` and ``framing_aspect``, the render camera) wins, and the
+nearest visible one only where none is framed, so that fewer aimed objects come out clipped at the image edge (up
+close, a chair seen from 1 m height without pitch rarely fits). The heading points at the winner's centre.
+A grid point with no visible object is dropped and counted (``no_visible_object``); ``framed`` counts the
+viewpoints whose aimed object's box fits the picture.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Literal, Optional
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from ltrrie.core import layout
+from ltrrie.geometry.floors import detect_floors
+from ltrrie.geometry.navgrid import NavGrid, NavParams, navigable_grid, sample_points
+from ltrrie.geometry.raycast import Caster
+from ltrrie.core.records import Floor, Scene, Viewpoint
+from ltrrie.core.seeds import derive_seed
+
+
+class ViewpointOptions(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    spacing: float = Field(0.5, gt=0, description="grid spacing (m)")
+    per_floor: Optional[int] = Field(None, ge=1, description="grid points sampled per floor (default: all)")
+    fraction: Optional[float] = Field(None, gt=0, le=1, description="fraction of grid points sampled per floor")
+    robot_radius: float = Field(0.25, ge=0)
+    robot_height: float = Field(1.35, gt=0)
+    resolution: float = Field(0.05, gt=0, description="raster cell of the obstacle and floor checks (m)")
+    camera_height: float = Field(1.0, gt=0, description="camera above the floor (m); HSR-like")
+    pitch_deg: float = Field(0.0, description="camera pitch, positive up")
+    min_distance: float = Field(0.3, ge=0)
+    max_distance: float = Field(8.0, gt=0)
+    max_elevation_deg: float = Field(20.0, gt=0, le=90,
+                                     description="aimed object centre at most this far above/below the optical axis")
+    aim: Literal["nearest", "nearest_framed"] = Field(
+        "nearest", description="nearest: the nearest visible object (the paper); nearest_framed: the nearest visible "
+        "one whose box fits the aimed view, else the nearest")
+    framing_hfov_deg: float = Field(60.0, gt=1, lt=179, description="horizontal field of view the framing check "
+                                    "assumes (the render camera's hfov_deg)")
+    framing_aspect: float = Field(4 / 3, gt=0, description="width / height the framing check assumes")
+    topdown: bool = Field(True, description="write topdown_floor<k>.png")
+
+    def nav_params(self) -> NavParams:
+        return NavParams(spacing=self.spacing, robot_radius=self.robot_radius, robot_height=self.robot_height,
+                         resolution=self.resolution)
+
+
+def _objects_on_floor(scene: Scene, floor: Floor, floors: list[Floor]):
+    out = []
+    for o in scene.objects:
+        if o.role is None:
+            continue
+        if o.floor_index is not None and len(floors) > 1:
+            if o.floor_index != floor.index:
+                continue
+        else:
+            cz = 0.5 * (o.aabb[0][2] + o.aabb[1][2])
+            lo = floor.z_min if floor.z_min is not None else floor.height - 0.3
+            hi = floor.z_max if floor.z_max is not None else math.inf
+            if not (lo <= cz < hi):
+                continue
+        out.append(o)
+    return out
+
+
+def _ray_box_entry(origins, dirs, lo, hi):
+    """Entry parameter of rays (origin + t * dir) into boxes [lo, hi] (0 when the origin is inside; inf: missed)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / dirs
+        t1 = (lo - origins) * inv
+        t2 = (hi - origins) * inv
+    tmin = np.nanmax(np.minimum(t1, t2), axis=-1)
+    tmax = np.nanmin(np.maximum(t1, t2), axis=-1)
+    tmin = np.maximum(tmin, 0.0)
+    return np.where(tmax >= tmin, tmin, np.inf)
+
+
+def framed(cams: np.ndarray, lo: np.ndarray, hi: np.ndarray, pitch_deg: float, hfov_deg: float,
+           aspect: float, margin_px: float = 1.0, width: float = 640.0) -> np.ndarray:
+    """For camera centres (P, 3) each aimed at the centre of its box [lo, hi] (P, 3) (heading to the centre, the
+    given pitch): whether all eight corners of the box project inside the image, ``margin_px`` (of ``width``)
+    inside its edges, and in front of the camera. The camera axes are those of
+    :func:`ltrrie.core.frames.camera_to_world_from_yaw`."""
+    centre = 0.5 * (lo + hi)
+    yaw = np.arctan2(centre[:, 1] - cams[:, 1], centre[:, 0] - cams[:, 0])
+    p = math.radians(pitch_deg)
+    forward = np.stack([np.cos(yaw) * math.cos(p), np.sin(yaw) * math.cos(p), np.full_like(yaw, math.sin(p))], 1)
+    right = np.stack([np.sin(yaw), -np.cos(yaw), np.zeros_like(yaw)], 1)
+    down = np.cross(forward, right)
+    signs = np.array([[sx, sy, sz] for sx in (0, 1) for sy in (0, 1) for sz in (0, 1)], float)
+    corners = lo[:, None, :] + signs[None] * (hi - lo)[:, None, :]  # (P, 8, 3)
+    rel = corners - cams[:, None, :]
+    z = np.einsum("pkc,pc->pk", rel, forward)
+    x = np.einsum("pkc,pc->pk", rel, right)
+    y = np.einsum("pkc,pc->pk", rel, down)
+    tx = math.tan(math.radians(hfov_deg) / 2) * (1 - 2 * margin_px / width)
+    ty = math.tan(math.radians(hfov_deg) / 2) / aspect * (1 - 2 * margin_px * aspect / width)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside = (z > 1e-6) & (np.abs(x) <= tx * z) & (np.abs(y) <= ty * z)
+    return inside.all(axis=1)
+
+
+def aim(caster: Caster, cams: np.ndarray, objects, opts: ViewpointOptions):
+    """For each camera centre (K, 3): (index into ``objects`` or -1, distance, framed) of the aimed object: the
+    nearest visible one, or with ``aim: nearest_framed`` the nearest visible one whose box fits the aimed view,
+    else the nearest visible one."""
+    K, M = len(cams), len(objects)
+    best = np.full(K, -1)
+    best_d = np.full(K, np.inf)
+    best_framed = np.zeros(K, bool)
+    if K == 0 or M == 0:
+        return best, best_d, best_framed
+    lo = np.array([o.aabb[0] for o in objects], float)
+    hi = np.array([o.aabb[1] for o in objects], float)
+    centre = 0.5 * (lo + hi)
+    d = np.linalg.norm(np.maximum(np.maximum(lo[None] - cams[:, None], 0), cams[:, None] - hi[None]), axis=-1)
+    rel = centre[None] - cams[:, None]
+    horiz = np.linalg.norm(rel[..., :2], axis=-1)
+    elev = np.degrees(np.arctan2(rel[..., 2], horiz)) - opts.pitch_deg
+    ok = (d >= opts.min_distance) & (d <= opts.max_distance) & (np.abs(elev) <= opts.max_elevation_deg) & (horiz > 1e-6)
+    ki, mi = np.nonzero(ok)
+    if len(ki) == 0:
+        return best, best_d, best_framed
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    offsets = np.concatenate([np.zeros((1, 3)), 0.25 * signs])  # centre, and half way to each corner
+    half = 0.5 * (hi - lo)
+    targets = centre[mi][:, None, :] + offsets[None] * (2 * half[mi][:, None, :])  # (P, 9, 3)
+    origins = np.broadcast_to(cams[ki][:, None, :], targets.shape)
+    dirs = targets - origins  # t = 1 at the target
+    hits = caster.cast(origins, dirs)
+    entry = _ray_box_entry(origins, dirs, lo[mi][:, None, :] - 0.01, hi[mi][:, None, :] + 0.01)
+    length = np.linalg.norm(dirs, axis=-1)
+    visible = (hits.t >= entry - 0.02 / np.maximum(length, 1e-9)).any(axis=1)
+    dv = np.where(visible, d[ki, mi], np.inf)
+    fits = framed(cams[ki], lo[mi], hi[mi], opts.pitch_deg, opts.framing_hfov_deg, opts.framing_aspect)
+    if opts.aim == "nearest_framed":  # by camera, framed first, nearest first
+        order = np.lexsort((dv, ~fits, ki))
+    else:  # by camera, nearest first
+        order = np.lexsort((dv, ki))
+    first = np.ones(len(order), bool)
+    first[1:] = ki[order][1:] != ki[order][:-1]
+    sel = order[first]
+    sel = sel[np.isfinite(dv[sel])]
+    best[ki[sel]] = mi[sel]
+    best_d[ki[sel]] = dv[sel]
+    best_framed[ki[sel]] = fits[sel]
+    return best, best_d, best_framed
+
+
+def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Optional[Caster] = None):
+    """Viewpoints of a LoadedScene: ``(viewpoints, grids, counts)``; ``grids`` maps floor index to its NavGrid."""
+    scene: Scene = loaded.record
+    caster = caster or Caster(loaded.color)
+    floors = list(scene.floors) or detect_floors(loaded, caster=caster)
+    viewpoints: list[Viewpoint] = []
+    grids: dict[int, NavGrid] = {}
+    counts = {"floors": len(floors), "grid_points": 0, "sampled": 0, "no_visible_object": 0, "viewpoints": 0,
+              "framed": 0}
+    for floor in floors:
+        grid = navigable_grid(loaded, floor, opts.nav_params(), caster)
+        grids[floor.index] = grid
+        rng = np.random.default_rng(derive_seed(seed, scene.env_id, "viewpoints", str(floor.index)))
+        idx = sample_points(grid, rng, opts.per_floor, opts.fraction)
+        counts["grid_points"] += len(grid.points)
+        counts["sampled"] += len(idx)
+        objects = _objects_on_floor(scene, floor, floors)
+        cams = grid.points[idx] + np.array([0.0, 0.0, opts.camera_height])
+        best, dist, fits = aim(caster, cams, objects, opts)
+        for n, (gi, cam, b, dd, fit) in enumerate(zip(idx, cams, best, dist, fits)):
+            if b < 0:
+                counts["no_visible_object"] += 1
+                continue
+            counts["framed"] += int(fit)
+            obj = objects[b]
+            c = 0.5 * (np.asarray(obj.aabb[0]) + np.asarray(obj.aabb[1]))
+            yaw = math.degrees(math.atan2(c[1] - cam[1], c[0] - cam[0]))
+            viewpoints.append(Viewpoint(
+                viewpoint_id=f"f{floor.index}-{int(gi):04d}", env_id=scene.env_id, floor_index=floor.index,
+                position=[round(float(x), 5) for x in cam], floor_height=round(float(grid.points[gi][2]), 5),
+                yaw_deg=round(yaw, 4), pitch_deg=opts.pitch_deg, aimed_instance_id=obj.instance_id,
+                aimed_distance=round(float(dd), 4), grid_index=[int(x) for x in grid.lattice[gi]]))
+    counts["viewpoints"] = len(viewpoints)
+    return viewpoints, grids, counts
+
+
+def viewpoints_env(build, env_id: str, opts: Optional[ViewpointOptions] = None, seed: int = 0) -> dict:
+    """Stage function: writes ``scenes/<env>/viewpoints.jsonl`` (and the top-down pictures); returns counts."""
+    from ltrrie.core.io import read_json, write_jsonl
+    from ltrrie.sources import load_scene
+
+    opts = opts or ViewpointOptions()
+    env = layout.env_dir(build, env_id)
+    scene = read_json(env / layout.SCENE_JSON, Scene)
+    loaded = load_scene(scene)
+    caster = Caster(loaded.color)
+    vps, grids, counts = compute_viewpoints(loaded, opts, seed, caster)
+    write_jsonl(env / layout.VIEWPOINTS, vps)
+    for old in env.glob("topdown_floor*.png"):
+        old.unlink()
+    if opts.topdown:
+        from ltrrie.stages.render.topdown import write_topdown
+
+        for k, grid in grids.items():
+            write_topdown(env / f"topdown_floor{k}.png", grid, [v for v in vps if v.floor_index == k], scene)
+    return counts

@@ -1,0 +1,1 @@
+"""Procedural demo homes and small synthetic fixtures (tests, benches, trying the site)."""
