@@ -32,8 +32,15 @@ def _planted(groups: dict, seed: int, extra: list[int] = ()):
     return envs
 
 
-PAPER_GROUPS = {("test", "hm3d"): (236, 24), ("test", "mp3d"): (177, 18), ("val", "hm3d"): (261, 31),
-                ("val", "mp3d"): (93, 11), ("train", "hm3d"): (5324, 630), ("train", "mp3d"): (490, 60)}
+PAPER_GROUPS = {("test", "hm3d"): (182, 40), ("test", "mp3d"): (231, 2), ("val", "hm3d"): (183, 40),
+                ("val", "mp3d"): (171, 2), ("train", "hm3d"): (2935, 630), ("train", "mp3d"): (2879, 60)}
+# the targets of the earlier paper breakdown (HM3D 261 / 31 + MP3D 93 / 11 in val, 236 / 24 + 177 / 18 in test):
+# reachable on the bench's synthetic environments, whose MP3D scans are as small as the HM3D scenes
+SYNTHETIC_TARGETS = {"train": {"samples": 5814, "environments": 690},
+                     "val": {"samples": 354, "environments": 42, "sources": {
+                         "hm3d": {"samples": 261, "environments": 31}, "mp3d": {"samples": 93, "environments": 11}}},
+                     "test": {"samples": 413, "environments": 42, "sources": {
+                         "hm3d": {"samples": 236, "environments": 24}, "mp3d": {"samples": 177, "environments": 18}}}}
 
 
 def _check_exact(a, targets):
@@ -56,7 +63,11 @@ def test_paper_targets_sum_and_breakdown():
         assert sum(x.samples for x in per.values()) == t.totals[split].samples
         assert sum(x.environments for x in per.values()) == t.totals[split].environments
         assert set(per) == {"hm3d", "mp3d"}
-    assert PAPER_TARGETS["test"]["sources"]["mp3d"]["environments"] == 18  # standard MP3D test split size
+    # the lab's code: 40 HM3D scenes in 9 galleries plus 2 MP3D scans in each of val and test
+    for split in ("val", "test"):
+        assert PAPER_TARGETS[split]["sources"]["hm3d"]["environments"] == 40
+        assert PAPER_TARGETS[split]["sources"]["hm3d"]["groups"] == 9 == t.by_source[split]["hm3d"].groups
+        assert PAPER_TARGETS[split]["sources"]["mp3d"]["environments"] == 2
 
 
 @pytest.mark.parametrize("bad, msg", [
@@ -150,13 +161,13 @@ def test_unreachable_targets_report_the_difference():
     a = assign(envs, targets, 0)
     assert not a.exact
     r = a.report
-    assert r["test"]["sources"]["mp3d"]["environments"] == 5
-    assert r["test"]["sources"]["mp3d"]["environments_diff"] == 5 - 18
-    assert r["test"]["sources"]["hm3d"]["samples_diff"] == r["test"]["sources"]["hm3d"]["samples"] - 236
+    assert r["test"]["sources"]["hm3d"]["environments"] == 30
+    assert r["test"]["sources"]["hm3d"]["environments_diff"] == 30 - 40
+    assert r["test"]["sources"]["hm3d"]["samples_diff"] == r["test"]["sources"]["hm3d"]["samples"] - 182
 
 
 def test_split_is_fast_and_exact_on_800_envs_7000_samples():
-    targets = load_targets("paper")
+    targets = parse_targets(SYNTHETIC_TARGETS)
     for seed in range(3):
         envs = environments_of(synthetic_samples(800, 7000, 90, seed))
         t0 = time.perf_counter()
@@ -240,8 +251,9 @@ def test_bad_annotations_name_file_and_line(tmp_path, edit, msg):
     assert main(["split", str(fb.build), "--annotations", str(fb.annotations)]) == 2
 
 
-def test_bench_split_json(capsys):
-    assert main(["bench", "split", "--json", "--seeds", "2"]) == 0
+def test_bench_split_json(capsys, tmp_path):
+    (tmp_path / "t.json").write_text(json.dumps(SYNTHETIC_TARGETS))
+    assert main(["bench", "split", "--json", "--seeds", "2", "--targets", str(tmp_path / "t.json")]) == 0
     r = json.loads(capsys.readouterr().out)
     assert r["dp_exact"]["exact_runs"] == 2 and r["dp_exact"]["max_abs_diff"] == 0
     assert r["dp_exact"]["seconds_max"] < 2.0
@@ -259,6 +271,8 @@ def test_scaled_targets_keep_the_paper_shares():
     assert per["hm3d"].environments + per["mp3d"].environments == 4 and per["mp3d"].environments >= 0
     a = assign(envs, t, 0)
     assert a.exact and a.report["train"]["environments"] == 80 - 8
+    big = scaled_targets([Env(f"hm3d-{i}", "hm3d", 3) for i in range(774)])
+    assert big.by_source["val"]["hm3d"].environments == 42 and big.by_source["val"]["hm3d"].groups == 9
     tiny = scaled_targets([Env("a", "hm3d", 1), Env("b", "hm3d", 2), Env("c", "mp3d", 1)])
     a = assign([Env("a", "hm3d", 1), Env("b", "hm3d", 2), Env("c", "mp3d", 1)], tiny, 0)
     assert a.exact and [a.report[s]["environments"] for s in ("train", "val", "test")] == [1, 1, 1]
@@ -278,3 +292,84 @@ def test_line_numbers_count_blank_lines(tmp_path):
     fb.annotations.write_text("\n".join([lines[0], "", lines[1], "{broken"]) + "\n")
     with pytest.raises(InputError, match=r"annotations.jsonl:4: not valid JSON"):
         build_samples(fb.build, fb.annotations)
+
+
+def _planted_with_images(seed):
+    rng = random.Random(seed)
+    return [Env(e.env_id, e.source, e.samples, e.samples + rng.randint(0, 3)) for e in _planted(PAPER_GROUPS, seed)]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_paper_targets_make_nine_hm3d_galleries_of_near_equal_size(seed):
+    from ltrrie.dataset.split import make_groups, split_document
+
+    envs = _planted_with_images(seed)
+    targets = load_targets("paper")
+    a = assign(envs, targets, seed=seed)
+    _check_exact(a, targets)
+    groups = make_groups(envs, a.split_of, targets, seed)
+    for split in ("val", "test"):
+        hm = [g for g in groups[split] if g[0].source == "hm3d"]
+        mp = [g for g in groups[split] if g[0].source == "mp3d"]
+        assert len(hm) == 9 and len(mp) == 2 and all(len(g) == 1 for g in mp)
+        members = [e.env_id for g in hm for e in g]
+        assert sorted(members) == sorted(e for e, s in a.split_of.items() if s == split and e.startswith("hm3d"))
+        sizes = [sum(e.images for e in g) for g in hm]
+        heaviest = max(e.images for g in hm for e in g)
+        assert max(sizes) - min(sizes) <= heaviest  # largest-first into the lightest group
+        assert all(len({e.source for e in g}) == 1 for g in groups[split])
+    assert all(len(g) == 1 for g in groups["train"])  # no groups asked: each environment its own gallery
+    doc = split_document(envs, a, targets, seed)
+    assert doc["splits"]["val"]["groups"] == split_document(envs, a, targets, seed)["splits"]["val"]["groups"]
+    other = make_groups(envs, a.split_of, targets, seed + 1)
+    assert [[e.env_id for e in g] for g in other["val"]] != [[e.env_id for e in g] for g in groups["val"]]
+    for g in doc["splits"]["test"]["groups"]:
+        assert g["gallery_id"] == "-".join(doc["lab_environments"][e] for e in g["environments"])
+        assert "_" not in g["gallery_id"]
+
+
+def test_split_command_records_groups_and_lab_ids(tmp_path):
+    fb = make_build(tmp_path, envs=many_envs(8, 2, seed=4), per_pair=1)
+    targets = tmp_path / "targets.json"
+    targets.write_text(json.dumps({"val": {"sources": {"hm3d": {"environments": 4, "groups": 2},
+                                                       "mp3d": {"environments": 1}}},
+                                   "test": {"sources": {"hm3d": {"groups": ["00002-00003", ["hm3d-00004"]]},
+                                                        "mp3d": {"environments": 1}}}}))
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", str(targets)]) == 0
+    doc = json.loads((fb.build / "split.json").read_text())
+    # the fixture's scene.json scene_id is the number after the dash: hm3d-00002 -> 00002
+    assert doc["lab_environments"]["hm3d-00002"] == "00002" and doc["lab_environments"]["mp3d-00001"] == "00001x2"
+    test_groups = {g["gallery_id"]: g for g in doc["splits"]["test"]["groups"]}
+    assert test_groups["00002-00003"]["environments"] == ["hm3d-00002", "hm3d-00003"]
+    assert test_groups["00004"]["environments"] == ["hm3d-00004"]
+    assert doc["splits"]["test"]["sources"]["hm3d"] == ["hm3d-00002", "hm3d-00003", "hm3d-00004"]
+    seen = set()
+    for split, d in doc["splits"].items():
+        in_groups = [e for g in d["groups"] for e in g["environments"]]
+        assert sorted(in_groups) == d["environments"] and not (seen & set(in_groups))
+        seen |= set(in_groups)
+    val_hm3d = [g for g in doc["splits"]["val"]["groups"] if g["source"] == "hm3d"]
+    assert len(val_hm3d) == 2 and sum(len(g["environments"]) for g in val_hm3d) == 4
+    assert all(g["images"] > 0 and g["samples"] > 0 for g in val_hm3d)
+
+
+@pytest.mark.parametrize("groups, msg", [
+    (["00002-nosuch"], "'nosuch' is no environment"),
+    ([["hm3d-00002"], ["hm3d-00002"]], "in two groups"),
+    ([["mp3d-00001"]], "is a mp3d environment, not hm3d"),
+    (0, "at least 1"),
+    ([[]], "must be a list of environment ids"),
+])
+def test_bad_groups_are_errors_naming_the_targets_file(tmp_path, capsys, groups, msg):
+    fb = make_build(tmp_path, envs=many_envs(5, 2, seed=4), per_pair=1)
+    targets = tmp_path / "targets.json"
+    targets.write_text(json.dumps({"val": {"sources": {"hm3d": {"groups": groups}}},
+                                   "test": {"environments": 1}}))
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", str(targets)]) == 2
+    err = capsys.readouterr().err
+    assert msg in err and "targets.json" in err
+
+
+def test_groups_and_environment_count_must_agree():
+    with pytest.raises(InputError, match="2 environments in its groups but environments is 3"):
+        parse_targets({"val": {"sources": {"hm3d": {"environments": 3, "groups": [["a", "b"]]}}}, "test": {}})

@@ -4,15 +4,20 @@ import json
 from pathlib import Path
 
 TARGETS_HELP = """\
-targets: `paper` (default) = the paper's 5,814 / 354 / 413 samples in 690 / 42 / 42 environments, with val and test
-split per source as HM3D 261 samples / 31 envs + MP3D 93 / 11 (val) and HM3D 236 / 24 + MP3D 177 / 18 (test): the
-MP3D environment counts are the standard Matterport3D val/test sizes, sample counts proportional (the paper does not
-publish this breakdown). `scaled`: the paper's environment shares (42/774 for val and for test, at least 1 each)
-scaled to this build, per source in proportion, sample counts free, train the rest. Or a JSON/YAML file:
+targets: `paper` (default) = the paper's 5,814 / 354 / 413 samples in 690 / 42 / 42 environments; val and test each
+hold 40 HM3D scenes in 9 galleries (groups) plus 2 MP3D scans, as the lab's code (RelaX-Former) has them. Per-source
+sample counts are not published; assumed: HM3D 183 (val) / 182 (test) from the lab's group sizes, MP3D the rest
+(171 / 231). `scaled`: the paper's environment shares (42/774 for val and for test, at least 1 each) scaled to this
+build, per source in proportion, sample counts free, train the rest. Or a JSON/YAML file:
   {"train": {"samples": N, "environments": K},            (optional: without it train takes every env left)
-   "val":   {"samples": N, "environments": K, "sources": {"hm3d": {"samples": N, "environments": K}, ...}},
+   "val":   {"samples": N, "environments": K, "sources": {"hm3d": {"samples": N, "environments": K, "groups": G},
+                                                         ...}},
    "test":  {...}}
-a missing or null count is not constrained. Environments that fit no split (only with a train target) are
+a missing or null count is not constrained. groups: a number G (the source's environments of that split in G
+galleries of near-equal image counts, seeded), or the groups themselves: a list of lists of env ids or lab
+environment ids (e.g. the HM3D scene hash), or of lab group ids such as "TEEsavR23oF-W7k2QWzBrFY"; listed
+environments go to that split as given. Without groups each environment is its own gallery. split.json records the
+groups (gallery_id = lab group id). Environments that fit no split (only with a train target) are
 written with split null and listed as unused."""
 
 

@@ -18,6 +18,14 @@ When the counts are not reachable, the closest reachable (k, n) is chosen, by th
 difference. A large target (train) is solved through its complement (the few environments it leaves out).
 A split without a target (train, by default) takes every environment left; with a train target, environments that
 fit no split are reported and written as unused (split null).
+
+Galleries (groups): the gallery of a query is the images of its group of environments. A per-source target may ask
+for ``groups``: a number (the source's environments of that split are partitioned into that many groups of
+near-equal gallery size, counted in images: seeded, largest first, each into the lightest group) or the groups
+themselves (a list of groups, each a list of env ids or lab environment ids, or a lab group id, lab ids joined by
+``-``); listed environments are put in that split and source as given. Without ``groups`` every environment is its
+own group. split.json records every split's groups with their ``gallery_id`` (the lab's group id: its members' lab
+environment ids joined by ``-``, see :mod:`ltrrie.dataset.lab_ids`).
 """
 from __future__ import annotations
 
@@ -35,16 +43,16 @@ SPLITS = ("train", "val", "test")
 SPLIT_JSON = "split.json"
 MAX_ATTEMPTS = 8
 
-# The paper's split (DM2RM, LTRRIE-FC): 5,814 / 354 / 413 samples in 690 / 42 / 42 environments. The paper does not
-# publish the per-source breakdown of val and test; this one takes the environment counts of the standard
-# Matterport3D split for the MP3D part (11 val / 18 test scans of 61 / 11 / 18) and gives HM3D the rest, with sample
-# counts proportional to the environment counts (354 * 11/42 = 93, 413 * 18/42 = 177).
+# The paper's split (DM2RM, LTRRIE-FC): 5,814 / 354 / 413 samples in 690 / 42 / 42 environments. The lab's code
+# (RelaX-Former) holds val and test each as 40 HM3D scenes in 9 groups (one gallery each) plus 2 MP3D scans. The
+# per-source sample counts are not published; these are assumed: HM3D val 183 / test 182 from the group sizes in the
+# lab's merge_env.py (366 and 364 records, two per instruction), MP3D the rest of the paper's totals.
 PAPER_TARGETS = {
     "train": {"samples": 5814, "environments": 690},
     "val": {"samples": 354, "environments": 42, "sources": {
-        "hm3d": {"samples": 261, "environments": 31}, "mp3d": {"samples": 93, "environments": 11}}},
+        "hm3d": {"samples": 183, "environments": 40, "groups": 9}, "mp3d": {"samples": 171, "environments": 2}}},
     "test": {"samples": 413, "environments": 42, "sources": {
-        "hm3d": {"samples": 236, "environments": 24}, "mp3d": {"samples": 177, "environments": 18}}},
+        "hm3d": {"samples": 182, "environments": 40, "groups": 9}, "mp3d": {"samples": 231, "environments": 2}}},
 }
 
 
@@ -53,15 +61,23 @@ class Env:
     env_id: str
     source: str
     samples: int
+    images: int = 0  # distinct images its samples use (the gallery size): the weight of group balancing
 
 
 @dataclass(frozen=True)
 class Target:
-    """One subproblem: ``split`` (and ``source``, None = any) wants ``samples`` in ``environments``; None = free."""
+    """One subproblem: ``split`` (and ``source``, None = any) wants ``samples`` in ``environments``; None = free.
+    ``groups``: None (each environment its own gallery), a number of groups, or the groups as tuples of ids."""
     split: str
     source: Optional[str]
     samples: Optional[int]
     environments: Optional[int]
+    groups: "int | tuple[tuple[str, ...], ...] | None" = None
+
+    @property
+    def pinned(self) -> list[str]:
+        """Environments the explicit groups put here."""
+        return [e for g in self.groups for e in g] if isinstance(self.groups, tuple) else []
 
 
 @dataclass
@@ -87,8 +103,12 @@ class Targets:
         for split, t in self.totals.items():
             d = {"samples": t.samples, "environments": t.environments}
             if self.by_source.get(split):
-                d["sources"] = {s: {"samples": st.samples, "environments": st.environments}
-                                for s, st in sorted(self.by_source[split].items())}
+                d["sources"] = {}
+                for s, st in sorted(self.by_source[split].items()):
+                    d["sources"][s] = {"samples": st.samples, "environments": st.environments}
+                    if st.groups is not None:
+                        d["sources"][s]["groups"] = st.groups if isinstance(st.groups, int) else \
+                            [list(g) for g in st.groups]
             out[split] = d
         return out
 
@@ -119,10 +139,18 @@ def parse_targets(obj, where="targets") -> Targets:
         total = Target(split, None, count(d, "samples", split), count(d, "environments", split))
         srcs = {}
         for src, sd in (d.get("sources") or {}).items():
-            if not isinstance(sd, dict) or set(sd) - {"samples", "environments"}:
-                raise InputError(where, f"{split}.sources.{src} must be an object with samples / environments")
+            if not isinstance(sd, dict) or set(sd) - {"samples", "environments", "groups"}:
+                raise InputError(where, f"{split}.sources.{src} must be an object with samples / environments "
+                                 "(and optionally groups)")
             ctx = f"{split}.{src}"
-            srcs[src] = Target(split, src, count(sd, "samples", ctx), count(sd, "environments", ctx))
+            groups = _parse_groups(sd.get("groups"), where, ctx)
+            envs = count(sd, "environments", ctx)
+            if isinstance(groups, tuple):
+                n = sum(len(g) for g in groups)
+                if envs is not None and envs != n:
+                    raise InputError(where, f"{ctx}: {n} environments in its groups but environments is {envs}")
+                envs = n
+            srcs[src] = Target(split, src, count(sd, "samples", ctx), envs, groups)
         for key in ("samples", "environments"):
             given = [getattr(s, key) for s in srcs.values()]
             if srcs and None not in given and getattr(total, key) is not None and sum(given) != getattr(total, key):
@@ -135,10 +163,66 @@ def parse_targets(obj, where="targets") -> Targets:
     return t
 
 
+def _parse_groups(v, where, ctx):
+    """None, a number of groups (>= 1), or a list of groups (each a list of ids or a lab group id ``a-b-c``)."""
+    if v is None:
+        return None
+    if isinstance(v, int) and not isinstance(v, bool):
+        if v < 1:
+            raise InputError(where, f"{ctx}.groups must be at least 1, got {v}")
+        return v
+    if not isinstance(v, list) or not v:
+        raise InputError(where, f"{ctx}.groups must be a number or a non-empty list of groups, got {v!r}")
+    out, seen = [], set()
+    for i, g in enumerate(v):
+        ids = g.split("-") if isinstance(g, str) else g
+        if not isinstance(ids, list) or not ids or not all(isinstance(x, str) and x for x in ids):
+            raise InputError(where, f"{ctx}.groups[{i}] must be a list of environment ids or a lab group id "
+                             f"(ids joined by '-'), got {g!r}")
+        for x in ids:
+            if x in seen:
+                raise InputError(where, f"{ctx}.groups: {x!r} is in two groups")
+            seen.add(x)
+        out.append(tuple(ids))
+    return tuple(out)
+
+
+def resolve_groups(targets: Targets, envs: list[Env], lab_env: dict[str, str], where="targets") -> Targets:
+    """Explicit groups name environments by env id or by lab environment id: map them to env ids and check that
+    each exists, is of the group's source and is listed once in all."""
+    by_lab = {v: k for k, v in lab_env.items()}
+    source_of = {e.env_id: e.source for e in envs}
+    seen: dict[str, str] = {}
+    t = Targets(dict(targets.totals), {s: dict(v) for s, v in targets.by_source.items()})
+    for split, per in t.by_source.items():
+        for src, st in per.items():
+            if not isinstance(st.groups, tuple):
+                continue
+            groups = []
+            for g in st.groups:
+                ids = []
+                for x in g:
+                    env_id = x if x in source_of else by_lab.get(x)
+                    ctx = f"{split}.sources.{src}.groups"
+                    if env_id is None:
+                        raise InputError(where, f"{ctx}: {x!r} is no environment of this build (an env id or a lab "
+                                         "environment id such as the HM3D scene hash)")
+                    if source_of[env_id] != src:
+                        raise InputError(where, f"{ctx}: {x!r} is a {source_of[env_id]} environment, not {src}")
+                    if env_id in seen:
+                        raise InputError(where, f"{ctx}: {x!r} is also listed in {seen[env_id]}")
+                    seen[env_id] = f"{split}.{src}"
+                    ids.append(env_id)
+                groups.append(tuple(sorted(ids)))
+            per[src] = replace(st, groups=tuple(groups))
+    return t
+
+
 def scaled_targets(envs: list[Env]) -> Targets:
     """The paper's environment shares (42 of 774 for val and for test) scaled to this build, at least one
     environment each when there are three or more; each split's environments shared among the sources in
-    proportion to their environment counts (largest remainder); sample counts free; train takes the rest."""
+    proportion to their environment counts (largest remainder); sample counts free; train takes the rest. HM3D
+    environments are grouped into galleries as in the paper (9 groups per 40 scenes, at least 1)."""
     n = len(envs)
     per_source: dict[str, int] = {}
     for e in envs:
@@ -152,6 +236,9 @@ def scaled_targets(envs: list[Env]) -> Targets:
             alloc[s] += 1
         obj[split] = {"environments": k,
                       "sources": {s: {"environments": v} for s, v in sorted(alloc.items())}}
+        hm = PAPER_TARGETS[split]["sources"]["hm3d"]
+        if alloc.get("hm3d", 0) >= 2:  # the paper's HM3D galleries: 40 scenes in 9 groups
+            obj[split]["sources"]["hm3d"]["groups"] = max(1, round(alloc["hm3d"] * hm["groups"] / hm["environments"]))
     return parse_targets(obj, "scaled")
 
 
@@ -353,7 +440,14 @@ def check_disjoint(split_of: dict[str, Optional[str]], envs: list[Env]) -> None:
 
 def _solve_once(envs: list[Env], targets: Targets, seed: int, attempt: int) -> dict[str, Optional[str]]:
     split_of: dict[str, Optional[str]] = {e.env_id: None for e in envs}
-    for t in targets.subproblems():
+    subproblems = targets.subproblems()
+    for t in subproblems:  # environments of explicit groups first: they are given, not chosen
+        for env_id in t.pinned:
+            assert split_of[env_id] is None, f"environment {env_id} would be in two splits"
+            split_of[env_id] = t.split
+    for t in subproblems:
+        if t.pinned:
+            continue
         pool = [e for e in envs if split_of[e.env_id] is None and (t.source is None or e.source == t.source)]
         rng = random.Random(derive_seed(seed, "split", t.split, t.source or "*", str(attempt)))
         rng.shuffle(pool)
@@ -376,6 +470,11 @@ def _sorted_envs(envs: list[Env]) -> list[Env]:
 def assign(envs: list[Env], targets: Targets, seed: int = 0, attempts: int = MAX_ATTEMPTS) -> Assignment:
     """Seeded, deterministic assignment of whole environments to splits (see module docstring)."""
     envs = _sorted_envs(envs)
+    known = {e.env_id for e in envs}
+    for t in targets.subproblems():
+        unknown = [e for e in t.pinned if e not in known]
+        if unknown:
+            raise InputError("targets", f"{t.split}.{t.source}.groups name unknown environment(s) {unknown[:5]}")
     best = None
     for attempt in range(attempts):
         split_of = _solve_once(envs, targets, seed, attempt)
@@ -398,6 +497,11 @@ def naive_assign(envs: list[Env], targets: Targets, seed: int = 0) -> Assignment
     rng.shuffle(order)
     split_of: dict[str, Optional[str]] = {e.env_id: None for e in envs}
     for t in targets.subproblems():
+        for env_id in t.pinned:
+            split_of[env_id] = t.split
+    for t in targets.subproblems():
+        if t.pinned:
+            continue
         n = k = 0
         for e in order:
             if split_of[e.env_id] is not None or (t.source is not None and e.source != t.source):
@@ -422,14 +526,58 @@ def naive_assign(envs: list[Env], targets: Targets, seed: int = 0) -> Assignment
 def environments_of(samples) -> list[Env]:
     counts: dict[str, list] = {}
     for s in samples:
-        c = counts.setdefault(s.env_id, [s.source, 0])
+        c = counts.setdefault(s.env_id, [s.source, 0, set()])
         if c[0] != s.source:
             raise InputError("samples", f"environment {s.env_id!r} has samples of two sources ({c[0]!r}, {s.source!r})")
         c[1] += 1
-    return [Env(env_id, src, n) for env_id, (src, n) in sorted(counts.items())]
+        c[2].update((s.target.view_id, s.receptacle.view_id))
+    return [Env(env_id, src, n, len(views)) for env_id, (src, n, views) in sorted(counts.items())]
 
 
-def split_document(envs: list[Env], a: Assignment, targets: Targets, seed: int) -> dict:
+def partition(envs: list[Env], n_groups: int, rng: random.Random) -> list[list[Env]]:
+    """``n_groups`` groups of near-equal gallery size: largest environment first (ties in a seeded order), each into
+    the group with the fewest images so far (then the fewest environments). Weight = images, else samples."""
+    order = envs[:]
+    rng.shuffle(order)
+    order.sort(key=lambda e: -(e.images or e.samples))
+    groups: list[list[Env]] = [[] for _ in range(min(n_groups, len(envs)))]
+    totals = [0] * len(groups)
+    for e in order:
+        i = min(range(len(groups)), key=lambda j: (totals[j], len(groups[j]), j))
+        groups[i].append(e)
+        totals[i] += e.images or e.samples
+    return [sorted(g, key=lambda e: e.env_id) for g in groups]
+
+
+def make_groups(envs: list[Env], split_of: dict, targets: Targets, seed: int) -> dict[str, list[list[Env]]]:
+    """split -> its groups (galleries), each a list of environments of one source; see the module docstring."""
+    out: dict[str, list[list[Env]]] = {}
+    for split in SPLITS:
+        groups: list[list[Env]] = []
+        members = sorted((e for e in envs if split_of.get(e.env_id) == split), key=lambda e: e.env_id)
+        for src in sorted({e.source for e in members}):
+            mine = [e for e in members if e.source == src]
+            spec = targets.by_source.get(split, {}).get(src)
+            spec = spec.groups if spec is not None else None
+            if isinstance(spec, tuple):
+                by_id = {e.env_id: e for e in mine}
+                listed = [[by_id[x] for x in g if x in by_id] for g in spec]
+                rest = [e for e in mine if e.env_id not in {x for g in spec for x in g}]
+                groups += [g for g in listed if g] + [[e] for e in rest]
+            elif isinstance(spec, int):
+                groups += partition(mine, spec, random.Random(derive_seed(seed, "groups", split, src)))
+            else:
+                groups += [[e] for e in mine]
+        out[split] = groups
+    return out
+
+
+def split_document(envs: list[Env], a: Assignment, targets: Targets, seed: int,
+                   lab_env: Optional[dict[str, str]] = None) -> dict:
+    from ltrrie.dataset.lab_ids import environment_ids, group_id
+
+    lab_env = lab_env or environment_ids(None, [e.env_id for e in envs])
+    groups = make_groups(envs, a.split_of, targets, seed)
     splits = {}
     for split in SPLITS:
         members = [e for e in envs if a.split_of[e.env_id] == split]
@@ -437,15 +585,35 @@ def split_document(envs: list[Env], a: Assignment, targets: Targets, seed: int) 
         for e in members:
             by_src.setdefault(e.source, []).append(e.env_id)
         splits[split] = {"environments": sorted(e.env_id for e in members),
-                         "sources": {s: sorted(v) for s, v in sorted(by_src.items())}}
+                         "sources": {s: sorted(v) for s, v in sorted(by_src.items())},
+                         "groups": [{"gallery_id": group_id([e.env_id for e in g], lab_env), "source": g[0].source,
+                                     "environments": [e.env_id for e in g], "samples": sum(e.samples for e in g),
+                                     "images": sum(e.images for e in g)} for g in groups[split]]}
     return {
         "seed": seed,
         "targets": targets.to_dict(),
         "exact": a.exact,
         "splits": splits,
+        "lab_environments": {e.env_id: lab_env[e.env_id] for e in envs},
         "unused": {"environments": sorted(e.env_id for e in envs if a.split_of[e.env_id] is None)},
         "report": a.report,
     }
+
+
+def gallery_of(split_doc: dict) -> dict[str, str]:
+    """env_id -> gallery_id from split.json; an environment in no group (a split.json older than groups) is its own
+    gallery, named by its lab environment id."""
+    from ltrrie.dataset.lab_ids import environment_ids
+
+    out = {}
+    for d in split_doc["splits"].values():
+        for g in d.get("groups", []):
+            for e in g["environments"]:
+                out[e] = g["gallery_id"]
+    rest = [e for d in split_doc["splits"].values() for e in d["environments"] if e not in out]
+    lab = split_doc.get("lab_environments") or environment_ids(None, rest)
+    out.update({e: lab[e] for e in rest})
+    return out
 
 
 def run_split(build, annotations, targets: "Targets | str", seed: int = 0) -> dict:
@@ -460,9 +628,16 @@ def run_split(build, annotations, targets: "Targets | str", seed: int = 0) -> di
         raise InputError(annotations, "no annotations: nothing to split")
     envs = environments_of(samples)
     if not isinstance(targets, Targets):
+        where = targets if targets not in (None, "paper", "scaled") else "--targets"
         targets = load_targets(targets, envs)
+    else:
+        where = "targets"
+    from ltrrie.dataset.lab_ids import environment_ids
+
+    lab_env = environment_ids(build, [e.env_id for e in envs])
+    targets = resolve_groups(targets, envs, lab_env, where)
     a = assign(envs, targets, seed)
-    doc = split_document(envs, a, targets, seed)
+    doc = split_document(envs, a, targets, seed, lab_env)
     out = [s.model_copy(update={"split": a.split_of[s.env_id]}) for s in samples]
     write_jsonl(Path(build) / SAMPLES, out)
     write_json(Path(build) / SPLIT_JSON, doc)

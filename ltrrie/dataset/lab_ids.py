@@ -1,0 +1,79 @@
+"""Ids that survive the DM2RM lab's parsing (RelaX-Former; see the README's "Training with the lab's code").
+
+Their code splits an image id ``image_{env}_{img}`` on ``_`` and an environment group (several scenes, one gallery)
+on ``-``, and derives file paths by plain string replaces (``features`` -> ``llava_features_latent_full_bit``,
+``image_features`` -> ``EXTRACTED_IMGS_``, ``npy`` -> ``jpg``). So a lab id is letters and digits only, and does not
+contain ``npy``, ``jpg`` or ``features`` (an ``x`` is put after their first letter: ``npy`` -> ``nxpy``).
+
+- environment: the scene's own id from BUILD/scenes/<env_id>/scene.json (``scene_id``: the HM3D hash such as
+  ``TEEsavR23oF``, the MP3D scan, a file stem), else the env_id without its source prefix;
+- image: the view id (``vp0003_c`` -> ``vp0003c``);
+- a group of environments (one gallery): its members' lab ids joined by ``-`` in env_id order.
+
+Two ids that come out the same get ``x2``, ``x3``, ... in sorted order of the originals, so the map is one to one.
+"""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Iterable, Optional
+
+from ltrrie.core import layout
+
+_NOT_ALNUM = re.compile(r"[^A-Za-z0-9]+")
+_RESERVED = ("npy", "jpg", "features")
+
+
+def clean(text: str, fallback: str = "x") -> str:
+    out = _NOT_ALNUM.sub("", text) or fallback
+    for word in _RESERVED:
+        out = out.replace(word, word[0] + "x" + word[1:])
+    return out
+
+
+def unique(originals: Iterable[str], cleaned: dict[str, str]) -> dict[str, str]:
+    """original -> cleaned id, made one to one by suffixes in sorted order of the originals."""
+    taken: set[str] = set()
+    out = {}
+    for o in sorted(set(originals)):
+        base = cleaned[o]
+        cand, n = base, 1
+        while cand in taken:
+            n += 1
+            cand = f"{base}x{n}"
+        taken.add(cand)
+        out[o] = cand
+    return out
+
+
+def scene_id_of(build, env_id: str) -> Optional[str]:
+    path = layout.env_dir(build, env_id) / layout.SCENE_JSON
+    try:
+        sid = json.loads(Path(path).read_text(encoding="utf-8")).get("scene_id")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return str(sid) if sid else None
+
+
+def environment_ids(build, env_ids: Iterable[str]) -> dict[str, str]:
+    """env_id -> lab environment id (see the module docstring)."""
+    env_ids = sorted(set(env_ids))
+    cleaned = {}
+    for e in env_ids:
+        sid = scene_id_of(build, e) if build is not None else None
+        if sid is None:
+            sid = e.split("-", 1)[1] if "-" in e else e
+            sid = sid.rsplit("-", 1)[-1] if re.fullmatch(r"\d{5}-\w+", sid) else sid  # HM3D NNNNN-hash
+        cleaned[e] = clean(sid, "env")
+    return unique(env_ids, cleaned)
+
+
+def image_ids(view_ids: Iterable[str]) -> dict[str, str]:
+    """view_id -> lab image id, one to one within one environment."""
+    view_ids = sorted(set(view_ids))
+    return unique(view_ids, {v: clean(v, "img") for v in view_ids})
+
+
+def group_id(members: Iterable[str], lab_env: dict[str, str]) -> str:
+    return "-".join(lab_env[e] for e in sorted(members))
