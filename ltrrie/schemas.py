@@ -23,6 +23,7 @@ def extra_schemas() -> dict[str, dict]:
 # (module, function) pairs returning {name: schema}; stages with their own file formats register here.
 EXTRA_SCHEMA_SOURCES: list[tuple[str, str]] = [
     ("ltrrie.dataset.export.dataset_schema", "export_schemas"),
+    ("ltrrie.core.camera", "camera_schemas"),
 ]
 
 

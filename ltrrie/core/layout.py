@@ -5,7 +5,7 @@ BUILD/
   pairs.jsonl                       all environments' pairs (for the annotation site)
   scenes/<env_id>/
     scene.json                      the Scene record
-    viewpoints.jsonl  topdown_floor<k>.png
+    viewpoints.jsonl  camera.json  topdown_floor<k>.png   (camera.json: the camera they were aimed with)
     views.jsonl  images/<view_id>.jpg  depth/<view_id>.png  instances/<view_id>.png
     detections.jsonl  candidates.jsonl  dropped.jsonl  pairs.jsonl
 """
@@ -19,6 +19,7 @@ SCENES = "scenes"
 SCENE_JSON = "scene.json"
 SCAN_REPORT = "scan_report.jsonl"
 VIEWPOINTS = "viewpoints.jsonl"
+CAMERA = "camera.json"
 VIEWS = "views.jsonl"
 DETECTIONS = "detections.jsonl"
 CANDIDATES = "candidates.jsonl"

@@ -1,0 +1,233 @@
+"""The one codec of a view's files: every writer (the renderer, robot ingestion, the synthetic fixtures) and every
+reader (detectors, filters, preview, the exporters) goes through it.
+
+- ``images/<view>.jpg``: RGB, JPEG (quality 95 unless asked otherwise).
+- ``depth/<view>.png``: uint16 millimetres (z along the optical axis, :mod:`ltrrie.core.frames`), 0 = no hit; depths
+  beyond 65.535 m (and non-finite ones) are stored as 0.
+- ``instances/<view>.png``: ids, 0 = none. ``uint16``: one 16-bit channel, used while every id fits (<= 65535).
+  ``rgb24``: an 8-bit 3-channel PNG with id = R * 65536 + G * 256 + B (R, G, B as stored in the PNG, i.e. in RGB
+  order), used when an id exceeds 65535. The view record's ``instances_encoding`` names the one used (a record
+  without one is read as ``uint16``).
+
+A file that is missing, unreadable or of the wrong kind is an :class:`~ltrrie.core.errors.InputError` naming it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from ltrrie.core import layout
+from ltrrie.core.errors import InputError
+from ltrrie.core.frames import DEPTH_SCALE_MM
+from ltrrie.core.io import atomic_write_bytes
+from ltrrie.core.records import View
+
+UINT16 = "uint16"
+RGB24 = "rgb24"
+ENCODINGS = (UINT16, RGB24)
+MAX_INSTANCE_ID = 0xFFFFFF
+JPEG_QUALITY = 95
+
+
+# -- file names ----------------------------------------------------------------------------------------------------
+
+def image_file(view_id: str) -> str:
+    return f"{layout.IMAGES_DIR}/{view_id}.jpg"
+
+
+def depth_file(view_id: str) -> str:
+    return f"{layout.DEPTH_DIR}/{view_id}.png"
+
+
+def instances_file(view_id: str) -> str:
+    return f"{layout.INSTANCES_DIR}/{view_id}.png"
+
+
+# -- encoding ------------------------------------------------------------------------------------------------------
+
+def encode_jpeg(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
+    """(H, W, 3) uint8 RGB -> JPEG bytes."""
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:  # pragma: no cover
+        raise RuntimeError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+def _png(img: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:  # pragma: no cover
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def depth_mm(depth_m: np.ndarray) -> np.ndarray:
+    """Depth in metres -> the stored uint16 millimetres (rounded; beyond 65.535 m or not finite: 0)."""
+    mm = np.rint(np.asarray(depth_m, dtype=np.float64) * DEPTH_SCALE_MM)
+    mm[(mm > 65535) | ~np.isfinite(mm)] = 0
+    return mm.astype(np.uint16)
+
+
+def encode_depth(depth_m: np.ndarray) -> bytes:
+    """(H, W) metres -> uint16 millimetre PNG bytes."""
+    return _png(depth_mm(depth_m))
+
+
+def encode_instances(ids: np.ndarray) -> tuple[bytes, str]:
+    """(H, W) instance ids -> (PNG bytes, encoding): ``uint16`` while every id fits, else ``rgb24``."""
+    ids = np.asarray(ids)
+    top = int(ids.max()) if ids.size else 0
+    if ids.size and int(ids.min()) < 0:
+        raise ValueError(f"instance ids must not be negative (min {int(ids.min())})")
+    if top <= 0xFFFF:
+        return _png(ids.astype(np.uint16)), UINT16
+    if top > MAX_INSTANCE_ID:
+        raise ValueError(f"instance ids above {MAX_INSTANCE_ID} cannot be stored (max {top})")
+    ids = ids.astype(np.uint32)
+    bgr = np.stack([ids & 0xFF, (ids >> 8) & 0xFF, (ids >> 16) & 0xFF], axis=-1).astype(np.uint8)  # cv2 writes BGR
+    return _png(bgr), RGB24
+
+
+def write_view_files(env_dir, view_id: str, rgb: Optional[np.ndarray] = None, depth: Optional[np.ndarray] = None,
+                     instances: Optional[np.ndarray] = None, *, jpeg: Optional[bytes] = None,
+                     jpeg_quality: int = JPEG_QUALITY) -> dict:
+    """Write the files of one view under ``env_dir`` (each atomically): the image from ``rgb`` ((H, W, 3) uint8 RGB)
+    or from ``jpeg`` bytes kept as they are, ``depth`` ((H, W) metres) and ``instances`` ((H, W) ids) where given.
+    Returns the view record's fields ``image``, ``depth``, ``instances``, ``instances_encoding`` (paths relative to
+    ``env_dir``; None for what was not written)."""
+    env_dir = Path(env_dir)
+    if (rgb is None) == (jpeg is None):
+        raise ValueError("write_view_files needs exactly one of rgb and jpeg")
+    out = {"image": image_file(view_id), "depth": None, "instances": None, "instances_encoding": None}
+    atomic_write_bytes(env_dir / out["image"], jpeg if jpeg is not None else encode_jpeg(rgb, jpeg_quality))
+    if depth is not None:
+        out["depth"] = depth_file(view_id)
+        atomic_write_bytes(env_dir / out["depth"], encode_depth(depth))
+    if instances is not None:
+        data, enc = encode_instances(instances)
+        out["instances"] = instances_file(view_id)
+        out["instances_encoding"] = enc
+        atomic_write_bytes(env_dir / out["instances"], data)
+    return out
+
+
+# -- decoding ------------------------------------------------------------------------------------------------------
+
+def _imread(path, flags: int) -> np.ndarray:
+    import cv2
+
+    path = Path(path)
+    img = cv2.imread(str(path), flags) if path.is_file() else None
+    if img is None:
+        raise InputError(path, "image missing or unreadable")
+    return img
+
+
+def read_rgb(path) -> np.ndarray:
+    """(H, W, 3) uint8, RGB order (any image file opencv reads; a grey one is expanded to three channels)."""
+    import cv2
+
+    return cv2.cvtColor(_imread(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+
+def jpeg_bytes(path) -> bytes:
+    """The image file's bytes when it is a JPEG, else the image re-encoded as one."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "image missing or unreadable")
+    data = path.read_bytes()
+    if data[:2] == b"\xff\xd8":
+        return data
+    return encode_jpeg(read_rgb(path))
+
+
+def read_depth_mm(path) -> np.ndarray:
+    """(H, W) uint16 millimetres as stored, 0 = no hit."""
+    import cv2
+
+    d = _imread(path, cv2.IMREAD_UNCHANGED)
+    if d.ndim != 2 or d.dtype != np.uint16:
+        raise InputError(path, f"depth image must be a single-channel uint16 PNG (millimetres), got "
+                               f"{'x'.join(map(str, d.shape))} {d.dtype}")
+    return d
+
+
+def read_depth(path) -> np.ndarray:
+    """(H, W) float32 metres along the optical axis, 0 = no hit."""
+    return read_depth_mm(path).astype(np.float32) / DEPTH_SCALE_MM
+
+
+def read_instances(path, encoding: Optional[str] = UINT16) -> np.ndarray:
+    """(H, W) instance ids, 0 = none: for ``uint16`` the stored single-channel array (uint16, or uint8 from an 8-bit
+    PNG), for ``rgb24`` int32 ids decoded from the three channels. ``encoding`` None means ``uint16``."""
+    import cv2
+
+    enc = encoding or UINT16
+    if enc not in ENCODINGS:
+        raise InputError(path, f"unknown instances_encoding {enc!r} (known: {', '.join(ENCODINGS)})")
+    img = _imread(path, cv2.IMREAD_UNCHANGED)
+    if enc == UINT16:
+        if img.ndim != 2 or img.dtype not in (np.uint8, np.uint16):
+            raise InputError(path, f"instances_encoding uint16 needs a single-channel 8- or 16-bit PNG, got "
+                                   f"{'x'.join(map(str, img.shape))} {img.dtype}"
+                                   + (" (an rgb24 image: its view record must say instances_encoding rgb24)"
+                                      if img.ndim == 3 else ""))
+        return img
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise InputError(path, f"instances_encoding rgb24 needs an 8-bit 3-channel PNG, got "
+                               f"{'x'.join(map(str, img.shape))} {img.dtype}")
+    b, g, r = (img[..., k].astype(np.int32) for k in range(3))
+    return (r << 16) | (g << 8) | b
+
+
+@dataclass
+class ViewData:
+    """A view record plus its pixels, read from the environment folder on first access and kept (a detector that
+    needs only instance ids never decodes a JPEG)."""
+
+    record: View
+    env_dir: Path
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    def path(self, rel: Optional[str]) -> Optional[Path]:
+        return None if rel is None else self.env_dir / rel
+
+    @property
+    def view_id(self) -> str:
+        return self.record.view_id
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height)."""
+        return int(self.record.width), int(self.record.height)
+
+    def _load(self, key: str, loader):
+        if key not in self._cache:
+            self._cache[key] = loader()
+        return self._cache[key]
+
+    def rgb(self) -> np.ndarray:
+        """(H, W, 3) uint8, RGB order."""
+        return self._load("rgb", lambda: read_rgb(self.env_dir / self.record.image))
+
+    def depth_m(self) -> Optional[np.ndarray]:
+        """(H, W) float32 metres along the optical axis, 0 = no hit; None when the view has no depth image."""
+        if self.record.depth is None:
+            return None
+        return self._load("depth", lambda: read_depth(self.env_dir / self.record.depth))
+
+    def instances(self) -> Optional[np.ndarray]:
+        """(H, W) instance ids (0 = none) in the record's ``instances_encoding``; None without an instance image."""
+        if self.record.instances is None:
+            return None
+        return self._load("instances", lambda: read_instances(self.env_dir / self.record.instances,
+                                                              self.record.instances_encoding))
+
+    def drop_pixels(self) -> None:
+        self._cache.clear()

@@ -1,0 +1,98 @@
+"""The one view codec (ltrrie.core.views): what the writers store is what the readers return, in both instance
+encodings, and a file of the wrong kind is an error naming it."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from ltrrie.core.errors import InputError
+from ltrrie.core.records import Intrinsics, View
+from ltrrie.core import views as codec
+
+
+def _view(**kw) -> View:
+    base = dict(view_id="v0", env_id="e", viewpoint_id="p", yaw_offset_deg=0.0,
+                intrinsics=Intrinsics(width=6, height=4, fx=3.0, fy=3.0, cx=3.0, cy=2.0),
+                camera_to_world=np.eye(4).tolist(), width=6, height=4, image="images/v0.jpg")
+    return View(**{**base, **kw})
+
+
+def test_instance_ids_round_trip_in_both_encodings(tmp_path):
+    small = np.array([[0, 1, 65535], [7, 0, 300]])
+    data, enc = codec.encode_instances(small)
+    assert enc == codec.UINT16
+    (tmp_path / "a.png").write_bytes(data)
+    assert cv2.imread(str(tmp_path / "a.png"), cv2.IMREAD_UNCHANGED).dtype == np.uint16
+    assert (codec.read_instances(tmp_path / "a.png", enc) == small).all()
+    big = np.array([[0, 65536, 16777215], [70001, 5, 1 << 20]])
+    data, enc = codec.encode_instances(big)
+    assert enc == codec.RGB24
+    (tmp_path / "b.png").write_bytes(data)
+    got = codec.read_instances(tmp_path / "b.png", enc)
+    assert got.dtype == np.int32 and (got == big).all()
+    rgb = cv2.imread(str(tmp_path / "b.png"))[..., ::-1].astype(np.int64)  # as documented: id = R*65536 + G*256 + B
+    assert ((rgb[..., 0] << 16) + (rgb[..., 1] << 8) + rgb[..., 2] == big).all()
+    with pytest.raises(ValueError, match="above 16777215"):
+        codec.encode_instances(np.array([[1 << 24]]))
+    with pytest.raises(ValueError, match="negative"):
+        codec.encode_instances(np.array([[-1, 3]]))
+
+
+def test_reading_an_instance_image_in_the_wrong_encoding_names_the_file(tmp_path):
+    data, _ = codec.encode_instances(np.array([[70000, 1]]))
+    (tmp_path / "rgb.png").write_bytes(data)
+    with pytest.raises(InputError, match=r"rgb\.png.*must say instances_encoding rgb24"):
+        codec.read_instances(tmp_path / "rgb.png", None)  # a record without an encoding is read as uint16
+    data, _ = codec.encode_instances(np.array([[7, 1]]))
+    (tmp_path / "grey.png").write_bytes(data)
+    with pytest.raises(InputError, match=r"grey\.png.*rgb24 needs an 8-bit 3-channel PNG"):
+        codec.read_instances(tmp_path / "grey.png", "rgb24")
+    with pytest.raises(InputError, match="unknown instances_encoding 'rgb48'"):
+        codec.read_instances(tmp_path / "grey.png", "rgb48")
+    with pytest.raises(InputError, match=r"missing\.png: image missing or unreadable"):
+        codec.read_instances(tmp_path / "missing.png")
+
+
+def test_depth_is_millimetres_and_out_of_range_is_no_hit(tmp_path):
+    d = np.array([[0.0, 1.2344, 65.535, 65.6], [np.nan, np.inf, 0.0004, 0.0016]], np.float32)
+    (tmp_path / "d.png").write_bytes(codec.encode_depth(d))
+    assert codec.read_depth_mm(tmp_path / "d.png").tolist() == [[0, 1234, 65535, 0], [0, 0, 0, 2]]
+    back = codec.read_depth(tmp_path / "d.png")
+    assert back.dtype == np.float32 and back[0, 1] == pytest.approx(1.234)
+    cv2.imwrite(str(tmp_path / "rgb.png"), np.zeros((2, 3, 3), np.uint8))
+    with pytest.raises(InputError, match=r"rgb\.png: depth image must be a single-channel uint16 PNG"):
+        codec.read_depth(tmp_path / "rgb.png")
+
+
+def test_view_files_written_and_read_through_view_data(tmp_path):
+    rng = np.random.default_rng(0)
+    rgb = np.zeros((4, 6, 3), np.uint8)
+    rgb[..., 0] = 230  # red: a reader that returned BGR would see blue
+    depth = rng.uniform(0.5, 3, (4, 6))
+    ids = rng.integers(65530, 65545, (4, 6))  # some above 65535: rgb24
+    fields = codec.write_view_files(tmp_path, "v0", rgb, depth, ids)
+    assert fields == {"image": "images/v0.jpg", "depth": "depth/v0.png", "instances": "instances/v0.png",
+                      "instances_encoding": "rgb24"}
+    vd = codec.ViewData(_view(**fields), tmp_path)
+    assert (vd.instances() == ids).all()
+    assert np.abs(vd.depth_m() - depth).max() <= 0.0005 + 1e-6
+    assert vd.rgb().shape == (4, 6, 3) and np.abs(vd.rgb().astype(int) - rgb).max() < 8  # JPEG
+    # without instances and depth; an encoded JPEG kept byte for byte
+    jpeg = codec.encode_jpeg(rgb, 80)
+    fields = codec.write_view_files(tmp_path, "v1", jpeg=jpeg)
+    assert fields["depth"] is None and fields["instances"] is None and fields["instances_encoding"] is None
+    assert (tmp_path / fields["image"]).read_bytes() == jpeg == codec.jpeg_bytes(tmp_path / fields["image"])
+    vd = codec.ViewData(_view(view_id="v1", **fields), tmp_path)
+    assert vd.instances() is None and vd.depth_m() is None
+
+
+def test_jpeg_bytes_re_encodes_an_image_that_is_not_a_jpeg(tmp_path):
+    img = np.full((4, 4, 3), (10, 200, 30), np.uint8)
+    cv2.imwrite(str(tmp_path / "x.jpg"), img)  # opencv picks the format from the name: a real JPEG
+    assert codec.jpeg_bytes(tmp_path / "x.jpg") == (tmp_path / "x.jpg").read_bytes()
+    ok, png = cv2.imencode(".png", img)
+    (tmp_path / "p.jpg").write_bytes(png.tobytes())  # a PNG named .jpg
+    out = codec.jpeg_bytes(tmp_path / "p.jpg")
+    assert out[:2] == b"\xff\xd8"
+    assert np.abs(cv2.imdecode(np.frombuffer(out, np.uint8), cv2.IMREAD_COLOR).astype(int) - img).max() < 8
