@@ -100,3 +100,11 @@ def test_flag_errors_name_the_flag_and_config_errors_the_key():
 def test_show_and_defaults():
     assert options.show(4 / 3) == repr(4 / 3) and options.show(0.3) == "0.3" and options.show(False) == "false"
     assert options.default_of(Opts, "offsets") == [-60.0, 0.0, 60.0] and options.default_of(Opts, "label") is None
+
+
+def test_text_fields_inside_list_items():
+    class Root(BaseModel):
+        items: list[Inner] = []
+
+    assert options.parse_assignments(["items.0.name=12", "items.0.size=2"], model=Root) == {
+        "items.0.name": "12", "items.0.size": 2}

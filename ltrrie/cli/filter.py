@@ -17,29 +17,20 @@ def register(sub) -> None:
 
 
 def load_options(config: str | None, overrides: list[str]):
+    """The filter options: the config file's ``filter:`` section (or the whole file), then the ``--set`` items."""
     from pathlib import Path
 
     import yaml
-    from pydantic import ValidationError
 
-    from ltrrie.core.errors import InputError, LtrrieError
+    from ltrrie.core.options import apply_overrides, validate
     from ltrrie.stages.filters import FilterOptions
 
     section: dict = {}
     if config:
         data = yaml.safe_load(Path(config).read_text()) or {}
         section = data.get("filter", data) if isinstance(data, dict) else {}
-    for item in overrides:
-        key, sep, value = item.partition("=")
-        if not sep or "." not in key:
-            raise LtrrieError(f"--set expects FILTER.KEY=VALUE, got '{item}'")
-        name, opt = key.split(".", 1)
-        section.setdefault(name, {})[opt] = yaml.safe_load(value)
-    try:
-        return FilterOptions.model_validate(section)
-    except ValidationError as e:
-        msgs = "; ".join(f"{'.'.join(str(x) for x in err['loc'])}: {err['msg']}" for err in e.errors())
-        raise InputError(config or "--set", f"bad filter options: {msgs}") from None
+    apply_overrides(section, overrides, "--set", model=FilterOptions)
+    return validate(FilterOptions, section, config or "--set", what="bad filter options")
 
 
 def run(args) -> int:

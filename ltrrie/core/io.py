@@ -12,6 +12,7 @@ from typing import Iterable, Iterator, Optional, TypeVar
 from pydantic import BaseModel, ValidationError
 
 from ltrrie.core.errors import InputError
+from ltrrie.core.options import format_errors
 
 T = TypeVar("T", bound=BaseModel)
 
@@ -105,9 +106,8 @@ def iter_jsonl_numbered(path, model: Optional[type[T]] = None) -> Iterator[tuple
                 try:
                     obj = model.model_validate(obj)
                 except ValidationError as e:
-                    first = e.errors()[0]
-                    loc = ".".join(str(x) for x in first["loc"])
-                    raise InputError(path, f"not a valid {model.__name__}: {loc}: {first['msg']}", lineno) from None
+                    raise InputError(path, f"not a valid {model.__name__}: {format_errors(e, limit=1)}",
+                                     lineno) from None
             yield lineno, obj
 
 
@@ -133,7 +133,5 @@ def read_json(path, model: Optional[type[T]] = None):
         try:
             obj = model.model_validate(obj)
         except ValidationError as e:
-            first = e.errors()[0]
-            loc = ".".join(str(x) for x in first["loc"])
-            raise InputError(path, f"not a valid {model.__name__}: {loc}: {first['msg']}") from None
+            raise InputError(path, f"not a valid {model.__name__}: {format_errors(e, limit=1)}") from None
     return obj

@@ -69,6 +69,9 @@ def _field_at(model, key: str):
     node = model
     field = None
     for part in key.split("."):
+        if part.isdigit() and typing.get_origin(node) is list and field is not None:
+            node, _ = _strip_optional(typing.get_args(node)[0])  # a list item: the item's model
+            continue
         if not (isinstance(node, type) and issubclass(node, BaseModel)):
             return None
         field = node.model_fields.get(part)

@@ -11,9 +11,12 @@ from pathlib import Path
 from typing import Any, Literal, Optional
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from ltrrie.core.errors import InputError
+from ltrrie.core.options import apply_overrides, validate
+
+__all__ = ["BuildConfig", "apply_overrides", "canonical_hash", "load_config"]
 
 
 class Strict(BaseModel):
@@ -85,45 +88,6 @@ class BuildConfig(Strict):
     executor: ExecutorConfig = Field(default_factory=ExecutorConfig)
 
 
-def _format_error(path, e: ValidationError) -> str:
-    parts = []
-    for err in e.errors():
-        key = ".".join(str(x) for x in err["loc"])
-        parts.append(f"key '{key}': {err['msg']}")
-    return "; ".join(parts)
-
-
-def apply_overrides(data: dict, overrides: list[str], path="--set") -> dict:
-    """Apply ``key.sub=value`` overrides (value parsed as YAML; list items by index, e.g. scenes.0.root=/x)."""
-    for item in overrides or []:
-        if "=" not in item:
-            raise InputError(path, f"override '{item}' is not key=value")
-        key, raw = item.split("=", 1)
-        value = yaml.safe_load(raw) if raw != "" else ""
-        node: Any = data
-        parts = key.split(".")
-        for i, part in enumerate(parts):
-            last = i == len(parts) - 1
-            if isinstance(node, list):
-                if not part.isdigit():
-                    raise InputError(path, f"override '{key}': '{part}' must be a list index")
-                idx = int(part)
-                while len(node) <= idx:
-                    node.append({})
-                if last:
-                    node[idx] = value
-                else:
-                    node = node[idx]
-            else:
-                if last:
-                    node[part] = value
-                else:
-                    if node.get(part) is None:
-                        node[part] = [] if parts[i + 1].isdigit() else {}
-                    node = node[part]
-    return data
-
-
 def load_config(path, overrides: list[str] | None = None) -> BuildConfig:
     path = Path(path)
     if not path.exists():
@@ -135,11 +99,8 @@ def load_config(path, overrides: list[str] | None = None) -> BuildConfig:
         raise InputError(path, f"not valid YAML: {e}", None if line is None else line + 1) from None
     if not isinstance(data, dict):
         raise InputError(path, "the config must be a mapping of keys")
-    data = apply_overrides(data, overrides or [])
-    try:
-        cfg = BuildConfig.model_validate(data)
-    except ValidationError as e:
-        raise InputError(path, _format_error(path, e)) from None
+    data = apply_overrides(data, overrides or [], model=BuildConfig)
+    cfg = validate(BuildConfig, data, path)
     # Resolve relative scene roots against the config file's folder.
     for s in cfg.scenes:
         p = Path(s.root).expanduser()

@@ -10,9 +10,8 @@ import importlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from pydantic import ValidationError
-
 from ltrrie.core.errors import InputError
+from ltrrie.core.options import validate
 
 
 @dataclass(frozen=True)
@@ -77,13 +76,9 @@ def validate_stage_options(cfg, path) -> None:
         section = getattr(cfg, stage.name) or {}
         msgs = [f"key '{stage.name}.{k}': unknown option (known: {', '.join(sorted(stage.known_options()))})"
                 for k in stage.unknown_options(section)]
-        if not msgs:
-            try:
-                stage.make_options(section)
-            except ValidationError as e:
-                msgs = [f"key '{stage.name}.{'.'.join(str(x) for x in err['loc'])}': {err['msg']}" for err in e.errors()]
         if msgs:
             raise InputError(path, "; ".join(msgs))
+        validate(stage.load_options_model(), section, path, prefix=stage.name)
 
 
 def clear_outputs(env_dir: Path, stage: Stage) -> None:
