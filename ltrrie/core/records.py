@@ -68,6 +68,8 @@ class Scene(Record):
     has_semantics: bool = False
     objects: list[SceneObject] = []
     files: dict[str, str] = Field(default_factory=dict, description="source files by role (absolute or as given)")
+    reader: Optional[str] = Field(None, description="the scene source plug-in that reads `files` again, where it is "
+                                  "not `source` (mp3d-panoramas: MP3D scans seen through their skybox panoramas)")
     unmapped_raw_categories: list[str] = Field(default_factory=list)
     world_frame: str = WORLD_FRAME
     ltrrie_version: Optional[str] = None
@@ -113,6 +115,12 @@ class View(Record):
     no_hit_pixels: Optional[int] = None
     instances_encoding: Optional[str] = Field(None, description="how instances/<view>.png stores ids: 'uint16' (one 16-bit channel) or 'rgb24' (8-bit RGB, id = R * 65536 + G * 256 + B) when ids exceed 65535")
     timestamp_ns: Optional[int] = None
+    view_index: Optional[int] = Field(None, description="skybox views: the Matterport3DSimulator's view index 0..35 "
+                                      "(heading (k mod 12) x 30 degrees, elevation (k div 12 - 1) x 30 degrees)")
+    heading_deg: Optional[float] = Field(None, description="skybox views: heading from world +y towards +x")
+    elevation_deg: Optional[float] = Field(None, description="skybox views: elevation, positive up")
+    lab_image_name: Optional[str] = Field(None, description="skybox views: the lab's image path "
+                                          "<scan>/<viewpoint>/idNN.jpg (MultiRankIt's EXTRACTED_IMGS_)")
     scale_known: bool = True
     pixel_convention: str = PIXEL_CONVENTION
     camera_frame: str = CAMERA_FRAME

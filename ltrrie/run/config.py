@@ -34,7 +34,9 @@ class DemoSource(Strict):
 
 class SceneRoot(Strict):
     root: str = Field(description="folder to scan (HM3D split folder or root, MP3D root, or a mesh folder)")
-    source: Literal["auto", "hm3d", "mp3d", "generic"] = "auto"
+    source: Literal["auto", "hm3d", "mp3d", "mp3d-panoramas", "generic"] = "auto"
+    connectivity: Optional[str] = Field(None, description="mp3d-panoramas: folder of the <scan>_connectivity.json "
+                                        "files (default: a connectivity/ folder beside the scans or above them)")
     only: list[str] = Field(default_factory=list, description="keep only these env ids (empty: all)")
     limit: Optional[int] = Field(None, ge=1, description="keep the first N environments (sorted by env id)")
 
@@ -103,10 +105,13 @@ def load_config(path, overrides: list[str] | None = None) -> BuildConfig:
     cfg = validate(BuildConfig, data, path)
     # Resolve relative scene roots against the config file's folder.
     for s in cfg.scenes:
-        p = Path(s.root).expanduser()
-        if not p.is_absolute():
-            p = (path.parent / p).resolve()
-        s.root = str(p)
+        for key in ("root", "connectivity"):
+            if getattr(s, key) is None:
+                continue
+            p = Path(getattr(s, key)).expanduser()
+            if not p.is_absolute():
+                p = (path.parent / p).resolve()
+            setattr(s, key, str(p))
     from ltrrie.run.stages import validate_stage_options
 
     validate_stage_options(cfg, path)

@@ -86,6 +86,7 @@ class DemoHome:
     seed: int
     texture_size: int
     stairs: Optional[list] = None  # footprint [x0, y0, x1, y1] of the flight, two-storey homes
+    panoramas: Optional[list] = None  # the panorama layout's DemoPanorama records (ltrrie.synth.panoramas)
 
     def to_dict(self) -> dict:
         """JSON-ready ground truth (paths as strings)."""
@@ -116,8 +117,12 @@ def _floors_for(source: str, k: int, rng: np.random.Generator) -> int:
     return int(rng.integers(1, 3))
 
 
-def generate(out, hm3d: int = 2, mp3d: int = 1, seed: int = 0, size: str = "small") -> list[DemoHome]:
-    """Write ``hm3d`` HM3D-layout and ``mp3d`` MP3D-layout homes under ``out``; returns their ground truth."""
+def generate(out, hm3d: int = 2, mp3d: int = 1, seed: int = 0, size: str = "small", mp3d_panoramas: bool = False,
+             skybox_size: int = 1024, panoramas_per_floor: int = 6) -> list[DemoHome]:
+    """Write ``hm3d`` HM3D-layout and ``mp3d`` MP3D-layout homes under ``out``; returns their ground truth.
+    ``mp3d_panoramas``: the MP3D homes in the Matterport3DSimulator's layout instead of habitat's
+    (``OUT/mp3d/v1/scans/<scan>/`` with skybox faces of ``skybox_size`` px, ``panoramas_per_floor`` panoramas per
+    storey, ``OUT/mp3d/connectivity/``; see :mod:`ltrrie.synth.panoramas`)."""
     if size not in SIZES:
         raise ValueError(f"size must be one of {sorted(SIZES)}, not {size!r}")
     out = Path(out)
@@ -142,7 +147,12 @@ def generate(out, hm3d: int = 2, mp3d: int = 1, seed: int = 0, size: str = "smal
             else:
                 split, folder, env_id = None, out / "mp3d" / scene_id, f"mp3d-{scene_id}"
             floors = _floors_for(source, k, id_rng)
-            homes.append(build_home(source, scene_id, env_id, split, folder, home_seed, size, floors, textures))
+            home = build_home(source, scene_id, env_id, split, folder, home_seed, size, floors, textures)
+            if source == "mp3d" and mp3d_panoramas:
+                from ltrrie.synth.panoramas import panorama_home
+
+                home = panorama_home(home, out / "mp3d", home_seed, skybox_size, panoramas_per_floor)
+            homes.append(home)
     return homes
 
 
