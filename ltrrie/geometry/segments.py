@@ -4,21 +4,25 @@ frames and door leaves are left out.
 
 On the floor's raster of the navigable grid (:class:`ltrrie.geometry.navgrid.NavGrid`, 5 cm cells):
 
-1. local ceiling: a ray cast up from every floor cell that holds no obstacle; cells without one take the value of the
+1. local ceiling: a ray cast up from every cell of open floor (free for the robot, in a free region of at least
+   ``min_open_area_m2``: not the hollow inside of a wardrobe); cells without one take the value of the
    nearest cell that has one, smoothed by a median over ``ceiling_window`` metres (a lamp is not the ceiling);
-2. top: a ray cast down from ``start_below_ceiling`` under the local ceiling through every cell that is an obstacle
-   in the robot's height band or that is no floor (under a closed box: a sofa, a refrigerator), i.e. where something
-   *stands*, not hangs on a wall or from the ceiling; the cell's top is the first upward-facing surface it hits. A
-   wall reaches the ceiling: the ray starts inside it or beside a vertical sheet and finds the floor, so a wall cell
-   has no top above the floor;
+2. top: a ray cast down from ``start_below_ceiling`` under the local ceiling through every cell that is not open
+   floor (obstacles in the robot's height band, cells near them, no floor, the hollow inside of furniture); the
+   cell's top is the first upward-facing surface it hits. A wall reaches the ceiling: the ray starts inside it or
+   beside a vertical sheet and finds the floor, so a wall cell has no top above the floor; a lamp or a wall cabinet
+   over open floor is not looked at (it does not stand there);
 3. a cell belongs to a segment when its top is at least ``min_height`` above the floor and at least
    ``ceiling_clearance`` below the local ceiling;
 4. segments are the 4-connected regions of those cells, split where neighbouring tops differ by more than
    ``height_jump`` (a bookshelf beside a sofa are two things); a region is dropped when it is smaller than
    ``min_area_m2`` or larger than ``max_area_m2``, thinner than ``min_thickness`` everywhere (a wall-like strip:
-   door leaf, railing, a partition), or when its tops spread over more than ``max_top_spread`` (a flight of stairs);
-5. a dropped strip or small region that touches a kept segment is part of it (a headboard and its bed, the back and
-   arms of a sofa, the rim of a bathtub), so its box reaches up to the strip's top.
+   door leaf, railing, a partition), when its tops spread over more than ``max_top_spread`` (a flight of stairs), or
+   when it touches the void, cells where the down ray finds nothing (the wall under a window, with nothing but the
+   outside beyond it);
+5. a dropped strip or small region that touches a kept segment, and whose box reaches at most ``merge_margin``
+   beyond that segment's, is part of it (a headboard and its bed, the back and arms of a sofa, the rim of a
+   bathtub; not a window over a toilet), so the segment's box reaches up to the strip's top.
 
 Each segment has a 3D box: its cells' extent in x/y, from the floor surface to its highest top in z. Segment ids are
 ``f<floor>-s<k>``, numbered in raster order (deterministic for the same scene and parameters).
@@ -39,6 +43,7 @@ class SegmentParams:
     ceiling_clearance: float = 0.3  # a top at least this far below the local ceiling (walls, built-ins reach it)
     start_below_ceiling: float = 0.1  # the down rays start this far below the local ceiling
     max_ceiling: float = 6.0  # an up ray longer than this finds no ceiling (outside, a stairwell)
+    min_open_area_m2: float = 1.0  # free regions this large are open floor (their up rays find the ceiling)
     default_ceiling: float = 2.5  # ceiling height above the floor when no cell has one
     ceiling_window: float = 0.5  # metres: median window smoothing the local ceiling
     min_up_normal: float = 0.5  # the top surface's unit normal has z at least this (an upward-facing surface)
@@ -47,6 +52,7 @@ class SegmentParams:
     max_area_m2: float = 12.0
     min_thickness: float = 0.15  # narrower than this everywhere: a wall-like strip, not a thing
     max_top_spread: float = 0.6  # p90 - p10 of the tops above this: stairs
+    merge_margin: float = 0.3  # a strip joins a touching segment when its box reaches at most this far beyond
 
 
 @dataclass
@@ -70,12 +76,26 @@ class Segment:
                 "cells": int(len(self.cells))}
 
 
+def open_floor(grid, p: SegmentParams) -> np.ndarray:
+    """Floor cells where the robot could stand, in free regions of at least ``min_open_area_m2``: the hollow inside
+    of a closed piece of furniture (a refrigerator, a wardrobe) is floor too, but its ceiling is the furniture's top."""
+    from scipy import ndimage
+
+    labels, n = ndimage.label(grid.free)
+    if n == 0:
+        return grid.free
+    sizes = np.bincount(labels.ravel()) * grid.resolution ** 2
+    big = sizes >= p.min_open_area_m2
+    big[0] = False
+    return big[labels]
+
+
 def local_ceiling(caster: Caster, grid, p: SegmentParams) -> np.ndarray:
     """(ny, nx) world height of the ceiling over every cell of the grid's raster (see the module doc, step 1)."""
     from scipy import ndimage
 
     shape = grid.floor_mask.shape
-    probe = grid.floor_mask & ~grid.occupied
+    probe = open_floor(grid, p)
     rr, cc = np.nonzero(probe)
     ceiling = np.full(shape, np.nan)
     if len(rr):
@@ -94,21 +114,22 @@ def local_ceiling(caster: Caster, grid, p: SegmentParams) -> np.ndarray:
 
 
 def floor_base(grid) -> np.ndarray:
-    """(ny, nx) height of the floor under every cell: the surface height of the nearest floor cell that holds no
-    obstacle (under a bathtub or a box the floor ray stops on the object, not on the floor)."""
+    """(ny, nx) height of the floor under every cell: the surface height of the nearest free floor cell (in a
+    bathtub or under a box the floor ray stops on the object, not on the floor)."""
     from scipy import ndimage
 
-    known = grid.floor_mask & ~grid.occupied & np.isfinite(grid.z)
+    known = grid.free & np.isfinite(grid.z)
     if not known.any():
         return np.full(grid.floor_mask.shape, float(grid.floor.height))
     _, (ir, ic) = ndimage.distance_transform_edt(~known, return_indices=True)
     return grid.z[ir, ic].astype(np.float64)
 
 
-def top_heights(caster: Caster, grid, ceiling: np.ndarray, p: SegmentParams) -> np.ndarray:
-    """(ny, nx) world height of the highest upward-facing surface under the local ceiling over each cell that is an
-    obstacle or no floor (nan elsewhere, and where the ray finds nothing facing up)."""
-    rr, cc = np.nonzero(grid.occupied | ~grid.floor_mask)
+def top_heights(caster: Caster, grid, ceiling: np.ndarray, p: SegmentParams) -> tuple[np.ndarray, np.ndarray]:
+    """(ny, nx) world height of the highest upward-facing surface under the local ceiling over each cell that is not
+    open floor (nan elsewhere, and where the ray finds nothing facing up); and the void: cells whose ray finds
+    nothing at all (outside the scanned building)."""
+    rr, cc = np.nonzero(~open_floor(grid, p))
     top = np.full(grid.occupied.shape, np.nan)
     if len(rr) == 0:
         return top
@@ -117,7 +138,9 @@ def top_heights(caster: Caster, grid, ceiling: np.ndarray, p: SegmentParams) -> 
     hits = caster.cast(o, np.array([0.0, 0.0, -1.0]))
     ok = hits.hit & (hits.normal[:, 2] >= p.min_up_normal)
     top[rr[ok], cc[ok]] = z0[ok] - hits.t[ok]
-    return top
+    void = np.zeros(grid.occupied.shape, bool)
+    void[rr[~hits.hit], cc[~hits.hit]] = True
+    return top, void
 
 
 def _split_by_height(mask: np.ndarray, top: np.ndarray, jump: float) -> tuple[np.ndarray, int]:
@@ -158,7 +181,8 @@ def floor_segments(caster: Caster, grid, params: Optional[SegmentParams] = None)
     p = params or SegmentParams()
     res = grid.resolution
     ceiling = local_ceiling(caster, grid, p)
-    top = top_heights(caster, grid, ceiling, p)
+    top, void = top_heights(caster, grid, ceiling, p)
+    near_void = ndimage.binary_dilation(void, structure=np.ones((3, 3), bool))
     base = floor_base(grid)
     with np.errstate(invalid="ignore"):
         mask = np.isfinite(top) & (top >= base + p.min_height) & (top <= ceiling - p.ceiling_clearance)
@@ -172,11 +196,11 @@ def floor_segments(caster: Caster, grid, params: Optional[SegmentParams] = None)
         area = float(sub.sum()) * res * res
         tops = top[sl][sub]
         p10, p90 = np.percentile(tops, [10, 90])
-        if area > p.max_area_m2 or p90 - p10 > p.max_top_spread:
+        if area > p.max_area_m2 or p90 - p10 > p.max_top_spread or near_void[sl][sub].any():
             continue
         thick = _thickness(sub, res)
         kind[k] = 2 if (area < p.min_area_m2 or thick < p.min_thickness) else 1
-    labels = _merge_parts(labels, kind)
+    labels = _merge_parts(labels, kind, slices, int(round(p.merge_margin / res)))
     out: list[Segment] = []
     for k, sl in enumerate(ndimage.find_objects(labels), start=1):
         if sl is None or kind[k] != 1:
@@ -204,9 +228,10 @@ def _thickness(mask: np.ndarray, res: float) -> float:
     return (2.0 * float(ndimage.distance_transform_edt(np.pad(mask, 1)).max()) - 1.0) * res
 
 
-def _merge_parts(labels: np.ndarray, kind: np.ndarray) -> np.ndarray:
+def _merge_parts(labels: np.ndarray, kind: np.ndarray, slices, margin: int) -> np.ndarray:
     """Relabel every part (kind 2) that touches kept regions (kind 1) as the kept region it shares the most
-    4-neighbour cell pairs with (the lowest label on a tie); parts touching none keep their label."""
+    4-neighbour cell pairs with (the lowest label on a tie), when the part's bounding box reaches at most ``margin``
+    cells beyond that region's (a headboard, not a window over a toilet); other parts keep their label."""
     out = labels.copy()
     pairs = []
     for a, b in ((labels[:, :-1], labels[:, 1:]), (labels[:-1, :], labels[1:, :])):
@@ -217,6 +242,15 @@ def _merge_parts(labels: np.ndarray, kind: np.ndarray) -> np.ndarray:
     if len(pairs) == 0:
         return out
     keys, counts = np.unique(pairs, axis=0, return_counts=True)
+
+    def fits(part: int, region: int) -> bool:
+        a, b = slices[part - 1], slices[region - 1]
+        return all(sa.start >= sb.start - margin and sa.stop <= sb.stop + margin for sa, sb in zip(a, b))
+
+    ok = np.array([fits(int(a), int(b)) for a, b in keys], bool)
+    keys, counts = keys[ok], counts[ok]
+    if len(keys) == 0:
+        return out
     order = np.lexsort((keys[:, 1], -counts, keys[:, 0]))  # per part: most shared cells first, then lowest label
     keys = keys[order]
     first = np.ones(len(keys), bool)

@@ -1,0 +1,340 @@
+"""3D instances from 2D boxes: lift a detection box into the world with the view's depth and pose, and associate the
+lifted detections of one environment across views into instances. For detectors that output boxes only (owlv2,
+coco-json, plug-ins), whose detections carry no instance id.
+
+Lifting one box (:func:`lift_box`):
+
+1. a regular grid of at most ``max_samples`` pixel centres inside the box; each with depth is back-projected into
+   the world (camera frame and pixel conventions of :mod:`ltrrie.core.frames`);
+2. points within ``floor_tolerance`` above the floor are dropped (the floor touches whatever stands on it and
+   would join it to the walls behind);
+3. the remaining samples are split into *parts*: 4-neighbours on the grid belong to one part unless their depths
+   differ by more than ``jump_abs + jump_rel * depth * stride`` (a depth edge);
+4. the object is the nearest part among those that span the box (at least ``min_span`` of its width and of its
+   height, and within ``span_slack`` of the part that spans it most): a tight box touches its object on all four
+   sides; the background behind a thin object (a chair, a table, a shelf) is farther, and an occluder in front
+   rarely spans the box as fully. Without such a part: the part with the most samples near the box centre;
+5. a target object (a small thing on or in a receptacle) loses its support: a horizontal layer of points at the
+   bottom of its part (a table top, a shelf board, a bed) holding at least ``support_fraction`` of the part and
+   reaching farther back than the rest, and the object is picked again from what is left;
+6. the surface point is the median of its points in the central half of the box (all of its points when too
+   few); what is seen is the object's front, so its world point lies behind that, on the same ray: at the depth of
+   its nearest points (10th percentile) plus half its smaller visible dimension (its thickness, guessed; at most
+   ``max_push``), never nearer than the surface point. Its extent is the ``extent_percentiles`` box of its points (and the point), its
+   size the larger of the box's metric width and height at the part's depth; ``visible_fraction`` = its samples /
+   (its samples + samples in front of it).
+
+Association (:func:`associate`): detections are joined when their classes are compatible (same class, or the
+same group), they come from different views, and their points are at most ``tau_abs + tau_rel * size`` apart (the
+larger size of the two); candidate joins are taken closest first (relative to that limit); two groups merge only
+when no view holds a detection of both (one instance never takes two boxes of one view) and their mean points are
+within the limit too (no chains). Instances are numbered by their first detection in input order.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import numpy as np
+
+
+@dataclass
+class LiftParams:
+    max_samples: int = 1600  # pixels sampled per box at most (a regular grid)
+    floor_tolerance: float = 0.04  # points this close above the floor (or below it) are floor
+    jump_abs: float = 0.04  # metres: grid neighbours further apart in depth than jump_abs + jump_rel * depth * stride
+    jump_rel: float = 0.025  # are on two sides of a depth edge
+    min_span: float = 0.5  # the object's part spans at least this share of the box's width and height
+    span_slack: float = 0.1  # ... and nearly as much as the part that spans the box most
+    support_tolerance: float = 0.02  # metres: half thickness of a support layer
+    support_fraction: float = 0.15  # a support layer holds at least this share of the part's points
+    min_points: int = 6  # a part with fewer samples is not an object
+    front_margin: float = 0.05  # metres (plus 3 % of the depth): samples nearer than the object by more are in front
+    extent_percentiles: tuple[float, float] = (5.0, 95.0)
+    thickness_share: float = 0.5  # the centre lies this share of the object's smaller visible size behind its front
+    max_push: float = 0.3  # ... but at most this far (m): shelves and wardrobes are shallow
+
+
+@dataclass
+class Lifted:
+    """A box lifted into the world, or why it could not be (``reason``; the other fields are then None)."""
+
+    point: Optional[np.ndarray] = None  # (3,) world
+    lo: Optional[np.ndarray] = None  # (3,) robust extent of its points
+    hi: Optional[np.ndarray] = None
+    size: Optional[float] = None  # metres: larger of the box's metric width and height
+    depth: Optional[float] = None  # median depth of its points (m)
+    visible_fraction: Optional[float] = None  # its samples / (its samples + samples in front of it)
+    samples: int = 0
+    reason: Optional[str] = None
+
+    @property
+    def ok(self) -> bool:
+        return self.reason is None
+
+
+def _grid(bbox, width: int, height: int, max_samples: int):
+    x0, y0, x1, y1 = (float(v) for v in bbox)
+    c0, r0 = max(0, int(math.floor(x0))), max(0, int(math.floor(y0)))
+    c1, r1 = min(width, int(math.ceil(x1))), min(height, int(math.ceil(y1)))
+    if c1 <= c0 or r1 <= r0:
+        return None
+    stride = max(1, int(math.ceil(math.sqrt((c1 - c0) * (r1 - r0) / max(1, max_samples)))))
+    cols = np.arange(c0 + (stride - 1) // 2, c1, stride)
+    rows = np.arange(r0 + (stride - 1) // 2, r1, stride)
+    if len(cols) == 0 or len(rows) == 0:
+        return None
+    return rows, cols, stride
+
+
+def _parts(d: np.ndarray, keep: np.ndarray, stride: int, p: LiftParams) -> tuple[np.ndarray, int]:
+    """Labels (-1 = none) of the depth-continuous parts of the sample grid ``d`` (rows x cols) where ``keep``.
+
+    Samples sit at the even cells of a (2R-1, 2C-1) image, the links between grid neighbours at the odd cells
+    between them, so one 4-connected ``ndimage.label`` pass finds the parts."""
+    from scipy import ndimage
+
+    R, C = d.shape
+    img = np.zeros((2 * R - 1, 2 * C - 1), bool)
+    img[::2, ::2] = keep
+    lim_h = p.jump_abs + p.jump_rel * np.maximum(d[:, :-1], d[:, 1:]) * stride
+    img[::2, 1::2] = keep[:, :-1] & keep[:, 1:] & (np.abs(d[:, :-1] - d[:, 1:]) <= lim_h)
+    lim_v = p.jump_abs + p.jump_rel * np.maximum(d[:-1], d[1:]) * stride
+    img[1::2, ::2] = keep[:-1] & keep[1:] & (np.abs(d[:-1] - d[1:]) <= lim_v)
+    labels, count = ndimage.label(img)
+    return labels[::2, ::2].astype(np.int64) - 1, count
+
+
+def _pick(labels: np.ndarray, count: int, d: np.ndarray, p: LiftParams) -> int:
+    """The object's part: the nearest part spanning the box, else the one with the most central samples; -1: none."""
+    if count == 0:
+        return -1
+    R, C = labels.shape
+    flat = labels.ravel()
+    ok = flat >= 0
+    lab = flat[ok]
+    rows = np.repeat(np.arange(R), C)[ok]
+    cols = np.tile(np.arange(C), R)[ok]
+    sizes = np.bincount(lab, minlength=count)
+    big = sizes >= p.min_points
+    if not big.any():
+        return -1
+    rmin = np.full(count, R)
+    rmax = np.full(count, -1)
+    cmin = np.full(count, C)
+    cmax = np.full(count, -1)
+    np.minimum.at(rmin, lab, rows)
+    np.maximum.at(rmax, lab, rows)
+    np.minimum.at(cmin, lab, cols)
+    np.maximum.at(cmax, lab, cols)
+    span = np.minimum((rmax - rmin + 1) / R, (cmax - cmin + 1) / C)
+    depth = np.full(count, np.inf)
+    dv = d.ravel()[ok]
+    for k in np.nonzero(big)[0]:
+        depth[k] = np.median(dv[lab == k])
+    spanning = big & (span >= max(p.min_span, float(span[big].max()) - p.span_slack))
+    if spanning.any():
+        cand = np.nonzero(spanning)[0]
+        return int(cand[np.lexsort((cand, depth[cand]))[0]])
+    wr = 1.0 - np.abs((rows + 0.5) / R * 2.0 - 1.0)
+    wc = 1.0 - np.abs((cols + 0.5) / C * 2.0 - 1.0)
+    central = np.bincount(lab, weights=wr * wc, minlength=count)
+    central[~big] = -1.0
+    return int(np.argmax(central))
+
+
+def _support_layer(z: np.ndarray, depth: np.ndarray, p: LiftParams) -> Optional[float]:
+    """Height of the support a target stands on, from its part's points (world heights ``z``, depths ``depth``):
+    the lowest horizontal layer (+- support_tolerance) in the lower half of their height range holding at least
+    support_fraction of them, with at least a fifth of them above it, and reaching farther back than the rest (a
+    table top seen past the object; the bottom band of the object's own front face is no deeper than the face).
+    None when there is none."""
+    if len(z) < 2 * p.min_points:
+        return None
+    step = p.support_tolerance
+    lo = float(z.min())
+    bins = np.floor((z - lo) / step).astype(np.int64)
+    counts = np.bincount(bins)
+    window = counts + np.append(counts[1:], 0)  # two neighbouring bins: a layer +- tolerance
+    need = p.support_fraction * len(z)
+    for b in range(min(len(window), 1 + int(0.5 * (float(z.max()) - lo) / step))):
+        if window[b] >= need:
+            h = lo + (b + 2) * step
+            layer, above = z <= h, z > h + step
+            if above.mean() < 0.2:
+                return None
+            spread = lambda x: float(np.percentile(x, 90) - np.percentile(x, 10))  # noqa: E731
+            return h if spread(depth[layer]) >= max(0.05, 2.0 * spread(depth[above])) else None
+    return None
+
+
+def lift_box(depth: np.ndarray, intrinsics, camera_to_world, bbox: Sequence[float], floor_z: Optional[float] = None,
+             target: bool = False, params: Optional[LiftParams] = None) -> Lifted:
+    """Lift one box (see the module doc). ``depth``: (H, W) metres along the optical axis, 0 = none; ``intrinsics``:
+    an object or dict with fx, fy, cx, cy; ``camera_to_world``: 4x4; ``floor_z``: world height of the floor under
+    the camera (None: unknown); ``target``: the box shows a small object (drop its support layer)."""
+    p = params or LiftParams()
+    get = (lambda k: intrinsics[k]) if isinstance(intrinsics, dict) else (lambda k: getattr(intrinsics, k))
+    fx, fy, cx, cy = (float(get(k)) for k in ("fx", "fy", "cx", "cy"))
+    H, W = depth.shape[:2]
+    g = _grid(bbox, W, H, p.max_samples)
+    if g is None:
+        return Lifted(reason="box outside the image")
+    rows, cols, stride = g
+    d = depth[np.ix_(rows, cols)].astype(np.float64)
+    valid = d > 0
+    if valid.sum() < p.min_points:
+        return Lifted(reason="no depth inside the box")
+    u = (cols + 0.5)[None, :]
+    v = (rows + 0.5)[:, None]
+    cam = np.stack([(u - cx) / fx * d, (v - cy) / fy * d, d], axis=-1)
+    T = np.asarray(camera_to_world, dtype=np.float64)
+    world = cam @ T[:3, :3].T + T[:3, 3]
+    keep = valid.copy()
+    if floor_z is not None:
+        keep &= world[..., 2] > floor_z + p.floor_tolerance
+    labels, count = _parts(d, keep, stride, p)
+    k = _pick(labels, count, d, p)
+    if k < 0:
+        return Lifted(reason="no object-sized part inside the box (all floor or too few samples)")
+    part = labels == k
+    if target:
+        h = _support_layer(world[..., 2][part], d[part], p)
+        if h is not None:
+            keep2 = keep & ~(part & (world[..., 2] <= h))
+            labels2, count2 = _parts(d, keep2, stride, p)
+            k2 = _pick(labels2, count2, d, p)
+            if k2 >= 0:
+                part = labels2 == k2
+    pts = world[part]
+    R, C = d.shape
+    rr, cc = np.nonzero(part)
+    central = (np.abs((rr + 0.5) / R - 0.5) <= 0.25) & (np.abs((cc + 0.5) / C - 0.5) <= 0.25)
+    sel = central if central.sum() >= p.min_points else np.ones(len(rr), bool)
+    surface = np.median(pts[sel], axis=0)
+    dm = float(np.median(d[part]))
+    x0, y0, x1, y1 = (float(b) for b in bbox)
+    w_m, h_m = (x1 - x0) * dm / fx, (y1 - y0) * dm / fy
+    size = max(w_m, h_m)
+    # the visible surface is the front of the object: its centre lies about half its thickness (guessed as its
+    # smaller visible dimension) behind the nearest part of it, and never in front of the surface's median
+    ds = float(np.median(d[part][sel]))
+    front = float(np.percentile(d[part], 10))
+    push = max(0.0, front + min(p.max_push, p.thickness_share * min(w_m, h_m)) - ds)
+    ray = surface - T[:3, 3]
+    point = surface + ray * (push / max(ds, 1e-6))  # moves the depth by `push` along the ray
+    lo, hi = np.percentile(pts, p.extent_percentiles, axis=0)
+    lo, hi = np.minimum(lo, point), np.maximum(hi, point)
+    ahead = valid & ~part & (d < dm - (p.front_margin + 0.03 * dm))
+    n_part, n_front = int(part.sum()), int(ahead.sum())
+    return Lifted(point=point, lo=lo, hi=hi, size=size, depth=dm, visible_fraction=n_part / (n_part + n_front),
+                  samples=n_part)
+
+
+def estimate_floor_z(points_z: np.ndarray, camera_z: float, bin_size: float = 0.02) -> Optional[float]:
+    """World height of the floor from the heights of a view's (or an environment's) points: the densest layer at
+    least 0.3 m below the camera; None when no point is that low."""
+    z = np.asarray(points_z, dtype=np.float64)
+    z = z[np.isfinite(z) & (z < camera_z - 0.3)]
+    if len(z) < 10:
+        return None
+    lo = float(z.min())
+    counts = np.bincount(np.floor((z - lo) / bin_size).astype(np.int64))
+    b = int(np.argmax(counts))
+    return lo + (b + 0.5) * bin_size
+
+
+@dataclass
+class AssociationParams:
+    tau_abs: float = 0.1  # metres
+    tau_rel: float = 0.5  # times the larger object size
+
+
+@dataclass
+class Item:
+    """One lifted detection as association sees it."""
+
+    view: str
+    cls: str
+    point: np.ndarray
+    size: float
+    group: Optional[str] = None  # classes of one group are compatible (None: only the same class)
+
+
+@dataclass
+class _Cluster:
+    members: list = field(default_factory=list)
+    views: set = field(default_factory=set)
+    total: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    size: float = 0.0
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.total / len(self.members)
+
+
+def compatible(a: Item, b: Item) -> bool:
+    return a.cls == b.cls or (a.group is not None and a.group == b.group)
+
+
+def associate(items: Sequence[Item], params: Optional[AssociationParams] = None) -> np.ndarray:
+    """Instance index (0, 1, ...) of every item (see the module doc); deterministic for the same input order."""
+    p = params or AssociationParams()
+    n = len(items)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    P = np.array([it.point for it in items], dtype=np.float64)
+    S = np.array([it.size for it in items], dtype=np.float64)
+    keys: dict = {}
+    cls = np.array([keys.setdefault(it.cls, len(keys)) for it in items])
+    gkeys: dict = {}
+    grp = np.array([-1 - i if it.group is None else gkeys.setdefault(it.group, len(gkeys))
+                    for i, it in enumerate(items)])
+    vkeys: dict = {}
+    view = np.array([vkeys.setdefault(it.view, len(vkeys)) for it in items])
+    edges = []
+    for i in range(n - 1):  # one row at a time: memory stays O(n)
+        j = np.arange(i + 1, n)
+        ok = ((cls[j] == cls[i]) | (grp[j] == grp[i])) & (view[j] != view[i])
+        j = j[ok]
+        if len(j) == 0:
+            continue
+        dist = np.linalg.norm(P[j] - P[i], axis=1)
+        lim = p.tau_abs + p.tau_rel * np.maximum(S[j], S[i])
+        near = dist <= lim
+        for jj, rel in zip(j[near], (dist / lim)[near]):
+            edges.append((float(rel), i, int(jj)))
+    edges.sort()
+    parent = list(range(n))
+    clusters = {i: _Cluster([i], {int(view[i])}, P[i].copy(), float(S[i])) for i in range(n)}
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for _, i, j in edges:
+        a, b = find(i), find(j)
+        if a == b:
+            continue
+        ca, cb = clusters[a], clusters[b]
+        if ca.views & cb.views:
+            continue
+        lim = p.tau_abs + p.tau_rel * max(ca.size, cb.size)
+        if np.linalg.norm(ca.mean - cb.mean) > lim:
+            continue
+        if b < a:
+            a, b, ca, cb = b, a, cb, ca
+        parent[b] = a
+        ca.members += cb.members
+        ca.views |= cb.views
+        ca.total += cb.total
+        ca.size = max(ca.size, cb.size)
+        del clusters[b]
+    roots = np.array([find(i) for i in range(n)])
+    _, first = np.unique(roots, return_index=True)
+    order = np.argsort(first)
+    number = {int(roots[first[k]]): rank for rank, k in enumerate(order)}
+    return np.array([number[int(r)] for r in roots], dtype=np.int64)
