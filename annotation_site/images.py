@@ -1,7 +1,8 @@
 """Resized JPEG copies of pair images, kept in a bounded in-memory cache.
 
 URLs name a pair by its random public id, a side and a width from a fixed list; the file path comes only from
-the database (checked at import to stay inside the pairs file's folder), so no URL can reach another file.
+the database, and is resolved (links followed) and checked again when served to lie inside the pairs file's
+folder or the study's ``--images-root`` (as at import), so neither a URL nor a link can reach another file.
 """
 from __future__ import annotations
 
@@ -28,9 +29,10 @@ class ImageCache:
         self._bytes = 0
         self._lock = threading.Lock()
 
-    def get(self, root: str, rel: str, width: int) -> Optional[tuple[bytes, str]]:
-        """(JPEG bytes, ETag) of the image at most ``width`` pixels wide; None when the file is not there."""
-        path = image_path(root, rel)
+    def get(self, root: str, rel: str, width: int, images_root: Optional[str] = None) -> Optional[tuple[bytes, str]]:
+        """(JPEG bytes, ETag) of the image at most ``width`` pixels wide; None when the file is not there or
+        resolves outside the allowed folders."""
+        path = image_path(root, rel, images_root)
         if path is None:
             return None
         try:
@@ -57,8 +59,19 @@ class ImageCache:
         return data, etag
 
 
+def read_file(path: str) -> Optional[bytes]:
+    """The bytes of the (already resolved) file, not following a link that replaced it since; None if gone."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except OSError:
+        return None
+    with os.fdopen(fd, "rb") as f:
+        return f.read()
+
+
 def resize_jpeg(path: str, width: int) -> Optional[bytes]:
-    img = cv2.imdecode(np.fromfile(path, dtype=np.uint8), cv2.IMREAD_COLOR)
+    raw = read_file(path)
+    img = cv2.imdecode(np.frombuffer(raw, dtype=np.uint8), cv2.IMREAD_COLOR) if raw else None
     if img is None:
         return None
     h, w = img.shape[:2]

@@ -30,9 +30,10 @@ def free_port() -> int:
 class Server:
     """``ltrrie annotate serve DB`` in a child process."""
 
-    def __init__(self, db: str, port: Optional[int] = None, workers: int = 1, log_path: Optional[str] = None):
+    def __init__(self, db: str, port: Optional[int] = None, workers: int = 1, log_path: Optional[str] = None,
+                 args: tuple[str, ...] = ()):
         self.db, self.port, self.workers = db, port or free_port(), workers
-        self.log_path = log_path
+        self.log_path, self.args = log_path, tuple(args)
         self.proc: Optional[subprocess.Popen] = None
 
     @property
@@ -42,7 +43,7 @@ class Server:
     def start(self, timeout: float = 30.0) -> "Server":
         log = open(self.log_path, "ab") if self.log_path else subprocess.DEVNULL
         self.proc = subprocess.Popen([sys.executable, "-m", "ltrrie", "annotate", "serve", self.db, "--port",
-                                      str(self.port), "--workers", str(self.workers)],
+                                      str(self.port), "--workers", str(self.workers), *self.args],
                                      stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         deadline = time.monotonic() + timeout
         import urllib.request

@@ -32,6 +32,17 @@ class SiteSetting(Base):
     value: Mapped[str] = mapped_column(Text)
 
 
+class AdminSession(Base):
+    """A login on /admin; its signed cookie names the row. Logging out sets ``ended_at`` (so a copied cookie is
+    refused from then on); "log out everywhere" and a new admin token end them all."""
+
+    __tablename__ = "admin_sessions"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    created_at: Mapped[float] = mapped_column(Float)
+    expires_at: Mapped[float] = mapped_column(Float)
+    ended_at: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
+
+
 class Study(Base):
     __tablename__ = "studies"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -51,6 +62,8 @@ class Pair(Base):
     pub: Mapped[str] = mapped_column(String(32), unique=True, comment="random public id used in image URLs")
     env_id: Mapped[str] = mapped_column(String(256))
     image_root: Mapped[str] = mapped_column(Text, comment="folder the record's image paths are relative to")
+    images_root: Mapped[Optional[str]] = mapped_column(
+        Text, nullable=True, comment="another folder the images may resolve into (annotate init --images-root)")
     data: Mapped[dict[str, Any]] = mapped_column(JSON, comment="the ltrrie.core.records.Pair record")
     is_gold: Mapped[bool] = mapped_column(Boolean, default=False)
     gold: Mapped[Optional[dict[str, Any]]] = mapped_column(JSON, nullable=True, comment="what a gold task expects")

@@ -20,7 +20,7 @@ from sqlalchemy.exc import IntegrityError
 from annotation_site import qc
 from annotation_site.db import Database
 from annotation_site.models import Annotation, Annotator, Invite, Lease, Pair, Study, Task, WorkSession
-from annotation_site.security import Keys, new_id, sha256_hex
+from annotation_site.security import Keys, is_annotator_hash, is_id, new_id, sha256_hex
 from annotation_site.studies import merged_config
 
 PLATFORMS = ("prolific", "mturk", "invite", "sosci", "api")
@@ -58,6 +58,10 @@ def _locking(db: Database):
 
 
 # -- entering --------------------------------------------------------------------------------------------------
+def _printable(value) -> bool:
+    return isinstance(value, str) and len(value) <= 200 and not any(ord(c) < 32 or ord(c) == 127 for c in value)
+
+
 def enter(db: Database, keys: Keys, study: Study, platform: str, platform_id: str, platform_session: str = "",
           params: Optional[dict] = None, invite_token: Optional[str] = None) -> Entry:
     """Find or create the annotator and their session for this visit."""
@@ -70,8 +74,11 @@ def enter(db: Database, keys: Keys, study: Study, platform: str, platform_id: st
     elif cfg["entry"] == "invite":
         raise QueueError(403, "invite_only", "this study is open by invite link only")
     for name, value in (("worker id", platform_id), ("session id", platform_session), ("invite", invite_token or "")):
-        if not isinstance(value, str) or len(value) > 200 or any(ord(c) < 32 or ord(c) == 127 for c in value):
+        if not _printable(value):
             raise QueueError(400, "bad_id", f"{name} must be at most 200 printable characters")
+    for key, value in (params or {}).items():
+        if not (_printable(key) and _printable(value)):
+            raise QueueError(400, "bad_param", "entry parameters must be at most 200 printable characters each")
     if platform != "invite" and not platform_id.strip():
         raise QueueError(400, "missing_id", "the entry link carries no worker id")
     now = time.time()
@@ -286,7 +293,7 @@ def progress(db: Database, study: Study, session_id: str) -> tuple[int, int, Opt
 
 def get_lease(db: Database, lease_id: str, annotator_id: int) -> tuple[Lease, Pair]:
     with db.read() as s:
-        lease = s.get(Lease, lease_id) if isinstance(lease_id, str) and len(lease_id) <= 64 else None
+        lease = s.get(Lease, lease_id) if is_id(lease_id) else None
         if lease is None:
             raise QueueError(404, "no_such_task", "no such task")
         if lease.annotator_id != annotator_id:
@@ -347,6 +354,8 @@ def submit(db: Database, study: Study, session_id: str, annotator_id: int, lease
            sub: Submission, now: Optional[float] = None) -> tuple[Annotation, bool]:
     """Store the annotation of a task once. The same submission key again returns the stored annotation
     (``created`` False): a double click or a retry never makes a second one."""
+    if not is_id(lease_id):
+        raise QueueError(404, "no_such_task", "no such task")
     try:
         return _submit(db, study, session_id, annotator_id, lease_id, sub, now)
     except IntegrityError:  # the same key raced in twice at once (PostgreSQL): the other one is stored
@@ -447,7 +456,7 @@ def review_annotation(db: Database, study_id: int, annotation_id: str, status: s
     if status not in REVIEW_STATUSES:
         raise QueueError(422, "bad_status", f"status must be one of {', '.join(REVIEW_STATUSES)}")
     def tx(s) -> Annotation:
-        ann = s.get(Annotation, annotation_id) if len(annotation_id) <= 64 else None
+        ann = s.get(Annotation, annotation_id) if is_id(annotation_id) else None
         if ann is None or ann.study_id != study_id:
             raise QueueError(404, "no_such_annotation", "no such annotation")
         if not db.is_sqlite:  # task first, then the annotation (the order submissions lock in)
@@ -467,6 +476,8 @@ def review_annotator(db: Database, study_id: int, annotator_hash: str, status: s
     if status not in REVIEW_STATUSES:
         raise QueueError(422, "bad_status", f"status must be one of {', '.join(REVIEW_STATUSES)}")
     now = time.time()
+    if not is_annotator_hash(annotator_hash):
+        raise QueueError(404, "no_such_annotator", "no such annotator")
 
     def tx(s) -> dict:
         ann = s.scalar(select(Annotator).where(Annotator.study_id == study_id, Annotator.hash == annotator_hash))

@@ -1,52 +1,24 @@
-"""The study owner's side: the admin page (login with the admin token) and its JSON API (Bearer admin token)."""
+"""The study owner's side: the admin page (login with the admin token starts a server-side admin session; log
+out, or log out everywhere) and its JSON API (Bearer admin token)."""
 from __future__ import annotations
 
+import re
 from typing import Literal, Optional
+from urllib.parse import quote
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
 from pydantic import BaseModel, ConfigDict
 from sqlalchemy import select
 
-from annotation_site import queue, review
-from annotation_site.app import ADMIN_COOKIE, bearer, check_csrf, is_https
+from annotation_site import queue, review, security
+from annotation_site.auth import admin_for_change, current_admin, failed, guard, is_https
 from annotation_site.models import Study
 from annotation_site.queue import QueueError
-from annotation_site.routes_api import ERRORS
-from annotation_site.routes_pages import _form, _in_thread, render
+from annotation_site.site import ADMIN_COOKIE
+from annotation_site.web import ERRORS, in_thread, read_form, render
 
 router = APIRouter()
-
-
-class Admin:
-    def __init__(self, via_cookie: bool, nonce: str = ""):
-        self.via_cookie, self.nonce = via_cookie, nonce
-
-    @property
-    def csrf_scope(self) -> str:
-        return "a|" + self.nonce
-
-
-def current_admin(request: Request, required: bool = True) -> Optional[Admin]:
-    keys = request.app.state.site.keys()
-    token = bearer(request)
-    if token is not None:
-        if keys.check_admin_token(token):
-            return Admin(False)
-    else:
-        payload = keys.verify(request.cookies.get(ADMIN_COOKIE), "a")
-        if payload:
-            return Admin(True, str(payload.get("n", "")))
-    if required:
-        raise QueueError(401, "not_admin", "admin token missing or wrong")
-    return None
-
-
-def admin_for_change(request: Request, form_token: Optional[str] = None) -> Admin:
-    a = current_admin(request)
-    if a.via_cookie:
-        check_csrf(request, a.csrf_scope, form_token)
-    return a
 
 
 def _study(request: Request, name: str) -> Study:
@@ -131,29 +103,53 @@ def api_review_annotator(study: str, annotator: str, body: ReviewIn, request: Re
 def admin_index(request: Request):
     a = current_admin(request, required=False)
     if a is None:
-        return render(request, "admin_login.html", error=None)
+        response = render(request, "admin_login.html", error=None)
+        if request.cookies.get(ADMIN_COOKIE):  # a session that has ended: the browser need not send it again
+            response.delete_cookie(ADMIN_COOKIE, path="/")
+        return response
     db = request.app.state.site.db
     with db.read() as s:
         studies = [review.overview(s, st) for st in s.scalars(select(Study).order_by(Study.id)).all()]
-    return render(request, "admin_index.html", studies=studies, csrf=request.app.state.site.keys().csrf(a.csrf_scope))
+        sessions = security.admin_session_count(s)
+    return render(request, "admin_index.html", studies=studies, sessions=sessions, via_cookie=a.via_cookie,
+                  csrf=request.app.state.site.keys().csrf(a.csrf_scope))
 
 
 @router.post("/admin/login", include_in_schema=False)
 async def admin_login(request: Request):
-    form = await _form(request)
-    keys = request.app.state.site.keys()
+    form = await read_form(request)
+    guard(request, "admin")
+    site = request.app.state.site
+    keys = site.keys()
     if not keys.check_admin_token(form.get("token", "").strip()):
+        failed(request, "admin")
         return render(request, "admin_login.html", status_code=401, error="That admin token is not right.")
+    sid, expires = await in_thread(site.db.run, security.start_admin_session)
     response = RedirectResponse("/admin", status_code=303)
-    response.set_cookie(ADMIN_COOKIE, keys.admin_session_token(), httponly=True, samesite="strict", secure=is_https(request),
-                        max_age=12 * 3600, path="/")
+    response.set_cookie(ADMIN_COOKIE, keys.admin_session_token(sid, expires), httponly=True, samesite="strict",
+                        secure=is_https(request), max_age=security.ADMIN_TTL_S, path="/")
     return response
 
 
 @router.post("/admin/logout", include_in_schema=False)
 async def admin_logout(request: Request):
-    form = await _form(request)
+    """End this admin session on the server (a copy of its cookie is refused from now on)."""
+    form = await read_form(request)
+    a = admin_for_change(request, form.get("csrf_token"))
+    if a.via_cookie:
+        await in_thread(request.app.state.site.db.run, lambda s: security.end_admin_sessions(s, a.session_id))
+    response = RedirectResponse("/admin", status_code=303)
+    response.delete_cookie(ADMIN_COOKIE, path="/")
+    return response
+
+
+@router.post("/admin/logout-everywhere", include_in_schema=False)
+async def admin_logout_everywhere(request: Request):
+    """End every admin session (all browsers); the admin token itself stays valid (change it with
+    ``ltrrie annotate init DB --admin-password``)."""
+    form = await read_form(request)
     admin_for_change(request, form.get("csrf_token"))
+    await in_thread(request.app.state.site.db.run, security.end_admin_sessions)
     response = RedirectResponse("/admin", status_code=303)
     response.delete_cookie(ADMIN_COOKIE, path="/")
     return response
@@ -166,7 +162,7 @@ def admin_study(study: str, request: Request, status: Optional[str] = None, page
         return RedirectResponse("/admin", status_code=303)
     st = _study(request, study)
     status = status if status in ("pending", "accepted", "rejected") else None
-    page = max(0, min(int(page), 100000))
+    page = max(0, min(page, 100000))
     per_page = 20
     with request.app.state.site.db.read() as s:
         overview = review.overview(s, st)
@@ -178,28 +174,26 @@ def admin_study(study: str, request: Request, status: Optional[str] = None, page
 
 @router.post("/admin/studies/{study}/annotations/{annotation_id}/review", include_in_schema=False)
 async def admin_review_annotation(study: str, annotation_id: str, request: Request):
-    form = await _form(request)
+    form = await read_form(request)
     admin_for_change(request, form.get("csrf_token"))
     st = _study(request, study)
-    await _in_thread(queue.review_annotation, request.app.state.site.db, st.id, annotation_id, form.get("status", ""))
+    await in_thread(queue.review_annotation, request.app.state.site.db, st.id, annotation_id, form.get("status", ""))
     return RedirectResponse(_back(study, form), status_code=303)
 
 
 @router.post("/admin/studies/{study}/annotators/{annotator}/review", include_in_schema=False)
 async def admin_review_annotator(study: str, annotator: str, request: Request):
-    form = await _form(request)
+    form = await read_form(request)
     admin_for_change(request, form.get("csrf_token"))
     st = _study(request, study)
-    await _in_thread(queue.review_annotator, request.app.state.site.db, st.id, annotator, form.get("status", ""))
+    await in_thread(queue.review_annotator, request.app.state.site.db, st.id, annotator, form.get("status", ""))
     return RedirectResponse(_back(study, form), status_code=303)
 
 
 def _back(study: str, form: dict) -> str:
-    from urllib.parse import quote
-
     q = []
     if form.get("back_status") in ("pending", "accepted", "rejected"):
         q.append("status=" + form["back_status"])
-    if form.get("back_page", "").isdigit():
+    if re.fullmatch(r"[0-9]{1,6}", form.get("back_page", "")):
         q.append("page=" + form["back_page"])
     return f"/admin/studies/{quote(study)}" + ("?" + "&".join(q) if q else "")

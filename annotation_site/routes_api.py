@@ -6,23 +6,17 @@ from typing import Literal, Optional
 
 from fastapi import APIRouter, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
+from sqlalchemy import select
 
 from annotation_site import queue
-from annotation_site.images import WIDTHS, image_urls
-from annotation_site.models import Lease, Pair, Study
+from annotation_site.auth import current_worker, failed, guard, worker_for_change
+from annotation_site.images import WIDTHS
+from annotation_site.models import Pair
 from annotation_site.queue import QueueError, Submission
-from annotation_site.security import sha256_hex
-from annotation_site.studies import merged_config
+from annotation_site.views import completion, task_view
+from annotation_site.web import ERRORS, clean_instruction
 
 router = APIRouter()
-
-
-class ErrorOut(BaseModel):
-    error: str = Field(description="a short code")
-    detail: str = Field(description="what was wrong, for a person")
-
-
-ERRORS = {s: {"model": ErrorOut} for s in (400, 401, 403, 404, 409, 413, 422)}
 
 
 class SessionIn(BaseModel):
@@ -109,41 +103,6 @@ class MeOut(BaseModel):
     completion_url: Optional[str] = None
 
 
-def side_view(pair: Pair, side: str) -> dict:
-    d = pair.data[side]
-    url, srcset = image_urls(pair, side)
-    return {"image_url": url, "image_srcset": srcset, "width": d["width"], "height": d["height"], "bbox": d["bbox"],
-            "class": d.get("class"),
-            # largest first, so a small box drawn later (on top) stays clickable inside a large one
-            "candidates": sorted(({"index": i, "bbox": c["bbox"], "class": c.get("class")}
-                                  for i, c in enumerate(d.get("candidates") or [])),
-                                 key=lambda c: -(c["bbox"][2] - c["bbox"][0]) * (c["bbox"][3] - c["bbox"][1]))}
-
-
-def task_view(study: Study, lease: Lease, pair: Pair, completed: int, quota: int) -> dict:
-    return {"task_id": lease.id, "study": study.name, "position": completed + 1, "quota": quota,
-            "expires_at": lease.expires_at, "target": side_view(pair, "target"),
-            "receptacle": side_view(pair, "receptacle")}
-
-
-_PARAM = re.compile(r"\{(\w+)\}")
-
-
-def completion(study: Study, params: dict, completed: int, done: bool) -> tuple[Optional[str], Optional[str]]:
-    """The completion code and URL once a session is done with at least one task stored."""
-    if not done or completed < 1:
-        return None, None
-    from urllib.parse import quote
-
-    cfg = merged_config(study.config)
-    code = cfg.get("completion_code")
-    url = cfg.get("completion_url")
-    if url:
-        values = {**{k: str(v) for k, v in (params or {}).items()}, "code": code or ""}
-        url = _PARAM.sub(lambda m: quote(values.get(m.group(1), ""), safe=""), url)
-    return code, url
-
-
 def claim_out(request: Request, w) -> dict:
     db = request.app.state.site.db
     r = queue.claim(db, w.study, w.session_id, w.annotator_id)
@@ -158,8 +117,6 @@ def claim_out(request: Request, w) -> dict:
 
 
 def do_submit(request: Request, w, task_id: str, body: SubmitIn) -> tuple[dict, bool]:
-    from annotation_site.app import clean_instruction
-
     text = clean_instruction(body.instruction, w.study)
     sub = Submission(body.submission_key, text, body.target_candidate, body.target_bbox, body.receptacle_candidate,
                      body.receptacle_bbox, body.client_seconds)
@@ -176,8 +133,15 @@ def create_session(body: SessionIn, request: Request):
     study = site.study(body.study)
     if study is None:
         raise QueueError(404, "no_such_study", f"no study {body.study!r}")
-    entry = queue.enter(site.db, keys, study, body.platform, body.worker_id, body.session, body.params,
-                        body.invite_token)
+    if body.invite_token:
+        guard(request, "invite")
+    try:
+        entry = queue.enter(site.db, keys, study, body.platform, body.worker_id, body.session, body.params,
+                            body.invite_token)
+    except QueueError as e:
+        if e.code == "bad_invite":
+            failed(request, "invite")
+        raise
     return {"token": keys.session_token(entry.session_id), "csrf_token": keys.csrf("w|" + entry.session_id),
             "annotator": entry.annotator_hash, "study": study.name}
 
@@ -185,8 +149,6 @@ def create_session(body: SessionIn, request: Request):
 @router.get("/api/v1/me", response_model=MeOut, responses=ERRORS, tags=["annotator"],
             summary="Progress of this session")
 def me(request: Request):
-    from annotation_site.app import current_worker
-
     w = current_worker(request)
     st = queue.session_state(request.app.state.site.db, w.study, w.session_id)
     if st is None:
@@ -200,16 +162,12 @@ def me(request: Request):
 @router.post("/api/v1/tasks/claim", response_model=ClaimOut, responses=ERRORS, tags=["annotator"],
              summary="The current task of this session, a new one, or done")
 def claim(request: Request):
-    from annotation_site.app import worker_for_change
-
     return claim_out(request, worker_for_change(request))
 
 
 @router.get("/api/v1/tasks/{task_id}", response_model=TaskOut, responses=ERRORS, tags=["annotator"],
             summary="One of this annotator's tasks")
 def get_task(task_id: str, request: Request):
-    from annotation_site.app import current_worker
-
     w = current_worker(request)
     db = request.app.state.site.db
     lease, pair = queue.get_lease(db, task_id, w.annotator_id)
@@ -221,8 +179,6 @@ def get_task(task_id: str, request: Request):
              responses={**ERRORS, 200: {"model": SubmitOut, "description": "already stored under this key"}},
              tags=["annotator"], summary="Store the instruction (and any re-selected box) of a task, once")
 def submit(task_id: str, body: SubmitIn, request: Request, response: Response):
-    from annotation_site.app import worker_for_change
-
     w = worker_for_change(request)
     out, created = do_submit(request, w, task_id, body)
     if not created:
@@ -235,17 +191,15 @@ _PUB = re.compile(r"^[0-9a-f]{32}$")
 
 @router.get("/img/{pub}/{side}/{name}", include_in_schema=False)
 def image(pub: str, side: str, name: str, request: Request):
-    m = re.fullmatch(r"(\d{3,4})\.jpg", name)
+    m = re.fullmatch(r"([0-9]{3,4})\.jpg", name)
     if not _PUB.match(pub) or side not in ("target", "receptacle") or not m or int(m.group(1)) not in WIDTHS:
         raise QueueError(404, "no_such_image", "no such image")
     site = request.app.state.site
     with site.db.read() as s:
-        from sqlalchemy import select
-
-        row = s.execute(select(Pair.image_root, Pair.data).where(Pair.pub == pub)).first()
+        row = s.execute(select(Pair.image_root, Pair.images_root, Pair.data).where(Pair.pub == pub)).first()
     if row is None:
         raise QueueError(404, "no_such_image", "no such image")
-    got = site.images.get(row.image_root, row.data[side]["image"], int(m.group(1)))
+    got = site.images.get(row.image_root, row.data[side]["image"], int(m.group(1)), row.images_root)
     if got is None:
         raise QueueError(404, "no_such_image", "the image file is missing on the server")
     data, etag = got
@@ -253,15 +207,3 @@ def image(pub: str, side: str, name: str, request: Request):
     if request.headers.get("if-none-match") == etag:
         return Response(status_code=304, headers=headers)
     return Response(data, media_type="image/jpeg", headers=headers)
-
-
-def invite_study(request: Request, token: str) -> Optional[Study]:
-    from sqlalchemy import select
-
-    from annotation_site.models import Invite
-
-    if not token or len(token) > 200:
-        return None
-    with request.app.state.site.db.read() as s:
-        sid = s.scalar(select(Invite.study_id).where(Invite.token_hash == sha256_hex(token)))
-    return request.app.state.site.study(sid) if sid is not None else None

@@ -3,26 +3,23 @@ when JavaScript is off), the completion page."""
 from __future__ import annotations
 
 import json
-from urllib.parse import parse_qsl
 
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
 
 from annotation_site import queue
-from annotation_site.app import SESSION_COOKIE, check_csrf, clean_instruction, current_worker, is_https
+from annotation_site.auth import check_csrf, current_worker, invite_study, is_https
 from annotation_site.queue import QueueError, Submission
-from annotation_site.routes_api import completion, invite_study, task_view
-from annotation_site.security import new_id
+from annotation_site.security import SESSION_TTL_S, new_id
+from annotation_site.site import SESSION_COOKIE
 from annotation_site.studies import merged_config
+from annotation_site.views import completion, task_view
+from annotation_site.web import clean_instruction, form_box, form_index, in_thread, read_form, render
 
 router = APIRouter(include_in_schema=False)
 
 PROLIFIC = ("PROLIFIC_PID", "STUDY_ID", "SESSION_ID")
 MTURK = ("workerId", "assignmentId", "hitId", "turkSubmitTo")
-
-
-def render(request: Request, name: str, status_code: int = 200, **ctx) -> HTMLResponse:
-    return request.app.state.templates.TemplateResponse(request, name, ctx, status_code=status_code)
 
 
 def _set_session(request: Request, response, session_id: str, framed: bool = False) -> None:
@@ -33,7 +30,7 @@ def _set_session(request: Request, response, session_id: str, framed: bool = Fal
     secure = is_https(request)
     samesite = "none" if framed and secure else "lax"
     response.set_cookie(SESSION_COOKIE, keys.session_token(session_id), httponly=True, samesite=samesite,
-                        secure=secure, max_age=7 * 24 * 3600, path="/")
+                        secure=secure, max_age=SESSION_TTL_S, path="/")
 
 
 @router.get("/", response_class=HTMLResponse)
@@ -101,15 +98,6 @@ def _state(request: Request, w) -> queue.SessionState:
     return st
 
 
-async def _form(request: Request) -> dict:
-    body = await request.body()
-    try:
-        return dict(parse_qsl(body.decode("ascii"), keep_blank_values=True, encoding="utf-8", errors="strict",
-                              max_num_fields=40))
-    except (UnicodeDecodeError, ValueError):
-        raise QueueError(400, "bad_form", "the form data is not valid UTF-8 form encoding") from None
-
-
 def _next_redirect(request: Request, w) -> RedirectResponse:
     r = queue.claim(request.app.state.site.db, w.study, w.session_id, w.annotator_id)
     if r.lease is not None:
@@ -119,16 +107,10 @@ def _next_redirect(request: Request, w) -> RedirectResponse:
 
 @router.post("/next")
 async def next_task(request: Request):
-    form = await _form(request)
+    form = await read_form(request)
     w = current_worker(request)
     check_csrf(request, w.csrf_scope, form.get("csrf_token"))
-    return await _in_thread(_next_redirect, request, w)
-
-
-async def _in_thread(fn, *args):
-    from starlette.concurrency import run_in_threadpool
-
-    return await run_in_threadpool(fn, *args)
+    return await in_thread(_next_redirect, request, w)
 
 
 @router.get("/task/{task_id}", response_class=HTMLResponse)
@@ -147,32 +129,12 @@ def task_page(task_id: str, request: Request):
 
 
 def _form_submit(request: Request, w, task_id: str, form: dict):
-    def box(name):
-        raw = form.get(name, "").strip()
-        if not raw:
-            return None
-        try:
-            vals = [float(v) for v in raw.split(",")]
-        except ValueError:
-            raise QueueError(422, "bad_box", f"{name}: expected four numbers") from None
-        if len(vals) != 4:
-            raise QueueError(422, "bad_box", f"{name}: expected four numbers")
-        return vals
-
-    def cand(name):
-        raw = form.get(name, "").strip()
-        if not raw:
-            return None
-        if not raw.isdigit() or len(raw) > 6:
-            raise QueueError(422, "bad_candidate", f"{name}: expected a candidate number")
-        return int(raw)
-
     key = form.get("submission_key", "")
-    if not (8 <= len(key) <= 128) or not all(c.isalnum() or c in "_.:-" for c in key):
+    if not (8 <= len(key) <= 128) or not key.isascii() or not all(c.isalnum() or c in "_.:-" for c in key):
         raise QueueError(422, "bad_key", "missing submission key; reload the page")
     text = clean_instruction(form.get("instruction", ""), w.study)
-    sub = Submission(key, text, cand("target_candidate"), box("target_bbox"), cand("receptacle_candidate"),
-                     box("receptacle_bbox"))
+    sub = Submission(key, text, form_index(form, "target_candidate"), form_box(form, "target_bbox"),
+                     form_index(form, "receptacle_candidate"), form_box(form, "receptacle_bbox"))
     try:
         queue.submit(request.app.state.site.db, w.study, w.session_id, w.annotator_id, task_id, sub)
     except QueueError as e:
@@ -183,10 +145,10 @@ def _form_submit(request: Request, w, task_id: str, form: dict):
 
 @router.post("/task/{task_id}")
 async def task_form(task_id: str, request: Request):
-    form = await _form(request)
+    form = await read_form(request)
     w = current_worker(request)
     check_csrf(request, w.csrf_scope, form.get("csrf_token"))
-    return await _in_thread(_form_submit, request, w, task_id, form)
+    return await in_thread(_form_submit, request, w, task_id, form)
 
 
 @router.get("/done", response_class=HTMLResponse)

@@ -6,13 +6,14 @@ import base64
 import hashlib
 import hmac
 import json
+import re
 import secrets
 import time
 from typing import Optional
 
-from sqlalchemy import select
+from sqlalchemy import func, select, update
 
-from annotation_site.models import SiteSetting
+from annotation_site.models import AdminSession, SiteSetting
 
 SESSION_TTL_S = 7 * 24 * 3600
 ADMIN_TTL_S = 12 * 3600
@@ -22,8 +23,22 @@ def new_id() -> str:
     return secrets.token_hex(16)
 
 
+_ID = re.compile(r"[0-9a-f]{32}")
+_ANNOTATOR = re.compile(r"[0-9a-f]{20}")
+
+
+def is_id(value) -> bool:
+    """Whether ``value`` looks like an id ``new_id`` makes (task, annotation, session ids): anything else (a NUL,
+    which PostgreSQL refuses in text, included) is known to name nothing without asking the database."""
+    return isinstance(value, str) and _ID.fullmatch(value) is not None
+
+
+def is_annotator_hash(value) -> bool:
+    return isinstance(value, str) and _ANNOTATOR.fullmatch(value) is not None
+
+
 def sha256_hex(s: str) -> str:
-    return hashlib.sha256(s.encode("utf-8")).hexdigest()
+    return hashlib.sha256(s.encode("utf-8", "surrogatepass")).hexdigest()
 
 
 class Keys:
@@ -40,11 +55,13 @@ class Keys:
         return f"{body}.{self._mac(body)}"
 
     def verify(self, token: Optional[str], kind: str, now: Optional[float] = None) -> Optional[dict]:
-        """The payload of a token of ``kind`` signed by this site and not expired; None otherwise."""
-        if not token or not isinstance(token, str) or len(token) > 2048 or token.count(".") != 1:
+        """The payload of a token of ``kind`` signed by this site and not expired; None otherwise (a token that
+        is not ASCII, as a header or cookie may carry, included)."""
+        if not token or not isinstance(token, str) or len(token) > 2048 or token.count(".") != 1 \
+                or not token.isascii():
             return None
         body, mac = token.split(".")
-        if not hmac.compare_digest(mac, self._mac(body)):
+        if not hmac.compare_digest(mac.encode(), self._mac(body).encode()):
             return None
         try:
             payload = json.loads(base64.urlsafe_b64decode(body + "=" * (-len(body) % 4)))
@@ -59,8 +76,8 @@ class Keys:
     def session_token(self, session_id: str, ttl: float = SESSION_TTL_S) -> str:
         return self.sign({"k": "w", "sid": session_id, "exp": int(time.time() + ttl)})
 
-    def admin_session_token(self, ttl: float = ADMIN_TTL_S) -> str:
-        return self.sign({"k": "a", "n": secrets.token_hex(8), "exp": int(time.time() + ttl)})
+    def admin_session_token(self, session_id: str, expires_at: float) -> str:
+        return self.sign({"k": "a", "sid": session_id, "exp": int(expires_at)})
 
     def csrf(self, scope: str) -> str:
         return self._mac("csrf|" + scope)
@@ -93,9 +110,41 @@ def set_admin_token(session, token: str) -> None:
     row = session.get(SiteSetting, "admin_token_sha256")
     if row is None:
         session.add(SiteSetting(key="admin_token_sha256", value=sha256_hex(token)))
-    else:
+    elif row.value != sha256_hex(token):
         row.value = sha256_hex(token)
+        end_admin_sessions(session)  # a new token: whoever logged in with the old one is out
 
 
 def has_admin_token(session) -> bool:
     return session.get(SiteSetting, "admin_token_sha256") is not None
+
+
+# -- admin sessions ----------------------------------------------------------------------------------------------
+def start_admin_session(session, ttl: float = ADMIN_TTL_S) -> tuple[str, float]:
+    """A new admin session: (id, expiry). Sessions that ended or expired a day ago are deleted meanwhile."""
+    now = time.time()
+    session.execute(AdminSession.__table__.delete().where(
+        func.coalesce(AdminSession.ended_at, AdminSession.expires_at) < now - 86400))
+    sid = new_id()
+    session.add(AdminSession(id=sid, created_at=now, expires_at=now + ttl))
+    return sid, now + ttl
+
+
+def admin_session_active(session, session_id: str) -> bool:
+    row = session.get(AdminSession, session_id) if is_id(session_id) else None
+    return row is not None and row.ended_at is None and row.expires_at > time.time()
+
+
+def end_admin_sessions(session, session_id: Optional[str] = None) -> int:
+    """End one admin session, or all of them (``session_id`` None); how many were live."""
+    now = time.time()
+    q = update(AdminSession).where(AdminSession.ended_at.is_(None), AdminSession.expires_at > now)
+    if session_id is not None:
+        q = q.where(AdminSession.id == session_id)
+    return session.execute(q.values(ended_at=now)).rowcount or 0
+
+
+def admin_session_count(session) -> int:
+    """Admin sessions live now (browsers logged in to /admin)."""
+    return session.scalar(select(func.count()).select_from(AdminSession).where(
+        AdminSession.ended_at.is_(None), AdminSession.expires_at > time.time())) or 0

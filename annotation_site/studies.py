@@ -22,7 +22,7 @@ from annotation_site.db import Database
 from annotation_site.models import Invite, Pair, Study, Task
 from annotation_site.security import new_id, sha256_hex
 
-STUDY_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+STUDY_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}\Z")
 
 # Every setting a study has, with its default. ``ltrrie annotate init --set KEY=VALUE`` changes one
 # (dotted keys for qc.*). QC thresholds only decide which flags are shown; nothing is excluded automatically.
@@ -108,14 +108,19 @@ def _safe_relative(rel: str) -> bool:
     return ".." not in parts
 
 
-def image_path(root: str, rel: str) -> Optional[Path]:
-    """``root/rel`` when rel is a plain relative path that stays inside root; None otherwise."""
+def _inside(path: str, folder: str) -> bool:
+    return os.path.commonpath([path, folder]) == folder
+
+
+def image_path(root: str, rel: str, images_root: Optional[str] = None) -> Optional[Path]:
+    """The file ``root/rel`` names, with every link resolved (``realpath``), when rel is a plain relative path
+    (no '..', not absolute) and the resolved file lies inside ``root`` or inside ``images_root``; None otherwise.
+    The image is read from the returned path, so a link in the pairs folder can never lead outside both."""
     if not _safe_relative(rel):
         return None
-    p = Path(os.path.normpath(os.path.join(root, rel)))
-    if os.path.commonpath([str(p), os.path.normpath(root)]) != os.path.normpath(root):
-        return None
-    return p
+    real = os.path.realpath(os.path.join(root, rel))
+    folders = [os.path.realpath(root)] + ([os.path.realpath(images_root)] if images_root else [])
+    return Path(real) if any(_inside(real, f) for f in folders) else None
 
 
 def _image_size(path: Path) -> tuple[int, int]:
@@ -125,12 +130,18 @@ def _image_size(path: Path) -> tuple[int, int]:
         return im.size
 
 
-def _check_side(pairs_path: Path, line: int, root: str, name: str, side: dict) -> dict:
+def _check_side(pairs_path: Path, line: int, root: str, name: str, side: dict,
+                images_root: Optional[str] = None) -> dict:
     rel = side["image"]
-    p = image_path(root, rel)
-    if p is None:
+    if not _safe_relative(rel):
         raise InputError(pairs_path, f"{name}.image {rel!r} must be a path relative to the pairs file's folder, "
                                      "without '..'", line)
+    p = image_path(root, rel, images_root)
+    if p is None:
+        real = os.path.realpath(os.path.join(root, rel))
+        allowed = f"the pairs file's folder {root}" + (f" or --images-root {images_root}" if images_root else "")
+        raise InputError(pairs_path, f"{name}.image {rel!r} resolves to {real}, outside {allowed} (a link that "
+                                     "leads out of it; give --images-root DIR to allow images under DIR)", line)
     if not p.is_file():
         raise InputError(pairs_path, f"{name}.image {rel!r}: no such file {p}", line)
     if not side.get("width") or not side.get("height"):
@@ -145,7 +156,8 @@ def _check_side(pairs_path: Path, line: int, root: str, name: str, side: dict) -
     return side
 
 
-def read_pairs(pairs_path: Path, gold: bool = False) -> list[tuple[dict, Optional[dict]]]:
+def read_pairs(pairs_path: Path, gold: bool = False,
+               images_root: Optional[str] = None) -> list[tuple[dict, Optional[dict]]]:
     """(Pair record dict with image sizes filled in, gold expectation) per line, checked; InputError names the line.
 
     A gold file's line is either a Pair record (the expectation is then: the shown boxes are right and the text
@@ -171,7 +183,7 @@ def read_pairs(pairs_path: Path, gold: bool = False) -> list[tuple[dict, Optiona
             raise InputError(pairs_path, f"pair_id {rec['pair_id']!r} also on line {seen[rec['pair_id']]}", lineno)
         seen[rec["pair_id"]] = lineno
         for name in ("target", "receptacle"):
-            _check_side(pairs_path, lineno, root, name, rec[name])
+            _check_side(pairs_path, lineno, root, name, rec[name], images_root)
         if gold:
             expect = _gold_expectation(rec, expect)
         out.append((rec, expect))
@@ -201,15 +213,20 @@ def _comparable(data: dict) -> dict:
 
 
 def init_study(db: Database, name: str, pairs_path=None, per_pair: Optional[int] = None, gold_path=None,
-               settings: Optional[dict[str, Any]] = None) -> ImportReport:
+               settings: Optional[dict[str, Any]] = None, images_root=None) -> ImportReport:
     """Create study ``name`` or extend it: new pairs get K task slots, known pair ids are left as they are
-    (re-importing adds nothing twice), a new K adds or removes open slots of every pair."""
+    (re-importing adds nothing twice), a new K adds or removes open slots of every pair. Image files (links
+    resolved) must lie inside the pairs file's folder or inside ``images_root``."""
     if not STUDY_NAME.match(name):
         raise InputError("--study", f"study name {name!r}: letters, digits, '_', '.', '-' only (at most 64)")
     if per_pair is not None and not 1 <= per_pair <= 100:
         raise InputError("--per-pair", f"K must be 1..100, got {per_pair}")
-    records = read_pairs(Path(pairs_path)) if pairs_path else []
-    gold_records = read_pairs(Path(gold_path), gold=True) if gold_path else []
+    if images_root is not None:
+        if not Path(images_root).is_dir():
+            raise InputError("--images-root", f"{images_root}: no such folder")
+        images_root = os.path.realpath(images_root)
+    records = read_pairs(Path(pairs_path), images_root=images_root) if pairs_path else []
+    gold_records = read_pairs(Path(gold_path), gold=True, images_root=images_root) if gold_path else []
     roots = (str(Path(pairs_path).resolve().parent) if pairs_path else None,
              str(Path(gold_path).resolve().parent) if gold_path else None)
     report = ImportReport(study=name)
@@ -240,7 +257,8 @@ def init_study(db: Database, name: str, pairs_path=None, per_pair: Optional[int]
                 continue
             seq += 1
             p = Pair(study_id=study.id, pair_id=rec["pair_id"], seq=seq, pub=new_id(), env_id=rec["env_id"],
-                     image_root=root, data=rec, is_gold=is_gold, gold=expect, created_at=now)
+                     image_root=root, images_root=images_root, data=rec, is_gold=is_gold, gold=expect,
+                     created_at=now)
             s.add(p)
             existing[p.pair_id] = p
             if is_gold:

@@ -9,6 +9,7 @@ from urllib.parse import parse_qsl
 
 from fastapi import Request
 from fastapi.responses import HTMLResponse, JSONResponse, Response
+from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
 from annotation_site.models import Study
@@ -16,6 +17,15 @@ from annotation_site.queue import QueueError
 from annotation_site.studies import merged_config
 
 MAX_FORM_FIELDS = 40
+
+
+class ErrorOut(BaseModel):
+    error: str = Field(description="a short code")
+    detail: str = Field(description="what was wrong, for a person")
+
+
+# the error answers every API route documents (429: too many failed tokens from this address, see limits)
+ERRORS = {s: {"model": ErrorOut} for s in (400, 401, 403, 404, 409, 413, 422, 429)}
 
 
 def render(request: Request, name: str, status_code: int = 200, **ctx) -> HTMLResponse:

@@ -9,6 +9,8 @@ from ltrrie.core.errors import InputError, require
 
 
 def register(sub) -> None:
+    from annotation_site.limits import DEFAULT_LIMIT, DEFAULT_WINDOW_S  # plain Python: no 'web' extra needed
+
     p = sub.add_parser("annotate", help="the annotation site: crowd instructions for the image pairs of a build",
                        description="Collect carry instructions for BUILD/pairs.jsonl from crowd workers (Prolific, "
                                    "MTurk, invite links) or import them from SoSci Survey. DB is a SQLite file path "
@@ -29,7 +31,11 @@ def register(sub) -> None:
                    "https://app.prolific.com/submissions/complete?cc={code}")
     q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any study setting, e.g. qc.min_seconds=8, entry=invite, gold_every=5 (repeatable)")
-    q.add_argument("--admin-password", help="set the admin token (default: a random one, printed on first init)")
+    q.add_argument("--images-root", metavar="DIR",
+                   help="also allow image files (links resolved) under DIR; by default they must lie inside the "
+                        "pairs file's folder")
+    q.add_argument("--admin-password", help="set the admin token (default: a random one, printed on first init); "
+                                            "a new one ends every admin session")
     q.set_defaults(func=_init)
 
     q = asub.add_parser("serve", help="run the web site")
@@ -38,6 +44,11 @@ def register(sub) -> None:
     q.add_argument("--port", type=int, default=8000)
     q.add_argument("--workers", type=int, default=1, help="server processes (default 1)")
     q.add_argument("--log-level", default="warning")
+    q.add_argument("--auth-failures", type=int, default=DEFAULT_LIMIT, metavar="N",
+                   help="failed tokens of one kind (admin, session, invite) one address may send within the window "
+                        f"before it gets 429 (default {DEFAULT_LIMIT})")
+    q.add_argument("--auth-window", type=float, default=DEFAULT_WINDOW_S, metavar="SECONDS",
+                   help=f"that window (default {DEFAULT_WINDOW_S:g}); successful requests are never counted")
     q.set_defaults(func=_serve)
 
     q = asub.add_parser("invite", help="print N invite entry URLs, one a line")
@@ -107,7 +118,7 @@ def _init(args) -> int:
     if args.completion_url is not None:
         settings["completion_url"] = args.completion_url
     db = _db(args, migrate=True)
-    report = studies.init_study(db, args.study, args.pairs, args.per_pair, args.gold, settings)
+    report = studies.init_study(db, args.study, args.pairs, args.per_pair, args.gold, settings, args.images_root)
     new_token = None
     with db.write() as s:
         security.load_keys(s)
@@ -136,7 +147,12 @@ def _serve(args) -> int:
     db.dispose()
     from annotation_site.app import DB_ENV
 
+    from annotation_site.limits import LIMIT_ENV, WINDOW_ENV
+
+    if args.auth_failures < 1 or not args.auth_window > 0:
+        raise InputError("--auth-failures/--auth-window", "need N >= 1 and a window > 0 seconds")
     os.environ[DB_ENV] = args.db
+    os.environ[LIMIT_ENV], os.environ[WINDOW_ENV] = str(args.auth_failures), repr(args.auth_window)
     print(f"serving on http://{args.host}:{args.port}/ (admin: /admin)", file=sys.stderr, flush=True)
     uvicorn.run("annotation_site.app:create_app_from_env", factory=True, host=args.host, port=args.port,
                 workers=max(1, args.workers), log_level=args.log_level, access_log=False,

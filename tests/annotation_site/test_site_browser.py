@@ -3,31 +3,9 @@ box, one through a failed network call and a double click), gets the completion 
 The task page's screenshot is kept in tests/artifacts/ (or $LTRRIE_TEST_ARTIFACTS)."""
 from __future__ import annotations
 
-import os
 import re
-import shutil
 
 import httpx
-import pytest
-
-CHROMIUM = os.environ.get("LTRRIE_CHROMIUM", "/usr/bin/chromium")
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--no-first-run"]
-
-
-@pytest.fixture(scope="module")
-def browser():
-    if not shutil.which(CHROMIUM) and not os.path.exists(CHROMIUM):
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(f"CI=true but no chromium at {CHROMIUM} (the Makefile installs Debian's chromium)")
-        pytest.skip(f"no chromium at {CHROMIUM}")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        yield b
-        b.close()
-
 
 BOX_JS = """(sel) => { const r = document.querySelector(sel); const svg = r.ownerSVGElement;
   const a = r.getBoundingClientRect(), s = svg.getBoundingClientRect(), vb = svg.viewBox.baseVal;
