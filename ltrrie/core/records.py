@@ -18,6 +18,8 @@ Vec3 = list[float]
 AABB = list[list[float]]  # [[xmin, ymin, zmin], [xmax, ymax, zmax]]
 BBox = list[float]  # [x0, y0, x1, y1] pixels, x1/y1 exclusive
 Matrix4 = list[list[float]]  # 4x4 row-major
+AimSource = Literal["labels", "geometry"]
+InstanceSource = Literal["scene", "associated"]
 
 
 class Record(BaseModel):
@@ -71,6 +73,8 @@ class Scene(Record):
     reader: Optional[str] = Field(None, description="the scene source plug-in that reads `files` again, where it is "
                                   "not `source` (mp3d-panoramas: MP3D scans seen through their skybox panoramas)")
     unmapped_raw_categories: list[str] = Field(default_factory=list)
+    semantics_hidden: bool = Field(False, description="loaded as if it had no object labels (`ltrrie scan "
+                                   "--no-semantics`, config scenes[].semantics: false): no objects, no instance ids")
     world_frame: str = WORLD_FRAME
     ltrrie_version: Optional[str] = None
 
@@ -86,6 +90,24 @@ class Viewpoint(Record):
     aimed_instance_id: Optional[int] = None
     aimed_distance: Optional[float] = None
     grid_index: Optional[list[int]] = None
+    aim_source: Optional[AimSource] = Field(None, description="what was aimed at: a labelled object of the scene "
+                                            "(aimed_instance_id) or a geometric segment (aimed_segment_id)")
+    aimed_segment_id: Optional[str] = Field(None, description="the aimed segment of segments.jsonl (aim_source "
+                                            "geometry)")
+    aimed_box: Optional[AABB] = Field(None, description="3D box of what was aimed at (world frame)")
+
+
+class Segment(Record):
+    """A thing standing on a floor, found from the geometry alone (segments.jsonl, ltrrie.geometry.segments)."""
+
+    segment_id: str = Field(description="f<floor>-s<k>")
+    env_id: str
+    floor_index: int
+    aabb: AABB = Field(description="x/y of its raster cells, z from the floor to its top (world frame)")
+    top: float = Field(description="median height of its top surface (world z)")
+    area_m2: float
+    thickness: float = Field(description="width of its thickest part (m)")
+    cells: int = Field(description="raster cells (5 cm by default)")
 
 
 class Intrinsics(Record):
@@ -138,14 +160,38 @@ class Detection(Record):
     truncated: Optional[bool] = None
     detector: Optional[str] = None
     area_px: Optional[int] = None
-    visible_method: Optional[Literal["mesh", "aabb"]] = Field(
+    visible_method: Optional[Literal["mesh", "aabb", "depth"]] = Field(
         None, description="how visible_fraction was measured: mesh = ray-cast projection of the instance's own "
-        "triangles; aabb = estimate from the projected 3D box (an upper bound of the projection, so a lower bound)")
+        "triangles; aabb = estimate from the projected 3D box (an upper bound of the projection, so a lower bound); "
+        "depth = the object's samples in the box against those in front of it (boxes-only detectors: it sees only "
+        "occluders inside the box, so an upper bound)")
+    instance_source: Optional[InstanceSource] = Field(
+        None, description="where instance_id comes from: scene = the scene's labels (the detector's own id); "
+        "associated = detections of the environment joined across views in 3D (instances.jsonl)")
+    position: Optional[Vec3] = Field(None, description="world point of the object (metres): lifted from the depth "
+                                     "inside the box, or the centre of the scene object's box")
+    world_box: Optional[AABB] = Field(None, description="3D extent of the points lifted from the box (world frame)")
+    instance_note: Optional[str] = Field(None, description="why a kept detection has no instance (no depth, ...)")
+    not_checked: Optional[list[str]] = Field(None, description="filters that could not be applied to it, with why "
+                                             "(e.g. 'occluded: no depth and no visible fraction')")
 
 
 class DroppedDetection(Detection):
     reason: str
     detail: Optional[str] = None
+
+
+class Instance(Record):
+    """One object of an environment made by associating its detections across views (instances.jsonl)."""
+
+    instance_id: int
+    env_id: str
+    class_: str = Field(alias="class", description="the most frequent class of its detections (score-weighted)")
+    role: Role
+    position: Vec3 = Field(description="median of its detections' points (world frame)")
+    world_box: AABB = Field(description="union of its detections' lifted extents")
+    views: list[str]
+    detections: int
 
 
 class CandidateBox(Record):
@@ -154,6 +200,7 @@ class CandidateBox(Record):
     role: Optional[Role] = None
     instance_id: Optional[int] = None
     score: Optional[float] = None
+    instance_source: Optional[InstanceSource] = None
 
 
 class PairSide(Record):
@@ -162,6 +209,7 @@ class PairSide(Record):
     bbox: BBox
     class_: str = Field(alias="class")
     instance_id: Optional[int] = None
+    instance_source: Optional[InstanceSource] = None
     score: Optional[float] = None
     width: Optional[int] = None
     height: Optional[int] = None
@@ -232,9 +280,11 @@ SCHEMA_RECORDS: dict[str, type[Record]] = {
     "scene_object": SceneObject,
     "floor": Floor,
     "viewpoint": Viewpoint,
+    "segment": Segment,
     "view": View,
     "detection": Detection,
     "dropped_detection": DroppedDetection,
+    "instance": Instance,
     "pair": Pair,
     "annotation": Annotation,
     "sample": Sample,
