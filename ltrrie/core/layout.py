@@ -6,8 +6,10 @@ BUILD/
   scenes/<env_id>/
     scene.json                      the Scene record
     viewpoints.jsonl  camera.json  topdown_floor<k>.png   (camera.json: the camera they were aimed with)
+    segments.jsonl                  things standing on the floors, found from the geometry (aim without labels)
     views.jsonl  images/<view_id>.jpg  depth/<view_id>.png  instances/<view_id>.png
-    detections.jsonl  candidates.jsonl  dropped.jsonl  pairs.jsonl
+    detections.jsonl  candidates.jsonl  dropped.jsonl  instances.jsonl  pairs.jsonl
+                                    (instances.jsonl: detections joined across views in 3D, boxes-only detectors)
 """
 from __future__ import annotations
 
@@ -19,11 +21,13 @@ SCENES = "scenes"
 SCENE_JSON = "scene.json"
 SCAN_REPORT = "scan_report.jsonl"
 VIEWPOINTS = "viewpoints.jsonl"
+SEGMENTS = "segments.jsonl"
 CAMERA = "camera.json"
 VIEWS = "views.jsonl"
 DETECTIONS = "detections.jsonl"
 CANDIDATES = "candidates.jsonl"
 DROPPED = "dropped.jsonl"
+INSTANCES = "instances.jsonl"
 PAIRS = "pairs.jsonl"
 IMAGES_DIR = "images"
 DEPTH_DIR = "depth"

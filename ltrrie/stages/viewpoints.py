@@ -13,6 +13,12 @@ nearest visible one only where none is framed, so that fewer aimed objects come 
 close, a chair seen from 1 m height without pitch rarely fits). The heading points at the winner's centre.
 A grid point with no visible object is dropped and counted (``no_visible_object``); ``framed`` counts the
 viewpoints whose aimed object's box fits the picture.
+
+Scenes without labels (``aim_source``, :mod:`ltrrie.stages.aim_targets`): on a floor without labelled objects
+(``auto``, the default) or always (``geometry``) the candidates are the floor's geometric segments, the things
+standing in the room (:mod:`ltrrie.geometry.segments`), with the same rules; each viewpoint records its
+``aim_source``, the aimed ``aimed_instance_id`` or ``aimed_segment_id``, and the ``aimed_box``. The segments go to
+``segments.jsonl``.
 """
 from __future__ import annotations
 
@@ -27,7 +33,8 @@ from ltrrie.core import layout
 from ltrrie.geometry.floors import detect_floors
 from ltrrie.geometry.navgrid import NavGrid, NavParams, navigable_grid, sample_points
 from ltrrie.geometry.raycast import Caster
-from ltrrie.core.records import Floor, Scene, Viewpoint
+from ltrrie.core.records import Floor, Scene, Segment, Viewpoint
+from ltrrie.stages.aim_targets import AimSourceOption, floor_targets
 from ltrrie.core.seeds import derive_seed
 
 
@@ -52,6 +59,9 @@ class ViewpointOptions(BaseModel):
     framing_hfov_deg: float = Field(60.0, gt=1, lt=179, description="horizontal field of view the framing check "
                                     "assumes (the render camera's hfov_deg)")
     framing_aspect: float = Field(4 / 3, gt=0, description="width / height the framing check assumes")
+    aim_source: AimSourceOption = Field(
+        "auto", description="what to aim at: labels (the scene's labelled objects), geometry (things standing in "
+        "the room, found from the geometry: segments.jsonl), auto (labels where a floor has them, else geometry)")
     topdown: bool = Field(True, description="write topdown_floor<k>.png")
 
     def nav_params(self) -> NavParams:
@@ -161,15 +171,17 @@ def aim(caster: Caster, cams: np.ndarray, objects, opts: ViewpointOptions):
     return best, best_d, best_framed
 
 
-def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Optional[Caster] = None):
-    """Viewpoints of a LoadedScene: ``(viewpoints, grids, counts)``; ``grids`` maps floor index to its NavGrid."""
+def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Optional[Caster] = None,
+                       segments: Optional[dict] = None):
+    """Viewpoints of a LoadedScene: ``(viewpoints, grids, counts)``; ``grids`` maps floor index to its NavGrid.
+    ``segments``, when given, receives floor index -> the floor's Segment records (floors aimed by geometry)."""
     scene: Scene = loaded.record
     caster = caster or Caster(loaded.color)
     floors = list(scene.floors) or detect_floors(loaded, caster=caster)
     viewpoints: list[Viewpoint] = []
     grids: dict[int, NavGrid] = {}
     counts = {"floors": len(floors), "grid_points": 0, "sampled": 0, "no_visible_object": 0, "viewpoints": 0,
-              "framed": 0}
+              "framed": 0, "aim_source": {}, "segments": 0}
     for floor in floors:
         grid = navigable_grid(loaded, floor, opts.nav_params(), caster)
         grids[floor.index] = grid
@@ -177,7 +189,11 @@ def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Option
         idx = sample_points(grid, rng, opts.per_floor, opts.fraction)
         counts["grid_points"] += len(grid.points)
         counts["sampled"] += len(idx)
-        objects = _objects_on_floor(scene, floor, floors)
+        objects, source, segs = floor_targets(_objects_on_floor(scene, floor, floors), grid, caster,
+                                              opts.aim_source, scene.env_id)
+        counts["segments"] += len(segs)
+        if segments is not None and segs:
+            segments[floor.index] = segs
         cams = grid.points[idx] + np.array([0.0, 0.0, opts.camera_height])
         best, dist, fits = aim(caster, cams, objects, opts)
         for n, (gi, cam, b, dd, fit) in enumerate(zip(idx, cams, best, dist, fits)):
@@ -185,6 +201,7 @@ def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Option
                 counts["no_visible_object"] += 1
                 continue
             counts["framed"] += int(fit)
+            counts["aim_source"][source] = counts["aim_source"].get(source, 0) + 1
             obj = objects[b]
             c = 0.5 * (np.asarray(obj.aabb[0]) + np.asarray(obj.aabb[1]))
             yaw = math.degrees(math.atan2(c[1] - cam[1], c[0] - cam[0]))
@@ -192,7 +209,9 @@ def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Option
                 viewpoint_id=f"f{floor.index}-{int(gi):04d}", env_id=scene.env_id, floor_index=floor.index,
                 position=[round(float(x), 5) for x in cam], floor_height=round(float(grid.points[gi][2]), 5),
                 yaw_deg=round(yaw, 4), pitch_deg=opts.pitch_deg, aimed_instance_id=obj.instance_id,
-                aimed_distance=round(float(dd), 4), grid_index=[int(x) for x in grid.lattice[gi]]))
+                aimed_distance=round(float(dd), 4), grid_index=[int(x) for x in grid.lattice[gi]],
+                aim_source=source, aimed_segment_id=obj.segment_id,
+                aimed_box=[[round(float(v), 4) for v in row] for row in obj.aabb]))
     counts["viewpoints"] = len(viewpoints)
     return viewpoints, grids, counts
 
@@ -207,13 +226,20 @@ def viewpoints_env(build, env_id: str, opts: Optional[ViewpointOptions] = None, 
     scene = read_json(env / layout.SCENE_JSON, Scene)
     loaded = load_scene(scene)
     caster = Caster(loaded.color)
-    vps, grids, counts = compute_viewpoints(loaded, opts, seed, caster)
+    segments: dict[int, list[Segment]] = {}
+    vps, grids, counts = compute_viewpoints(loaded, opts, seed, caster, segments)
     write_jsonl(env / layout.VIEWPOINTS, vps)
+    all_segments = [s for k in sorted(segments) for s in segments[k]]
+    if all_segments:
+        write_jsonl(env / layout.SEGMENTS, all_segments)
+    elif (env / layout.SEGMENTS).exists():
+        (env / layout.SEGMENTS).unlink()
     for old in env.glob("topdown_floor*.png"):
         old.unlink()
     if opts.topdown:
         from ltrrie.stages.render.topdown import write_topdown
 
         for k, grid in grids.items():
-            write_topdown(env / f"topdown_floor{k}.png", grid, [v for v in vps if v.floor_index == k], scene)
+            write_topdown(env / f"topdown_floor{k}.png", grid, [v for v in vps if v.floor_index == k], scene,
+                          segments=segments.get(k, []))
     return counts
