@@ -9,7 +9,8 @@ import pytest
 
 from ltrrie.core import layout
 from ltrrie.cli import main
-from ltrrie.stages.detect import DetectOptions, detect_env, load_env_views, registry, run_detector
+from ltrrie.core.plugins import UnknownPlugin
+from ltrrie.stages.detect import DETECTORS, DetectOptions, detect_env, load_env_views, run_detector
 from ltrrie.synth import rooms as synthetic
 from ltrrie.stages.detect.semantic import SemanticDetector
 from ltrrie.core.errors import LtrrieError
@@ -119,15 +120,15 @@ def test_semantic_needs_instance_images(tmp_path):
 
 
 def test_registry_names_and_unknown():
-    assert {"semantic", "owlv2", "coco-json"} <= set(registry.names())
-    with pytest.raises(registry.UnknownDetector) as e:
-        registry.get("nope")
+    assert {"semantic", "owlv2", "coco-json"} <= set(DETECTORS.names())
+    with pytest.raises(UnknownPlugin) as e:
+        DETECTORS.get("nope")
     assert "coco-json, owlv2, semantic" in str(e.value)
 
 
 def test_bad_detector_options_list_the_known_ones():
     with pytest.raises(LtrrieError, match="max_rays_per_object"):
-        registry.create("semantic", {"bogus": 1})
+        DETECTORS.create("semantic", {"bogus": 1})
 
 
 def test_entry_point_plugin_loaded_lazily(tmp_path, monkeypatch):
@@ -147,7 +148,7 @@ def test_entry_point_plugin_loaded_lazily(tmp_path, monkeypatch):
                         for v in views]
     """))
     monkeypatch.syspath_prepend(str(tmp_path))
-    assert "fake" in registry.names()
+    assert "fake" in DETECTORS.names()
     assert "fakeplug_mod" not in sys.modules  # listed without importing
     synthetic.write_env(tmp_path / "b", "e1")
     s = detect_env(tmp_path / "b", "e1", DetectOptions(detector="fake"))

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from ltrrie.stages.detect import DetectOptions, detect_env, load_env_views, registry
+from ltrrie.stages.detect import DETECTORS, DetectOptions, detect_env, load_env_views
 from ltrrie.synth import rooms as synthetic
 from ltrrie.stages.detect.owlv2 import boxes_to_pixels, nms
 from ltrrie.core.errors import LtrrieError, MissingExtra, require
@@ -84,7 +84,7 @@ def test_tiny_owlv2_end_to_end(tiny_owlv2, tmp_path):
         assert 0 <= d["score"] <= 1 and d["detector"] == "owlv2" and d["instance_id"] is None
 
     # the same boxes as transformers' own post-processing (which scales by max(W, H) for OWLv2's padding)
-    det = registry.create("owlv2", opts.options)
+    det = DETECTORS.create("owlv2", opts.options)
     det.load()
     scene, views, _ = load_env_views(tmp_path, "e0")
     texts = [det.options.prompt.format(q[0]) for q in det.queries]
@@ -103,10 +103,10 @@ def test_tiny_owlv2_end_to_end(tiny_owlv2, tmp_path):
 
 
 def test_weights_never_downloaded(tmp_path):
-    det = registry.create("owlv2", {"model": str(tmp_path / "no-such-model"), "classes": ["cup"]})
+    det = DETECTORS.create("owlv2", {"model": str(tmp_path / "no-such-model"), "classes": ["cup"]})
     with pytest.raises(LtrrieError, match="nothing is downloaded"):
         det.load()
-    det = registry.create("owlv2", {"model": "someone/not-in-the-local-cache", "classes": ["cup"],
+    det = DETECTORS.create("owlv2", {"model": "someone/not-in-the-local-cache", "classes": ["cup"],
                                     "cache_dir": str(tmp_path)})
     with pytest.raises(LtrrieError, match="not on this machine"):
         det.load()
@@ -114,8 +114,8 @@ def test_weights_never_downloaded(tmp_path):
 
 def test_classes_must_map_to_the_vocabulary():
     with pytest.raises(LtrrieError, match="spaceship"):
-        registry.create("owlv2", {"classes": ["cup", "spaceship"]})
-    det = registry.create("owlv2", {})
+        DETECTORS.create("owlv2", {"classes": ["cup", "spaceship"]})
+    det = DETECTORS.create("owlv2", {})
     assert len(det.queries) == 169
 
 

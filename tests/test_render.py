@@ -6,9 +6,11 @@ import math
 import numpy as np
 import pytest
 
+from ltrrie.core.errors import InputError
 from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
 from ltrrie.core.records import Scene
-from ltrrie.stages.render import UnknownRenderer, get_renderer, known_renderers
+from ltrrie.core.plugins import UnknownPlugin
+from ltrrie.stages.render import RENDERERS
 from ltrrie.stages.render.encode import RGB24, UINT16, encode_instances, read_instances
 from ltrrie.stages.render.raycast import RaycastBackend
 from ltrrie.synth.boxes import SceneBuilder, box_house, textured_quad
@@ -58,10 +60,10 @@ def _pixel_rays_from_record(view: dict, rows, cols):
 
 
 def test_registry_lists_known_renderers():
-    assert {"raycast", "filament"} <= set(known_renderers())
-    assert get_renderer("raycast") is RaycastBackend
-    with pytest.raises(UnknownRenderer, match="known renderers: .*raycast"):
-        get_renderer("povray")
+    assert {"raycast", "filament"} <= set(RENDERERS.names())
+    assert RENDERERS.get("raycast") is RaycastBackend
+    with pytest.raises(UnknownPlugin, match="known renderers: .*raycast"):
+        RENDERERS.get("povray")
 
 
 def test_depth_and_ids_match_trimesh_on_a_box_house():
@@ -445,8 +447,8 @@ def test_raycast_rays_equal_open3d_pinhole_rays():
 
 
 def test_texture_filter_bilinear_samples_the_full_size_texture_far_away():
-    """render.texture_filter = bilinear: no mip levels, so the far checkerboard aliases (pixels far from the mean);
-    an unknown filter is refused."""
+    """render.options.texture_filter = bilinear: no mip levels, so the far checkerboard aliases (pixels far from the
+    mean); an unknown filter is refused."""
     n = 256
     checker = ((np.indices((n, n)).sum(0) % 2) * 255).astype(np.uint8)
     tex = np.repeat(checker[..., None], 3, axis=2)
@@ -455,7 +457,7 @@ def test_texture_filter_bilinear_samples_the_full_size_texture_far_away():
     T = camera_to_world_from_yaw([1.0, 1.0, 1.9], math.radians(90), math.radians(-90))
     body = RaycastBackend(scene, texture_filter="bilinear").render(intr, T).rgb[8:56, 8:56, 0].astype(int)
     assert np.abs(body - 127).max() > 60
-    with pytest.raises(ValueError, match="texture_filter"):
+    with pytest.raises(InputError, match="key 'texture_filter'"):
         RaycastBackend(scene, texture_filter="trilinear")
 
 

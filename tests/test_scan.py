@@ -11,7 +11,8 @@ import scene_fixtures as fx
 from ltrrie.cli import main
 from ltrrie.core.errors import InputError
 from ltrrie.stages.scan import scan
-from ltrrie.sources import get_source, known_sources, load_scene, registry
+from ltrrie.core.plugins import UnknownPlugin
+from ltrrie.sources import SOURCES, load_scene
 from ltrrie.sources.generic import ref_for
 from test_scenes_mp3d import SCAN, habitat_scan, original_scan
 
@@ -162,11 +163,11 @@ def test_registry_entry_point_source(tmp_path, monkeypatch):
     from ltrrie.core import plugins
 
     monkeypatch.setattr(plugins.metadata, "entry_points", lambda group: [EP()] if group == "ltrrie.sources" else [])
-    monkeypatch.setattr(registry._REGISTRY, "_loaded", {})
-    assert "toy" in known_sources()
-    assert get_source("toy").NAME == "generic"
-    with pytest.raises(registry.UnknownSource) as e:
-        get_source("nope")
+    monkeypatch.setattr(SOURCES, "_loaded", {})
+    assert "toy" in SOURCES.names()
+    assert SOURCES.get("toy").NAME == "generic"
+    with pytest.raises(UnknownPlugin) as e:
+        SOURCES.get("nope")
     assert "toy" in str(e.value) and "hm3d" in str(e.value)
 
 

@@ -51,7 +51,7 @@ def _render_only(build: Path, env_id: str, backend: str, width: int, height: int
     import shutil
 
     from ltrrie.core import layout
-    from ltrrie.stages.render import RenderOptions, render_env
+    from ltrrie.stages.render.stage import RenderOptions, render_env
 
     src, dst = layout.env_dir(build, env_id), layout.env_dir(out, env_id)
     dst.mkdir(parents=True, exist_ok=True)

@@ -18,18 +18,18 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ltrrie.core import layout
-    from ltrrie.stages.detect import DetectOptions, detect_env, parse_key_values, registry
+    from ltrrie.stages.detect import DETECTORS, DetectOptions, detect_env, parse_key_values
     from ltrrie.cli._per_env import exit_code, for_each_env
 
     if args.list:
-        for name in registry.names():
+        for name in DETECTORS.names():
             print(name)
         return 0
     if not args.build:
         print("ltrrie detect: error: BUILD is required")
         return 2
     opts = DetectOptions(detector=args.detector, options=parse_key_values(args.options))
-    detector = None if opts.detector == "auto" else registry.create(opts.detector, opts.options)
+    detector = None if opts.detector == "auto" else DETECTORS.create(opts.detector, opts.options)
     done, failed = for_each_env(layout.select_envs(args.build, args.env),
                                 lambda env_id: detect_env(args.build, env_id, opts, detector=detector), "detect")
     for env_id, s in done:

@@ -35,10 +35,10 @@ def _one(args_tuple):
 def run(args) -> int:
     from ltrrie.core import layout
     from ltrrie.core.progress import progress
-    from ltrrie.stages.render import get_renderer
+    from ltrrie.stages.render import RENDERERS
     from ltrrie.stages.render.stage import RenderOptions
 
-    get_renderer(args.backend)  # an unknown name fails now, listing the known ones
+    RENDERERS.get(args.backend)  # an unknown name fails now, listing the known ones
     given = {"backend": args.backend, "width": args.width, "height": args.height, "hfov_deg": args.hfov}
     opts = RenderOptions(**{k: v for k, v in given.items() if v is not None})
     envs = layout.select_envs(args.build, args.env)

@@ -47,7 +47,7 @@ class Stage:
 STAGES: tuple[Stage, ...] = (
     Stage("viewpoints", "ltrrie.stages.viewpoints:viewpoints_env", "ltrrie.stages.viewpoints:ViewpointOptions",
           ("viewpoints.jsonl", "topdown_floor*.png")),
-    Stage("render", "ltrrie.stages.render:render_env", "ltrrie.stages.render:RenderOptions",
+    Stage("render", "ltrrie.stages.render.stage:render_env", "ltrrie.stages.render.stage:RenderOptions",
           ("views.jsonl", "images/*", "depth/*", "instances/*")),
     Stage("detect", "ltrrie.stages.detect:detect_env", "ltrrie.stages.detect:DetectOptions", ("detections.jsonl",)),
     Stage("filter", "ltrrie.stages.filters:filter_env", "ltrrie.stages.filters:FilterOptions", ("candidates.jsonl", "dropped.jsonl")),

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Union
 
-from ltrrie.core.errors import InputError, LtrrieError
+from ltrrie.core.errors import InputError
 from ltrrie.core.plugins import Registry
 from ltrrie.core.records import Scene
 from ltrrie.sources.base import LoadedScene
@@ -21,24 +21,7 @@ BUILTIN = {"hm3d": "ltrrie.sources.hm3d", "mp3d": "ltrrie.sources.mp3d", "generi
 AUTO_ORDER = ("hm3d", "mp3d", "generic")
 
 
-class UnknownSource(LtrrieError):
-    pass
-
-
-_REGISTRY = Registry("scene source", ENTRY_POINT_GROUP, BUILTIN, UnknownSource)
-
-
-def known_sources() -> list[str]:
-    return _REGISTRY.names()
-
-
-def get_source(name: str):
-    """The source called ``name``; an unknown name raises UnknownSource listing the known ones."""
-    src = _REGISTRY.get(name)
-    for attr in ("discover", "ref_from_files"):
-        if not callable(getattr(src, attr, None)):
-            raise UnknownSource(f"scene source {name!r} ({src!r}) has no {attr}()")
-    return src
+SOURCES = Registry("scene source", ENTRY_POINT_GROUP, BUILTIN, requires=("discover", "ref_from_files"))
 
 
 def discover(root, source: str = "auto") -> list:
@@ -48,15 +31,15 @@ def discover(root, source: str = "auto") -> list:
     if not root.exists():
         raise InputError(root, "not found")
     if source != "auto":
-        return list(get_source(source).discover(root))
-    names = [n for n in AUTO_ORDER if n != "generic"] + [n for n in known_sources() if n not in AUTO_ORDER]
+        return list(SOURCES.get(source).discover(root))
+    names = [n for n in AUTO_ORDER if n != "generic"] + [n for n in SOURCES.names() if n not in AUTO_ORDER]
     refs, claimed = [], []
     for name in names:
-        for ref in get_source(name).discover(root):
+        for ref in SOURCES.get(name).discover(root):
             refs.append(ref)
             claimed.append(Path(ref.path) if Path(ref.path).is_dir() else Path(ref.path).parent)
             claimed += [Path(p).parent for p in ref.files.values()]
-    refs += list(get_source("generic").discover(root, exclude=claimed))
+    refs += list(SOURCES.get("generic").discover(root, exclude=claimed))
     return refs
 
 
@@ -78,7 +61,7 @@ def load_scene(scene: Union[Scene, dict, str, Path]) -> LoadedScene:
     for role, p in scene.files.items():
         if not Path(p).exists():
             raise InputError(p, f"the {role} file of {scene.env_id} is missing (moved since `ltrrie scan`?)")
-    src = get_source(scene.source)
+    src = SOURCES.get(scene.source)
     ref = src.ref_from_files(scene.env_id, dict(scene.files), scene.split_hint)
     loaded = ref.load()
     if scene.objects or scene.floors:

@@ -18,7 +18,7 @@ from ltrrie.core import layout
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import write_json, write_jsonl
 from ltrrie.sources.base import LoadedScene, SceneRef
-from ltrrie.sources.registry import discover, get_source, known_sources
+from ltrrie.sources.registry import SOURCES, discover
 
 FLOOR_TOLERANCE = 0.05  # an object's bottom may sit this far below its floor's surface
 
@@ -59,7 +59,7 @@ def write_scene(ref: SceneRef, out) -> tuple:
 
 def scan_ref_dict(ref: dict, out) -> None:
     """The scan stage of the build runner for one scene: ``ref`` as {env_id, source, path, files, split_hint}."""
-    src = get_source(ref["source"])
+    src = SOURCES.get(ref["source"])
     r = src.ref_from_files(ref["env_id"], dict(ref.get("files") or {}), ref.get("split_hint"))
     if ref.get("path"):
         r.path = Path(ref["path"])
@@ -100,7 +100,7 @@ def scan(root, out, source: str = "auto", workers: int = 1, quiet: bool = True) 
 
     refs = discover(root, source)
     if not refs:
-        raise InputError(root, f"no scenes found (sources tried: {source if source != 'auto' else ', '.join(known_sources())})")
+        raise InputError(root, f"no scenes found (sources tried: {source if source != 'auto' else ', '.join(SOURCES.names())})")
     seen: dict[str, SceneRef] = {}
     unique, duplicates = [], []
     for r in refs:  # e.g. one MP3D scan in both layouts: the first found loads, the other is reported

@@ -1,9 +1,11 @@
-"""Detection stage: a detector plug-in (see :mod:`ltrrie.stages.detect.registry`) turns an environment's views into
+"""Detection stage: a detector plug-in (:data:`DETECTORS`) turns an environment's views into
 ``scenes/<env>/detections.jsonl``.
 
 Built-in detectors: ``semantic`` (ground truth from instance images; the default when the scene has labels),
 ``owlv2`` (open vocabulary, needs the ``owlv2`` extra and local weights), ``coco-json`` (detections computed
-elsewhere, e.g. Detic, read from a COCO results file).
+elsewhere, e.g. Detic, read from a COCO results file); more from the entry-point group ``ltrrie.detectors``
+(``name = "package.module:DetectorClass"``). Nothing is imported until a detector is asked for, so a missing
+optional extra (torch for owlv2) only matters to whoever uses that detector.
 """
 from __future__ import annotations
 
@@ -17,11 +19,17 @@ from ltrrie.core import layout
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import read_json, read_jsonl, write_jsonl
 from ltrrie.core.records import Detection, Scene, View
-from ltrrie.stages.detect import registry
-from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData, parse_key_values, parse_options
+from ltrrie.core.plugins import Registry
+from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData, parse_key_values
 
-__all__ = ["DetectOptions", "Detector", "DetectorOptions", "ViewData", "detect_env", "load_env_views",
-           "parse_key_values", "registry", "resolve_detector_name"]
+__all__ = ["DETECTORS", "DetectOptions", "Detector", "DetectorOptions", "ViewData", "detect_env", "load_env_views",
+           "parse_key_values", "resolve_detector_name"]
+
+DETECTORS = Registry("detector", "ltrrie.detectors", {
+    "semantic": "ltrrie.stages.detect.semantic:SemanticDetector",
+    "owlv2": "ltrrie.stages.detect.owlv2:Owlv2Detector",
+    "coco-json": "ltrrie.stages.detect.coco_json:CocoJsonDetector",
+})
 
 CHUNK = 32  # views whose pixels are held at once
 
@@ -36,10 +44,7 @@ class DetectOptions(BaseModel):
     @model_validator(mode="after")
     def _check(self):
         if self.detector != "auto":
-            cls = registry.get(self.detector)
-            model = getattr(cls, "Options", None)
-            if model is not None:
-                parse_options(model, self.options, self.detector)
+            DETECTORS.validate(self.detector, self.options)
         return self
 
 
@@ -78,7 +83,7 @@ def detect_env(build, env_id: str, opts: Optional[DetectOptions] = None, seed: i
     scene, views, env = load_env_views(build, env_id)
     name = resolve_detector_name(opts.detector, scene, views)
     if detector is None or getattr(detector, "name", None) != name:
-        detector = registry.create(name, opts.options)
+        detector = DETECTORS.create(name, opts.options)
     detections = run_detector(detector, views, scene)
     for d in detections:
         d.env_id = d.env_id or env_id

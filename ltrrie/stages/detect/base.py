@@ -12,10 +12,11 @@ from pathlib import Path
 from typing import ClassVar, Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict
 
 from ltrrie.core.errors import InputError, LtrrieError
 from ltrrie.core.frames import DEPTH_SCALE_MM
+from ltrrie.core.plugins import validate_options
 from ltrrie.core.records import Detection, Scene, View
 
 
@@ -100,20 +101,11 @@ class Detector:
     Options: ClassVar[type[DetectorOptions]] = DetectorOptions
 
     def __init__(self, options: Optional[DetectorOptions] = None, **kwargs):
-        self.options = options if options is not None else parse_options(self.Options, kwargs, self.name)
+        self.options = options if options is not None else validate_options(self.Options, kwargs,
+                                                                             f"detector '{self.name}'")
 
     def detect(self, views: list[ViewData], scene: Scene) -> list[Detection]:  # pragma: no cover - interface
         raise NotImplementedError
-
-
-def parse_options(model: type[BaseModel], values: dict, detector: str) -> BaseModel:
-    """Validate ``values`` (from ``--options k=v`` or a config section) against a detector's options model."""
-    try:
-        return model.model_validate(values or {})
-    except ValidationError as e:
-        known = ", ".join(sorted(model.model_fields)) or "(none)"
-        msgs = "; ".join(f"{'.'.join(str(x) for x in err['loc']) or 'options'}: {err['msg']}" for err in e.errors())
-        raise LtrrieError(f"detector '{detector}': bad options: {msgs} (options: {known})") from None
 
 
 def parse_key_values(pairs: list[str] | None) -> dict:

@@ -1,7 +1,8 @@
 """What every renderer backend returns.
 
-A backend is a class with a ``name``, built once per environment from a LoadedScene (``Backend(loaded, **kw)``) and
-then asked for views: ``render(intrinsics: dict, camera_to_world: (4, 4)) -> RenderResult``. Conventions (camera
+A backend is a class with a ``name`` and an ``Options`` pydantic model (its own settings, ``render.options`` of a
+build config), built once per environment from a LoadedScene (``Backend(loaded, options)``, or
+``Backend(loaded, **settings)``) and then asked for views: ``render(intrinsics: dict, camera_to_world: (4, 4)) -> RenderResult``. Conventions (camera
 frame, pixel centres, depth = z along the optical axis) are those of :mod:`ltrrie.core.frames`.
 """
 from __future__ import annotations
@@ -10,6 +11,9 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from ltrrie.core.plugins import validate_options
 
 
 @dataclass
@@ -20,9 +24,21 @@ class RenderResult:
     no_hit_pixels: int
 
 
+class BackendOptions(BaseModel):
+    """A renderer's own settings (none here); a backend's ``Options`` subclasses it."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
 class Backend:
     name = "?"
     renders_instances = False
+    Options: type[BackendOptions] = BackendOptions
+
+    def __init__(self, loaded, options: Optional[BackendOptions] = None, **settings):
+        self.loaded = loaded
+        self.options = options if options is not None else validate_options(self.Options, settings,
+                                                                             f"renderer '{self.name}'")
 
     def render(self, intrinsics: dict, camera_to_world) -> RenderResult:  # pragma: no cover - interface
         raise NotImplementedError

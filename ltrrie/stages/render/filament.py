@@ -29,23 +29,31 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
+from pydantic import Field
 
 from ltrrie.core.frames import K_matrix
-from ltrrie.stages.render.base import Backend, RenderResult
+from ltrrie.stages.render.base import Backend, BackendOptions, RenderResult
 
 
 class FilamentTimeout(RuntimeError):
     pass
 
 
+class FilamentOptions(BackendOptions):
+    timeout_s: float = Field(30.0, gt=0, description="seconds an engine is given for a view")
+    start_timeout_s: float = Field(300.0, gt=0, description="seconds an engine is given to take the scene")
+    attempts: int = Field(3, ge=1, description="engines tried (a fresh one after no answer or a dead one)")
+
+
 class FilamentBackend(Backend):
     name = "filament"
     renders_instances = False
+    Options = FilamentOptions
 
-    def __init__(self, loaded, timeout_s: float = 30.0, start_timeout_s: float = 300.0, attempts: int = 3, **_):
-        self.loaded = loaded
-        self.timeout_s, self.start_timeout_s = float(timeout_s), float(start_timeout_s)
-        self.attempts = max(1, int(attempts))
+    def __init__(self, loaded, options: Optional[FilamentOptions] = None, **settings):
+        super().__init__(loaded, options, **settings)
+        self.timeout_s, self.start_timeout_s = self.options.timeout_s, self.options.start_timeout_s
+        self.attempts = self.options.attempts
         self._parts = None
         self._proc = self._conn = None
         self._log = None

@@ -9,45 +9,47 @@ RGB sampled bilinearly in the mip level that fits the pixel's footprint (wrapped
 or the id texture sampled with nearest-texel lookup at the pixel's own UV on the semantic mesh. When the semantic
 mesh has the colour mesh's triangles (HM3D's ``.semantic.glb``, the generic source) the colour hits are reused;
 otherwise (MP3D's ``_semantic.ply``) a second cast is made against it. Pixels with no hit: depth 0, id 0, black,
-counted. The cast and the kernels use every core (or ``nthreads``); the cast holds the GIL, so Python threads
+counted. The cast and the kernels use every core (``LTRRIE_THREADS`` where set); the cast holds the GIL, so Python threads
 cannot overlap it.
 """
 from __future__ import annotations
 
-from typing import Optional
+from typing import Literal, Optional
 
 import numpy as np
+from pydantic import Field
 
 from ltrrie.stages.render import kernels
 from ltrrie.geometry.raycast import Caster
-from ltrrie.stages.render.base import Backend, RenderResult
+from ltrrie.stages.render.base import Backend, BackendOptions, RenderResult
 from ltrrie.stages.render.textures import TextureAtlas
 
-TEXTURE_FILTERS = ("mipmap", "bilinear")
+
+class RaycastOptions(BackendOptions):
+    texture_filter: Literal["mipmap", "bilinear"] = Field(
+        "mipmap", description="colour sampling: bilinear in the mip level that fits each pixel's footprint "
+        "(GPU-style bilinear filtering), or bilinear in the full-size texture everywhere (aliases far away)")
 
 
 class RaycastBackend(Backend):
     name = "raycast"
     renders_instances = True
+    Options = RaycastOptions
 
-    def __init__(self, loaded, nthreads: Optional[int] = None, background=(0, 0, 0), texture_filter: str = "mipmap"):
-        """``texture_filter``: ``mipmap`` (bilinear in the mip level that fits each pixel's footprint) or
-        ``bilinear`` (bilinear in the full-size texture at every pixel, however far: aliases when minified)."""
-        if texture_filter not in TEXTURE_FILTERS:
-            raise ValueError(f"texture_filter must be one of {', '.join(TEXTURE_FILTERS)}, not {texture_filter!r}")
-        self.loaded = loaded
+    def __init__(self, loaded, options: Optional[RaycastOptions] = None, **settings):
+        super().__init__(loaded, options, **settings)
         color = loaded.color
         self.mesh = color
-        self.caster = Caster(color, nthreads=nthreads)
+        self.caster = Caster(color)
         self.nthreads = self.caster.nthreads
-        self.background = np.asarray(background, np.uint8)
+        self.background = np.zeros(3, np.uint8)  # where nothing is hit
         self._rays = None
         self._ray_buf = None
         n_faces = len(color.faces)
         textures = [np.ascontiguousarray(t[..., :3], dtype=np.uint8) for t in (color.textures or [])]
         if color.uv is not None and color.face_texture is not None and textures:
             self.atlas = TextureAtlas(textures, color.uv, color.faces, color.face_texture, color.vertices,
-                                      mipmaps=texture_filter == "mipmap", wrap=color.texture_wrap)
+                                      mipmaps=self.options.texture_filter == "mipmap", wrap=color.texture_wrap)
         else:
             self.atlas = TextureAtlas.empty(n_faces)
         self.vc_table = np.zeros((1, 9), np.float32)

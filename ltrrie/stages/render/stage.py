@@ -12,10 +12,10 @@ import math
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
-from typing import Iterator, Literal, Optional
+from typing import Any, Iterator, Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ltrrie.core import layout
 from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov
@@ -25,16 +25,22 @@ from ltrrie.core.records import Intrinsics, Scene, View, Viewpoint
 class RenderOptions(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    backend: str = Field("raycast", description="renderer name (ltrrie.stages.render.known_renderers())")
+    backend: str = Field("raycast", description="renderer name (ltrrie.stages.render.RENDERERS.names())")
     width: int = Field(640, ge=8, le=8192)
     height: int = Field(480, ge=8, le=8192)
     hfov_deg: float = Field(60.0, gt=1, lt=179, description="horizontal field of view (HSR head camera: ~58-60)")
     yaw_offsets_deg: list[float] = Field(default_factory=lambda: [-60.0, 0.0, 60.0])
     jpeg_quality: int = Field(95, ge=1, le=100)
     write_threads: int = Field(2, ge=1, description="threads encoding and writing files")
-    texture_filter: Literal["mipmap", "bilinear"] = Field(
-        "mipmap", description="raycast colour sampling: bilinear in the mip level that fits each pixel's footprint "
-        "(GPU-style bilinear filtering), or bilinear in the full-size texture everywhere (aliases far away)")
+    options: dict[str, Any] = Field(default_factory=dict, description="the renderer's own options (raycast: "
+                                    "texture_filter; filament: timeout_s, start_timeout_s, attempts)")
+
+    @model_validator(mode="after")
+    def _check(self):
+        from ltrrie.stages.render import RENDERERS
+
+        RENDERERS.validate(self.backend, self.options)
+        return self
 
 
 def view_tag(offset: float) -> str:
@@ -60,10 +66,10 @@ def plan_views(viewpoints: list[Viewpoint], opts: RenderOptions) -> Iterator[Vie
 
 def render_views(loaded, views: list[View], opts: RenderOptions, backend=None):
     """Yield (view, RenderResult) for each planned view, with one backend for the environment."""
-    from ltrrie.stages.render import get_renderer
+    from ltrrie.stages.render import RENDERERS
 
     own = backend is None
-    backend = backend or get_renderer(opts.backend)(loaded, texture_filter=opts.texture_filter)
+    backend = backend or RENDERERS.create(opts.backend, opts.options, loaded)
     try:
         for v in views:
             yield v, backend.render(v.intrinsics.model_dump(), np.asarray(v.camera_to_world))
