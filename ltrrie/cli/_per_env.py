@@ -1,35 +1,54 @@
-"""The loop every stage command runs: one environment at a time; an environment's error is printed and recorded,
-the others go on, and the exit code says what went wrong (the CLI's codes: 1 something failed, 2 bad input)."""
+"""What every per-environment stage command shares: the flags ``--env``, ``--workers`` and ``--quiet``, and one
+execution path (:func:`ltrrie.run.per_env.run_per_env`: the runner's executors, its threads-per-worker rule and
+progress display). Exit codes as the CLI's: 0 ok, 1 an environment failed, 2 one had bad input."""
 from __future__ import annotations
 
-import sys
-from typing import Callable
+from typing import Callable, Optional
 
-from ltrrie.core.errors import LtrrieError
+from ltrrie.run.per_env import exit_code  # noqa: F401  (the stage commands' exit code)
 
 
-def for_each_env(envs: list[str], fn: Callable[[str], dict], label: str, quiet: bool = True
-                 ) -> tuple[list[tuple[str, dict]], list[tuple[str, Exception]]]:
-    """(env id, fn's result) of the environments that worked, and (env id, error) of those that failed."""
-    from ltrrie.core.progress import progress
+def add_env_flags(p, what: str = "environments") -> None:
+    """``--env E ...``, ``--workers N`` (from the executor options, as ``ltrrie build``) and ``--quiet``."""
+    from ltrrie.core.options import add_flags
+    from ltrrie.run.config import ExecutorConfig
+
+    p.add_argument("--env", nargs="+", default=None, metavar="E", help=f"only these {what}")
+    add_flags(p, ExecutorConfig, ["workers"])
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+
+
+def workers(args) -> Optional[int]:
+    from ltrrie.core.options import from_args
+    from ltrrie.run.config import ExecutorConfig
+
+    return from_args(args, ExecutorConfig).workers
+
+
+def run_stage(args, stage: str, func: str, args_of: Callable[[str], tuple],
+              on_result: Optional[Callable[[dict], None]] = None, env_ids: Optional[list[str]] = None) -> list[dict]:
+    """``func(*args_of(env))`` for each selected environment of ``args.build`` (``--env``), through the executors."""
+    from ltrrie.core import layout
+    from ltrrie.run.per_env import run_per_env
+
+    envs = env_ids if env_ids is not None else layout.select_envs(args.build, args.env)
+    return run_per_env(stage, func, args_of, envs, workers=workers(args), quiet=args.quiet, on_result=on_result)
+
+
+def for_each_env(envs: list[str], fn: Callable[[str], dict], label: str, quiet: bool = True):
+    """In-process loop (being replaced by :func:`run_stage`): (env, result) that worked, (env, error) that failed."""
+    import sys
+
+    from ltrrie.core.errors import LtrrieError
 
     done, failed = [], []
-    with progress(label, len(envs), quiet) as advance:
-        for env_id in envs:
-            try:
-                done.append((env_id, fn(env_id)))
-            except Exception as e:  # one bad environment does not stop the others
-                failed.append((env_id, e))
-                print(f"{env_id}: error: {e}", file=sys.stderr)
-            advance()
+    for env_id in envs:
+        try:
+            done.append((env_id, fn(env_id)))
+        except Exception as e:  # one bad environment does not stop the others
+            failed.append((env_id, e))
+            print(f"{env_id}: error: {e}", file=sys.stderr)
     if failed:
         print(f"{label}: {len(failed)} of {len(envs)} environment(s) failed: "
               f"{', '.join(env_id for env_id, _ in failed)}", file=sys.stderr)
-    return done, failed
-
-
-def exit_code(failed: list[tuple[str, Exception]]) -> int:
-    """0 when nothing failed; 2 when an environment had bad input (an LtrrieError names it); else 1."""
-    if not failed:
-        return 0
-    return 2 if any(isinstance(e, LtrrieError) for _, e in failed) else 1
+    return done, [{"env_id": e, "status": "error", "bad_input": isinstance(x, LtrrieError)} for e, x in failed]

@@ -2,6 +2,9 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
+    from ltrrie.core.options import add_flags
+    from ltrrie.run.config import ExecutorConfig
+
     p = sub.add_parser("build", help="run the whole build (scan, viewpoints, render, detect, filter, pair) from a config",
                        description="Run scan -> floors and viewpoints -> render -> detect -> filter -> pair for every "
                        "environment of a pipeline config and leave BUILD/pairs.jsonl for the annotation site. Each "
@@ -11,9 +14,8 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="BUILD folder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key (dotted, list items by index: scenes.0.root=/data/hm3d/val)")
-    p.add_argument("--executor", choices=["local", "ray"], help="default: the config's executor.kind (local)")
-    p.add_argument("--workers", type=int, help="parallel environments (default: number of cores)")
-    p.add_argument("--ray-address", help="Ray cluster address (with --executor ray); default: a local instance")
+    add_flags(p, ExecutorConfig, ["kind", "workers", "ray_address"], flags={"kind": "--executor"},
+              help_extra={k: "(overrides the config's executor." + k + ")" for k in ("kind", "workers", "ray_address")})
     p.add_argument("--env", action="append", default=[], help="only these environment ids")
     p.add_argument("--force", action="store_true", help="rebuild every environment even when up to date")
     p.add_argument("--quiet", action="store_true", help="no live display")
@@ -24,16 +26,20 @@ def register(sub) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from ltrrie.run.config import load_config
+    from ltrrie.core.options import from_args, given
+    from ltrrie.run.config import ExecutorConfig, load_config
     from ltrrie.run.display import BuildDisplay, print_summary
     from ltrrie.run.runner import run_build
 
     cfg = load_config(args.config, args.overrides)
+    from_args(args, ExecutorConfig)  # the flags' values are checked; they override the config's executor section
+    ex = given(args, ExecutorConfig)
     display = BuildDisplay(quiet=args.quiet, log_json=args.log_json)
     log = (lambda *a, **k: None) if args.quiet else (lambda msg: display.console.print(msg))
     try:
-        rr = run_build(cfg, Path(args.out), executor=args.executor, workers=args.workers, ray_address=args.ray_address,
-                       only=args.env or None, force=args.force, display=display, log=log)
+        rr = run_build(cfg, Path(args.out), executor=ex.get("kind"), workers=ex.get("workers"),
+                       ray_address=ex.get("ray_address"), only=args.env or None, force=args.force, display=display,
+                       log=log)
     finally:
         if display.live is not None and display.live.is_started:
             display.live.stop()

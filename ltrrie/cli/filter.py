@@ -4,15 +4,18 @@ import json
 
 
 def register(sub) -> None:
+    from ltrrie.cli._per_env import add_env_flags
+
     p = sub.add_parser("filter", help="drop tiny, clipped, occluded and artifact boxes with reasons: writes "
                        "scenes/<env>/candidates.jsonl and dropped.jsonl")
     p.add_argument("build", help="the BUILD folder")
-    p.add_argument("--env", nargs="*", default=None, metavar="E", help="only these environments")
     p.add_argument("--config", default=None, help="a YAML/JSON file with the filter options (the config's "
                    "`filter:` section, or a whole build config)")
     p.add_argument("--set", nargs="*", default=[], metavar="FILTER.KEY=VALUE",
-                   help="override one option, e.g. tiny.min_width=30 artifact.enabled=false")
+                   help="override one option (a key of the config's `filter:` section), e.g. tiny.min_width=30 "
+                   "artifact.enabled=false")
     p.add_argument("--json", action="store_true", help="print the per-environment results as JSON lines")
+    add_env_flags(p)
     p.set_defaults(func=run)
 
 
@@ -34,18 +37,17 @@ def load_options(config: str | None, overrides: list[str]):
 
 
 def run(args) -> int:
-    from ltrrie.core import layout
-    from ltrrie.stages.filters import filter_env, summary_lines
-    from ltrrie.cli._per_env import exit_code, for_each_env
+    from ltrrie.cli._per_env import exit_code, run_stage
+    from ltrrie.stages.filters import summary_lines
 
     opts = load_options(args.config, args.set)
-    done, failed = for_each_env(layout.select_envs(args.build, args.env),
-                                lambda env_id: filter_env(args.build, env_id, opts), "filter")
-    for env_id, r in done:
+    results = run_stage(args, "filter", "ltrrie.stages.filters:filter_env", lambda env_id: (args.build, env_id, opts))
+    done = [r["counts"] for r in results if r["status"] == "ok"]
+    for r in done:
         if args.json:
             print(json.dumps(r))
         else:
-            print(f"{env_id}: kept {r['kept']} of {r['detections']}  dropped {r['reasons']}")
+            print(f"{r['env_id']}: kept {r['kept']} of {r['detections']}  dropped {r['reasons']}")
     if not args.json:
-        print("\n".join(summary_lines([r for _, r in done])))
-    return exit_code(failed)
+        print("\n".join(summary_lines(done)))
+    return exit_code(results)

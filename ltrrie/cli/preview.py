@@ -2,21 +2,30 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
+    from ltrrie.cli._per_env import add_env_flags
+    from ltrrie.core.options import add_flags
+    from ltrrie.stages.preview import PreviewOptions
+
     p = sub.add_parser("preview", help="HTML page and PNG contact sheets: kept boxes, dropped boxes with reasons, "
                        "pairs side by side (BUILD/preview/index.html)")
     p.add_argument("build", help="the BUILD folder")
-    p.add_argument("--env", nargs="*", default=None, metavar="E", help="only these environments")
-    p.add_argument("--out", default=None, help="output folder (default BUILD/preview)")
-    p.add_argument("--max-views", type=int, default=None, help="views shown per environment at most")
-    p.add_argument("--thumb-width", type=int, default=320, help="width of one picture in the sheets")
+    p.add_argument("--out", default=None, help="output folder; unset: BUILD/preview")
+    add_flags(p, PreviewOptions)
+    add_env_flags(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from ltrrie.core import layout
-    from ltrrie.stages.preview import write_preview
+    from pathlib import Path
 
-    index = write_preview(args.build, layout.select_envs(args.build, args.env), args.out,
-                          thumb_width=args.thumb_width, max_views=args.max_views)
+    from ltrrie.cli._per_env import exit_code, run_stage
+    from ltrrie.core.options import from_args
+    from ltrrie.stages.preview import PreviewOptions, write_index
+
+    opts = from_args(args, PreviewOptions)
+    out = Path(args.out) if args.out else Path(args.build) / "preview"
+    results = run_stage(args, "preview", "ltrrie.stages.preview:env_preview",
+                        lambda env_id: (args.build, env_id, out / env_id, opts))
+    index = write_index(out, [r["counts"] for r in results if r["status"] == "ok"])
     print(f"wrote {index}")
-    return 0
+    return exit_code(results)

@@ -4,38 +4,36 @@ import sys
 
 
 def register(sub) -> None:
+    from ltrrie.cli._per_env import add_env_flags
+    from ltrrie.core.options import add_flags
+    from ltrrie.run.config import BuildConfig
+    from ltrrie.stages.viewpoints import ViewpointOptions
+
     p = sub.add_parser("viewpoints", help="navigable grid points per floor, aimed at the nearest visible object "
-                       "(writes scenes/<env>/viewpoints.jsonl and topdown_floor<k>.png)")
+                       "(writes scenes/<env>/viewpoints.jsonl and topdown_floor<k>.png)",
+                       description="Each flag is the key of the config's `viewpoints:` section of that name.")
     p.add_argument("build", help="BUILD folder (after `ltrrie scan`)")
-    p.add_argument("--spacing", type=float, default=None, help="grid spacing in metres (default 0.5)")
-    p.add_argument("--per-floor", type=int, default=None, help="grid points sampled per floor (default: all)")
-    p.add_argument("--fraction", type=float, default=None, help="fraction of grid points sampled per floor")
-    p.add_argument("--camera-height", type=float, default=None, help="camera above the floor in metres (default 1.0)")
-    p.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees, positive up (default 0)")
-    p.add_argument("--aim", choices=["nearest", "nearest_framed"], default=None,
-                   help="nearest: the nearest visible object (default, the paper); nearest_framed: the nearest "
-                   "visible one whose box fits the aimed view, else the nearest")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--env", nargs="+", default=None, metavar="E", help="only these environments")
-    p.add_argument("--quiet", action="store_true")
+    add_flags(p, ViewpointOptions, aliases={"pitch_deg": ["--pitch"]})
+    add_flags(p, BuildConfig, ["seed"])
+    add_env_flags(p)
     p.set_defaults(func=run)
 
 
+def _summary(r: dict) -> None:
+    c = r["counts"]
+    print(f"{r['env_id']}: {c['floors']} floor(s), {c['grid_points']} grid points, {c['viewpoints']} viewpoints, "
+          f"{c['framed']} with the aimed object's box in the picture ({c['no_visible_object']} sampled points saw "
+          "no object)", file=sys.stderr)
+
+
 def run(args) -> int:
-    from ltrrie.core import layout
-    from ltrrie.stages.viewpoints import ViewpointOptions, viewpoints_env
-    from ltrrie.cli._per_env import exit_code, for_each_env
+    from ltrrie.cli._per_env import exit_code, run_stage
+    from ltrrie.core.options import from_args
+    from ltrrie.run.config import BuildConfig
+    from ltrrie.stages.viewpoints import ViewpointOptions
 
-    given = {"spacing": args.spacing, "per_floor": args.per_floor, "fraction": args.fraction,
-             "camera_height": args.camera_height, "pitch_deg": args.pitch, "aim": args.aim}
-    opts = ViewpointOptions(**{k: v for k, v in given.items() if v is not None})
-    def one(env_id: str) -> dict:
-        c = viewpoints_env(args.build, env_id, opts, args.seed)
-        if not args.quiet:
-            print(f"{env_id}: {c['floors']} floor(s), {c['grid_points']} grid points, {c['viewpoints']} "
-                  f"viewpoints, {c['framed']} with the aimed object's box in the picture "
-                  f"({c['no_visible_object']} sampled points saw no object)", file=sys.stderr)
-        return c
-
-    _, failed = for_each_env(layout.select_envs(args.build, args.env), one, "viewpoints", args.quiet)
-    return exit_code(failed)
+    opts = from_args(args, ViewpointOptions)
+    seed = from_args(args, BuildConfig).seed
+    results = run_stage(args, "viewpoints", "ltrrie.stages.viewpoints:viewpoints_env",
+                        lambda env_id: (args.build, env_id, opts, seed), None if args.quiet else _summary)
+    return exit_code(results)

@@ -235,15 +235,17 @@ def field_help(model, field: str, extra: str = "") -> str:
 
 
 def add_flags(parser, model, fields: Optional[Iterable[str]] = None, *, flags: Optional[dict[str, str]] = None,
-              dest_prefix: str = "", help_extra: Optional[dict[str, str]] = None) -> list:
-    """Add one flag per field of ``model`` (all of them that have a flag form, or ``fields``) to ``parser``.
+              aliases: Optional[dict[str, list[str]]] = None, exclude: Iterable[str] = (), dest_prefix: str = "",
+              help_extra: Optional[dict[str, str]] = None) -> list:
+    """Add one flag per field of ``model`` (all of them that have a flag form, less ``exclude``, or ``fields``) to
+    ``parser``: ``--field-name``.
 
-    ``flags`` renames a field's flag (``{"hfov_deg": "--hfov"}``); ``dest_prefix`` keeps two models' fields apart
-    in the namespace. A flag that is not given leaves no attribute (:func:`given` reads the others), so the model
-    supplies its default, which the help text shows. Returns the argparse actions."""
-    flags = flags or {}
-    help_extra = help_extra or {}
-    names = list(fields) if fields is not None else list(model.model_fields)
+    ``flags`` renames a field's flag (``{"kind": "--executor"}``), ``aliases`` adds more names for it
+    (``{"hfov_deg": ["--hfov"]}``); entries for fields the model does not have are ignored. ``dest_prefix`` keeps
+    two models' fields apart in the namespace. A flag that is not given leaves no attribute (:func:`given` reads
+    the others), so the model supplies its default, which the help text shows. Returns the argparse actions."""
+    flags, aliases, help_extra = flags or {}, aliases or {}, help_extra or {}
+    names = list(fields) if fields is not None else [n for n in model.model_fields if n not in set(exclude)]
     actions = []
     for name in names:
         info = model.model_fields[name]
@@ -256,7 +258,7 @@ def add_flags(parser, model, fields: Optional[Iterable[str]] = None, *, flags: O
             kind["metavar"] = "{" + ",".join(show(c) for c in kind["choices"]) + "}"
         elif kind.get("action") is None:
             kind["metavar"] = name.upper()
-        action = parser.add_argument(flags.get(name, flag_name(name)), dest=dest_prefix + name,
+        action = parser.add_argument(flags.get(name, flag_name(name)), *aliases.get(name, ()), dest=dest_prefix + name,
                                      default=argparse.SUPPRESS, help=field_help(model, name, help_extra.get(name, "")),
                                      **kind)
         setattr(action, MODEL_ATTR, model)

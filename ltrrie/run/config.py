@@ -70,15 +70,18 @@ class RobotSource(Strict):
 
 
 class ExecutorConfig(Strict):
-    kind: Literal["local", "ray"] = "local"
-    workers: Optional[int] = Field(None, ge=1, description="default: number of cores")
-    threads_per_worker: Optional[int] = Field(None, ge=1, description="default: cores // workers (at least 1)")
-    ray_address: Optional[str] = None
+    kind: Literal["local", "ray"] = Field("local", description="local: a fresh worker process per environment; "
+                                          "ray: one Ray task per environment")
+    workers: Optional[int] = Field(None, ge=1, description="environments processed at once, each in a fresh worker "
+                                   "process with cores / workers threads; unset: the number of cores")
+    threads_per_worker: Optional[int] = Field(None, ge=1, description="unset: cores // workers (at least 1)")
+    ray_address: Optional[str] = Field(None, description="a Ray cluster's address (with kind ray); unset: a local "
+                                       "Ray instance")
     max_memory_gb: Optional[float] = Field(None, gt=0, description="per-worker address-space limit (local executor)")
 
 
 class BuildConfig(Strict):
-    seed: int = 0
+    seed: int = Field(0, description="run seed (each environment's seed derives from it and the env id)")
     demo: Optional[DemoSource] = None
     scenes: list[SceneRoot] = Field(default_factory=list)
     robot: list[RobotSource] = Field(default_factory=list, description="robot logs, photo folders, COLMAP models")

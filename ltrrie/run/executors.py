@@ -13,7 +13,7 @@ from multiprocessing.connection import wait
 from typing import Callable
 
 from ltrrie.core.errors import require
-from ltrrie.run.worker import child_main, run_env_task
+from ltrrie.run.worker import child_main, run_task
 
 OnEvent = Callable[[dict], None]
 
@@ -100,7 +100,7 @@ class RayExecutor:
                          configure_logging=False)
             started_here = True
         try:
-            remote = ray.remote(num_cpus=self.threads, max_retries=0)(run_env_task)
+            remote = ray.remote(num_cpus=self.threads, max_retries=0)(run_task)
             futures = {}
             for task in tasks:
                 futures[remote.remote(task)] = task

@@ -100,11 +100,7 @@ def run_env_task(task: dict) -> dict:
     stage_seconds: dict = {}
     current = "setup"
     try:
-        if task.get("threads"):
-            set_thread_limits(int(task["threads"]))
-        if task.get("max_memory_gb"):
-            lim = int(task["max_memory_gb"] * 1024**3)
-            resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
+        _limits(task)
         if tmp_build.exists():
             shutil.rmtree(tmp_build)
         tmp_env.mkdir(parents=True)
@@ -153,11 +149,50 @@ def run_env_task(task: dict) -> dict:
                 "seconds": round(time.time() - t_start, 3), "peak_rss_mb": peak_rss_mb(), "tmp_env": str(tmp_env)}
 
 
+def _limits(task: dict) -> None:
+    if task.get("threads"):
+        set_thread_limits(int(task["threads"]))
+    if task.get("max_memory_gb"):
+        lim = int(task["max_memory_gb"] * 1024**3)
+        resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
+
+
+def run_call_task(task: dict) -> dict:
+    """One function for one environment, in place (the stage commands): ``task['func']`` (``"module:function"``)
+    called with ``task['args']``; its return value is the result's ``counts``. An error is reported, never raised;
+    ``bad_input`` says it was the input's fault (an LtrrieError, which names the file)."""
+    import importlib
+
+    from ltrrie.core.errors import LtrrieError
+
+    t_start = time.time()
+    try:
+        _limits(task)
+        mod, attr = task["func"].split(":")
+        counts = getattr(importlib.import_module(mod), attr)(*task["args"])
+        return {"env_id": task["env_id"], "status": "ok", "counts": counts, "seconds": round(time.time() - t_start, 3),
+                "peak_rss_mb": peak_rss_mb()}
+    except BaseException as e:  # one bad environment never stops the others: report it
+        if isinstance(e, KeyboardInterrupt):
+            raise
+        bad = isinstance(e, LtrrieError)
+        kind = "out of memory" if isinstance(e, MemoryError) else type(e).__name__
+        return {"env_id": task["env_id"], "status": "error", "stage": task.get("stage", "?"),
+                "error": str(e) if bad else f"{kind}: {e}", "bad_input": bad,
+                "traceback": traceback.format_exc(limit=6), "seconds": round(time.time() - t_start, 3),
+                "peak_rss_mb": peak_rss_mb()}
+
+
+def run_task(task: dict) -> dict:
+    """A build task (:func:`run_env_task`) or, with ``job: call``, a stage command's (:func:`run_call_task`)."""
+    return run_call_task(task) if task.get("job") == "call" else run_env_task(task)
+
+
 def child_main(task: dict, conn) -> None:
     """Entry point of a local worker process: run one task, send the result through the pipe."""
     _die_with_parent()
     try:
-        result = run_env_task(task)
+        result = run_task(task)
     except BaseException as e:  # pragma: no cover
         result = {"env_id": task["env_id"], "status": "error", "stage": "worker", "error": repr(e)}
     try:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from ltrrie.core import layout
 from ltrrie.stages.detect.base import read_image
@@ -90,9 +91,21 @@ def _sheets(tiles: list[np.ndarray], cols: int, per_sheet: int, out_dir: Path, s
     return names
 
 
-def env_preview(build, env_id: str, out_dir: Path, thumb_width: int = 320, per_sheet: int = 12,
-                max_views: Optional[int] = None) -> dict:
+class PreviewOptions(BaseModel):
+    """The options of ``ltrrie preview`` (its flags)."""
+
+    model_config = ConfigDict(extra="forbid")
+    max_views: Optional[int] = Field(None, ge=1, description="views shown per environment at most; unset: all")
+    thumb_width: int = Field(320, ge=16, description="width of one picture in the sheets (pixels)")
+    per_sheet: int = Field(12, ge=2, description="pictures per contact sheet")
+
+
+def env_preview(build, env_id: str, out_dir: Path, opts: Optional[PreviewOptions] = None, **kwargs) -> dict:
+    """One environment's sheets in ``out_dir``; ``kwargs``: PreviewOptions fields when ``opts`` is not given."""
     import cv2
+
+    opts = opts or PreviewOptions(**kwargs)
+    thumb_width, per_sheet, max_views = opts.thumb_width, opts.per_sheet, opts.max_views
 
     env = layout.env_dir(build, env_id)
     views = read_jsonl(env / layout.VIEWS, View)
@@ -187,6 +200,11 @@ def write_preview(build, env_ids: Optional[list[str]] = None, out: Optional[Path
     out = Path(out) if out else build / "preview"
     results = [env_preview(build, env_id, out / env_id, **kwargs)
                for env_id in (env_ids if env_ids is not None else layout.env_ids(build))]
-    index = out / "index.html"
+    return write_index(out, results)
+
+
+def write_index(out: Path, results: list[dict]) -> Path:
+    """``out/index.html`` over the environments' :func:`env_preview` results (in that order)."""
+    index = Path(out) / "index.html"
     atomic_write_text(index, _html(results))
     return index
