@@ -159,7 +159,7 @@ def current_admin(request: Request, required: bool = True) -> Optional[Admin]:
     cookie = request.cookies.get(ADMIN_COOKIE) if token is None else None
     if token:
         guard(request, "admin")
-        if site.keys().check_admin_token(token):
+        if site.admin_token_ok(token):
             return Admin(False)
         failed(request, "admin")
     elif cookie:

@@ -121,7 +121,7 @@ async def admin_login(request: Request):
     guard(request, "admin")
     site = request.app.state.site
     keys = site.keys()
-    if not keys.check_admin_token(form.get("token", "").strip()):
+    if not await in_thread(site.admin_token_ok, form.get("token", "").strip()):
         failed(request, "admin")
         return render(request, "admin_login.html", status_code=401, error="That admin token is not right.")
     sid, expires = await in_thread(site.db.run, security.start_admin_session)

@@ -42,12 +42,12 @@ def sha256_hex(s: str) -> str:
 
 
 class Keys:
-    """The site's HMAC key and annotator salt."""
+    """The site's HMAC key and annotator salt (they never change; the admin token does, see
+    ``check_admin_token``)."""
 
-    def __init__(self, secret: str, salt: str, admin_token_sha256: Optional[str]):
+    def __init__(self, secret: str, salt: str):
         self._key = bytes.fromhex(secret)
         self.salt = salt
-        self.admin_token_sha256 = admin_token_sha256
 
     # -- signed tokens -------------------------------------------------------------------------------------------
     def sign(self, payload: dict) -> str:
@@ -82,11 +82,6 @@ class Keys:
     def csrf(self, scope: str) -> str:
         return self._mac("csrf|" + scope)
 
-    def check_admin_token(self, token: Optional[str]) -> bool:
-        if not token or not self.admin_token_sha256:
-            return False
-        return hmac.compare_digest(sha256_hex(token), self.admin_token_sha256)
-
     # -- annotator identity --------------------------------------------------------------------------------------
     def annotator_hash(self, platform: str, platform_id: str) -> str:
         """Stable for one database (its salt), never reversible to the platform id."""
@@ -103,7 +98,7 @@ def load_keys(session, create: bool = True) -> Keys:
             if key not in values:
                 values[key] = make()
                 session.add(SiteSetting(key=key, value=values[key]))
-    return Keys(values["secret"], values["salt"], values.get("admin_token_sha256"))
+    return Keys(values["secret"], values["salt"])
 
 
 def set_admin_token(session, token: str) -> None:
@@ -113,6 +108,15 @@ def set_admin_token(session, token: str) -> None:
     elif row.value != sha256_hex(token):
         row.value = sha256_hex(token)
         end_admin_sessions(session)  # a new token: whoever logged in with the old one is out
+
+
+def check_admin_token(session, token: Optional[str]) -> bool:
+    """Whether ``token`` is the admin token now (read from the database, not from cached keys, so a new
+    ``--admin-password`` refuses the old one at once in every server process)."""
+    row = session.get(SiteSetting, "admin_token_sha256")
+    if not token or row is None:
+        return False
+    return hmac.compare_digest(sha256_hex(token).encode(), row.value.encode())
 
 
 def has_admin_token(session) -> bool:

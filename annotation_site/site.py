@@ -72,6 +72,11 @@ class Site:
             self._sessions[session_id] = hit
         return hit
 
+    def admin_token_ok(self, token: str) -> bool:
+        """Whether ``token`` is the admin token (read from the database on every call, like sessions)."""
+        with self.db.read() as s:
+            return security.check_admin_token(s, token)
+
     def admin_session_active(self, session_id: str) -> bool:
         """Whether an admin session is live: read from the database on every request (never cached), so a logout
         in one server process ends the session in all of them at once."""

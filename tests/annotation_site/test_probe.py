@@ -368,6 +368,8 @@ def test_a_new_admin_token_ends_the_admin_sessions(db_url, build):
     db.run(lambda s: security.set_admin_token(s, "second-token"))
     with db.read() as s:
         assert not security.admin_session_active(s, sid) and security.admin_session_count(s) == 0
+        # read from the database on every check (no cached keys): the old token is refused at once
+        assert security.check_admin_token(s, "second-token") and not security.check_admin_token(s, "first-token")
     db.dispose()
 
 
@@ -567,7 +569,7 @@ def test_forged_tokens_are_refused(live):
     forged = [
         body + "." + ("0" if mac[0] != "0" else "1") + mac[1:],  # one character of the MAC changed
         victim_body + "." + mac,  # another session's payload under this MAC
-        Keys("ab" * 32, "salt", None).session_token(sid),  # signed with another key
+        Keys("ab" * 32, "salt").session_token(sid),  # signed with another key
         keys.sign({"k": "w", "sid": sid, "exp": int(time.time()) - 10}),  # expired
         keys.sign({"k": "a", "sid": sid, "exp": int(time.time()) + 100}),  # the admin kind
         body + ".",

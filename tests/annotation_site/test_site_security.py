@@ -112,7 +112,7 @@ def test_tokens(live):
     expired = keys.sign({"k": "w", "sid": sid, "exp": int(time.time()) - 10})
     other_kind = keys.sign({"k": "a", "sid": sid, "exp": int(time.time()) + 100})
     forged = body + "." + ("0" if mac[0] != "0" else "1") + mac[1:]
-    foreign = Keys("ab" * 32, "salt", None).session_token(sid)
+    foreign = Keys("ab" * 32, "salt").session_token(sid)
     for token in (forged, expired, other_kind, foreign, "garbage", "a.b.c", "x" * 5000):
         r = httpx.post(srv.url + "/api/v1/tasks/claim", headers={"Authorization": f"Bearer {token}"})
         assert r.status_code in (401, 431) and (r.status_code == 431 or r.json()["error"] == "bad_session"), token[:20]
