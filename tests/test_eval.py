@@ -116,7 +116,7 @@ def test_subsets_and_other_splits_are_ignored_not_errors(dataset, tmp_path, caps
 @pytest.mark.parametrize("edit, msg", [
     (lambda ls: ls[:-1], r"p.jsonl: 1 of \d+ queries have no prediction"),
     (lambda ls: ls[:1] + [{**ls[1], "ranking": ["nowhere_img"] + ls[1]["ranking"]}] + ls[2:],
-     r"p.jsonl:2: image id 'nowhere_img' is not in the gallery of environment"),
+     r"p.jsonl:2: image id 'nowhere_img' is not in the gallery .* of this query"),
     (lambda ls: ls + [ls[0]], r"p.jsonl:\d+: .* already on line 1"),
     (lambda ls: [{**ls[0], "instruction_id": "made-up"}] + ls[1:], r"p.jsonl:1: unknown instruction_id 'made-up'"),
     (lambda ls: [{**ls[0], "mode": "destination"}] + ls[1:], r"p.jsonl:1: mode must be one of"),

@@ -1,4 +1,4 @@
-"""The jsonl and lab exports, the dataset card, and the atomic move into place."""
+"""The jsonl export, the dataset card, and the atomic move into place (the lab tree: test_export_lab.py)."""
 import json
 import os
 import re
@@ -119,31 +119,6 @@ def test_dataset_files_are_readable_as_the_umask_allows(split_build, tmp_path):
     assert src.stat().st_mode & 0o777 == 0o600  # the BUILD's file is left as it was
 
 
-def test_lab_format(exported):
-    recs = {s: read_jsonl(exported / f"{s}.jsonl") for s in ("train", "val", "test")}
-    id_to_path = json.loads((exported / "lab" / "image_id_to_path.json").read_text())
-    for split, rs in recs.items():
-        for src in sorted({r["source"] for r in rs}):
-            items = json.loads((exported / "lab" / f"{split}_{src}.json").read_text())
-            mine = [r for r in rs if r["source"] == src]
-            assert len(items) == 2 * len(mine)
-            assert [i["mode"] for i in items[:2]] == ["<target>", "<destination>"]
-            by_id = {r["instruction_id"]: r for r in mine}
-            galleries = json.loads((exported / "lab" / f"galleries_{split}_{src}.json").read_text())
-            for it in items:
-                assert set(it) == {"instruction_id", "mode", "instruction", "gt_bbox_id", "image_path", "environment",
-                                   "other"}
-                r = by_id[it["instruction_id"]]
-                side = r["target"] if it["mode"] == "<target>" else r["receptacle"]
-                assert re.fullmatch(r"(\w|-)+_target_\w+_to_dest_\w+_\d+", it["instruction_id"])
-                assert it["gt_bbox_id"][0] == f"image_{r['env_id']}_{side['view_id']}"
-                assert sorted(it["gt_bbox_id"]) == sorted(f"image_{i}" for i in side["relevant_image_ids"])
-                assert it["image_path"] == [id_to_path[g] for g in it["gt_bbox_id"]]
-                assert all((exported / p).exists() for p in it["image_path"])
-                assert it["environment"] == r["env_id"] and it["other"]["split"] == split
-                assert set(it["gt_bbox_id"]) <= set(galleries[r["env_id"]])
-
-
 def test_dataset_card_has_a_datasheet(exported):
     card = (exported / "README.md").read_text()
     assert card.startswith("---\n")
@@ -205,8 +180,11 @@ def test_exported_files_match_their_schemas(exported):
     for split in ("train", "val", "test"):
         for r in read_jsonl(exported / f"{split}.jsonl"):
             ExportRecord.model_validate(r)
-    for p in (exported / "lab").glob("*_*.json"):
-        if p.name.startswith(("galleries_", "image_id")):
+    n = 0
+    for p in (exported / "lab" / "data").rglob("*.json"):
+        if p.name.endswith(("_id2path.json", "_bbox_list.json")):
             continue
         for item in json.loads(p.read_text()):
             LabRecord.model_validate(item)
+            n += 1
+    assert n

@@ -44,6 +44,7 @@ def test_hf_parquet_loads_with_datasets(exported, monkeypatch, tmp_path):
         row = ds[split][0]
         want = next(r for r in rs if r["instruction_id"] == row["instruction_id"])
         assert row["instruction"] == want["instruction"]
+        assert row["gallery_id"] == want["gallery_id"] and row["gallery_id"]
         assert row["target"]["relevant_image_ids"] == want["target"]["relevant_image_ids"]
         assert row["receptacle"]["bbox"] == want["receptacle"]["bbox"]
         assert row["target_image"].size == (64, 48)
@@ -83,7 +84,7 @@ def test_webdataset_shards_read_with_webdataset(exported):
         for s in got:
             assert {"jpg", "receptacle.jpg", "json"} <= set(s)
             rec = s["json"]
-            assert rec == by_id[rec["instruction_id"]]
+            assert rec == by_id[rec["instruction_id"]] and rec["gallery_id"]
             assert s["jpg"].size == (64, 48) and s["receptacle.jpg"].size == (64, 48)
             assert s["__key__"] == rec["instruction_id"].replace(".", "_")
 
@@ -113,6 +114,7 @@ def test_croissant_validates_and_reads_with_mlcroissant(exported):
         assert r0[f"{split}/target_image_id"].decode() == want["target"]["image_id"]
         assert r0[f"{split}/receptacle_class"].decode() == want["receptacle"]["class"]
         assert r0[f"{split}/split"].decode() == split
+        assert r0[f"{split}/gallery_id"].decode() == want["gallery_id"]
     images = list(ds.records(record_set="images"))
     assert len(images) == len(list((out / "images").rglob("*.jpg")))
     assert images[0]["images/content"].size == (64, 48)

@@ -18,27 +18,35 @@ def register(sub) -> None:
     p.add_argument("--baseline", choices=["random"], help="evaluate a baseline instead of PREDICTIONS")
     p.add_argument("--seed", type=int, default=0, help="seed of the random baseline")
     p.add_argument("--save-predictions", metavar="FILE", help="with --baseline: write its rankings as PREDICTIONS")
+    p.add_argument("--protocol", default="query", choices=["query", "lab"],
+                   help="query (default): per-query means per mode, fractions; lab: the lab's calc_score, mean per "
+                   "gallery then over galleries, HM3D-FC and MP3D-FC separately, percent")
     p.add_argument("--json", action="store_true",
-                   help='print {"target": {...}, "receptacle": {...}, "mean": {...}} as fractions')
+                   help='print {"target": {...}, "receptacle": {...}, "mean": {...}} as fractions (query), or '
+                   '{"protocol": "lab", "split": ..., "hm3d": {"mrr", "recall@1", ...}, "mp3d": {...}} in percent '
+                   '(lab)')
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from ltrrie.core.errors import InputError
-    from ltrrie.dataset.evaluate import evaluate, format_table, random_baseline
+    from ltrrie.dataset.evaluate import evaluate, format_lab_table, format_table, random_baseline
 
     if args.baseline and args.predictions:
         raise InputError("eval", "give PREDICTIONS or --baseline, not both")
     if args.baseline == "random":
-        result = random_baseline(args.dataset, args.split, args.subset, args.seed, args.save_predictions)
+        result = random_baseline(args.dataset, args.split, args.subset, args.seed, args.save_predictions,
+                                 args.protocol)
         title = f"random baseline (seed {args.seed})"
     elif args.predictions:
-        result = evaluate(args.dataset, args.predictions, args.split, args.subset)
+        result = evaluate(args.dataset, args.predictions, args.split, args.subset, args.protocol)
         title = args.predictions
     else:
         raise InputError("eval", "give PREDICTIONS or --baseline random")
     if args.json:
         print(json.dumps(result))
     else:
-        print(format_table(result, f"{title}: {args.split}{' / ' + args.subset if args.subset else ''}"))
+        title = f"{title}: {args.split}{' / ' + args.subset if args.subset else ''}"
+        print(format_lab_table(result, title + " (lab protocol)") if args.protocol == "lab"
+              else format_table(result, title))
     return 0

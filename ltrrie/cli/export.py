@@ -7,8 +7,9 @@ def register(sub) -> None:
     p = sub.add_parser(
         "export", help="export a split BUILD as a dataset: jsonl (default), lab, hf, webdataset, croissant",
         description="Export the samples of `ltrrie split` as a dataset folder. jsonl (always written: stats, eval and "
-        "the other formats use it): train/val/test.jsonl, val_/test_<source>.jsonl, galleries/, images/. lab: the "
-        "RelaX-Former JSON lists. hf: Parquet shards with embedded images + the dataset card's YAML header for "
+        "the other formats use it): train/val/test.jsonl, val_/test_<source>.jsonl, galleries/, images/. lab: "
+        "lab/data/, a drop-in data/ folder for the DM2RM lab's RelaX-Former (databases, per-split and gallery files, "
+        "images, ids.json; lab/README.md lists their steps to run). hf: Parquet shards with embedded images + the dataset card's YAML header for "
         "`datasets.load_dataset`. webdataset: tar shards. croissant: croissant.json (MLCommons Croissant 1.0). "
         "README.md (dataset card with a datasheet) and export.json (manifest) are always written. The export is "
         "written to a hidden temporary folder and renamed into place when complete.")

@@ -2,7 +2,7 @@
 
 distribution: one FileObject per split JSONL (with sha256) and a FileSet of the images. recordSet: ``splits``
 (cr:Split, the three names), one record set per split (``train``, ``val``, ``test``: the instruction and both
-sides' image id, image path, class and instance id, read from the JSONL columns, nested values through a jsonPath
+sides' image id, image path, class and instance id, the gallery_id, read from the JSONL columns, nested values through a jsonPath
 transform) and ``images`` (path and content of every image file)."""
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ CONTEXT = {  # the standard Croissant 1.0 @context
     "separator": "cr:separator", "source": "cr:source", "subField": "cr:subField", "transform": "cr:transform",
 }
 TOP_FIELDS = (("instruction_id", "sc:Text"), ("instruction", "sc:Text"), ("env_id", "sc:Text"),
-              ("source", "sc:Text"), ("sample_id", "sc:Text"))
+              ("source", "sc:Text"), ("gallery_id", "sc:Text"), ("sample_id", "sc:Text"))
 SIDE_FIELDS = (("image_id", "sc:Text"), ("image", "sc:Text"), ("class", "sc:Text"), ("instance_id", "sc:Integer"))
 
 

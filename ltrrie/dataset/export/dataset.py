@@ -11,6 +11,8 @@ candidates.jsonl, and builds one record per instruction:
   environment". ``relevant_image_ids`` of a side are the gallery images that show the same instance (a kept
   candidate box, or a pair box, with that instance id in that view); a box without an instance id (drawn by
   hand) is relevant in its own image only. It always contains the side's own ``image_id``.
+- ``gallery_id``: the group of environments (split.json's groups, ``ltrrie split``) whose images together are the
+  gallery of a query; instance ids are per environment, so the relevant images stay in the query's environment.
 
 `export(BUILD, DATASET, formats)` writes everything into a hidden temporary folder beside DATASET and renames it
 into place at the end, after ``export.json`` (the manifest that stats and eval look for) is written, so a
@@ -32,7 +34,9 @@ from ltrrie.core import layout
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import default_file_mode, iter_jsonl, read_json, replace_dir, write_json
 from ltrrie.dataset.samples import read_samples
+from ltrrie.dataset.lab_ids import environment_ids
 from ltrrie.dataset.split import SPLITS, read_split
+from ltrrie.dataset.split import gallery_of as split_gallery_of
 
 MANIFEST = "export.json"
 IMAGES = "images"
@@ -61,6 +65,23 @@ class DatasetRecords:
     images: dict[str, ImageEntry]  # image_id -> entry
     split_doc: dict
     info: dict = field(default_factory=dict)
+    gallery_of: dict[str, str] = field(default_factory=dict)  # env_id -> gallery_id
+    lab_env: dict[str, str] = field(default_factory=dict)  # env_id -> lab environment id
+
+    def groups(self, split: str) -> dict[str, dict]:
+        """gallery_id -> {"source", "environments"} of the split's groups that hold exported environments (every
+        group of split.json, in its order, with the environments that have samples)."""
+        present = {e.env_id for e in self.images.values() if e.split == split}
+        out = {}
+        for g in self.split_doc["splits"].get(split, {}).get("groups", []):
+            envs = [e for e in g["environments"] if e in present]
+            if envs:
+                out[g["gallery_id"]] = {"source": g["source"], "environments": envs}
+        for env_id in sorted(present - {e for g in out.values() for e in g["environments"]}):
+            e = next(x for x in self.images.values() if x.env_id == env_id)
+            out.setdefault(self.gallery_of[env_id], {"source": e.source, "environments": []})["environments"].append(
+                env_id)
+        return out
 
     def all_records(self):
         for split in SPLITS:
@@ -71,7 +92,7 @@ class DatasetRecords:
         return sorted({r["source"] for r in recs})
 
     def gallery(self, split: str) -> dict[str, dict]:
-        return {i: {"image": e.path, "env_id": e.env_id, "source": e.source}
+        return {i: {"image": e.path, "env_id": e.env_id, "source": e.source, "gallery_id": self.gallery_of[e.env_id]}
                 for i, e in sorted(self.images.items()) if e.split == split}
 
     def counts(self) -> dict:
@@ -113,6 +134,7 @@ def _view_sizes(build: Path, env_id: str) -> dict[str, tuple[int, int]]:
 def collect(build) -> DatasetRecords:
     build = Path(build)
     split_doc = read_split(build)
+    gallery_of = split_gallery_of(split_doc)
     samples = [s for s in read_samples(build) if s.split is not None]
     if not samples:
         raise InputError(build / "samples.jsonl", "no sample has a split: run `ltrrie split` first")
@@ -175,14 +197,17 @@ def collect(build) -> DatasetRecords:
 
             records[s.split].append({
                 "instruction_id": iid, "instruction": s.instruction, "env_id": env_id, "source": s.source,
-                "split": s.split, "sample_id": s.sample_id, "pair_id": s.pair_id, "annotator": s.annotator_hash,
+                "split": s.split, "gallery_id": gallery_of[env_id], "sample_id": s.sample_id, "pair_id": s.pair_id,
+                "annotator": s.annotator_hash,
                 "target": side_record(s.target), "receptacle": side_record(s.receptacle),
             })
     for split in SPLITS:
         records[split].sort(key=lambda r: r["instruction_id"])
     ids = [r["instruction_id"] for split in SPLITS for r in records[split]]
     assert len(ids) == len(set(ids)), "instruction ids are unique"
-    return DatasetRecords(build, records, images, split_doc)
+    lab_env = split_doc.get("lab_environments") or environment_ids(build, by_env)
+    return DatasetRecords(build, records, images, split_doc, gallery_of=gallery_of,
+                          lab_env={e: lab_env[e] for e in by_env})
 
 
 def _place_images(data: DatasetRecords, out: Path) -> str:
@@ -280,8 +305,25 @@ def read_records(dataset, split: Optional[str] = None, source: Optional[str] = N
 
 
 def read_gallery(dataset, split: str) -> dict[str, dict]:
+    """image_id -> {"image", "env_id", "source", "gallery_id"} (an export older than galleries: gallery_id =
+    env_id)."""
     path = open_dataset(dataset) / GALLERIES / f"{split}.json"
-    return read_json(path)["images"]
+    images = read_json(path)["images"]
+    for g in images.values():
+        g.setdefault("gallery_id", g["env_id"])
+    return images
+
+
+def read_groups(dataset, split: str) -> dict[str, dict]:
+    """gallery_id -> {"source", "environments"} of DATASET/galleries/<split>.json (older exports: one per
+    environment)."""
+    doc = read_json(open_dataset(dataset) / GALLERIES / f"{split}.json")
+    if "groups" in doc:
+        return doc["groups"]
+    out: dict[str, dict] = {}
+    for g in doc["images"].values():
+        out.setdefault(g["env_id"], {"source": g["source"], "environments": [g["env_id"]]})
+    return out
 
 
 def jsonl_dump(records) -> str:

@@ -102,18 +102,22 @@ def write(data: DatasetRecords, out: Path, formats: list[str]) -> list[str]:
              "# LTRRIE-FC-style dataset", "",
              "Carry instructions written by people for pairs of images of the same home: a target object (red box "
              "in the annotation interface) and a receptacle (green box). Each instruction is a query in two modes: "
-             "rank the images of its environment for the target, and for the receptacle.", "",
+             "rank the images of its gallery for the target, and for the receptacle.", "",
              "## Files", "",
              "- `train.jsonl`, `val.jsonl`, `test.jsonl`: one record per instruction (`instruction_id`, `instruction`, "
-             "`env_id`, `source`, `split`, `target` / `receptacle` with `image_id`, `image`, `bbox` [x0, y0, x1, y1] "
+             "`env_id`, `source`, `split`, `gallery_id`, `target` / `receptacle` with `image_id`, `image`, `bbox` [x0, y0, x1, y1] "
              "pixels, x1/y1 exclusive, `class`, `instance_id`, `relevant_image_ids`).",
              "- `val_<source>.jsonl`, `test_<source>.jsonl`: the per-source subsets (HM3D-FC, MP3D-FC).",
-             "- `galleries/<split>.json`: image id -> image path, environment, source. The gallery of a query is "
-             "every image of its environment; relevant images show the same object instance.",
+             "- `galleries/<split>.json`: image id -> image path, environment, source, gallery id, and the groups "
+             "(gallery id -> environments). The gallery of a query is every image of its group of environments (in "
+             "val and test the lab's groups of several HM3D scenes, else its environment); relevant images show the "
+             "same object instance.",
              "- `images/<env>/<view>.jpg`: the images."]
     if "lab" in formats:
-        lines.append("- `lab/`: the JSON lists the lab's training code reads (two records per instruction, "
-                     "`<target>` and `<destination>` modes), the image-id-to-path map and the galleries.")
+        lines.append("- `lab/`: a `data/` folder for the lab's training code (RelaX-Former): database and per-split "
+                     "JSON (two records per instruction, `<target>` and `<destination>` modes), gallery id lists, the "
+                     "images, `ids.json` (lab id -> this dataset's id); `lab/README.md` says which of their steps to "
+                     "run.")
     if "hf" in formats:
         lines.append("- `hf/`: Parquet shards with both images embedded; `datasets.load_dataset(\"<this folder>\")`.")
     if "webdataset" in formats:

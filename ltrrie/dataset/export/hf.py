@@ -13,7 +13,8 @@ from ltrrie.dataset.export.dataset import DatasetRecords
 
 DIR = "hf"
 ROWS_PER_SHARD = 500
-STRING_COLUMNS = ("instruction_id", "instruction", "env_id", "source", "split", "sample_id", "pair_id", "annotator")
+STRING_COLUMNS = ("instruction_id", "instruction", "env_id", "source", "split", "gallery_id", "sample_id", "pair_id",
+                  "annotator")
 SIDE_FIELDS = (("image_id", "string"), ("image", "string"), ("view_id", "string"), ("bbox", ["float64"]),
                ("class", "string"), ("instance_id", "int64"), ("reselected", "bool"), ("width", "int64"),
                ("height", "int64"), ("relevant_image_ids", ["string"]))
