@@ -250,6 +250,8 @@ def init_study(db: Database, name: str, pairs_path=None, per_pair: Optional[int]
         for (rec, expect), root, is_gold in [(r, roots[0], False) for r in records] + [(r, roots[1], True) for r in gold_records]:
             old = existing.get(rec["pair_id"])
             if old is not None:
+                if images_root is not None and old.image_root == root:
+                    old.images_root = images_root  # an explicit --images-root also applies to pairs stored before
                 if _comparable(old.data) == _comparable(rec) and old.is_gold == is_gold:
                     report.pairs_unchanged += 1
                 else:

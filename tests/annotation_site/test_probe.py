@@ -21,7 +21,7 @@ from urllib.parse import quote, urlencode
 
 import httpx
 import pytest
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 
 from annotation_site import loadgen, security, studies
 from annotation_site.db import Database
@@ -286,6 +286,15 @@ def test_a_link_out_of_the_pairs_folder_is_an_init_error_naming_the_line(db_url,
     assert main(["annotate", "init", db_url, "--pairs", str(pairs), "--study", "s1", "--images-root",
                  str(outside)]) == 0
     assert json.loads(capsys.readouterr().out)["pairs_added"] == 4
+    # pairs stored before (a database from before --images-root) get it on the next init that gives it
+    db = Database(db_url)
+    db.run(lambda s: s.execute(update(Pair).values(images_root=None)))
+    assert main(["annotate", "init", db_url, "--pairs", str(pairs), "--study", "s1", "--images-root",
+                 str(outside)]) == 0
+    assert json.loads(capsys.readouterr().out)["pairs_unchanged"] == 4
+    with db.read() as s:
+        assert set(s.scalars(select(Pair.images_root))) == {str(outside.resolve())}
+    db.dispose()
 
 
 def test_a_link_inside_the_folder_is_fine_and_a_link_swapped_in_later_is_not_served(db_url, tmp_path):
