@@ -8,7 +8,7 @@ import pytest
 from dataset_fixtures import make_build, many_envs
 from ltrrie.cli import main
 from ltrrie.core.errors import InputError
-from ltrrie.dataset.export import dataset as dataset_mod
+from ltrrie.dataset.export import driver as dataset_mod
 from ltrrie.dataset.export import hf
 from ltrrie.core.io import read_jsonl
 

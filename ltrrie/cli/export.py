@@ -22,7 +22,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ltrrie.dataset.export.dataset import export, parse_formats
+    from ltrrie.dataset.export.driver import export, parse_formats
 
     manifest = export(args.build, args.out, parse_formats(args.formats))
     if args.json:

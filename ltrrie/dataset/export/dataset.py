@@ -14,25 +14,20 @@ candidates.jsonl, and builds one record per instruction:
 - ``gallery_id``: the group of environments (split.json's groups, ``ltrrie split``) whose images together are the
   gallery of a query; instance ids are per environment, so the relevant images stay in the query's environment.
 
-`export(BUILD, DATASET, formats)` writes everything into a hidden temporary folder beside DATASET and renames it
-into place at the end, after ``export.json`` (the manifest that stats and eval look for) is written, so a
-half-written DATASET never looks like a finished one.
+The export driver (:mod:`.driver`) writes the formats from these records; the readers below (:func:`read_records`,
+:func:`read_gallery`, :func:`read_groups`) open a finished export.
 """
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
-from ltrrie import __version__
 from ltrrie.core import layout
 from ltrrie.core.errors import InputError
-from ltrrie.core.io import default_file_mode, iter_jsonl, read_json, replace_dir, write_json
+from ltrrie.core.io import iter_jsonl, read_json
 from ltrrie.dataset.samples import read_samples
 from ltrrie.dataset.lab_ids import environment_ids
 from ltrrie.dataset.split import SPLITS, read_split
@@ -41,7 +36,6 @@ from ltrrie.dataset.split import gallery_of as split_gallery_of
 MANIFEST = "export.json"
 IMAGES = "images"
 GALLERIES = "galleries"
-FORMATS = ("jsonl", "lab", "hf", "webdataset", "croissant")
 SUBSET_SOURCES = ("hm3d", "mp3d")  # val_<source>.jsonl / test_<source>.jsonl are always written for these
 
 
@@ -208,80 +202,6 @@ def collect(build) -> DatasetRecords:
     lab_env = split_doc.get("lab_environments") or environment_ids(build, by_env)
     return DatasetRecords(build, records, images, split_doc, gallery_of=gallery_of,
                           lab_env={e: lab_env[e] for e in by_env})
-
-
-def _place_images(data: DatasetRecords, out: Path) -> str:
-    """Hard-link the images into out/images; copy where linking is not possible or the BUILD file's mode is
-    narrower than a new file's (a link shares the mode: the dataset stays readable as the umask allows)."""
-    want = default_file_mode()
-    methods = set()
-    for e in data.images.values():
-        dst = out / e.path
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        if (e.src.stat().st_mode & 0o777) == want:
-            try:
-                os.link(e.src, dst)
-                methods.add("hardlink")
-                continue
-            except OSError:
-                pass
-        shutil.copyfile(e.src, dst)
-        os.chmod(dst, want)
-        methods.add("copy")
-    return "+".join(sorted(methods)) or "none"
-
-
-def write_manifest(data: DatasetRecords, out: Path, formats: list[str], files: dict, image_method: str) -> None:
-    write_json(out / MANIFEST, {
-        "dataset": "ltrrie", "ltrrie_version": __version__, "formats": formats, "counts": data.counts(),
-        "split_seed": data.split_doc.get("seed"), "split_exact": data.split_doc.get("exact"),
-        "images": image_method, "files": files, "exported_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    })
-
-
-def parse_formats(text: Optional[str]) -> list[str]:
-    if not text:
-        return ["jsonl"]
-    wanted = [f.strip() for f in text.split(",") if f.strip()]
-    if "all" in wanted:
-        wanted = list(FORMATS)
-    unknown = sorted(set(wanted) - set(FORMATS))
-    if unknown:
-        raise InputError("--formats", f"unknown format(s) {unknown}; known: {', '.join(FORMATS)} (or all)")
-    # jsonl is always written: stats, eval and the other formats' images rely on it
-    return [f for f in FORMATS if f in wanted or f == "jsonl"]
-
-
-def export(build, out, formats: list[str], quiet: bool = True) -> dict:
-    """Write DATASET atomically (temporary folder + rename); returns the manifest."""
-    from ltrrie.dataset.export import croissant, dataset_card, hf, jsonl, lab, webdataset
-
-    out = Path(out).absolute()
-    if out.exists() and any(out.iterdir()) and not (out / MANIFEST).exists():
-        raise InputError(out, f"exists, is not empty and holds no {MANIFEST}: not replacing a folder that is not an "
-                         "ltrrie export (choose another --out)")
-    data = collect(build)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    writers = {"jsonl": jsonl.write, "lab": lab.write, "hf": hf.write, "webdataset": webdataset.write}
-    try:
-        image_method = _place_images(data, tmp)
-        files: dict[str, list[str]] = {}
-        for fmt in formats:
-            if fmt in writers:
-                files[fmt] = writers[fmt](data, tmp)
-        files["card"] = dataset_card.write(data, tmp, formats)
-        if "croissant" in formats:
-            files["croissant"] = croissant.write(data, tmp)
-        write_manifest(data, tmp, formats, files, image_method)
-        replace_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return read_json(out / MANIFEST)
 
 
 def open_dataset(dataset) -> Path:

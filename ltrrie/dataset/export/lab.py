@@ -56,7 +56,7 @@ class Part:
         self.name = name
         self.hm3d = name == "hm3d"
         base = "data/hm3d" if self.hm3d else "data"
-        self.dataset_dir = f"data/hm3d/hm3d_dataset" if self.hm3d else "data/ltrpo_dataset"
+        self.dataset_dir = "data/hm3d/hm3d_dataset" if self.hm3d else "data/ltrpo_dataset"
         self.eval_dir = f"{base}/eval_features"
         self.features = f"{base}/image_features"
         self.features_2d = f"{base}/image_features_2d"
