@@ -1,9 +1,12 @@
 """Dataset statistics, the figures of the paper's dataset paragraph and more.
 
-A word is a whitespace token of the lowercased instruction after removing ``.`` and ``?`` (the rule of the lab's
-own statistics script): ``instruction.lower().replace(".", "").replace("?", "").split()``. ``vocabulary`` is the
-number of distinct words, ``words`` the total, ``avg_words`` words per instruction. ``images`` counts distinct
-images (target and receptacle images together), ``environments`` distinct environment ids.
+The counting rule is the lab's statistics script's (RelaX-Former ``show_dataset_statistics.py``), the source of the
+paper's 2,491 / 103,263 / 15.69: a word is a whitespace token of the instruction after removing ``.`` and ``?``,
+**not lowercased** (``instruction.replace(".", "").replace("?", "").split()``); ``vocabulary`` is the number of
+distinct words, ``words`` the total, ``avg_words`` words per instruction (their samples = records / 2: one
+instruction, two modes). ``images`` counts distinct images (target and receptacle images together: their distinct
+image paths), ``environments`` distinct environment ids. ``vocabulary_lowercase`` is the vocabulary of the
+lowercased words, an extra figure.
 """
 from __future__ import annotations
 
@@ -11,8 +14,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Iterable
 
-WORD_RULE = ("a word is a whitespace token of the lowercased instruction after removing '.' and '?' "
-             "(the lab's statistics script's rule)")
+WORD_RULE = ("a word is a whitespace token of the instruction after removing '.' and '?', not lowercased (the lab's "
+             "show_dataset_statistics.py, whose figures the paper gives); vocabulary_lowercase lowercases them")
 # LTRRIE-FC in the DM2RM paper
 PAPER = {"instructions": 6581, "images": 7148, "environments": 774, "vocabulary": 2491, "words": 103263,
          "avg_words": 15.69}
@@ -21,25 +24,28 @@ PAPER_SPLITS = {"train": {"instructions": 5814, "environments": 690}, "val": {"i
 
 
 def words_of(instruction: str) -> list[str]:
-    return instruction.lower().replace(".", "").replace("?", "").split()
+    return instruction.replace(".", "").replace("?", "").split()
 
 
 def figures(records: Iterable[dict]) -> dict:
     records = list(records)
     vocab: set[str] = set()
+    vocab_lower: set[str] = set()
     n_words = 0
     images: set[str] = set()
     envs: set[str] = set()
     for r in records:
         w = words_of(r["instruction"])
         vocab.update(w)
+        vocab_lower.update(x.lower() for x in w)
         n_words += len(w)
         images.add(r["target"]["image_id"])
         images.add(r["receptacle"]["image_id"])
         envs.add(r["env_id"])
     return {"instructions": len(records), "images": len(images), "environments": len(envs),
             "vocabulary": len(vocab), "words": n_words,
-            "avg_words": round(n_words / len(records), 2) if records else 0.0}
+            "avg_words": round(n_words / len(records), 2) if records else 0.0,
+            "vocabulary_lowercase": len(vocab_lower)}
 
 
 def compute(records_by_split: dict[str, list[dict]]) -> dict:
@@ -110,6 +116,7 @@ def format_table(s: dict) -> str:
     lines = [f"{'':<14}{'this dataset':>14}{'paper':>10}"]
     for k in keys:
         lines.append(f"{k:<14}{s[k]:>14}{PAPER[k]:>10}")
+    lines.append(f"{'vocabulary_lowercase':<14}{s['vocabulary_lowercase']:>8}{'-':>10}")
     lines.append("")
     lines.append(f"{'split':<8}{'source':<8}{'instr.':>8}{'images':>8}{'envs':>6}"
                  f"{'paper instr.':>14}{'paper envs':>12}")
