@@ -27,7 +27,8 @@ import numpy as np
 
 from ltrrie.core.seeds import derive_seed
 from ltrrie.synth import writers as wr
-from ltrrie.synth.plan import MP3D_CATEGORIES, HomeBuilder, Plan
+from ltrrie.synth.categories import MP3D_CATEGORIES
+from ltrrie.synth.plan import HomeBuilder, Plan
 from ltrrie.synth.mesh import MeshData
 from ltrrie.synth.textures import NAMES as MATERIALS
 from ltrrie.synth.textures import make_textures

@@ -1,6 +1,7 @@
-"""Floor plans of the demo homes: storeys, rooms, walls with doors, windows, stairs, furniture and the small
-objects placed on and in the furniture. Geometry goes into a :class:`~ltrrie.synth.mesh.MeshBuilder`,
-identity into a list of :class:`Instance` (the rows of ``.semantic.txt`` / the O lines of ``.house``).
+"""Floor plans of the demo homes: storeys, rooms, walls with doors, windows, stairs, and where the furniture and
+the small objects on and in it go (what they are: :mod:`ltrrie.synth.catalogue`; their geometry:
+:mod:`ltrrie.synth.furniture`). Geometry goes into a :class:`~ltrrie.synth.mesh.MeshBuilder`, identity into a list
+of :class:`Instance` (the rows of ``.semantic.txt`` / the O lines of ``.house``).
 
 World frame: Z up, metres; the ground floor's walkable surface is at z = 0, storey k's at k * storey height.
 The footprint is [0, W] x [0, D]; walls (``WALL_T`` thick) are centred on the room boundaries.
@@ -11,12 +12,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 
+from ltrrie.synth.catalogue import (BATHROOM_SHELF, FURNITURE, LARGE_EXTRA, ROOM_FURNITURE, STANDING_BOOK, TARGETS,
+                                    TARGETS_FOR)
+from ltrrie.synth.categories import ROOM_LABELS, raw_name
+from ltrrie.synth.furniture import Obj, Rect, Surface
 from ltrrie.synth.mesh import MeshBuilder, Placement, yaw_matrix
-from ltrrie.synth.textures import ATLAS_CELLS, WINDOW_CELL, atlas_cell_uv
+from ltrrie.synth.textures import WINDOW_CELL, atlas_cell_uv
 
 WALL_T = 0.12
 DOOR_W = 0.9
@@ -24,53 +29,6 @@ DOOR_H = 2.05
 HALL_W = 2.3
 MIN_ROOM = 2.8
 TREAD = 0.25
-
-# name key -> (HM3D raw name, MP3D raw name); every name is a raw category of the HM3D / MP3D reference tables
-# (hm3dsem_category_mappings.tsv, mp3d_category_mapping.tsv). The HM3D spelling of "lower kitchen cabinet"
-# has a comma and a double space on purpose, as real semantic.txt names do.
-RAW_NAMES: dict[str, tuple[str, str]] = {
-    "lower kitchen cabinet": ("Kitchen  Cabinet, Lower", "kitchen cabinet"),
-    "mug": ("mug", "coffee mug"),
-}
-
-# MP3D C lines: raw name -> (category_mapping_index, mpcat40_index, mpcat40_name), from mp3d_category_mapping.tsv
-MP3D_CATEGORIES: dict[str, tuple[int, int, str]] = {
-    "wall": (1, 1, "wall"), "floor": (4, 2, "floor"), "ceiling": (3, 17, "ceiling"),
-    "door frame": (39, 4, "door"), "window": (6, 9, "window"), "picture": (5, 6, "picture"),
-    "stairs": (78, 16, "stairs"), "railing": (106, 30, "railing"),
-    "table": (15, 5, "table"), "dining table": (97, 5, "table"), "coffee table": (47, 5, "table"),
-    "side table": (73, 5, "table"), "desk": (42, 5, "table"), "shelf": (23, 31, "shelving"),
-    "bookshelf": (88, 31, "shelving"), "cabinet": (13, 7, "cabinet"), "kitchen cabinet": (35, 7, "cabinet"),
-    "bathroom cabinet": (209, 7, "cabinet"), "kitchen counter": (83, 26, "counter"),
-    "kitchen island": (198, 26, "counter"), "counter": (66, 26, "counter"), "bed": (26, 11, "bed"),
-    "sofa": (103, 10, "sofa"), "armchair": (34, 3, "chair"), "chair": (7, 3, "chair"),
-    "nightstand": (27, 13, "chest_of_drawers"), "dresser": (77, 13, "chest_of_drawers"),
-    "chest of drawers": (213, 13, "chest_of_drawers"), "tv stand": (136, 36, "furniture"),
-    "wardrobe": (90, 36, "furniture"), "bench": (49, 34, "seating"), "refrigerator": (87, 37, "appliances"),
-    "toilet": (28, 18, "toilet"), "bathtub": (55, 25, "bathtub"),
-    "cup": (208, 39, "objects"), "coffee mug": (1139, 39, "objects"), "book": (58, 39, "objects"),
-    "bottle": (82, 39, "objects"), "vase": (36, 39, "objects"), "bowl": (128, 39, "objects"),
-    "plate": (135, 39, "objects"), "jar": (409, 39, "objects"), "candle": (150, 39, "objects"),
-    "kettle": (497, 39, "objects"), "pot": (41, 39, "objects"), "soap": (193, 39, "objects"),
-    "shampoo": (360, 39, "objects"), "box": (45, 39, "objects"), "pillow": (10, 8, "cushion"),
-    "cushion": (37, 8, "cushion"), "towel": (21, 20, "towel"), "laptop": (248, 39, "objects"),
-    "basket": (108, 39, "objects"), "plant": (16, 14, "plant"), "clock": (113, 39, "objects"),
-    "teddy bear": (1551, 39, "objects"), "shoe": (538, 39, "objects"), "bag": (247, 39, "objects"),
-    "backpack": (419, 39, "objects"), "tissue box": (133, 39, "objects"), "cutting board": (823, 39, "objects"),
-    "toy": (329, 39, "objects"),
-}
-
-# MP3D region label of each room kind (one character, as in .house R lines)
-ROOM_LABELS = {"living room": "l", "kitchen": "k", "bedroom": "b", "bathroom": "a", "dining room": "d",
-               "office": "o", "hallway": "h"}
-
-Rect = tuple[float, float, float, float]  # x0, y0, x1, y1
-
-
-def raw_name(key: str, source: str) -> str:
-    hm, mp = RAW_NAMES.get(key, (key, key))
-    return hm if source == "hm3d" else mp
-
 
 @dataclass
 class Instance:
@@ -150,353 +108,6 @@ def rect_minus(r: Rect, hole: Rect) -> list[Rect]:
     hx0, hy0, hx1, hy1 = max(hole[0], x0), max(hole[1], y0), min(hole[2], x1), min(hole[3], y1)
     out = [(x0, y0, x1, hy0), (x0, hy1, x1, y1), (x0, hy0, hx0, hy1), (hx1, hy0, x1, hy1)]
     return [q for q in out if q[2] - q[0] > 1e-6 and q[3] - q[1] > 1e-6]
-
-
-# ------------------------------------------------------------------------------------------------------------
-# objects: a builder records the local extents so the oriented box comes out exactly
-# ------------------------------------------------------------------------------------------------------------
-class Obj:
-    def __init__(self, home: "HomeBuilder", inst: Instance, at: Placement):
-        self.home, self.inst, self.at = home, inst, at
-        self.lo = np.full(3, np.inf)
-        self.hi = np.full(3, -np.inf)
-
-    def _grow(self, lo, hi):
-        self.lo = np.minimum(self.lo, lo)
-        self.hi = np.maximum(self.hi, hi)
-
-    def box(self, lo, hi, material, cell=None, skip=()):
-        self._grow(lo, hi)
-        self.home.mb.box(lo, hi, material, self.inst.id, self.at, cell, skip)
-
-    def rect(self, o, u, v, material):
-        o, u, v = (np.asarray(a, np.float64) for a in (o, u, v))
-        corners = np.array([o, o + u, o + v, o + u + v])
-        self._grow(corners.min(0), corners.max(0))
-        self.home.mb.rect(o, u, v, material, self.inst.id, at=self.at)
-
-    def cyl(self, x, y, z, r, h, material, cell, sides=12):
-        self._grow((x - r, y - r, z), (x + r, y + r, z + h))
-        self.home.mb.cylinder((x, y, z), r, h, material, self.inst.id, cell, self.at, sides)
-
-    def finish(self):
-        c = self.at.point((self.lo + self.hi) / 2)
-        self.inst.obb = (c, self.at.R.T.copy(), (self.hi - self.lo) / 2)
-
-
-@dataclass
-class Surface:
-    """Where small objects can go: a local rectangle at height z, "on" top or "in" a compartment."""
-
-    rect: Rect
-    z: float
-    relation: str
-    clearance: float
-
-
-def _cell(rng) -> tuple:
-    return atlas_cell_uv(int(rng.integers(ATLAS_CELLS * ATLAS_CELLS)))
-
-
-# --- furniture (receptacles and other furniture): (w, d, h) ranges and a build function -------------------------
-def _legs(o: Obj, w, d, h, t=0.05, mat="wood"):
-    for sx in (-1, 1):
-        for sy in (-1, 1):
-            x, y = sx * (w / 2 - t / 2 - 0.02), sy * (d / 2 - t / 2 - 0.02)
-            o.box((x - t / 2, y - t / 2, 0), (x + t / 2, y + t / 2, h), mat)
-
-
-def b_table(o, rng, w, d, h):
-    o.box((-w / 2, -d / 2, h - 0.04), (w / 2, d / 2, h), "wood")
-    _legs(o, w, d, h - 0.04)
-    return [Surface((-w / 2 + 0.04, -d / 2 + 0.04, w / 2 - 0.04, d / 2 - 0.04), h, "on", 0.45)]
-
-
-def b_desk(o, rng, w, d, h):
-    s = b_table(o, rng, w, d, h)
-    o.box((w / 2 - 0.45, -d / 2 + 0.02, h - 0.2), (w / 2 - 0.05, d / 2 - 0.02, h - 0.04), "wood")
-    return s
-
-
-def b_shelf(o, rng, w, d, h, boards=None, back=True):
-    t = 0.02
-    boards = boards or max(1, int(round((h - 0.1) / 0.38)))
-    o.box((-w / 2, -d / 2, 0), (-w / 2 + t, d / 2, h), "wood")
-    o.box((w / 2 - t, -d / 2, 0), (w / 2, d / 2, h), "wood")
-    if back:
-        o.box((-w / 2 + t, d / 2 - t, 0), (w / 2 - t, d / 2, h), "wood")
-    levels = np.linspace(0.06, h, boards + 1)
-    out = []
-    for k, z in enumerate(levels):
-        o.box((-w / 2 + t, -d / 2, z - t if k else 0), (w / 2 - t, d / 2 - (t if back else 0), z), "wood")
-        if k < boards:
-            gap = levels[k + 1] - t - z
-            out.append(Surface((-w / 2 + t + 0.01, -d / 2 + 0.01, w / 2 - t - 0.01, d / 2 - t - 0.01), z, "in", gap - 0.02))
-    out.append(Surface((-w / 2 + 0.02, -d / 2 + 0.02, w / 2 - 0.02, d / 2 - 0.02), h, "on", 0.4))
-    return out
-
-
-def b_cabinet(o, rng, w, d, h, top="wood", drawers=None):
-    o.box((-w / 2, -d / 2 + 0.02, 0.06), (w / 2, d / 2, h - 0.03), "wood")
-    o.box((-w / 2 + 0.03, -d / 2 + 0.04, 0), (w / 2 - 0.03, d / 2 - 0.02, 0.06), "wood")  # plinth
-    o.box((-w / 2 - 0.01, -d / 2, h - 0.03), (w / 2 + 0.01, d / 2, h), top)
-    n = drawers or max(1, int(round((h - 0.1) / 0.3)))
-    zs = np.linspace(0.1, h - 0.07, n + 1)
-    for z0, z1 in zip(zs[:-1], zs[1:]):  # drawer fronts and handles: detail on the front face
-        o.box((-w / 2 + 0.02, -d / 2 + 0.005, z0 + 0.01), (w / 2 - 0.02, -d / 2 + 0.02, z1 - 0.01), "wood")
-        zc = (z0 + z1) / 2
-        o.box((-0.06, -d / 2 - 0.01, zc - 0.01), (0.06, -d / 2 + 0.005, zc + 0.01), "stone")
-    return [Surface((-w / 2 + 0.03, -d / 2 + 0.03, w / 2 - 0.03, d / 2 - 0.03), h, "on", 0.5)]
-
-
-def b_counter(o, rng, w, d, h):
-    return b_cabinet(o, rng, w, d, h, top="stone", drawers=2)
-
-
-def b_nightstand(o, rng, w, d, h):
-    t = 0.02
-    o.box((-w / 2, -d / 2, 0), (w / 2, d / 2, 0.22), "wood")  # drawer block
-    o.box((-0.05, -d / 2 - 0.01, 0.1), (0.05, -d / 2, 0.12), "stone")
-    o.box((-w / 2, -d / 2, 0.22), (-w / 2 + t, d / 2, h), "wood")
-    o.box((w / 2 - t, -d / 2, 0.22), (w / 2, d / 2, h), "wood")
-    o.box((-w / 2 + t, d / 2 - t, 0.22), (w / 2 - t, d / 2, h), "wood")
-    o.box((-w / 2, -d / 2, h - t), (w / 2, d / 2, h), "wood")
-    return [Surface((-w / 2 + t + 0.01, -d / 2 + 0.01, w / 2 - t - 0.01, d / 2 - t - 0.01), 0.22, "in", h - t - 0.24),
-            Surface((-w / 2 + 0.02, -d / 2 + 0.02, w / 2 - 0.02, d / 2 - 0.02), h, "on", 0.45)]
-
-
-def b_tv_stand(o, rng, w, d, h):
-    return b_shelf(o, rng, w, d, h, boards=1, back=True)
-
-
-def b_bed(o, rng, w, d, h):
-    o.box((-w / 2, -d / 2, 0), (w / 2, d / 2, 0.3), "wood")
-    o.box((-w / 2 + 0.03, -d / 2 + 0.03, 0.3), (w / 2 - 0.03, d / 2 - 0.06, h), "fabric")
-    o.box((-w / 2, d / 2 - 0.06, 0), (w / 2, d / 2, h + 0.45), "wood")  # headboard
-    return [Surface((-w / 2 + 0.06, -d / 2 + 0.1, w / 2 - 0.06, d / 2 - 0.1), h, "on", 0.5)]
-
-
-def b_sofa(o, rng, w, d, h):
-    arm = 0.18
-    o.box((-w / 2 + arm, -d / 2, 0), (w / 2 - arm, d / 2 - 0.22, h), "fabric")
-    o.box((-w / 2, d / 2 - 0.22, 0), (w / 2, d / 2, h + 0.45), "fabric")
-    for sx in (-1, 1):
-        x0 = sx * w / 2
-        o.box((min(x0, x0 - sx * arm), -d / 2, 0), (max(x0, x0 - sx * arm), d / 2 - 0.22, h + 0.2), "fabric")
-    return [Surface((-w / 2 + arm + 0.02, -d / 2 + 0.05, w / 2 - arm - 0.02, d / 2 - 0.24), h, "on", 0.5)]
-
-
-def b_chair(o, rng, w, d, h):
-    o.box((-w / 2, -d / 2, 0.42), (w / 2, d / 2, 0.46), "wood")
-    _legs(o, w, d, 0.42, 0.04)
-    o.box((-w / 2, d / 2 - 0.04, 0.46), (w / 2, d / 2, h), "wood")
-    return [Surface((-w / 2 + 0.03, -d / 2 + 0.03, w / 2 - 0.03, d / 2 - 0.06), 0.46, "on", 0.4)]
-
-
-def b_bench(o, rng, w, d, h):
-    o.box((-w / 2, -d / 2, h - 0.05), (w / 2, d / 2, h), "wood")
-    for sx in (-1, 1):
-        o.box((sx * (w / 2 - 0.04) - 0.03, -d / 2 + 0.02, 0), (sx * (w / 2 - 0.04) + 0.03, d / 2 - 0.02, h - 0.05), "wood")
-    return [Surface((-w / 2 + 0.03, -d / 2 + 0.03, w / 2 - 0.03, d / 2 - 0.03), h, "on", 0.45)]
-
-
-def b_wardrobe(o, rng, w, d, h):
-    o.box((-w / 2, -d / 2 + 0.02, 0), (w / 2, d / 2, h), "wood")
-    o.box((-0.015, -d / 2, 0.05), (0.015, -d / 2 + 0.02, h - 0.05), "stone")
-    for sx in (-1, 1):
-        o.box((sx * 0.06 - 0.01, -d / 2 - 0.015, h / 2 - 0.15), (sx * 0.06 + 0.01, -d / 2, h / 2 + 0.15), "stone")
-    return []
-
-
-def b_fridge(o, rng, w, d, h):
-    o.box((-w / 2, -d / 2, 0), (w / 2, d / 2, h), "plaster_white")
-    o.box((-w / 2 + 0.05, -d / 2 - 0.03, h * 0.55), (-w / 2 + 0.08, -d / 2, h * 0.8), "stone")
-    return []
-
-
-def b_toilet(o, rng, w, d, h):
-    o.box((-0.18, -d / 2 + 0.1, 0), (0.18, d / 2 - 0.2, h), "plaster_white")
-    o.box((-w / 2, d / 2 - 0.2, 0.3), (w / 2, d / 2, 0.8), "plaster_white")
-    return []
-
-
-def b_bathtub(o, rng, w, d, h):
-    t = 0.08
-    o.box((-w / 2, -d / 2, 0), (w / 2, d / 2, 0.1), "plaster_white")
-    o.box((-w / 2, -d / 2, 0.1), (w / 2, -d / 2 + t, h), "plaster_white")
-    o.box((-w / 2, d / 2 - t, 0.1), (w / 2, d / 2, h), "plaster_white")
-    o.box((-w / 2, -d / 2 + t, 0.1), (-w / 2 + t, d / 2 - t, h), "plaster_white")
-    o.box((w / 2 - t, -d / 2 + t, 0.1), (w / 2, d / 2 - t, h), "plaster_white")
-    return []
-
-
-# key: (build, (w range), (d range), (h range), kind)
-FURNITURE: dict[str, tuple[Callable, tuple, tuple, tuple, str]] = {
-    "table": (b_table, (1.0, 1.4), (0.7, 0.9), (0.72, 0.78), "receptacle"),
-    "dining table": (b_table, (1.4, 1.9), (0.85, 1.0), (0.73, 0.77), "receptacle"),
-    "coffee table": (b_table, (0.9, 1.2), (0.5, 0.65), (0.4, 0.48), "receptacle"),
-    "side table": (b_table, (0.45, 0.6), (0.45, 0.6), (0.5, 0.65), "receptacle"),
-    "desk": (b_desk, (1.1, 1.5), (0.6, 0.75), (0.72, 0.76), "receptacle"),
-    "shelf": (b_shelf, (0.7, 1.1), (0.3, 0.4), (1.1, 1.8), "receptacle"),
-    "bookshelf": (b_shelf, (0.8, 1.2), (0.3, 0.38), (1.6, 2.0), "receptacle"),
-    "cabinet": (b_cabinet, (0.7, 1.2), (0.4, 0.55), (0.8, 1.0), "receptacle"),
-    "lower kitchen cabinet": (b_counter, (0.8, 1.4), (0.55, 0.62), (0.88, 0.92), "receptacle"),
-    "kitchen counter": (b_counter, (1.4, 2.4), (0.6, 0.65), (0.9, 0.93), "receptacle"),
-    "kitchen island": (b_counter, (1.2, 1.8), (0.8, 1.0), (0.9, 0.93), "receptacle"),
-    "bathroom cabinet": (b_cabinet, (0.6, 0.9), (0.4, 0.5), (0.8, 0.88), "receptacle"),
-    "dresser": (b_cabinet, (0.9, 1.3), (0.45, 0.55), (0.8, 1.0), "receptacle"),
-    "chest of drawers": (b_cabinet, (0.7, 1.0), (0.45, 0.55), (0.9, 1.2), "receptacle"),
-    "nightstand": (b_nightstand, (0.42, 0.5), (0.38, 0.45), (0.55, 0.62), "receptacle"),
-    "tv stand": (b_tv_stand, (1.2, 1.6), (0.4, 0.45), (0.5, 0.6), "receptacle"),
-    "bed": (b_bed, (1.4, 1.8), (2.0, 2.1), (0.5, 0.58), "receptacle"),
-    "sofa": (b_sofa, (1.8, 2.3), (0.85, 0.95), (0.42, 0.46), "receptacle"),
-    "armchair": (b_sofa, (0.8, 0.95), (0.8, 0.9), (0.42, 0.46), "receptacle"),
-    "chair": (b_chair, (0.42, 0.48), (0.42, 0.48), (0.85, 0.95), "receptacle"),
-    "bench": (b_bench, (1.0, 1.4), (0.35, 0.42), (0.45, 0.48), "receptacle"),
-    "wardrobe": (b_wardrobe, (1.0, 1.6), (0.55, 0.62), (1.9, 2.1), "other"),
-    "refrigerator": (b_fridge, (0.6, 0.75), (0.62, 0.7), (1.7, 1.9), "other"),
-    "toilet": (b_toilet, (0.4, 0.42), (0.65, 0.7), (0.42, 0.44), "other"),
-    "bathtub": (b_bathtub, (1.5, 1.7), (0.7, 0.8), (0.55, 0.6), "other"),
-}
-
-# room kind -> furniture (key, "wall" | "centre", probability); earlier entries are placed first
-ROOM_FURNITURE = {
-    "living room": [("sofa", "wall", 1), ("coffee table", "centre", 1), ("tv stand", "wall", 1),
-                    ("bookshelf", "wall", 1), ("armchair", "wall", 0.7), ("side table", "wall", 0.8),
-                    ("cabinet", "wall", 0.5), ("shelf", "wall", 0.5)],
-    "kitchen": [("kitchen counter", "wall", 1), ("lower kitchen cabinet", "wall", 1), ("refrigerator", "wall", 1),
-                ("table", "centre", 0.7), ("shelf", "wall", 0.6), ("lower kitchen cabinet", "wall", 0.5),
-                ("chair", "wall", 0.5)],
-    "dining room": [("dining table", "centre", 1), ("cabinet", "wall", 1), ("chair", "wall", 1),
-                    ("chair", "wall", 0.8), ("shelf", "wall", 0.6), ("side table", "wall", 0.4)],
-    "bedroom": [("bed", "wall", 1), ("nightstand", "wall", 1), ("wardrobe", "wall", 0.8), ("nightstand", "wall", 0.6),
-                ("dresser", "wall", 0.7), ("desk", "wall", 0.5), ("chair", "wall", 0.4), ("shelf", "wall", 0.5)],
-    "bathroom": [("bathroom cabinet", "wall", 1), ("toilet", "wall", 1), ("shelf", "wall", 1), ("bathtub", "wall", 0.6)],
-    "office": [("desk", "wall", 1), ("bookshelf", "wall", 1), ("chair", "wall", 0.8), ("shelf", "wall", 0.8),
-               ("cabinet", "wall", 0.6), ("side table", "wall", 0.4)],
-    "hallway": [("bench", "wall", 0.7), ("chest of drawers", "wall", 0.8), ("shelf", "wall", 0.7),
-                ("side table", "wall", 0.4)],
-}
-LARGE_EXTRA = {  # large homes: more furniture of the same kinds (more objects, more triangles)
-    "living room": [("shelf", "wall", 1), ("side table", "wall", 1), ("cabinet", "wall", 1)],
-    "kitchen": [("kitchen island", "centre", 1), ("shelf", "wall", 1)],
-    "dining room": [("chair", "wall", 1), ("cabinet", "wall", 1)],
-    "bedroom": [("shelf", "wall", 1), ("chest of drawers", "wall", 1)],
-    "bathroom": [("shelf", "wall", 0.8)],
-    "office": [("bookshelf", "wall", 1), ("cabinet", "wall", 1)],
-    "hallway": [("cabinet", "wall", 0.7)],
-}
-
-
-# --- small objects (targets): (w, d, h) and a build function in the local frame ----------------------------------
-def t_cyl(r, h, extra=None):
-    def build(o, rng):
-        cell = _cell(rng)
-        o.cyl(0, 0, 0, r, h, "swatches", cell)
-        if extra:
-            extra(o, rng, cell)
-    return (2 * r, 2 * r, h), build
-
-
-def _mug_handle(o, rng, cell):
-    o.box((0.04, -0.006, 0.025), (0.065, 0.006, 0.075), "swatches", cell)
-
-
-def _neck(r, h0, h):
-    def f(o, rng, cell):
-        o.cyl(0, 0, h0, r, h, "swatches", cell, sides=8)
-    return f
-
-
-def t_box(w, d, h, material="swatches"):
-    def build(o, rng):
-        o.box((-w / 2, -d / 2, 0), (w / 2, d / 2, h), material, _cell(rng) if material in ("swatches", "paintings") else None)
-    return (w, d, h), build
-
-
-def t_laptop():
-    def build(o, rng):
-        cell = _cell(rng)
-        o.box((-0.165, -0.115, 0), (0.165, 0.115, 0.02), "swatches", cell)
-        o.box((-0.165, 0.1, 0.02), (0.165, 0.115, 0.24), "swatches", cell)
-    return (0.33, 0.23, 0.24), build
-
-
-def t_basket():
-    def build(o, rng):
-        cell = _cell(rng)
-        w, d, h, t = 0.3, 0.22, 0.15, 0.01
-        o.box((-w / 2, -d / 2, 0), (w / 2, d / 2, t), "swatches", cell)
-        o.box((-w / 2, -d / 2, t), (w / 2, -d / 2 + t, h), "swatches", cell)
-        o.box((-w / 2, d / 2 - t, t), (w / 2, d / 2, h), "swatches", cell)
-        o.box((-w / 2, -d / 2 + t, t), (-w / 2 + t, d / 2 - t, h), "swatches", cell)
-        o.box((w / 2 - t, -d / 2 + t, t), (w / 2, d / 2 - t, h), "swatches", cell)
-    return (0.3, 0.22, 0.15), build
-
-
-def t_plant():
-    def build(o, rng):
-        o.cyl(0, 0, 0, 0.08, 0.14, "swatches", _cell(rng))
-        o.box((-0.09, -0.09, 0.14), (0.09, 0.09, 0.38), "swatches", atlas_cell_uv(WINDOW_CELL - 3))
-    return (0.18, 0.18, 0.38), build
-
-
-def t_teddy():
-    def build(o, rng):
-        cell = _cell(rng)
-        o.box((-0.08, -0.06, 0), (0.08, 0.06, 0.16), "swatches", cell)
-        o.box((-0.06, -0.05, 0.16), (0.06, 0.05, 0.26), "swatches", cell)
-    return (0.16, 0.12, 0.26), build
-
-
-TARGETS: dict[str, tuple[tuple, Callable]] = {
-    "cup": t_cyl(0.04, 0.1),
-    "mug": t_cyl(0.04, 0.1, _mug_handle),  # the handle sticks out on +x: bounding box from the extents
-    "bottle": t_cyl(0.035, 0.2, _neck(0.014, 0.2, 0.08)),
-    "vase": t_cyl(0.06, 0.2, _neck(0.035, 0.2, 0.06)),
-    "bowl": t_cyl(0.08, 0.06),
-    "plate": t_cyl(0.11, 0.02),
-    "jar": t_cyl(0.05, 0.12, _neck(0.052, 0.12, 0.02)),
-    "candle": t_cyl(0.03, 0.12),
-    "kettle": t_cyl(0.08, 0.18, _neck(0.02, 0.18, 0.04)),
-    "pot": t_cyl(0.11, 0.12),
-    "shampoo": t_cyl(0.03, 0.18),
-    "soap": t_box(0.08, 0.05, 0.03),
-    "book": t_box(0.16, 0.23, 0.035),
-    "box": t_box(0.25, 0.2, 0.16),
-    "pillow": t_box(0.5, 0.32, 0.12),
-    "cushion": t_box(0.4, 0.4, 0.1),
-    "towel": t_box(0.3, 0.2, 0.06),
-    "laptop": t_laptop(),
-    "basket": t_basket(),
-    "plant": t_plant(),
-    "clock": t_box(0.2, 0.06, 0.2),
-    "teddy bear": t_teddy(),
-    "shoe": t_box(0.1, 0.26, 0.09),
-    "bag": t_box(0.35, 0.15, 0.28),
-    "backpack": t_box(0.3, 0.18, 0.4),
-    "tissue box": t_box(0.22, 0.12, 0.1),
-    "cutting board": t_box(0.35, 0.25, 0.02, "wood"),
-    "toy": t_box(0.12, 0.12, 0.12),
-}
-STANDING_BOOK = ((0.035, 0.16, 0.23), t_box(0.035, 0.16, 0.23)[1])
-
-# receptacle -> the targets that go on / in it
-TABLE_THINGS = ["cup", "mug", "bowl", "plate", "vase", "book", "bottle", "candle", "basket", "plant", "jar", "tissue box"]
-STORAGE_THINGS = ["book", "box", "vase", "clock", "basket", "toy", "teddy bear", "jar", "candle"]
-KITCHEN_THINGS = ["bottle", "cup", "mug", "bowl", "plate", "jar", "kettle", "pot", "cutting board"]
-TARGETS_FOR = {
-    "table": TABLE_THINGS, "dining table": TABLE_THINGS, "coffee table": TABLE_THINGS + ["laptop"],
-    "side table": ["cup", "vase", "book", "candle", "plant", "clock"], "desk": ["laptop", "book", "cup", "mug", "box", "bottle"],
-    "shelf": STORAGE_THINGS + ["shoe"], "bookshelf": ["book", "book", "book", "box", "vase", "clock", "toy"],
-    "cabinet": STORAGE_THINGS, "dresser": STORAGE_THINGS, "chest of drawers": STORAGE_THINGS,
-    "nightstand": ["book", "cup", "clock", "candle", "tissue box"], "tv stand": ["box", "book", "vase", "basket", "toy"],
-    "lower kitchen cabinet": KITCHEN_THINGS, "kitchen counter": KITCHEN_THINGS, "kitchen island": KITCHEN_THINGS,
-    "bathroom cabinet": ["towel", "soap", "shampoo", "bottle", "tissue box", "basket"],
-    "bed": ["pillow", "pillow", "teddy bear", "book", "towel", "bag"], "sofa": ["pillow", "cushion", "cushion", "bag", "book"],
-    "armchair": ["cushion", "pillow", "book"], "chair": ["bag", "backpack", "box"], "bench": ["bag", "backpack", "box", "shoe"],
-}
-BATHROOM_SHELF = ["towel", "towel", "soap", "shampoo", "bottle", "basket"]
 
 
 # ------------------------------------------------------------------------------------------------------------
@@ -666,7 +277,7 @@ class HomeBuilder:
                 touching = [r for r in rooms if self._side_of(r, axis, c)]
                 region = touching[0].region
             inst = self.new_instance("wall", "structure", region, level)
-            o = Obj(self, inst, Placement())
+            o = Obj(self.mb, inst, Placement())
             cuts = sorted(openings)
             edges = [a] + [v for d0, d1 in cuts for v in (d0, d1)] + [b]
             # upper storeys' walls reach down to the ceiling below, closing the floor slab's edge
@@ -694,7 +305,7 @@ class HomeBuilder:
 
     def _door_frame(self, axis, c, d0, d1, z0, room: Room):
         inst = self.new_instance("door frame", "structure", room.region, room.level)
-        o = Obj(self, inst, Placement())
+        o = Obj(self.mb, inst, Placement())
         t, f = WALL_T / 2 + 0.015, 0.06
         for lo, hi in (((d0 - f, z0), (d0, z0 + DOOR_H + f)), ((d1, z0), (d1 + f, z0 + DOOR_H + f)),
                        ((d0, z0 + DOOR_H), (d1, z0 + DOOR_H + f))):
@@ -712,7 +323,7 @@ class HomeBuilder:
         rise = plan.storey_height / n
         hall = next(r for r in plan.rooms if r.level == 0 and r.kind == "hallway")
         inst = self.new_instance("stairs", "structure", hall.region, 0)
-        o = Obj(self, inst, Placement())
+        o = Obj(self.mb, inst, Placement())
         for k in range(n):
             o.box((x0 + k * TREAD, y0, 0.0), (x0 + (k + 1) * TREAD, y1, (k + 1) * rise), "wood")
         o.finish()
@@ -720,7 +331,7 @@ class HomeBuilder:
         # a railing upstairs along the open side of the stairwell
         up = next(r for r in plan.rooms if r.level == 1 and r.kind == "hallway")
         inst = self.new_instance("railing", "structure", up.region, 1)
-        o = Obj(self, inst, Placement())
+        o = Obj(self.mb, inst, Placement())
         z = plan.storey_height
         ry = y0 - 0.03
         o.box((x0, ry - 0.03, z + 0.9), (x1 - TREAD, ry + 0.03, z + 0.95), "wood")
@@ -734,7 +345,7 @@ class HomeBuilder:
         hole_below = plan.stairs if (plan.stairs and room.level == 1) else None
         hole_above = plan.stairs if (plan.stairs and room.level == 0) else None
         inst = self.new_instance("floor", "structure", room.region, room.level)
-        o = Obj(self, inst, Placement())
+        o = Obj(self.mb, inst, Placement())
         pieces = rect_minus(room.rect, hole_below) if hole_below else [room.rect]
         for x0, y0, x1, y1 in pieces:
             o.rect((x0, y0, room.z), (x1 - x0, 0, 0), (0, y1 - y0, 0), mat)
@@ -746,7 +357,7 @@ class HomeBuilder:
             o.rect((hx1, hy0, zb), (hx0 - hx1, 0, 0), (0, 0, room.z - zb), "plaster_white")
         o.finish()
         inst = self.new_instance("ceiling", "structure", room.region, room.level)
-        o = Obj(self, inst, Placement())
+        o = Obj(self.mb, inst, Placement())
         pieces = rect_minus(room.rect, hole_above) if hole_above else [room.rect]
         for x0, y0, x1, y1 in pieces:
             o.rect((x0, y1, room.ceiling), (x1 - x0, 0, 0), (0, y0 - y1, 0), "plaster_white")
@@ -781,7 +392,7 @@ class HomeBuilder:
         z0, z1 = z0 + room.z, z1 + room.z
         axis, c, _, _, sign = self._side_geometry(room, side)
         inst = self.new_instance(key, "structure" if key == "window" else "other", room.region, room.level)
-        o = Obj(self, inst, Placement())
+        o = Obj(self.mb, inst, Placement())
         lo_c, hi_c = (c, c + depth) if sign > 0 else (c - depth, c)
         if axis == "y":
             o.box((a0, lo_c, z0), (a1, hi_c, z1), "paintings", cell)
@@ -836,7 +447,7 @@ class HomeBuilder:
                 continue
             at, foot, side, (a0, a1) = spot
             inst = self.new_instance(key, kind, room.region, room.level)
-            o = Obj(self, inst, at)
+            o = Obj(self.mb, inst, at)
             surfaces = build(o, rng, w, d, h)
             o.finish()
             placed.append(foot)
@@ -925,6 +536,6 @@ class HomeBuilder:
             local = Placement(yaw_matrix(quarter), np.array([px, py, s.z]))
             world = Placement(at.R @ local.R, at.point(local.t))
             inst = self.new_instance(tkey, "target", room.region, room.level, (s.relation, recv.id))
-            o = Obj(self, inst, world)
+            o = Obj(self.mb, inst, world)
             build(o, rng)
             o.finish()
