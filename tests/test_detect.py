@@ -77,8 +77,7 @@ def test_box_is_tight_box_of_visible_pixels(tmp_path):
 
 def test_mesh_method_uses_the_instance_triangles(tmp_path):
     """An object whose mesh is half of its 3D box: the box estimate says 0.5 visible, the mesh says all of it."""
-    import cv2
-
+    from ltrrie.core.views import write_view_files
     from ltrrie.sources.base import LoadedScene, SemanticLayer, TexturedMesh
 
     env = make_known(tmp_path, write_mesh=False)
@@ -89,7 +88,8 @@ def test_mesh_method_uses_the_instance_triangles(tmp_path):
     inside = (cols >= 140) & (rows <= 140) & (cols <= 180) & (rows - 100 >= cols - 140)
     ids[inside] = 1
     view = read_jsonl(env.env_dir / layout.VIEWS)[0]
-    cv2.imwrite(str(env.env_dir / view["instances"]), ids)
+    assert write_view_files(env.env_dir, view["view_id"], np.zeros((H, W, 3), np.uint8),
+                            instances=ids)["instances"] == view["instances"]
     mesh = TexturedMesh(vertices=tri_v, faces=np.array([[0, 1, 2]]))
     loaded = LoadedScene(record=env.scene, color=mesh, semantic=SemanticLayer(mesh=mesh, face_instance=np.array([1])))
     scene, views, _ = load_env_views(tmp_path, "known")

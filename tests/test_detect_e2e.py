@@ -34,10 +34,10 @@ def test_demo_home_detect_filter_pair(demo_build, tmp_path, capsys):
     views = {v.view_id: v for v in read_jsonl(env / layout.VIEWS, View)}
     assert dets and {d.detector for d in dets} == {"semantic"}
     assert {d.visible_method for d in dets} == {"mesh"}  # the demo home's semantic mesh was loaded and used
-    import cv2
+    from ltrrie.core.views import read_instances
 
     for d in dets[:40]:
-        ids = cv2.imread(str(env / views[d.view_id].instances), cv2.IMREAD_UNCHANGED)
+        ids = read_instances(env / views[d.view_id].instances, views[d.view_id].instances_encoding)
         rows, cols = np.nonzero(ids == d.instance_id)
         assert d.bbox == [cols.min(), rows.min(), cols.max() + 1, rows.max() + 1]
         assert 0 < d.visible_fraction <= 1

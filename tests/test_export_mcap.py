@@ -12,6 +12,7 @@ from ltrrie.cli import main
 from ltrrie.core.io import read_jsonl
 from ltrrie.core.layout import env_dir
 from ltrrie.core.records import View
+from ltrrie.core.views import read_depth_mm
 
 from test_ingest_fixtures import home, write_rendered_env  # noqa: F401  (home is a fixture)
 
@@ -69,8 +70,6 @@ def test_mcap_has_foxglove_image_calibration_and_tf(tmp_path, home):
 
 
 def test_exported_mcap_ingests_to_the_same_views(tmp_path, home):
-    import cv2
-
     build = tmp_path / "b"
     poses = write_rendered_env(build, "home", home, n=5)
     out = tmp_path / "home.mcap"
@@ -84,8 +83,8 @@ def test_exported_mcap_ingests_to_the_same_views(tmp_path, home):
         np.testing.assert_allclose(np.asarray(vb.camera_to_world), T, atol=1e-9)
         assert vb.intrinsics == va.intrinsics
         assert (env_dir(build, "again") / vb.image).read_bytes() == (env_dir(build, "home") / va.image).read_bytes()
-        da = cv2.imread(str(env_dir(build, "home") / va.depth), cv2.IMREAD_UNCHANGED)
-        db = cv2.imread(str(env_dir(build, "again") / vb.depth), cv2.IMREAD_UNCHANGED)
+        da = read_depth_mm(env_dir(build, "home") / va.depth)
+        db = read_depth_mm(env_dir(build, "again") / vb.depth)
         np.testing.assert_array_equal(da, db)
     rep = json.loads((env_dir(build, "again") / "ingest_report.json").read_text())
     assert rep["world_frame"] == "world" and rep["depth_topic"] == "/camera/depth"

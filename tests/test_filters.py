@@ -7,7 +7,7 @@ from ltrrie.core import layout
 from ltrrie.cli import main
 from ltrrie.stages.detect import detect_env
 from ltrrie.synth import rooms as synthetic
-from ltrrie.stages.detect.base import ViewData
+from ltrrie.core.views import ViewData
 from ltrrie.stages.filters import FilterOptions, apply_filters, filter_env
 from ltrrie.core.io import read_jsonl
 from ltrrie.core.records import Detection, DroppedDetection, View

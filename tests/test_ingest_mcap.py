@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 
-import cv2
 import numpy as np
 import pytest
 
@@ -13,6 +12,7 @@ from ltrrie.sources.robot.keyframes import KeyframeOptions
 from ltrrie.sources.robot.mcap_ros2 import McapOptions, ingest_mcap
 from ltrrie.core.layout import env_dir
 from ltrrie.core.records import Scene, View
+from ltrrie.core.views import read_depth_mm, read_rgb
 
 from test_ingest_fixtures import home, write_robot_log  # noqa: F401  (home is a fixture)
 
@@ -21,7 +21,7 @@ KEEP_ALL = KeyframeOptions(min_translation=0.0, min_rotation_deg=0.0)
 
 def assert_same_picture(path, rgb):
     """The JPEG at ``path`` shows ``rgb``: close, and much closer than with its channels swapped."""
-    img = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB).astype(int)
+    img = read_rgb(path).astype(int)
     err = np.abs(img - rgb).mean()
     assert err < 10 and err < 0.5 * np.abs(img[:, :, ::-1] - rgb).mean()
 
@@ -49,8 +49,7 @@ def test_poses_intrinsics_and_depth_equal_the_known_ones(tmp_path, home):
         assert v.intrinsics.model_dump() == pytest.approx(intr)
         assert (v.width, v.height) == (320, 240) and v.scale_known
         assert_same_picture(env / v.image, rgb)
-        d = cv2.imread(str(env / v.depth), cv2.IMREAD_UNCHANGED)
-        assert d.dtype == np.uint16
+        d = read_depth_mm(env / v.depth)
         np.testing.assert_array_equal(d, np.round(dep * 1000).astype(np.uint16))
     report = json.loads((env / "ingest_report.json").read_text())
     assert report["world_frame"] == "map" and report["camera_frame"] == "head_camera_optical"

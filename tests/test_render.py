@@ -11,7 +11,7 @@ from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov, p
 from ltrrie.core.records import Scene
 from ltrrie.core.plugins import UnknownPlugin
 from ltrrie.stages.render import RENDERERS
-from ltrrie.stages.render.encode import RGB24, UINT16, encode_instances, read_instances
+from ltrrie.core.views import read_depth, read_instances
 from ltrrie.stages.render.raycast import RaycastBackend
 from ltrrie.synth.boxes import SceneBuilder, box_house, textured_quad
 from ltrrie.sources.base import LoadedScene, SemanticLayer, TexturedMesh
@@ -207,24 +207,6 @@ def test_vertex_colours_and_no_hit_pixels():
     assert top[2] > 150 and top[0] < 100
 
 
-def test_instance_png_encodings_round_trip(tmp_path):
-    import cv2
-
-    small = np.array([[0, 1], [65535, 7]], np.int32)
-    data, enc = encode_instances(small)
-    assert enc == UINT16
-    (tmp_path / "a.png").write_bytes(data)
-    assert cv2.imread(str(tmp_path / "a.png"), cv2.IMREAD_UNCHANGED).dtype == np.uint16
-    assert (read_instances(tmp_path / "a.png", enc) == small).all()
-    big = np.array([[0, 65536], [16777215, 123456]], np.int32)
-    data, enc = encode_instances(big)
-    assert enc == RGB24
-    (tmp_path / "b.png").write_bytes(data)
-    assert (read_instances(tmp_path / "b.png", enc) == big).all()
-    rgb = cv2.imread(str(tmp_path / "b.png"))[..., ::-1].astype(np.int64)  # as documented: id = R*65536 + G*256 + B
-    assert rgb[1, 1, 0] * 65536 + rgb[1, 1, 1] * 256 + rgb[1, 1, 2] == 123456
-
-
 # -- the command, end to end on a generic mesh ---------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -281,8 +263,6 @@ def test_render_command_writes_views_and_files(rendered_build):
 
 
 def test_written_depth_and_ids_match_an_independent_cast(rendered_build):
-    from ltrrie.stages.render.encode import read_depth
-
     build, scene = rendered_build
     env = build / "scenes" / "generic-house"
     views = [json.loads(x) for x in (env / "views.jsonl").read_text().splitlines()]

@@ -41,7 +41,7 @@ def test_every_floor_has_viewpoints_and_views(demo_build):
 
 
 def test_instance_ids_are_scene_objects_and_aimed_objects_are_seen(demo_build):
-    from ltrrie.stages.render.encode import read_instances
+    from ltrrie.core.views import read_instances
 
     build, homes = demo_build
     for h in homes:
@@ -63,7 +63,7 @@ def test_hm3d_ids_are_the_texels_at_the_hit_uv(demo_build):
     """Independent of the renderer: trimesh-based hits on the semantic mesh, uv from the barycentrics, the id
     texture's nearest texel (the loader's decoded ids)."""
     from ltrrie.core.records import Scene
-    from ltrrie.stages.render.encode import read_instances
+    from ltrrie.core.views import read_instances
     from ltrrie.sources import load_scene
 
     build, homes = demo_build
@@ -95,7 +95,7 @@ def test_hm3d_ids_are_the_texels_at_the_hit_uv(demo_build):
 
 def test_mp3d_depth_matches_an_independent_cast(demo_build):
     from ltrrie.core.records import Scene
-    from ltrrie.stages.render.encode import read_depth
+    from ltrrie.core.views import read_depth
     from ltrrie.sources import load_scene
 
     build, homes = demo_build

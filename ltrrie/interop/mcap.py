@@ -17,13 +17,13 @@ import base64
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ltrrie import __version__
 from ltrrie.core.errors import InputError
 from ltrrie.core.records import View
+from ltrrie.core.views import jpeg_bytes, read_depth_mm
 from ltrrie.dataset.export import read_env_views
 
 WORLD_FRAME_ID = "world"
@@ -129,30 +129,17 @@ def view_messages(view: View, env: Path, t_ns: int) -> list[tuple[str, str, dict
         }),
         (IMAGE_TOPIC, "foxglove.CompressedImage", {
             "timestamp": stamp, "frame_id": CAMERA_FRAME_ID, "format": "jpeg",
-            "data": base64.b64encode(_jpeg_bytes(image_path)).decode("ascii"),
+            "data": base64.b64encode(jpeg_bytes(image_path)).decode("ascii"),
         }),
     ]
     if view.depth:
-        depth_path = env / view.depth
-        d = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
-        if d is None or d.dtype != np.uint16 or d.ndim != 2:
-            raise InputError(depth_path, "depth image must be a single-channel uint16 PNG (millimetres)")
+        d = read_depth_mm(env / view.depth)
         out.append((DEPTH_TOPIC, "foxglove.RawImage", {
             "timestamp": stamp, "frame_id": CAMERA_FRAME_ID, "width": int(d.shape[1]), "height": int(d.shape[0]),
             "encoding": "16UC1", "step": int(d.shape[1] * 2),
             "data": base64.b64encode(d.astype("<u2").tobytes()).decode("ascii"),
         }))
     return out
-
-
-def _jpeg_bytes(path: Path) -> bytes:
-    data = path.read_bytes()
-    if data[:2] == b"\xff\xd8":
-        return data
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)  # not a JPEG (e.g. a PNG named .jpg): re-encode
-    if img is None:
-        raise InputError(path, "not a readable image")
-    return cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
 
 
 def export_mcap(build, env_id: str, out) -> dict:

@@ -9,13 +9,17 @@ In order (the first that fails names the reason):
 ``clipped``   the box reaches within ``margin_px`` of the image border (1 = it holds a border pixel), or the
               instance's projection is cut by the border (``truncated``) when the detector knows it.
 ``occluded``  visible fraction below the threshold, when the detector measured it (a separate, lower threshold
-              for the 3D-box estimate, which underestimates the fraction).
+              for the 3D-box estimate, which underestimates the fraction), or from the depth inside the box for
+              boxes-only detectors (:mod:`ltrrie.stages.instances`; a view without depth lists the check in the
+              detection's ``not_checked``).
 ``artifact``  the box and a margin around it (``context`` of its size) hold too many pixels with no depth (no hit:
               a hole in the scan or open sky), or too many "pits": pixels farther than ``(1 + jump_ratio)`` times
               both neighbours ``jump_px`` away on one axis, which is what a hole in a reconstructed surface looks like
               (an object's silhouette edge has a near neighbour on one side only). Views without depth skip it.
 
-``ltrrie filter BUILD`` writes ``scenes/<env>/candidates.jsonl`` (kept) and ``dropped.jsonl`` (with reasons).
+``ltrrie filter BUILD`` writes ``scenes/<env>/candidates.jsonl`` (kept) and ``dropped.jsonl`` (with reasons). Kept
+detections without an instance id get one by 3D association across views (``filter.instances``,
+:mod:`ltrrie.stages.instances`), listed in ``instances.jsonl``.
 """
 from __future__ import annotations
 
@@ -26,10 +30,11 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from ltrrie.core import layout
-from ltrrie.stages.detect.base import ViewData
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import read_jsonl, write_jsonl
 from ltrrie.core.records import Detection, DroppedDetection, View
+from ltrrie.core.views import ViewData
+from ltrrie.stages.instances import InstanceOptions
 
 REASONS = ("score", "tiny", "clipped", "occluded", "artifact")
 
@@ -60,6 +65,9 @@ class ClippedFilter(_Opts):
 class OccludedFilter(_Opts):
     min_visible_fraction: float = Field(0.5, ge=0, le=1)
     min_visible_fraction_aabb: float = Field(0.35, ge=0, le=1, description="threshold for visible_method=aabb")
+    min_visible_fraction_depth: float = Field(0.5, ge=0, le=1, description="threshold for visible_method=depth "
+                                              "(boxes-only detectors: the object's depth samples in the box against "
+                                              "those in front of it)")
 
 
 class ArtifactFilter(_Opts):
@@ -79,6 +87,7 @@ class FilterOptions(BaseModel):
     clipped: ClippedFilter = Field(default_factory=ClippedFilter)
     occluded: OccludedFilter = Field(default_factory=OccludedFilter)
     artifact: ArtifactFilter = Field(default_factory=ArtifactFilter)
+    instances: InstanceOptions = Field(default_factory=InstanceOptions)
 
 
 def check_score(d: Detection, o: ScoreFilter, view: ViewData) -> Optional[str]:
@@ -119,7 +128,8 @@ def check_clipped(d: Detection, o: ClippedFilter, view: ViewData) -> Optional[st
 def check_occluded(d: Detection, o: OccludedFilter, view: ViewData) -> Optional[str]:
     if d.visible_fraction is None:
         return None
-    limit = o.min_visible_fraction_aabb if d.visible_method == "aabb" else o.min_visible_fraction
+    limit = {"aabb": o.min_visible_fraction_aabb, "depth": o.min_visible_fraction_depth}.get(
+        d.visible_method, o.min_visible_fraction)
     if d.visible_fraction < limit:
         return f"visible fraction {d.visible_fraction:.3f} < {limit} ({d.visible_method or 'detector'})"
     return None
@@ -174,6 +184,12 @@ def check_artifact(d: Detection, o: ArtifactFilter, view: ViewData, cache: dict)
     return None
 
 
+def passes_before_occluded(d: Detection, view: ViewData, opts: FilterOptions) -> bool:
+    """Whether the score, tiny and clipped checks keep ``d`` (the boxes worth lifting into 3D)."""
+    return all(not getattr(opts, name).enabled or fn(d, getattr(opts, name), view) is None
+               for name, fn in (("score", check_score), ("tiny", check_tiny), ("clipped", check_clipped)))
+
+
 def apply_filters(detections: list[Detection], views: dict[str, ViewData], opts: FilterOptions
                   ) -> tuple[list[Detection], list[DroppedDetection]]:
     """Split detections into kept and dropped (each dropped one with its reason and detail), in input order."""
@@ -211,12 +227,24 @@ def filter_env(build, env_id: str, opts: Optional[FilterOptions] = None, seed: i
         raise InputError(env / layout.DETECTIONS, "no detections: run `ltrrie detect` first")
     detections = read_jsonl(env / layout.DETECTIONS, Detection)
     views = {v.view_id: ViewData(v, env) for v in read_jsonl(env / layout.VIEWS, View)}
+    from ltrrie.core.io import read_json
+    from ltrrie.core.records import Scene
+    from ltrrie.stages import instances
+
+    scene = read_json(env / layout.SCENE_JSON, Scene)
+    lifted, sizes = instances.prepare(detections, views, scene, opts.instances,
+                                      lambda d, v: passes_before_occluded(d, v, opts))
     kept, dropped = apply_filters(detections, views, opts)
+    found, assigned = instances.assign(kept, scene, opts.instances, sizes)
     write_jsonl(env / layout.CANDIDATES, kept)
     write_jsonl(env / layout.DROPPED, dropped)
+    if found:
+        write_jsonl(env / layout.INSTANCES, found)
+    elif (env / layout.INSTANCES).exists():
+        (env / layout.INSTANCES).unlink()
     reasons = collections.Counter(d.reason for d in dropped)
     return {"env_id": env_id, "detections": len(detections), "kept": len(kept), "dropped": len(dropped),
-            "reasons": {r: reasons[r] for r in sorted(reasons)}}
+            "reasons": {r: reasons[r] for r in sorted(reasons)}, "instances": {**lifted, **assigned}}
 
 
 def summary_lines(results: list[dict]) -> list[str]:

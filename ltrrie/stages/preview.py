@@ -16,9 +16,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from ltrrie.core import layout
-from ltrrie.stages.detect.base import read_image
 from ltrrie.core.io import atomic_write_bytes, atomic_write_text, read_jsonl
 from ltrrie.core.records import Detection, DroppedDetection, Pair, View
+from ltrrie.core.views import read_rgb
 
 # BGR (opencv)
 RED, GREEN, ORANGE, BLUE, MAGENTA, WHITE, BLACK = ((0, 0, 230), (0, 200, 0), (0, 140, 255), (230, 120, 0),
@@ -122,7 +122,7 @@ def env_preview(build, env_id: str, out_dir: Path, opts: Optional[PreviewOptions
 
     def image(view: View) -> np.ndarray:
         if view.view_id not in images:
-            images[view.view_id] = read_image(env / view.image, cv2.IMREAD_COLOR)
+            images[view.view_id] = cv2.cvtColor(read_rgb(env / view.image), cv2.COLOR_RGB2BGR)
         return images[view.view_id]
 
     kept_tiles, dropped_tiles = [], []

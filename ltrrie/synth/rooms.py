@@ -1,6 +1,7 @@
 """Small synthetic environments in the BUILD layout, for tests and ``ltrrie bench pipeline`` when no renderer is
 installed: a room of axis-aligned boxes (each a labelled instance), views ray cast with open3d into real
-``views.jsonl`` + JPEG / uint16 depth PNG / uint16 instance PNG files, plus the LoadedScene (semantic mesh with
+``views.jsonl`` + view files written by the view codec (:mod:`ltrrie.core.views`: JPEG, uint16 depth PNG, instance
+PNG in ``uint16`` or, where an id exceeds 65535, ``rgb24``), plus the LoadedScene (semantic mesh with
 per-face ids) that the semantic detector's geometry loader would return.
 
 The default room is built so that its truths are known: a fully visible table, a cup on it that is tiny, a book
@@ -122,7 +123,7 @@ def render(boxes: list[Box], cameras: list[Camera], width: int, height: int, hfo
         hits = caster.cast(origins, dirs)
         hit = hits.hit
         prim = np.where(hit, hits.primitive, 0).astype(np.int64)
-        ids = np.where(hit, face_ids[prim], 0).astype(np.uint16)
+        ids = np.where(hit, face_ids[prim], 0).astype(np.int32)
         d_cam = dirs @ T[:3, :3]  # world -> camera directions (rotation inverse = transpose)
         depth = np.where(hit, hits.t * d_cam[..., 2], 0.0).astype(np.float32)
         shade = np.clip(np.abs(hits.normal @ np.array([0.3, 0.5, 0.8])), 0.3, 1.0)
@@ -141,16 +142,13 @@ def write_env(build, env_id: str = "synth-00000", boxes: Optional[list[Box]] = N
     """Write ``scenes/<env_id>/`` (scene.json, views.jsonl, images/, depth/, instances/) under ``build``; with
     ``write_mesh`` also the room as a generic labelled mesh (``raw/<env_id>/room.ply`` + ``room.labels.npy``)
     named in ``scene.files``, so ``ltrrie.sources.load_scene`` reads the geometry back."""
-    import cv2
-
-    from ltrrie.core.frames import DEPTH_SCALE_MM
+    from ltrrie.core.views import write_view_files
     from ltrrie.sources.base import LoadedScene, SemanticLayer
 
     boxes = boxes if boxes is not None else default_room()
     cameras = cameras if cameras is not None else default_cameras()
     env = layout.env_dir(build, env_id)
-    for sub in (layout.IMAGES_DIR, layout.DEPTH_DIR, layout.INSTANCES_DIR):
-        (env / sub).mkdir(parents=True, exist_ok=True)
+    env.mkdir(parents=True, exist_ok=True)
     objects = [SceneObject(instance_id=b.instance_id, raw_category=b.raw, class_=b.class_, role=b.role,
                            aabb=[list(map(float, b.lo)), list(map(float, b.hi))]) for b in boxes if b.instance_id]
     mesh, face_ids = scene_mesh(boxes)
@@ -180,17 +178,11 @@ def write_env(build, env_id: str = "synth-00000", boxes: Optional[list[Box]] = N
                 patch = depth[y0:y1, x0:x1]
                 patch[(yy + xx) % 2 == 0] = 25.0
         vid = f"{env_id}_v{k:03d}"
-        cv2.imwrite(str(env / layout.IMAGES_DIR / f"{vid}.jpg"), cv2.cvtColor(r["rgb"], cv2.COLOR_RGB2BGR))
-        cv2.imwrite(str(env / layout.DEPTH_DIR / f"{vid}.png"),
-                    np.clip(np.round(depth * DEPTH_SCALE_MM), 0, 65535).astype(np.uint16))
-        if write_instances:
-            cv2.imwrite(str(env / layout.INSTANCES_DIR / f"{vid}.png"), r["ids"])
+        files = write_view_files(env, vid, r["rgb"], depth, r["ids"] if write_instances else None)
         views.append(View(
             view_id=vid, env_id=env_id, viewpoint_id=f"{env_id}_p000", yaw_offset_deg=0.0,
             intrinsics=Intrinsics(**r["intr"]), camera_to_world=r["camera_to_world"].tolist(), width=width,
-            height=height, image=f"{layout.IMAGES_DIR}/{vid}.jpg", depth=f"{layout.DEPTH_DIR}/{vid}.png",
-            instances=f"{layout.INSTANCES_DIR}/{vid}.png" if write_instances else None,
-            renderer="synthetic", no_hit_pixels=int((depth == 0).sum()),
+            height=height, **files, renderer="synthetic", no_hit_pixels=int((depth == 0).sum()),
         ))
     write_jsonl(env / layout.VIEWS, views)
     loaded = LoadedScene(record=scene, color=mesh, semantic=SemanticLayer(mesh=mesh, face_instance=face_ids))

@@ -19,9 +19,9 @@ from ltrrie import __version__
 from ltrrie.core.errors import InputError
 from ltrrie.core.frames import DEPTH_SCALE_MM
 from ltrrie.core.io import replace_dir, write_json, write_jsonl
-from ltrrie.core.layout import DEPTH_DIR, IMAGES_DIR, SCENE_JSON, SCENES, VIEWS, env_dir
+from ltrrie.core.layout import IMAGES_DIR, SCENE_JSON, SCENES, VIEWS, env_dir
 from ltrrie.core.records import Intrinsics, Scene, View
-from ltrrie.stages.render.encode import encode_depth, encode_jpeg
+from ltrrie.core.views import write_view_files
 
 REPORT = "ingest_report.json"
 JPEG_QUALITY = 95
@@ -86,20 +86,12 @@ class EnvWriter:
         if view_id in self._ids:
             raise ValueError(f"duplicate view id {view_id}")
         W, H = int(intrinsics["width"]), int(intrinsics["height"])
-        image_rel = f"{IMAGES_DIR}/{view_id}.jpg"
-        if jpeg is not None:
-            (self.tmp / image_rel).write_bytes(jpeg)
-        else:
-            if rgb.shape[:2] != (H, W):
-                raise ValueError(f"image {rgb.shape[1]}x{rgb.shape[0]} does not match intrinsics {W}x{H}")
-            (self.tmp / image_rel).write_bytes(encode_jpeg(rgb, JPEG_QUALITY))
-        depth_rel = None
-        if depth is not None:
-            if depth.shape[:2] != (H, W):
-                raise ValueError(f"depth {depth.shape[1]}x{depth.shape[0]} does not match the image {W}x{H}")
-            depth_rel = f"{DEPTH_DIR}/{view_id}.png"
-            (self.tmp / DEPTH_DIR).mkdir(exist_ok=True)
-            (self.tmp / depth_rel).write_bytes(encode_depth(depth_metres(depth)))
+        if jpeg is None and rgb.shape[:2] != (H, W):
+            raise ValueError(f"image {rgb.shape[1]}x{rgb.shape[0]} does not match intrinsics {W}x{H}")
+        if depth is not None and depth.shape[:2] != (H, W):
+            raise ValueError(f"depth {depth.shape[1]}x{depth.shape[0]} does not match the image {W}x{H}")
+        files = write_view_files(self.tmp, view_id, None if jpeg is not None else rgb,
+                                 None if depth is None else depth_metres(depth), jpeg=jpeg, jpeg_quality=JPEG_QUALITY)
         view = View(
             view_id=view_id,
             env_id=self.env_id,
@@ -109,8 +101,8 @@ class EnvWriter:
             camera_to_world=np.asarray(camera_to_world, dtype=float).tolist(),
             width=W,
             height=H,
-            image=image_rel,
-            depth=depth_rel,
+            image=files["image"],
+            depth=files["depth"],
             renderer=renderer,
             timestamp_ns=timestamp_ns,
             scale_known=scale_known,

@@ -20,17 +20,20 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from ltrrie.core import layout
 from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov
 from ltrrie.core.records import Intrinsics, Scene, View, Viewpoint
+from ltrrie.core.views import image_file
 
 
 class RenderOptions(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    backend: str = Field("raycast", description="renderer name (ltrrie.stages.render.RENDERERS.names())")
+    backend: str = Field("raycast", description="renderer: raycast (CPU ray casting), filament (open3d's "
+                         "rasteriser, RGB + depth) or a plug-in of the ltrrie.renderers entry points")
     width: int = Field(640, ge=8, le=8192)
     height: int = Field(480, ge=8, le=8192)
     hfov_deg: float = Field(60.0, gt=1, lt=179, description="horizontal field of view (HSR head camera: ~58-60)")
-    yaw_offsets_deg: list[float] = Field(default_factory=lambda: [-60.0, 0.0, 60.0])
-    jpeg_quality: int = Field(95, ge=1, le=100)
+    yaw_offsets_deg: list[float] = Field(default_factory=lambda: [-60.0, 0.0, 60.0], description="views per "
+                                         "viewpoint: yaw offsets from the aimed heading (degrees, positive left)")
+    jpeg_quality: int = Field(95, ge=1, le=100, description="quality of the JPEG images")
     write_threads: int = Field(2, ge=1, description="threads encoding and writing files")
     options: dict[str, Any] = Field(default_factory=dict, description="the renderer's own options (raycast: "
                                     "texture_filter; filament: timeout_s, start_timeout_s, attempts)")
@@ -61,7 +64,7 @@ def plan_views(viewpoints: list[Viewpoint], opts: RenderOptions) -> Iterator[Vie
             yield View(view_id=vid, env_id=vp.env_id, viewpoint_id=vp.viewpoint_id, yaw_offset_deg=float(off),
                        aimed_instance_id=vp.aimed_instance_id, intrinsics=Intrinsics(**intr),
                        camera_to_world=[[float(x) for x in row] for row in T], width=opts.width, height=opts.height,
-                       image=f"{layout.IMAGES_DIR}/{vid}.jpg", floor_index=vp.floor_index, renderer=opts.backend)
+                       image=image_file(vid), floor_index=vp.floor_index, renderer=opts.backend)
 
 
 def render_views(loaded, views: list[View], opts: RenderOptions, backend=None):
@@ -83,7 +86,6 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
     from ltrrie.core.errors import InputError
     from ltrrie.core.io import read_json, read_jsonl, write_jsonl
     from ltrrie.sources import load_scene
-    from ltrrie.stages.render.encode import write_view_files
 
     opts = opts or RenderOptions()
     env = layout.env_dir(build, env_id)
@@ -105,7 +107,7 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
         for view, result in render_views(loaded, planned, opts):
             while len(pending) >= 2 * opts.write_threads:  # bound the results held in memory
                 records.append(pending.popleft().result())
-            pending.append(pool.submit(_finish, env, view, result, opts.jpeg_quality, write_view_files))
+            pending.append(pool.submit(_finish, env, view, result, opts.jpeg_quality))
             no_hit += result.no_hit_pixels
             if progress:
                 progress()
@@ -126,6 +128,8 @@ def _clear(env, patterns) -> None:
                 p.unlink()
 
 
-def _finish(env, view: View, result, quality: int, write_view_files) -> View:
-    paths = write_view_files(env, view.view_id, result, quality)
+def _finish(env, view: View, result, quality: int) -> View:
+    from ltrrie.core.views import write_view_files
+
+    paths = write_view_files(env, view.view_id, result.rgb, result.depth, result.instances, jpeg_quality=quality)
     return view.model_copy(update={**paths, "no_hit_pixels": int(result.no_hit_pixels)})
