@@ -9,7 +9,14 @@ def register(sub) -> None:
                                     "scene.json and BUILD/scan_report.jsonl")
     p.add_argument("root", help="folder with HM3D scene folders, MP3D scans and/or mesh files (mixed is fine)")
     p.add_argument("--out", required=True, help="build folder")
-    p.add_argument("--source", default="auto", help="hm3d | mp3d | generic | a plug-in source | auto (default)")
+    p.add_argument("--source", default="auto", help="hm3d | mp3d | mp3d-panoramas | generic | a plug-in source | "
+                   "auto (default; MP3D scans with matterport_skybox_images/ are read as mp3d-panoramas)")
+    p.add_argument("--connectivity", default=None, metavar="DIR",
+                   help="mp3d-panoramas: the folder of the <scan>_connectivity.json files (the Matterport3DSimulator's "
+                   "connectivity/); default: a connectivity/ folder beside the scans or above them")
+    p.add_argument("--no-semantics", action="store_true",
+                   help="load the scenes as if they had no object labels (no objects, no instance ids; config "
+                   "scenes[].semantics: false), e.g. to measure the geometry aim and 3D instances against the labels")
     p.add_argument("--workers", type=int, default=min(4, os.cpu_count() or 1), help="scenes loaded in parallel")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=run)
@@ -18,7 +25,8 @@ def register(sub) -> None:
 def run(args) -> int:
     from ltrrie.stages.scan import scan
 
-    report = scan(args.root, args.out, source=args.source, workers=args.workers, quiet=args.quiet)
+    report = scan(args.root, args.out, source=args.source, workers=args.workers, quiet=args.quiet,
+                  semantics=not args.no_semantics, connectivity=args.connectivity)
     failed = [r for r in report if r["status"] != "ok"]
     for r in report:
         if r["status"] == "ok":

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Iterator, Optional
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.records import Floor
@@ -87,11 +88,19 @@ def _is_scan(d: Path) -> bool:
     return bool(SCAN_RE.match(d.name)) and ((d / sb.SKYBOX_DIR).is_dir() or (d / f"{sb.SKYBOX_DIR}.zip").is_file())
 
 
-def discover(root, connectivity=None) -> Iterator[SceneRef]:
-    """Scans under ``root`` with a ``matterport_skybox_images/`` folder (or its zip, not unpacked yet);
-    ``connectivity``: the folder of the ``<scan>_connectivity.json`` files (default: found beside the scans)."""
+class Options(BaseModel):
+    """The source's settings (``ltrrie scan --connectivity DIR``, ``scenes[].connectivity`` of a build config)."""
+
+    model_config = ConfigDict(extra="forbid")
+    connectivity: Optional[str] = Field(None, description="folder of the <scan>_connectivity.json files (the "
+                                        "simulator's connectivity/); default: a connectivity/ folder beside the scans "
+                                        "or above them")
+
+
+def discover(root, options: Optional[Options] = None) -> Iterator[SceneRef]:
+    """Scans under ``root`` with a ``matterport_skybox_images/`` folder (or its zip, not unpacked yet)."""
     root = Path(root)
-    conn = Path(connectivity) if connectivity else None
+    conn = Path(options.connectivity) if options is not None and options.connectivity else None
     if conn is not None and not conn.is_dir():
         raise InputError(conn, "--connectivity: not a folder (the simulator's connectivity/ with "
                                "<scan>_connectivity.json files)")

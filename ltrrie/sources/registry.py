@@ -10,36 +10,66 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Union
 
-from ltrrie.core.errors import InputError
+from ltrrie.core.errors import InputError, LtrrieError
 from ltrrie.core.plugins import Registry
 from ltrrie.core.records import Scene
 from ltrrie.sources.base import LoadedScene
 
 ENTRY_POINT_GROUP = "ltrrie.sources"
-BUILTIN = {"hm3d": "ltrrie.sources.hm3d", "mp3d": "ltrrie.sources.mp3d", "generic": "ltrrie.sources.generic"}
-# ``scan --source auto`` tries these in order; a later source skips folders an earlier one claimed.
-AUTO_ORDER = ("hm3d", "mp3d", "generic")
+BUILTIN = {"hm3d": "ltrrie.sources.hm3d", "mp3d": "ltrrie.sources.mp3d", "generic": "ltrrie.sources.generic",
+           "mp3d-panoramas": "ltrrie.sources.mp3d_panoramas"}
+# ``scan --source auto`` tries these in order; a later source skips folders an earlier one claimed (an MP3D scan
+# with matterport_skybox_images/ is read as panoramas, not as a mesh).
+AUTO_ORDER = ("hm3d", "mp3d-panoramas", "mp3d", "generic")
 
 
 SOURCES = Registry("scene source", ENTRY_POINT_GROUP, BUILTIN, requires=("discover", "ref_from_files"))
 
 
-def discover(root, source: str = "auto") -> list:
-    """Scene references (:class:`SceneRef`) under ``root``. ``auto``: hm3d, mp3d, then plug-in sources, then
-    ``generic`` (loose mesh files) only outside the folders an earlier source claimed."""
+def _source_options(names: list, options: dict) -> dict:
+    """``options`` split by the sources' ``Options`` models (name -> validated model, for the sources that have one);
+    an option no source has is an error listing the ones they have."""
+    models = {n: getattr(SOURCES.get(n), "Options", None) for n in names}
+    known = {k for m in models.values() if m is not None for k in m.model_fields}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise LtrrieError(f"scene source option(s) {', '.join(unknown)} belong to none of the sources "
+                          f"{', '.join(names)} (their options: {', '.join(sorted(known)) or 'none'})")
+    return {n: SOURCES.validate(n, {k: v for k, v in options.items() if k in m.model_fields})
+            for n, m in models.items() if m is not None}
+
+
+def _discover_with(name: str, root: Path, options: dict):
+    src = SOURCES.get(name)
+    return src.discover(root, options[name]) if name in options else src.discover(root)
+
+
+def discover(root, source: str = "auto", **options) -> list:
+    """Scene references (:class:`SceneRef`) under ``root``. ``auto``: hm3d, mp3d-panoramas, mp3d, then plug-in
+    sources, then ``generic`` (loose mesh files); a later source skips the folders an earlier one claimed.
+    ``options`` (e.g. ``connectivity=DIR`` of mp3d-panoramas) go to the sources whose ``Options`` model has them,
+    as ``discover(root, options)``."""
     root = Path(root)
     if not root.exists():
         raise InputError(root, "not found")
+    options = {k: str(v) if isinstance(v, Path) else v for k, v in options.items() if v is not None}
     if source != "auto":
-        return list(SOURCES.get(source).discover(root))
+        return list(_discover_with(source, root, _source_options([source], options)))
     names = [n for n in AUTO_ORDER if n != "generic"] + [n for n in SOURCES.names() if n not in AUTO_ORDER]
+    per_source = _source_options(names + ["generic"], options)
     refs, claimed = [], []
     for name in names:
-        for ref in SOURCES.get(name).discover(root):
+        earlier = list(claimed)
+        for ref in _discover_with(name, root, per_source):
+            where = Path(ref.path) if Path(ref.path).is_dir() else Path(ref.path).parent
+            if any(where == c or c in where.parents for c in earlier):
+                continue
             refs.append(ref)
-            claimed.append(Path(ref.path) if Path(ref.path).is_dir() else Path(ref.path).parent)
-            claimed += [Path(p).parent for p in ref.files.values()]
-    refs += list(SOURCES.get("generic").discover(root, exclude=claimed))
+            claimed.append(where)
+    claimed_all = list(claimed)
+    for ref in refs:
+        claimed_all += [Path(p).parent for p in ref.files.values()]
+    refs += list(SOURCES.get("generic").discover(root, exclude=claimed_all))
     return refs
 
 
@@ -61,9 +91,18 @@ def load_scene(scene: Union[Scene, dict, str, Path]) -> LoadedScene:
     for role, p in scene.files.items():
         if not Path(p).exists():
             raise InputError(p, f"the {role} file of {scene.env_id} is missing (moved since `ltrrie scan`?)")
-    src = SOURCES.get(scene.source)
-    ref = src.ref_from_files(scene.env_id, dict(scene.files), scene.split_hint)
+    src = SOURCES.get(scene.reader or scene.source)
+    files = dict(scene.files)
+    if scene.semantics_hidden:  # scanned with --no-semantics: the labels stay hidden
+        from ltrrie.sources.unlabeled import without_semantic_files
+
+        files = without_semantic_files(files)
+    ref = src.ref_from_files(scene.env_id, files, scene.split_hint)
     loaded = ref.load()
+    if scene.semantics_hidden:
+        from ltrrie.sources.unlabeled import hide_semantics
+
+        hide_semantics(loaded)
     if scene.objects or scene.floors:
         loaded.extras.setdefault("loaded_record", loaded.record)
         loaded.record = scene

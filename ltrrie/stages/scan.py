@@ -45,13 +45,20 @@ def assign_floors(record) -> None:
             o.floor_index = floor_of_height(record.floors, o.aabb[0][2] + FLOOR_TOLERANCE)
 
 
-def write_scene(ref: SceneRef, out) -> tuple:
+def write_scene(ref: SceneRef, out, semantics: bool = True) -> tuple:
     """Load one scene, add floors (and objects' floor_index), write BUILD/scenes/<env>/scene.json atomically.
+    ``semantics`` False: as if it had no object labels (:mod:`ltrrie.sources.unlabeled`).
     Returns (record, warnings); errors propagate (InputError names file, line and reason)."""
-    loaded = ref.load()
+    if not semantics:
+        from ltrrie.sources.unlabeled import hide_semantics, without_semantic_files
+
+        ref.files = without_semantic_files(dict(ref.files))
+        loaded = hide_semantics(ref.load())
+    else:
+        loaded = ref.load()
     rec = loaded.record
     warnings = list(loaded.extras.get("warnings", []))
-    rec.floors = _floors(loaded, warnings)
+    rec.floors = _floors(loaded, warnings) or rec.floors  # no geometry to find floors in: the loader's own
     assign_floors(rec)
     write_json(layout.env_dir(out, ref.env_id) / layout.SCENE_JSON, rec.to_dict())
     return rec, warnings
@@ -63,17 +70,17 @@ def scan_ref_dict(ref: dict, out) -> None:
     r = src.ref_from_files(ref["env_id"], dict(ref.get("files") or {}), ref.get("split_hint"))
     if ref.get("path"):
         r.path = Path(ref["path"])
-    write_scene(r, out)
+    write_scene(r, out, semantics=ref.get("semantics", True))
 
 
-def scan_one(ref: SceneRef, out) -> dict:
+def scan_one(ref: SceneRef, out, semantics: bool = True) -> dict:
     """One scene's report line; a failure is reported (file, line, reason), never raised."""
     t0 = time.perf_counter()
     line = {"env_id": ref.env_id, "source": ref.source, "path": str(ref.path), "status": "ok", "error": None,
             "triangles": 0, "objects": 0, "unmapped": [], "floors": 0, "warnings": []}
     scene_json = layout.env_dir(out, ref.env_id) / layout.SCENE_JSON
     try:
-        rec, warnings = write_scene(ref, out)
+        rec, warnings = write_scene(ref, out, semantics)
         line.update(triangles=rec.triangle_count, objects=len(rec.objects), unmapped=rec.unmapped_raw_categories,
                     floors=len(rec.floors), has_semantics=rec.has_semantics, split_hint=rec.split_hint,
                     warnings=warnings)
@@ -94,11 +101,14 @@ def _scan_one_star(args):
     return scan_one(*args)
 
 
-def scan(root, out, source: str = "auto", workers: int = 1, quiet: bool = True) -> list[dict]:
-    """Scan ``root`` into the build folder ``out``; returns the report lines (also in scan_report.jsonl)."""
+def scan(root, out, source: str = "auto", workers: int = 1, quiet: bool = True, semantics: bool = True,
+         **source_options) -> list[dict]:
+    """Scan ``root`` into the build folder ``out``; returns the report lines (also in scan_report.jsonl).
+    ``semantics`` False loads the scenes as if they had no object labels (``--no-semantics``).
+    ``source_options`` go to the sources that take them (``connectivity=DIR`` of mp3d-panoramas)."""
     from ltrrie.core.progress import progress
 
-    refs = discover(root, source)
+    refs = discover(root, source, **source_options)
     if not refs:
         raise InputError(root, f"no scenes found (sources tried: {source if source != 'auto' else ', '.join(SOURCES.names())})")
     seen: dict[str, SceneRef] = {}
@@ -118,14 +128,14 @@ def scan(root, out, source: str = "auto", workers: int = 1, quiet: bool = True) 
     with progress("scan", len(unique), quiet=quiet) as advance:
         if workers <= 1 or len(unique) == 1:
             for i, r in enumerate(unique):
-                report[i] = scan_one(r, out)
+                report[i] = scan_one(r, out, semantics)
                 advance(1)
         else:
             # forkserver, not fork: a forked child would inherit the parent's OpenMP / TBB thread pools (from an
             # earlier render in the same process), which are not fork-safe
             with ProcessPoolExecutor(max_workers=min(workers, len(unique)),
                                      mp_context=multiprocessing.get_context("forkserver")) as ex:
-                for i, line in enumerate(ex.map(_scan_one_star, [(r, out) for r in unique])):
+                for i, line in enumerate(ex.map(_scan_one_star, [(r, out, semantics) for r in unique])):
                     report[i] = line
                     advance(1)
     report += duplicates
