@@ -47,6 +47,8 @@ def test_200_annotators_concurrently(db_url, tmp_path):
     assert max(result.round_trip_starts) - min(result.round_trip_starts) > 0.9 * LOAD_SECONDS - 2.0
     assert len({x.annotator for x in result.stored}) > 200  # sessions were completed and new workers arrived
     assert not no_server_errors(result), result.errors
+    # 200 workers from 127.0.0.1, none of them ever refused a token or limited (only failures are counted)
+    assert not {k: v for k, v in result.errors.items() if k.split(":")[1:2] in (["401"], ["429"])}, result.errors
     assert result.double_submits > 0 and result.double_submit_mismatch == 0
     assert len(result.stored) > 100, (len(result.stored), result.errors)
     check = loadgen.integrity(Database(db_url), "s1", result.stored)
