@@ -32,6 +32,8 @@ PAIRS = "pairs.jsonl"
 IMAGES_DIR = "images"
 DEPTH_DIR = "depth"
 INSTANCES_DIR = "instances"
+# beside a COLMAP model ltrrie wrote (export-colmap, ingest photos): env id, model and image folders, scale known
+COLMAP_MARKER = "ltrrie_export.json"
 
 
 def env_dir(build, env_id: str) -> Path:

@@ -18,10 +18,10 @@ import numpy as np
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import write_json
+from ltrrie.core.layout import COLMAP_MARKER
 from ltrrie.core.records import View
 from ltrrie.dataset.export import read_env_views
 
-MARKER = "ltrrie_export.json"
 
 
 def build_reconstruction(views: list[View]):
@@ -62,7 +62,7 @@ def export_colmap(build, env_id: str, out, text: bool = False, copy_images: bool
     if text:
         rec.write_text(sparse)
     scale_known = all(v.scale_known for v in views)
-    write_json(out / MARKER, {"env_id": env_id, "model": "sparse/0", "images": "images", "scale_known": scale_known,
-                              "units": "metres" if scale_known else "unknown",
-                              "view_ids": [v.view_id for v in views]})
+    write_json(out / COLMAP_MARKER, {"env_id": env_id, "model": "sparse/0", "images": "images",
+                                     "scale_known": scale_known, "units": "metres" if scale_known else "unknown",
+                                     "view_ids": [v.view_id for v in views]})
     return {"images": rec.num_images(), "cameras": rec.num_cameras(), "model": str(sparse)}

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from ltrrie.core.errors import InputError
-from ltrrie.interop.colmap import MARKER
+from ltrrie.core.layout import COLMAP_MARKER
 from ltrrie.sources.robot.writer import EnvWriter, count_reasons
 
 PINHOLE_MODELS = {"PINHOLE", "SIMPLE_PINHOLE"}
@@ -92,7 +92,7 @@ def undistort(rec_dir: Path, images_dir: Path, work: Path):
 def export_marker(model_dir: Path) -> Optional[dict]:
     """The ``ltrrie_export.json`` written by export-colmap beside (or above) the model, if any."""
     for d in (model_dir, model_dir.parent, model_dir.parent.parent):
-        f = d / MARKER
+        f = d / COLMAP_MARKER
         if f.exists():
             try:
                 return json.loads(f.read_text())

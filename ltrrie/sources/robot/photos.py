@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 
 from ltrrie.core.errors import InputError
-from ltrrie.interop.colmap import MARKER
 from ltrrie.core.io import write_json
+from ltrrie.core.layout import COLMAP_MARKER
 from ltrrie.sources.robot.colmap import PINHOLE_MODELS, colmap_log, undistort, write_views
 from ltrrie.sources.robot.writer import EnvWriter, count_reasons
 
@@ -137,8 +137,8 @@ def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = Non
         kept = writer.root / "colmap"
         kept.mkdir()
         rec.write(kept)
-        write_json(kept / MARKER, {"env_id": env_id, "model": ".", "images": "../images", "scale_known": scale_known,
-                                   "units": "metres" if scale_known else "unknown"})
+        write_json(kept / COLMAP_MARKER, {"env_id": env_id, "model": ".", "images": "../images",
+                                          "scale_known": scale_known, "units": "metres" if scale_known else "unknown"})
         report = {"source": str(photo_dir.resolve()), "photos": len(names), **stats,
                   "views": len(name_to_view), "upright_rotation": R.tolist(), "scale": scale,
                   "scale_known": scale_known, "image_to_view": name_to_view, "dropped": dropped,
