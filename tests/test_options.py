@@ -108,3 +108,11 @@ def test_text_fields_inside_list_items():
 
     assert options.parse_assignments(["items.0.name=12", "items.0.size=2"], model=Root) == {
         "items.0.name": "12", "items.0.size": 2}
+
+
+def test_given_reads_only_the_generated_flags():
+    p = argparse.ArgumentParser()
+    options.add_flags(p, Opts, ["spacing"])
+    p.add_argument("--aim", default="hand-written")  # same name as a field, not generated from the model
+    assert options.given(p.parse_args(["--spacing", "1"]), Opts) == {"spacing": 1.0}
+    assert options.given(argparse.Namespace(spacing=3.0), Opts) == {}

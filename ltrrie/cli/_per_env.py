@@ -31,24 +31,7 @@ def run_stage(args, stage: str, func: str, args_of: Callable[[str], tuple],
     from ltrrie.core import layout
     from ltrrie.run.per_env import run_per_env
 
+    n = workers(args)
     envs = env_ids if env_ids is not None else layout.select_envs(args.build, args.env)
-    return run_per_env(stage, func, args_of, envs, workers=workers(args), quiet=args.quiet, on_result=on_result)
+    return run_per_env(stage, func, args_of, envs, workers=n, quiet=args.quiet, on_result=on_result)
 
-
-def for_each_env(envs: list[str], fn: Callable[[str], dict], label: str, quiet: bool = True):
-    """In-process loop (being replaced by :func:`run_stage`): (env, result) that worked, (env, error) that failed."""
-    import sys
-
-    from ltrrie.core.errors import LtrrieError
-
-    done, failed = [], []
-    for env_id in envs:
-        try:
-            done.append((env_id, fn(env_id)))
-        except Exception as e:  # one bad environment does not stop the others
-            failed.append((env_id, e))
-            print(f"{env_id}: error: {e}", file=sys.stderr)
-    if failed:
-        print(f"{label}: {len(failed)} of {len(envs)} environment(s) failed: "
-              f"{', '.join(env_id for env_id, _ in failed)}", file=sys.stderr)
-    return done, [{"env_id": e, "status": "error", "bad_input": isinstance(x, LtrrieError)} for e, x in failed]

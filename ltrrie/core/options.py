@@ -264,13 +264,27 @@ def add_flags(parser, model, fields: Optional[Iterable[str]] = None, *, flags: O
         setattr(action, MODEL_ATTR, model)
         setattr(action, FIELD_ATTR, name)
         actions.append(action)
+    generated = dict(parser.get_default(GENERATED) or {})
+    key = _model_key(model, dest_prefix)
+    generated[key] = sorted(set(generated.get(key, ())) | {a.dest for a in actions})
+    parser.set_defaults(**{GENERATED: generated})
     return actions
 
 
+GENERATED = "_option_flags"  # namespace attribute: {model key: the dests add_flags made for it}
+
+
+def _model_key(model, dest_prefix: str) -> str:
+    return f"{model.__module__}.{model.__qualname__}:{dest_prefix}"
+
+
 def given(args, model, dest_prefix: str = "") -> dict[str, Any]:
-    """The fields of ``model`` whose flags were given on the command line, as a dict for ``model_validate``."""
+    """The fields of ``model`` whose generated flags were given on the command line (a dict for
+    ``model_validate``); other attributes of the namespace never count, even where a name is the same."""
     ns = vars(args)
-    return {name: ns[dest_prefix + name] for name in model.model_fields if dest_prefix + name in ns}
+    dests = set((ns.get(GENERATED) or {}).get(_model_key(model, dest_prefix), ()))
+    return {name: ns[dest_prefix + name] for name in model.model_fields
+            if dest_prefix + name in dests and dest_prefix + name in ns}
 
 
 def from_args(args, model, base: Optional[dict] = None, *, flags: Optional[dict[str, str]] = None,

@@ -46,7 +46,8 @@ def run_per_env(stage: str, func: str, args_of: Callable[[str], tuple], env_ids:
             print(f"{result['env_id']}: error: {result.get('error')}", file=sys.stderr)
         elif on_result is not None:
             on_result(result)
-        display.done(result)
+        counts = result.get("counts")
+        display.done({**result, "counts": counts if isinstance(counts, dict) else {}})
 
     display.begin(total=len(tasks), skipped=0, workers=n, threads=threads, executor="local")
     try:
