@@ -75,7 +75,18 @@ def register(sub) -> None:
     q.add_argument("--format", required=True, choices=["sosci"])
     q.add_argument("--study", help="study name (needed when the database has several)")
     q.add_argument("--map", metavar="FILE", help="CSV of column,pair_id when BXnn is not the nn-th pair")
+    q.add_argument("--first-item-page", type=int, default=2, metavar="P",
+                   help="SoSci: item nn is on page P + nn - 1 (its time is TIME of that page; default 2, the kit's)")
     q.set_defaults(func=_import)
+
+    q = asub.add_parser("sosci-kit", help="what a SoSci Survey study of the pairs needs: one picture per pair "
+                        "(target in red on the left, receptacle in green on the right), the list for the random "
+                        "generator, the questionnaire's setup")
+    q.add_argument("db", metavar="DB")
+    q.add_argument("--out", required=True, metavar="DIR")
+    q.add_argument("--items", type=int, default=30, metavar="N", help="items per respondent (default 30, the lab's)")
+    q.add_argument("--study", help="study name (needed when the database has several)")
+    q.set_defaults(func=_sosci_kit)
 
     q = asub.add_parser("pairs", help="list a study's pairs with their numbers (SoSci question BXnn = pair nn)")
     q.add_argument("db", metavar="DB")
@@ -206,11 +217,21 @@ def _import(args) -> int:
     from annotation_site.sosci import import_sosci
 
     db = _db(args)
-    report = import_sosci(db, args.file, args.study, args.map)
+    report = import_sosci(db, args.file, args.study, args.map, args.first_item_page)
     print(json.dumps(report.to_dict()))
+    if report.unfinished:
+        print(f"{report.unfinished} unfinished interview(s) not imported (FINISHED != 1): CASE "
+              f"{', '.join(report.unfinished_cases[:20])}", file=sys.stderr)
     if report.unknown_columns:
         print(f"warning: columns with no pair in the study (not imported): {', '.join(report.unknown_columns)}",
               file=sys.stderr)
+    return 0
+
+
+def _sosci_kit(args) -> int:
+    from annotation_site.sosci import make_kit
+
+    print(json.dumps(make_kit(_db(args), args.out, args.items, args.study)))
     return 0
 
 
