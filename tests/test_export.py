@@ -133,8 +133,9 @@ def test_dataset_card_has_a_datasheet(exported):
 
 def test_formats_are_checked_and_jsonl_always_written():
     assert dataset_mod.parse_formats("hf") == ["jsonl", "hf"]
-    assert dataset_mod.parse_formats("all") == list(dataset_mod.FORMATS)
-    with pytest.raises(InputError, match="unknown format"):
+    assert dataset_mod.parse_formats("croissant,lab") == ["jsonl", "lab", "croissant"]  # the exporters' order
+    assert dataset_mod.parse_formats("all") == ["jsonl", "lab", "hf", "webdataset", "croissant"]
+    with pytest.raises(InputError, match="unknown format.*coco.*known: jsonl, lab, hf, webdataset, croissant"):
         dataset_mod.parse_formats("jsonl,coco")
 
 

@@ -11,6 +11,7 @@ import pytest
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.plugins import Registry, UnknownPlugin
+from ltrrie.dataset.export import EXPORTERS
 from ltrrie.sources import SOURCES
 from ltrrie.stages.detect import DETECTORS
 from ltrrie.stages.render import RENDERERS
@@ -20,6 +21,7 @@ KINDS = {  # registry, entry-point group, plug-in name, attribute of the test mo
     "source": (SOURCES, "ltrrie.sources", "toy-source", "ToySource"),
     "renderer": (RENDERERS, "ltrrie.renderers", "toy-renderer", "ToyRenderer"),
     "detector": (DETECTORS, "ltrrie.detectors", "toy-detector", "ToyDetector"),
+    "exporter": (EXPORTERS, "ltrrie.exporters", "toy-exporter", "ToyExporter"),
 }
 PLUGIN_CODE = textwrap.dedent('''
     import numpy as np
@@ -67,6 +69,16 @@ PLUGIN_CODE = textwrap.dedent('''
         def detect(self, views, scene):
             return [Detection(view_id=v.view_id, class_="cup", role="target", bbox=[0, 0, 5, 5],
                               score=self.options.score) for v in views]
+
+
+    class ToyExporter:
+        CARD_LINE = "`toy.txt`: one instruction id per line."
+
+        @staticmethod
+        def write(data, out):
+            ids = [r["instruction_id"] for r in data.all_records()]
+            (out / "toy.txt").write_text("".join(i + "\\n" for i in ids))
+            return ["toy.txt"]
 
 
     class NoRefSource:
@@ -187,3 +199,26 @@ def test_registry_create_without_an_options_model_passes_the_settings():
         assert reg.names() == ["plain"] and reg.ordered() == ["plain"]
     finally:
         del sys.modules[mod.__name__]
+
+
+def test_an_exporter_plugin_writes_its_format_into_the_dataset(installed, tmp_path):
+    import json
+
+    from dataset_fixtures import make_build, small_targets
+    from ltrrie.cli import main
+    from ltrrie.dataset.export.driver import export, parse_formats
+
+    fb = make_build(tmp_path / "b")
+    (tmp_path / "targets.json").write_text(json.dumps(small_targets(fb)))
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets",
+                 str(tmp_path / "targets.json")]) == 0
+    assert parse_formats("toy-exporter") == ["jsonl", "toy-exporter"]
+    assert "toy-exporter" in parse_formats("all")
+    with pytest.raises(InputError, match="unknown format.*known: jsonl, lab, hf, webdataset, croissant, toy-exporter"):
+        parse_formats("toy")
+    manifest = export(fb.build, tmp_path / "ds", parse_formats("toy-exporter"))
+    assert manifest["formats"] == ["jsonl", "toy-exporter"] and manifest["files"]["toy-exporter"] == ["toy.txt"]
+    ids = (tmp_path / "ds" / "toy.txt").read_text().split()
+    assert ids and len(ids) == sum(1 for split in ("train", "val", "test")
+                                   for _ in (tmp_path / "ds" / f"{split}.jsonl").read_text().splitlines())
+    assert "- `toy.txt`: one instruction id per line." in (tmp_path / "ds" / "README.md").read_text()

@@ -1,4 +1,18 @@
-"""Exporters: dataset formats (jsonl, lab, hf, webdataset, croissant), COCO, MCAP, COLMAP."""
+"""Dataset export: the records (:mod:`.dataset`), the driver (:mod:`.driver`) and the formats, plug-ins found by name
+(:data:`EXPORTERS`): built in ``jsonl`` (always written), ``lab``, ``hf``, ``webdataset``, ``croissant``, plus any
+registered under the entry-point group ``ltrrie.exporters``. An exporter is a module or object with
+``write(data: DatasetRecords, out: Path) -> list[str]`` (the files it wrote, relative to ``out``) and optionally
+``CARD_LINE``, its line in the dataset card's list of files.
+"""
+from ltrrie.core.plugins import Registry
+
+EXPORTERS = Registry("exporter", "ltrrie.exporters", {
+    "jsonl": "ltrrie.dataset.export.jsonl",
+    "lab": "ltrrie.dataset.export.lab",
+    "hf": "ltrrie.dataset.export.hf",
+    "webdataset": "ltrrie.dataset.export.webdataset",
+    "croissant": "ltrrie.dataset.export.croissant",
+}, requires=("write",))
 
 
 def read_env_views(build, env_id: str):

@@ -16,6 +16,7 @@ from ltrrie.dataset.split import SPLITS
 from ltrrie.dataset.export.dataset import IMAGES, DatasetRecords
 
 FILE = "croissant.json"
+CARD_LINE = "`croissant.json`: MLCommons Croissant 1.0 metadata."
 CONTEXT = {  # the standard Croissant 1.0 @context
     "@language": "en", "@vocab": "https://schema.org/", "citeAs": "cr:citeAs", "column": "cr:column",
     "conformsTo": "dct:conformsTo", "cr": "http://mlcommons.org/croissant/",

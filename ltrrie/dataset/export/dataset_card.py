@@ -15,6 +15,7 @@ from ltrrie.core import layout
 from ltrrie.core.io import atomic_write_text, iter_jsonl, read_json
 from ltrrie.dataset.samples import read_samples
 from ltrrie.dataset.stats import PAPER, compute
+from ltrrie.dataset.export import EXPORTERS
 from ltrrie.dataset.export.dataset import DatasetRecords
 
 CARD = "README.md"
@@ -113,17 +114,7 @@ def write(data: DatasetRecords, out: Path, formats: list[str]) -> list[str]:
              "val and test the lab's groups of several HM3D scenes, else its environment); relevant images show the "
              "same object instance.",
              "- `images/<env>/<view>.jpg`: the images."]
-    if "lab" in formats:
-        lines.append("- `lab/`: a `data/` folder for the lab's training code (RelaX-Former): database and per-split "
-                     "JSON (two records per instruction, `<target>` and `<destination>` modes), gallery id lists, the "
-                     "images, `ids.json` (lab id -> this dataset's id); `lab/README.md` says which of their steps to "
-                     "run.")
-    if "hf" in formats:
-        lines.append("- `hf/`: Parquet shards with both images embedded; `datasets.load_dataset(\"<this folder>\")`.")
-    if "webdataset" in formats:
-        lines.append("- `webdataset/`: tar shards (`KEY.jpg` target, `KEY.receptacle.jpg`, `KEY.json`).")
-    if "croissant" in formats:
-        lines.append("- `croissant.json`: MLCommons Croissant 1.0 metadata.")
+    lines += [f"- {card}" for card in (getattr(EXPORTERS.get(fmt), "CARD_LINE", None) for fmt in formats) if card]
     lines += ["- `export.json`: the export manifest.", "",
               "## Figures", "",
               "| | this dataset | paper (LTRRIE-FC) |", "|---|---:|---:|"]

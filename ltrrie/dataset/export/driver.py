@@ -12,10 +12,8 @@ from typing import Optional
 from ltrrie import __version__
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import default_file_mode, read_json, replace_dir, write_json
-from ltrrie.dataset.export import croissant, dataset_card, hf, jsonl, lab, webdataset
+from ltrrie.dataset.export import EXPORTERS, dataset_card
 from ltrrie.dataset.export.dataset import MANIFEST, DatasetRecords, collect
-
-FORMATS = ("jsonl", "lab", "hf", "webdataset", "croissant")
 
 
 def _place_images(data: DatasetRecords, out: Path) -> str:
@@ -48,16 +46,18 @@ def write_manifest(data: DatasetRecords, out: Path, formats: list[str], files: d
 
 
 def parse_formats(text: Optional[str]) -> list[str]:
+    """``"hf,lab"`` -> the formats in the exporters' order, jsonl always first; ``all``: every known exporter."""
+    known = EXPORTERS.ordered()
     if not text:
         return ["jsonl"]
     wanted = [f.strip() for f in text.split(",") if f.strip()]
     if "all" in wanted:
-        wanted = list(FORMATS)
-    unknown = sorted(set(wanted) - set(FORMATS))
+        wanted = list(known)
+    unknown = sorted(set(wanted) - set(known))
     if unknown:
-        raise InputError("--formats", f"unknown format(s) {unknown}; known: {', '.join(FORMATS)} (or all)")
+        raise InputError("--formats", f"unknown format(s) {unknown}; known: {', '.join(known)} (or all)")
     # jsonl is always written: stats, eval and the other formats' images rely on it
-    return [f for f in FORMATS if f in wanted or f == "jsonl"]
+    return [f for f in known if f in wanted or f == "jsonl"]
 
 
 def export(build, out, formats: list[str], quiet: bool = True) -> dict:
@@ -72,16 +72,12 @@ def export(build, out, formats: list[str], quiet: bool = True) -> dict:
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
-    writers = {"jsonl": jsonl.write, "lab": lab.write, "hf": hf.write, "webdataset": webdataset.write}
     try:
         image_method = _place_images(data, tmp)
         files: dict[str, list[str]] = {}
-        for fmt in formats:
-            if fmt in writers:
-                files[fmt] = writers[fmt](data, tmp)
+        for fmt in formats:  # jsonl first: the others (croissant's checksums) read its files
+            files[fmt] = EXPORTERS.get(fmt).write(data, tmp)
         files["card"] = dataset_card.write(data, tmp, formats)
-        if "croissant" in formats:
-            files["croissant"] = croissant.write(data, tmp)
         write_manifest(data, tmp, formats, files, image_method)
         replace_dir(tmp, out)
     except BaseException:

@@ -12,6 +12,7 @@ from ltrrie.core.errors import require
 from ltrrie.dataset.export.dataset import DatasetRecords
 
 DIR = "hf"
+CARD_LINE = "`hf/`: Parquet shards with both images embedded; `datasets.load_dataset(\"<this folder>\")`."
 ROWS_PER_SHARD = 500
 STRING_COLUMNS = ("instruction_id", "instruction", "env_id", "source", "split", "gallery_id", "sample_id", "pair_id",
                   "annotator")

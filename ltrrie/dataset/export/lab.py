@@ -44,6 +44,9 @@ from ltrrie.dataset.export.dataset import DatasetRecords
 from ltrrie.dataset.lab_ids import image_ids
 
 DIR = "lab"
+CARD_LINE = ("`lab/`: a `data/` folder for the lab's training code (RelaX-Former): database and per-split JSON "
+             "(two records per instruction, `<target>` and `<destination>` modes), gallery id lists, the images, "
+             "`ids.json` (lab id -> this dataset's id); `lab/README.md` says which of their steps to run.")
 NA = "NA"
 MODES = (("<target>", "target", "targ"), ("<destination>", "receptacle", "dest"))
 LAB_SPLIT = {"train": "train", "val": "val_unseen", "test": "test"}

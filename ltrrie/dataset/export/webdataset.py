@@ -12,6 +12,7 @@ from pathlib import Path
 from ltrrie.dataset.export.dataset import DatasetRecords
 
 DIR = "webdataset"
+CARD_LINE = "`webdataset/`: tar shards (`KEY.jpg` target, `KEY.receptacle.jpg`, `KEY.json`)."
 SAMPLES_PER_SHARD = 1000
 
 
