@@ -67,7 +67,8 @@ def test_database_records_and_ids_survive_their_parsing(exported):
             env, word_t, t_img, word_to, word_dest, d_img, serial = it["instruction_id"].split("_")
             assert (word_t, word_to, word_dest) == ("target", "to", "dest") and serial.isdigit()
             assert env == it["environment"] and "-" not in env
-            assert it["environment"] in HM3D + MP3D  # the bare scene id
+            r = recs[ids["instructions"][it["instruction_id"]]]
+            assert it["environment"] == r["env_id"].split("-")[-1]  # the bare scene id (HM3D hash, MP3D scan)
             assert len(it["gt_bbox_id"]) == len(it["image_path"]) == len(it["full_image_feature_path"]) == 1
             img = t_img if it["mode"] == "<target>" else d_img
             assert it["gt_bbox_id"][0].split("_") == ["image", env, img]
@@ -126,7 +127,10 @@ def test_per_split_files_are_what_create_dataset_per_env_makes_with_the_expansio
     for part, (ddir, edir) in PARTS.items():
         db = _load(lab / ddir / f"{part}_database.json")
         held_out = [e for s in ("val_unseen", "test") for e in envs[part][s]]
-        assert len(envs[part]["test"]) == (2 if part == "hm3d" else 1)
+        source = "hm3d" if part == "hm3d" else "mp3d"
+        for s, lab_s in (("val", "val_unseen"), ("test", "test")):
+            groups = [g for g, d in _load(exported / "galleries" / f"{s}.json")["groups"].items() if d["source"] == source]
+            assert envs[part][lab_s] == groups
         train = _load(lab / ddir / f"{part}_train_train.json")
         want = [r for r in db if all(r["environment"] not in e.split("-") for e in held_out)]
         assert train == sorted(want, key=lambda r: r["instruction_id"])  # unchanged records, one gt each
