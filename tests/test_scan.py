@@ -17,9 +17,12 @@ from ltrrie.sources.generic import ref_for
 from test_scenes_mp3d import SCAN, habitat_scan, original_scan
 
 
+def _report_lines(build) -> list:
+    return [json.loads(l) for l in (Path(build) / "scan_report.jsonl").read_text().splitlines()]
+
+
 def _report(build) -> dict:
-    lines = [json.loads(l) for l in (Path(build) / "scan_report.jsonl").read_text().splitlines()]
-    return {r["env_id"]: r for r in lines}
+    return {r["env_id"]: r for r in _report_lines(build)}
 
 
 def _mixed_root(tmp_path) -> Path:
@@ -116,7 +119,7 @@ def test_bad_scene_is_reported_and_the_others_still_load(tmp_path, how):
     root, build = _mixed_root(tmp_path), tmp_path / "build"
     env, fname, line, reason = _break(root, how)
     rc = main(["scan", str(root), "--out", str(build), "--quiet", "--workers", "1"])
-    assert rc == 1
+    assert rc == 2  # bad input: the CLI's exit code when a file is wrong (1: any other failure)
     rep = _report(build)
     bad = rep.pop(env)
     assert bad["status"] == "error" and bad["error"]["file"].endswith(fname)
@@ -137,11 +140,13 @@ def test_cli_ok_exit_and_source_filter(tmp_path, capsys):
 
 
 def test_scan_in_parallel_matches_serial(tmp_path):
+    """In-process (the Python API) and through the executors with 1 or 3 workers (the command): the same lines."""
     root = _mixed_root(tmp_path)
-    a = scan(root, tmp_path / "a", workers=1)
-    b = scan(root, tmp_path / "b", workers=3)
+    here = scan(root, tmp_path / "here")
+    for workers in ("1", "3"):
+        assert main(["scan", str(root), "--out", str(tmp_path / workers), "--quiet", "--workers", workers]) == 0
     strip = lambda rep: [{k: v for k, v in r.items() if k != "seconds"} for r in rep]  # noqa: E731
-    assert strip(a) == strip(b)
+    assert strip(here) == strip(_report_lines(tmp_path / "1")) == strip(_report_lines(tmp_path / "3"))
 
 
 def test_empty_root(tmp_path):

@@ -5,28 +5,46 @@ import sys
 
 
 def register(sub) -> None:
+    from ltrrie.cli._per_env import add_env_flags
+    from ltrrie.core.options import add_flags
+    from ltrrie.run.config import SceneRoot
+
     p = sub.add_parser("scan", help="find every scene under ROOT (HM3D, MP3D, meshes), write BUILD/scenes/<env>/"
-                                    "scene.json and BUILD/scan_report.jsonl")
+                                    "scene.json and BUILD/scan_report.jsonl",
+                       description="--source and --connectivity are the keys of a `scenes:` entry of the config.")
     p.add_argument("root", help="folder with HM3D scene folders, MP3D scans and/or mesh files (mixed is fine)")
     p.add_argument("--out", required=True, help="build folder")
-    p.add_argument("--source", default="auto", help="hm3d | mp3d | mp3d-panoramas | generic | a plug-in source | "
-                   "auto (default; MP3D scans with matterport_skybox_images/ are read as mp3d-panoramas)")
-    p.add_argument("--connectivity", default=None, metavar="DIR",
-                   help="mp3d-panoramas: the folder of the <scan>_connectivity.json files (the Matterport3DSimulator's "
-                   "connectivity/); default: a connectivity/ folder beside the scans or above them")
+    add_flags(p, SceneRoot, ["source", "connectivity"])
     p.add_argument("--no-semantics", action="store_true",
                    help="load the scenes as if they had no object labels (no objects, no instance ids; config "
                    "scenes[].semantics: false), e.g. to measure the geometry aim and 3D instances against the labels")
-    p.add_argument("--workers", type=int, default=min(4, os.cpu_count() or 1), help="scenes loaded in parallel")
-    p.add_argument("--quiet", action="store_true", help="no progress display")
+    add_env_flags(p, "scenes (env ids)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from ltrrie.cli._per_env import workers
+    from ltrrie.core.options import from_args
+    from ltrrie.run.config import SceneRoot
+    from ltrrie.run.per_env import BAD_INPUT, FAILED, run_per_env
     from ltrrie.stages.scan import scan
 
-    report = scan(args.root, args.out, source=args.source, workers=args.workers, quiet=args.quiet,
-                  semantics=not args.no_semantics, connectivity=args.connectivity)
+    opts = from_args(args, SceneRoot, {"root": args.root})
+    n = workers(args)
+
+    def load(refs, out, semantics):  # each scene in a worker process, as the other stage commands
+        by_env = {r.env_id: r for r in refs if not args.env or r.env_id in args.env}
+        results = run_per_env("scan", "ltrrie.stages.scan:scan_one", lambda e: (by_env[e], out, semantics),
+                              list(by_env), workers=n, quiet=args.quiet)
+        return [r["counts"] if r["status"] == "ok" else  # the worker died: no line of its own
+                {"env_id": r["env_id"], "source": by_env[r["env_id"]].source, "path": str(by_env[r["env_id"]].path),
+                 "status": "error", "error": {"file": str(by_env[r["env_id"]].path), "line": None,
+                                              "reason": r["error"]},
+                 "bad_input": bool(r.get("bad_input")), "triangles": 0, "objects": 0, "unmapped": []}
+                for r in results]
+
+    report = scan(args.root, args.out, source=opts.source, semantics=not args.no_semantics, run=load,
+                  connectivity=opts.connectivity)
     failed = [r for r in report if r["status"] != "ok"]
     for r in report:
         if r["status"] == "ok":
@@ -42,4 +60,6 @@ def run(args) -> int:
             print(f"error  {r['env_id']}: {where}: {e['reason']}")
     print(f"{len(report)} scenes: {len(report) - len(failed)} ok, {len(failed)} failed; report in "
           f"{os.path.join(args.out, 'scan_report.jsonl')}")
-    return 1 if failed else 0
+    if not failed:
+        return 0
+    return BAD_INPUT if any(r.get("bad_input") for r in failed) else FAILED

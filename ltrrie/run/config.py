@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Literal, Optional
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.options import apply_overrides, validate
@@ -34,11 +34,26 @@ class DemoSource(Strict):
 
 class SceneRoot(Strict):
     root: str = Field(description="folder to scan (HM3D split folder or root, MP3D root, or a mesh folder)")
-    source: Literal["auto", "hm3d", "mp3d", "mp3d-panoramas", "generic"] = "auto"
+    source: str = Field("auto", description="auto (each scene by the first source that reads it; MP3D scans with "
+                        "matterport_skybox_images/ as mp3d-panoramas), hm3d, mp3d, mp3d-panoramas, generic, or a "
+                        "plug-in of the ltrrie.sources entry points")
     connectivity: Optional[str] = Field(None, description="mp3d-panoramas: folder of the <scan>_connectivity.json "
-                                        "files (default: a connectivity/ folder beside the scans or above them)")
+                                        "files; unset: a connectivity/ folder beside the scans or above them")
     only: list[str] = Field(default_factory=list, description="keep only these env ids (empty: all)")
     limit: Optional[int] = Field(None, ge=1, description="keep the first N environments (sorted by env id)")
+
+    @field_validator("source")
+    @classmethod
+    def _known_source(cls, name: str) -> str:
+        from ltrrie.core.errors import LtrrieError
+        from ltrrie.sources.registry import SOURCES
+
+        if name != "auto":
+            try:
+                SOURCES.get(name)
+            except LtrrieError as e:
+                raise ValueError(str(e)) from None
+        return name
 
 
 class McapIngest(Strict):

@@ -7,12 +7,9 @@ the others from :func:`ltrrie.geometry.floors.detect_floors`.
 """
 from __future__ import annotations
 
-import multiprocessing
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Optional
 
 from ltrrie.core import layout
 from ltrrie.core.errors import InputError
@@ -85,11 +82,11 @@ def scan_one(ref: SceneRef, out, semantics: bool = True) -> dict:
                     floors=len(rec.floors), has_semantics=rec.has_semantics, split_hint=rec.split_hint,
                     warnings=warnings)
     except InputError as e:
-        line.update(status="error", error=e.to_dict())
+        line.update(status="error", error=e.to_dict(), bad_input=True)
     except Exception as e:  # a loader bug or an unforeseen file: report it with the scene, keep scanning
         line.update(status="error", error={"file": str(ref.path), "line": None,
                                            "reason": f"{type(e).__name__}: {e}",
-                                           "traceback": traceback.format_exc(limit=4)})
+                                           "traceback": traceback.format_exc(limit=4)}, bad_input=False)
     if line["status"] == "error" and scene_json.exists():
         scene_json.unlink()  # a stale scene.json would make later stages process a scene that no longer loads
         line["removed_stale_scene_json"] = True
@@ -97,47 +94,46 @@ def scan_one(ref: SceneRef, out, semantics: bool = True) -> dict:
     return line
 
 
-def _scan_one_star(args):
-    return scan_one(*args)
-
-
-def scan(root, out, source: str = "auto", workers: int = 1, quiet: bool = True, semantics: bool = True,
-         **source_options) -> list[dict]:
-    """Scan ``root`` into the build folder ``out``; returns the report lines (also in scan_report.jsonl).
-    ``semantics`` False loads the scenes as if they had no object labels (``--no-semantics``).
-    ``source_options`` go to the sources that take them (``connectivity=DIR`` of mp3d-panoramas)."""
-    from ltrrie.core.progress import progress
-
+def find_scenes(root, source: str = "auto", **source_options) -> tuple[list[SceneRef], list[dict]]:
+    """The scenes under ``root``, one per env id, and an error report line for each further one of an env id
+    (e.g. one MP3D scan in both layouts: the first found loads, the other is reported)."""
     refs = discover(root, source, **source_options)
     if not refs:
         raise InputError(root, f"no scenes found (sources tried: {source if source != 'auto' else ', '.join(SOURCES.names())})")
     seen: dict[str, SceneRef] = {}
     unique, duplicates = [], []
-    for r in refs:  # e.g. one MP3D scan in both layouts: the first found loads, the other is reported
+    for r in refs:
         if r.env_id in seen:
             duplicates.append({"env_id": r.env_id, "source": r.source, "path": str(r.path), "status": "error",
                                "error": {"file": str(r.path), "line": None,
                                          "reason": f"duplicate: {r.env_id} is also at {seen[r.env_id].path}, "
                                                    f"which was loaded"},
-                               "triangles": 0, "objects": 0, "unmapped": []})
+                               "bad_input": True, "triangles": 0, "objects": 0, "unmapped": []})
             continue
         seen[r.env_id] = r
         unique.append(r)
+    return unique, duplicates
+
+
+def scan(root, out, source: str = "auto", quiet: bool = True, semantics: bool = True, run=None,
+         **source_options) -> list[dict]:
+    """Scan ``root`` into the build folder ``out``; returns the report lines (also in scan_report.jsonl).
+    ``semantics`` False loads the scenes as if they had no object labels (``--no-semantics``).
+    ``run(refs, out, semantics)`` loads the scenes and returns their :func:`scan_one` lines (``ltrrie scan``: through
+    the runner's executors); by default they load here, one after the other.
+    ``source_options`` go to the sources that take them (``connectivity=DIR`` of mp3d-panoramas)."""
+    from ltrrie.core.progress import progress
+
+    unique, duplicates = find_scenes(root, source, **source_options)
     out = Path(out)
-    report: list[Optional[dict]] = [None] * len(unique)
-    with progress("scan", len(unique), quiet=quiet) as advance:
-        if workers <= 1 or len(unique) == 1:
-            for i, r in enumerate(unique):
-                report[i] = scan_one(r, out, semantics)
+    if run is not None:
+        report = list(run(unique, out, semantics))
+    else:
+        report = []
+        with progress("scan", len(unique), quiet=quiet) as advance:
+            for r in unique:
+                report.append(scan_one(r, out, semantics))
                 advance(1)
-        else:
-            # forkserver, not fork: a forked child would inherit the parent's OpenMP / TBB thread pools (from an
-            # earlier render in the same process), which are not fork-safe
-            with ProcessPoolExecutor(max_workers=min(workers, len(unique)),
-                                     mp_context=multiprocessing.get_context("forkserver")) as ex:
-                for i, line in enumerate(ex.map(_scan_one_star, [(r, out, semantics) for r in unique])):
-                    report[i] = line
-                    advance(1)
     report += duplicates
     write_jsonl(out / layout.SCAN_REPORT, report)
     return report
