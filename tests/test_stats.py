@@ -33,6 +33,10 @@ def test_figures_by_hand():
     assert s["receptacle_classes"] == {"table": 3}
     assert s["instruction_lengths"] == {"3": 2, "4": 1}
     assert s["splits"]["train"]["instructions"] == 2 and s["splits"]["val"]["instructions"] == 0
+    assert s["splits"]["train"]["galleries"] == {"count": 2, "images_min": 2, "images_max": 2, "images_mean": 2.0}
+    grouped = [dict(r, gallery_id="g") for r in recs]
+    assert compute({"test": grouped})["splits"]["test"]["galleries"] == {
+        "count": 1, "images_min": 4, "images_max": 4, "images_mean": 4.0}
     assert s["paper"]["avg_words"] == 15.69
 
 

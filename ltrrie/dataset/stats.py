@@ -48,6 +48,18 @@ def figures(records: Iterable[dict]) -> dict:
             "vocabulary_lowercase": len(vocab_lower)}
 
 
+def galleries(records: list[dict]) -> dict:
+    """The galleries (``gallery_id``: the group of environments searched together) of these records: how many,
+    and their sizes in images (min / mean / max)."""
+    images: dict[str, set] = {}
+    for r in records:
+        g = images.setdefault(r.get("gallery_id") or r["env_id"], set())
+        g.update((r["target"]["image_id"], r["receptacle"]["image_id"]))
+    sizes = sorted(len(v) for v in images.values())
+    return {"count": len(sizes), "images_min": sizes[0] if sizes else 0, "images_max": sizes[-1] if sizes else 0,
+            "images_mean": round(sum(sizes) / len(sizes), 1) if sizes else 0.0}
+
+
 def compute(records_by_split: dict[str, list[dict]]) -> dict:
     all_recs = [r for recs in records_by_split.values() for r in recs]
     out = figures(all_recs)
@@ -56,6 +68,7 @@ def compute(records_by_split: dict[str, list[dict]]) -> dict:
         d = figures(recs)
         d["sources"] = {src: figures([r for r in recs if r["source"] == src])
                         for src in sorted({r["source"] for r in recs})}
+        d["galleries"] = galleries(recs)
         out["splits"][split] = d
     out["sources"] = {src: figures([r for r in all_recs if r["source"] == src])
                       for src in sorted({r["source"] for r in all_recs})}
@@ -126,6 +139,10 @@ def format_table(s: dict) -> str:
                      f"{p.get('instructions', ''):>14}{p.get('environments', ''):>12}")
         for src, sd in d["sources"].items():
             lines.append(f"{'':<8}{src:<8}{sd['instructions']:>8}{sd['images']:>8}{sd['environments']:>6}")
+        g = d["galleries"]
+        if g["count"]:
+            lines.append(f"{'':<8}{g['count']} galleries of {g['images_min']}-{g['images_max']} images "
+                         f"(mean {g['images_mean']})")
     for key, name in (("target_classes", "target classes"), ("receptacle_classes", "receptacle classes")):
         top = list(s[key].items())[:10]
         lines.append("")
