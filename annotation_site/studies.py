@@ -27,6 +27,7 @@ STUDY_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}\Z")
 # Every setting a study has, with its default. ``ltrrie annotate init --set KEY=VALUE`` changes one
 # (dotted keys for qc.*). QC thresholds only decide which flags are shown; nothing is excluded automatically.
 DEFAULTS: dict[str, Any] = {
+    "per_pair": 3,  # annotations wanted per pair (K task slots); --per-pair, or --set per_pair=K
     "title": "Tell a robot what to carry where",
     "lease_seconds": 900,  # a task is reserved for its annotator this long (15 min)
     "tasks_per_session": 10,  # tasks one visit (Prolific session, MTurk assignment, invite use) gets
@@ -219,6 +220,9 @@ def init_study(db: Database, name: str, pairs_path=None, per_pair: Optional[int]
     resolved) must lie inside the pairs file's folder or inside ``images_root``."""
     if not STUDY_NAME.match(name):
         raise InputError("--study", f"study name {name!r}: letters, digits, '_', '.', '-' only (at most 64)")
+    settings = dict(settings or {})
+    from_set = settings.pop("per_pair", None)  # --set per_pair=K: the study's K (kept on the study, not in its config)
+    per_pair = per_pair if per_pair is not None else from_set
     if per_pair is not None and not 1 <= per_pair <= 100:
         raise InputError("--per-pair", f"K must be 1..100, got {per_pair}")
     if images_root is not None:
@@ -235,7 +239,7 @@ def init_study(db: Database, name: str, pairs_path=None, per_pair: Optional[int]
         study = s.scalar(select(Study).where(Study.name == name))
         if study is None:
             config = apply_settings({"completion_code": secrets.token_hex(4).upper()}, settings or {})
-            study = Study(name=name, per_pair=per_pair or 3, config=config, created_at=now)
+            study = Study(name=name, per_pair=per_pair or DEFAULTS["per_pair"], config=config, created_at=now)
             s.add(study)
             s.flush()
             report.created_study = True

@@ -20,10 +20,10 @@ from ltrrie.core.errors import InputError
 from ltrrie.core.io import read_json, read_jsonl, write_jsonl
 from ltrrie.core.records import Detection, Scene, View
 from ltrrie.core.plugins import Registry
-from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData, parse_key_values
+from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData
 
 __all__ = ["DETECTORS", "DetectOptions", "Detector", "DetectorOptions", "ViewData", "detect_env", "load_env_views",
-           "parse_key_values", "resolve_detector_name"]
+           "resolve_detector_name"]
 
 DETECTORS = Registry("detector", "ltrrie.detectors", {
     "semantic": "ltrrie.stages.detect.semantic:SemanticDetector",

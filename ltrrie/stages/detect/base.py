@@ -11,7 +11,6 @@ from typing import ClassVar, Optional
 
 from pydantic import BaseModel, ConfigDict
 
-from ltrrie.core.errors import LtrrieError
 from ltrrie.core.plugins import validate_options
 from ltrrie.core.records import Detection, Scene
 from ltrrie.core.views import ViewData  # noqa: F401  (plug-ins take it from here)
@@ -34,20 +33,3 @@ class Detector:
     def detect(self, views: list[ViewData], scene: Scene) -> list[Detection]:  # pragma: no cover - interface
         raise NotImplementedError
 
-
-def parse_key_values(pairs: list[str] | None) -> dict:
-    """``["a=1", "b=x"]`` -> ``{"a": "1", "b": "x"}``; pydantic converts the strings to the option types.
-    A value in JSON form (``classes=["cup","book"]``) is decoded first."""
-    import json
-
-    out: dict = {}
-    for item in pairs or []:
-        if "=" not in item:
-            raise LtrrieError(f"--options expects key=value, got '{item}'")
-        k, v = item.split("=", 1)
-        try:
-            v = json.loads(v) if v[:1] in "[{\"" else v
-        except json.JSONDecodeError:
-            pass
-        out[k.strip()] = v
-    return out
