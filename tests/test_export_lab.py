@@ -373,3 +373,29 @@ def test_query_protocol_ranks_the_whole_group(exported, tmp_path, capsys):
     pred.write_text("".join(json.dumps(x) + "\n" for x in lines))
     assert main(["eval", str(exported), str(pred)]) == 2
     assert f"is not in the gallery {recs[0]['gallery_id']} of this query" in capsys.readouterr().err
+
+
+def test_a_split_json_from_before_groups_still_exports_consistent_lab_files(tmp_path):
+    envs = {f"hm3d-{800 + i:05d}-{h}": ("hm3d", 2) for i, h in enumerate(HM3D[:4])}
+    envs.update({f"mp3d-{s}": ("mp3d", 2) for s in MP3D[:2]})
+    fb = make_build(tmp_path, envs=envs, views_per_env=4, per_pair=1, seed=2)
+    t = tmp_path / "t.json"
+    t.write_text(json.dumps({"val": {"sources": {"hm3d": {"environments": 1}}},
+                             "test": {"sources": {"hm3d": {"environments": 1}, "mp3d": {"environments": 1}}}}))
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", str(t)]) == 0
+    doc = _load(fb.build / "split.json")
+    for d in doc["splits"].values():
+        del d["groups"]
+    del doc["lab_environments"]
+    (fb.build / "split.json").write_text(json.dumps(doc))
+    out = tmp_path / "ds"
+    assert main(["export", str(fb.build), "--out", str(out), "--formats", "jsonl,lab"]) == 0
+    lab = out / "lab"
+    envs_json = _load(lab / "environments.json")
+    for part, (ddir, _) in PARTS.items():
+        for split in ("val_unseen", "test"):
+            for env in envs_json[part][split]:
+                items = _load(lab / ddir / f"{part}_{split}_{env}.json")
+                assert items and all(it["environment"] in env.split("-") for it in items)
+    recs = read_jsonl(out / "test.jsonl")
+    assert all(r["gallery_id"] == r["env_id"].split("-")[-1] for r in recs)  # each environment its own gallery

@@ -600,9 +600,9 @@ def split_document(envs: list[Env], a: Assignment, targets: Targets, seed: int,
     }
 
 
-def gallery_of(split_doc: dict) -> dict[str, str]:
+def gallery_of(split_doc: dict, lab_env: Optional[dict[str, str]] = None) -> dict[str, str]:
     """env_id -> gallery_id from split.json; an environment in no group (a split.json older than groups) is its own
-    gallery, named by its lab environment id."""
+    gallery, named by its lab environment id (``lab_env``, else split.json's, else derived from the env id)."""
     from ltrrie.dataset.lab_ids import environment_ids
 
     out = {}
@@ -611,7 +611,7 @@ def gallery_of(split_doc: dict) -> dict[str, str]:
             for e in g["environments"]:
                 out[e] = g["gallery_id"]
     rest = [e for d in split_doc["splits"].values() for e in d["environments"] if e not in out]
-    lab = split_doc.get("lab_environments") or environment_ids(None, rest)
+    lab = lab_env or split_doc.get("lab_environments") or environment_ids(None, rest)
     out.update({e: lab[e] for e in rest})
     return out
 

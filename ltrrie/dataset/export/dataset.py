@@ -128,7 +128,6 @@ def _view_sizes(build: Path, env_id: str) -> dict[str, tuple[int, int]]:
 def collect(build) -> DatasetRecords:
     build = Path(build)
     split_doc = read_split(build)
-    gallery_of = split_gallery_of(split_doc)
     samples = [s for s in read_samples(build) if s.split is not None]
     if not samples:
         raise InputError(build / "samples.jsonl", "no sample has a split: run `ltrrie split` first")
@@ -151,6 +150,8 @@ def collect(build) -> DatasetRecords:
     by_env: dict[str, list] = defaultdict(list)
     for s in samples:
         by_env[s.env_id].append(s)
+    lab_env = split_doc.get("lab_environments") or environment_ids(build, by_env)  # older split.json: none
+    gallery_of = split_gallery_of(split_doc, lab_env)
     images: dict[str, ImageEntry] = {}
     records: dict[str, list[dict]] = {split: [] for split in SPLITS}
     for env_id in sorted(by_env):
@@ -199,7 +200,6 @@ def collect(build) -> DatasetRecords:
         records[split].sort(key=lambda r: r["instruction_id"])
     ids = [r["instruction_id"] for split in SPLITS for r in records[split]]
     assert len(ids) == len(set(ids)), "instruction ids are unique"
-    lab_env = split_doc.get("lab_environments") or environment_ids(build, by_env)
     return DatasetRecords(build, records, images, split_doc, gallery_of=gallery_of,
                           lab_env={e: lab_env[e] for e in by_env})
 
