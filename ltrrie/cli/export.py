@@ -4,6 +4,9 @@ import json
 
 
 def register(sub) -> None:
+    from ltrrie.core.options import add_flags
+    from ltrrie.dataset.export.driver import ExportOptions
+
     p = sub.add_parser(
         "export", help="export a split BUILD as a dataset: jsonl (default), lab, hf, webdataset, croissant",
         description="Export the samples of `ltrrie split` as a dataset folder. jsonl (always written: stats, eval and "
@@ -15,16 +18,16 @@ def register(sub) -> None:
         "written to a hidden temporary folder and renamed into place when complete.")
     p.add_argument("build", help="BUILD folder (after `ltrrie split`)")
     p.add_argument("--out", required=True, help="DATASET folder to (re)create")
-    p.add_argument("--formats", default="jsonl",
-                   help="comma-separated: jsonl,lab,hf,webdataset,croissant or all (default jsonl)")
+    add_flags(p, ExportOptions)
     p.add_argument("--json", action="store_true", help="print the manifest as JSON")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from ltrrie.dataset.export.driver import export, parse_formats
+    from ltrrie.core.options import from_args
+    from ltrrie.dataset.export.driver import ExportOptions, export, parse_formats
 
-    manifest = export(args.build, args.out, parse_formats(args.formats))
+    manifest = export(args.build, args.out, parse_formats(from_args(args, ExportOptions).formats))
     if args.json:
         print(json.dumps(manifest))
     else:

@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 
 TARGETS_HELP = """\
-targets: `paper` (default) = the paper's 5,814 / 354 / 413 samples in 690 / 42 / 42 environments; val and test each
+targets: `paper` = the paper's 5,814 / 354 / 413 samples in 690 / 42 / 42 environments; val and test each
 hold 40 HM3D scenes in 9 galleries (groups) plus 2 MP3D scans, as the lab's code (RelaX-Former) has them. Per-source
 sample counts are not published; assumed: HM3D 183 (val) / 182 (test) from the lab's group sizes, MP3D the rest
 (171 / 231). `scaled`: the paper's environment shares (42/774 for val and for test, at least 1 each) scaled to this
@@ -24,6 +24,9 @@ written with split null and listed as unused."""
 def register(sub) -> None:
     import argparse
 
+    from ltrrie.core.options import add_flags
+    from ltrrie.dataset.split import SplitOptions
+
     p = sub.add_parser(
         "split", help="assign whole environments to train/val/test with exact counts; writes samples.jsonl, split.json",
         description="Join accepted annotations with their pairs into samples, then assign whole environments to "
@@ -34,19 +37,19 @@ def register(sub) -> None:
         epilog=TARGETS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("build", help="BUILD folder (reads pairs.jsonl)")
     p.add_argument("--annotations", help="accepted annotations JSONL (`ltrrie annotate export`); "
-                   "default BUILD/annotations.jsonl")
-    p.add_argument("--targets", default="paper", help="`paper` (default), `scaled` or a JSON/YAML targets file "
-                   "(see below)")
-    p.add_argument("--seed", type=int, default=0)
+                   "unset: BUILD/annotations.jsonl")
+    add_flags(p, SplitOptions)
     p.add_argument("--json", action="store_true", help="print split.json's report as JSON instead of a table")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from ltrrie.dataset.split import format_report, run_split
+    from ltrrie.core.options import from_args
+    from ltrrie.dataset.split import SplitOptions, format_report, run_split
 
+    o = from_args(args, SplitOptions)
     annotations = args.annotations or str(Path(args.build) / "annotations.jsonl")
-    doc = run_split(args.build, annotations, args.targets, seed=args.seed)
+    doc = run_split(args.build, annotations, o.targets, seed=o.seed)
     if args.json:
         print(json.dumps({"exact": doc["exact"], "report": doc["report"], "seconds": doc["seconds"]}))
     else:

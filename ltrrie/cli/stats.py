@@ -15,7 +15,7 @@ def register(sub) -> None:
         f"and a PNG histogram of instruction lengths. Word rule: {WORD_RULE}.")
     p.add_argument("dataset", help="DATASET folder (`ltrrie export`)")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
-    p.add_argument("--png", help="histogram picture path (default DATASET/stats/instruction_lengths.png)")
+    p.add_argument("--png", help="histogram picture path; unset: DATASET/stats/instruction_lengths.png")
     p.set_defaults(func=run)
 
 

@@ -34,7 +34,9 @@ import random
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from ltrrie.core.errors import InputError
 from ltrrie.dataset.export.dataset import SUBSET_SOURCES, read_gallery, read_groups, read_records
@@ -48,6 +50,18 @@ METRICS = ("mrr", "mrr@10", *(f"recall@{k}" for k in KS))
 PROTOCOLS = ("query", "lab")
 LAB_KS = (1, 5, 10, 20)
 LAB_METRICS = ("mrr", *(f"recall@{k}" for k in LAB_KS))
+
+
+class EvalOptions(BaseModel):
+    """The options of ``ltrrie eval`` (its flags)."""
+
+    model_config = ConfigDict(extra="forbid")
+    split: Literal["train", "val", "test"] = Field("test", description="the split whose queries are ranked")
+    subset: Optional[str] = Field(None, description="one source only, e.g. hm3d or mp3d (HM3D-FC / MP3D-FC)")
+    protocol: Literal["query", "lab"] = Field(
+        "query", description="query: per-query means per mode, fractions; lab: the lab's calc_score, mean per "
+        "gallery then over galleries, HM3D-FC and MP3D-FC separately, percent")
+    seed: int = Field(0, description="seed of the random baseline")
 
 
 @dataclass(frozen=True)

@@ -36,12 +36,22 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Optional
 
+from pydantic import BaseModel, ConfigDict, Field
+
 from ltrrie.core.errors import InputError
 from ltrrie.core.seeds import derive_seed
 
 SPLITS = ("train", "val", "test")
 SPLIT_JSON = "split.json"
 MAX_ATTEMPTS = 8
+
+
+class SplitOptions(BaseModel):
+    """The options of ``ltrrie split`` (its flags)."""
+
+    model_config = ConfigDict(extra="forbid")
+    targets: str = Field("paper", description="`paper`, `scaled` or a JSON/YAML targets file (see below)")
+    seed: int = Field(0, description="seed of the assignment (ties, and the galleries' grouping)")
 
 # The paper's split (DM2RM, LTRRIE-FC): 5,814 / 354 / 413 samples in 690 / 42 / 42 environments. The lab's code
 # (RelaX-Former) holds val and test each as 40 HM3D scenes in 9 groups (one gallery each) plus 2 MP3D scans. The

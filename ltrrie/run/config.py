@@ -26,10 +26,11 @@ class Strict(BaseModel):
 class DemoSource(Strict):
     """Generate demo homes (real HM3D / MP3D on-disk formats) into BUILD/raw/demo before scanning."""
 
-    hm3d: int = Field(2, ge=0)
-    mp3d: int = Field(1, ge=0)
-    size: Literal["small", "large"] = "small"
-    seed: Optional[int] = Field(None, description="default: the run seed")
+    hm3d: int = Field(2, ge=0, description="HM3D-layout homes")
+    mp3d: int = Field(1, ge=0, description="MP3D-layout homes")
+    size: Literal["small", "large"] = Field("small", description="small: fast test homes (512 px textures); large: "
+                                            "about 1M triangles, 2048 px textures")
+    seed: Optional[int] = Field(None, description="unset: the run seed")
 
 
 class SceneRoot(Strict):

@@ -42,7 +42,7 @@ class ViewpointOptions(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     spacing: float = Field(0.5, gt=0, description="grid spacing (m)")
-    per_floor: Optional[int] = Field(None, ge=1, description="grid points sampled per floor (default: all)")
+    per_floor: Optional[int] = Field(None, ge=1, description="grid points sampled per floor; unset: all")
     fraction: Optional[float] = Field(None, gt=0, le=1, description="fraction of grid points sampled per floor")
     robot_radius: float = Field(0.25, ge=0)
     robot_height: float = Field(1.35, gt=0)

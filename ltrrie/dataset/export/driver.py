@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 from typing import Optional
 
+from pydantic import BaseModel, ConfigDict, Field
+
 from ltrrie import __version__
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import default_file_mode, read_json, replace_dir, write_json
@@ -43,6 +45,14 @@ def write_manifest(data: DatasetRecords, out: Path, formats: list[str], files: d
         "split_seed": data.split_doc.get("seed"), "split_exact": data.split_doc.get("exact"),
         "images": image_method, "files": files, "exported_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     })
+
+
+class ExportOptions(BaseModel):
+    """The options of ``ltrrie export`` (its flags)."""
+
+    model_config = ConfigDict(extra="forbid")
+    formats: str = Field("jsonl", description="comma-separated exporters (jsonl, lab, hf, webdataset, croissant, or "
+                         "a plug-in of the ltrrie.exporters entry points) or all; jsonl is always written")
 
 
 def parse_formats(text: Optional[str]) -> list[str]:
