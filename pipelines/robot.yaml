@@ -7,8 +7,8 @@ robot:
   - kind: mcap
     path: /data/logs/run1.mcap
     env: lab-run1
-    mcap: {min_translation: 0.3, min_rotation: 15, blur_threshold: 30}   # keyframes, as `ltrrie ingest mcap`
-  # - {kind: photos, path: /data/photos/kitchen, env: kitchen, scale: 1.0}
+    options: {min_translation: 0.3, min_rotation: 15, blur_threshold: 30}   # keyframes, as `ltrrie ingest mcap`
+  # - {kind: photos, path: /data/photos/kitchen, env: kitchen, options: {scale: 1.0}}
   # - {kind: colmap, path: /data/kitchen/sparse/0, images: /data/kitchen/images, env: kitchen-colmap}
 detect:
   detector: owlv2                      # a real room has no labels: an open-vocabulary detector with local weights

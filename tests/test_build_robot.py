@@ -28,7 +28,7 @@ def _config(tmp_path, log, extra_robot=()) -> str:
     res.write_text(json.dumps(_results(12)))
     cfg = {"seed": 0,
            "robot": [{"kind": "mcap", "path": str(log), "env": "lab-run1",
-                      "mcap": {"min_translation": 0.0, "min_rotation": 0.0}}, *extra_robot],
+                      "options": {"min_translation": 0.0, "min_rotation": 0.0}}, *extra_robot],
            "detect": {"detector": "coco-json", "options": {"results": str(res)}},
            "executor": {"kind": "local", "workers": 1}}
     p = tmp_path / "robot.yaml"

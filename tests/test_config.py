@@ -50,4 +50,10 @@ def test_robot_pipeline_config_is_valid():
     assert cfg.robot[0].kind == "mcap" and cfg.robot[0].env == "lab-run1" and not cfg.scenes
     with pytest.raises(InputError) as e:
         load_config("pipelines/robot.yaml", ["robot.0.kind=bag"])
-    assert "robot.0.kind" in str(e.value)
+    assert "robot.0.kind" in str(e.value) and "known ingesters: colmap, mcap, photos" in str(e.value)
+    with pytest.raises(InputError) as e:  # each ingester's own options: an option it does not have is named
+        load_config("pipelines/robot.yaml", ["robot.0.options.scale=2"])
+    assert "key 'robot.0'" in str(e.value) and "ingester 'mcap'" in str(e.value)
+    assert "key 'options.scale': Extra inputs are not permitted" in str(e.value)
+    cfg = load_config("pipelines/robot.yaml", ["robot.0.kind=photos", "robot.0.options={scale: 2}"])
+    assert cfg.robot[0].options == {"scale": 2}

@@ -13,6 +13,7 @@ from ltrrie.core.errors import InputError
 from ltrrie.core.plugins import Registry, UnknownPlugin
 from ltrrie.dataset.export import EXPORTERS
 from ltrrie.sources import SOURCES
+from ltrrie.sources.robot import INGESTERS
 from ltrrie.stages.detect import DETECTORS
 from ltrrie.stages.render import RENDERERS
 
@@ -22,6 +23,7 @@ KINDS = {  # registry, entry-point group, plug-in name, attribute of the test mo
     "renderer": (RENDERERS, "ltrrie.renderers", "toy-renderer", "ToyRenderer"),
     "detector": (DETECTORS, "ltrrie.detectors", "toy-detector", "ToyDetector"),
     "exporter": (EXPORTERS, "ltrrie.exporters", "toy-exporter", "ToyExporter"),
+    "ingester": (INGESTERS, "ltrrie.ingesters", "toy-ingester", "ToyIngester"),
 }
 PLUGIN_CODE = textwrap.dedent('''
     import numpy as np
@@ -29,6 +31,9 @@ PLUGIN_CODE = textwrap.dedent('''
 
     from ltrrie.core.records import Detection
     from ltrrie.stages.detect.base import Detector, DetectorOptions
+    from ltrrie.sources.robot.ingester import Ingester
+    from ltrrie.sources.robot.options import IngesterOptions
+    from ltrrie.sources.robot.writer import EnvWriter
     from ltrrie.stages.render.base import Backend, BackendOptions, RenderResult
 
 
@@ -79,6 +84,26 @@ PLUGIN_CODE = textwrap.dedent('''
             ids = [r["instruction_id"] for r in data.all_records()]
             (out / "toy.txt").write_text("".join(i + "\\n" for i in ids))
             return ["toy.txt"]
+
+
+    class ToyIngesterOptions(IngesterOptions):
+        grey: int = 90
+        views: int = Field(2, ge=1)
+
+
+    class ToyIngester(Ingester):
+        """Views of a grey wall, as many as asked for."""
+
+        name = "toy-ingester"
+        Options = ToyIngesterOptions
+
+        def ingest(self, source, build, env_id, images=None, overwrite=False, quiet=True):
+            intr = {"width": 8, "height": 6, "fx": 8.0, "fy": 8.0, "cx": 4.0, "cy": 3.0}
+            with EnvWriter(build, env_id, overwrite=overwrite) as w:
+                for _ in range(self.options.views):
+                    w.add_view(np.full((6, 8, 3), self.options.grey, np.uint8), intr, np.eye(4), renderer="toy")
+                return w.finish(scene_id="toy", files={"input": str(source)}, world_frame="toy",
+                                report={"views": self.options.views})
 
 
     class NoRefSource:
@@ -222,3 +247,22 @@ def test_an_exporter_plugin_writes_its_format_into_the_dataset(installed, tmp_pa
     assert ids and len(ids) == sum(1 for split in ("train", "val", "test")
                                    for _ in (tmp_path / "ds" / f"{split}.jsonl").read_text().splitlines())
     assert "- `toy.txt`: one instruction id per line." in (tmp_path / "ds" / "README.md").read_text()
+
+
+def test_an_ingester_plugin_runs_from_a_build_config(installed, tmp_path):
+    from ltrrie.core import layout
+    from ltrrie.core.io import read_jsonl
+    from ltrrie.run.config import load_config
+    from ltrrie.run.sources import ingest_into, robot_ref
+
+    log = tmp_path / "capture.bin"
+    log.write_bytes(b"whatever the plug-in reads")
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"robot:\n  - {{kind: toy-ingester, path: {log}, env: toy, options: {{views: 3}}}}\n")
+    ref = robot_ref(load_config(cfg).robot[0])
+    ingest_into(ref, tmp_path / "b")
+    views = read_jsonl(layout.env_dir(tmp_path / "b", "toy") / layout.VIEWS)
+    assert len(views) == 3 and {v["renderer"] for v in views} == {"toy"}
+    cfg.write_text(f"robot:\n  - {{kind: toy-ingester, path: {log}, env: toy, options: {{views: 0}}}}\n")
+    with pytest.raises(InputError, match="robot.0.*ingester 'toy-ingester'.*key 'options.views'"):
+        load_config(cfg)

@@ -83,15 +83,17 @@ class Registry:
         """The plug-in's ``Options`` model, or None when it declares none."""
         return getattr(self.get(name), "Options", None)
 
-    def validate(self, name: str, values: Optional[dict] = None, prefix: str = "") -> Any:
+    def validate(self, name: str, values: Any = None, prefix: str = "") -> Any:
         """``values`` checked against the plug-in's ``Options`` (the dict itself where it declares none); an error
         names each bad key (under ``prefix``, e.g. ``render.options``) and the options the plug-in has."""
         model = self.options_model(name)
         if model is None:
             return dict(values or {})
+        if isinstance(values, model):  # validated already (e.g. from command-line flags)
+            return values
         return validate_options(model, values, f"{self.kind} '{name}'", prefix)
 
-    def create(self, name: str, options: Optional[dict] = None, *inputs):
+    def create(self, name: str, options: Any = None, *inputs):
         """The plug-in built as ``cls(*inputs, Options(**options))`` (``cls(*inputs, **options)`` where it declares
         no ``Options``)."""
         cls = self.get(name)

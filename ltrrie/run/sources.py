@@ -126,21 +126,9 @@ def scan_into(ref: dict, build: Path) -> None:
 
 
 def ingest_into(ref: dict, build: Path) -> None:
+    """Ingest a robot source into BUILD/scenes/<env>/ with its ingester (:data:`ltrrie.sources.robot.INGESTERS`)."""
+    from ltrrie.sources.robot import INGESTERS
+
     r = ref["robot"]
-    env = r["env"]
-    if r["kind"] == "mcap":
-        from ltrrie.sources.robot.mcap_ros2 import ingest_mcap, mcap_options
-
-        ingest_mcap(r["path"], build, env, mcap_options(**r["mcap"], quiet=True), overwrite=True)
-    elif r["kind"] == "photos":
-        from ltrrie.sources.robot.photos import ingest_photos
-
-        ingest_photos(r["path"], build, env, scale=r["scale"], matcher=r["matcher"], overwrite=True)
-    else:
-        from ltrrie.sources.robot.colmap import ingest_colmap
-
-        if not r["images"]:
-            from ltrrie.core.errors import InputError
-
-            raise InputError(r["path"], "a colmap source needs 'images': the folder of the images the model names")
-        ingest_colmap(r["path"], r["images"], build, env, scale=r["scale"], overwrite=True)
+    ingester = INGESTERS.create(r["kind"], r["options"])
+    ingester.ingest(r["path"], build, r["env"], images=r["images"], overwrite=True, quiet=True)

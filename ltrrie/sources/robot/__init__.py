@@ -1,5 +1,14 @@
 """Real environments: robot logs (MCAP, ROS 2 or Foxglove), photo folders posed by pycolmap, existing COLMAP models.
 
 Each writes ``BUILD/scenes/<env>/`` exactly like a rendered environment (scene.json with source ``robot``,
-views.jsonl, images/, optional depth/), so detect -> filter -> pair -> annotate work unchanged.
+views.jsonl, images/, optional depth/), so detect -> filter -> pair -> annotate work unchanged. The ingesters are
+plug-ins found by name (:data:`INGESTERS`; what one is: :mod:`ltrrie.sources.robot.ingester`): built in ``mcap``,
+``photos``, ``colmap``, plus any registered under the entry-point group ``ltrrie.ingesters``.
 """
+from ltrrie.core.plugins import Registry
+
+INGESTERS = Registry("ingester", "ltrrie.ingesters", {
+    "mcap": "ltrrie.sources.robot.mcap_ros2:McapIngester",
+    "photos": "ltrrie.sources.robot.photos:PhotosIngester",
+    "colmap": "ltrrie.sources.robot.colmap:ColmapIngester",
+}, requires=("ingest",))

@@ -19,6 +19,8 @@ import numpy as np
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.layout import COLMAP_MARKER
+from ltrrie.sources.robot.ingester import Ingester
+from ltrrie.sources.robot.options import ColmapOptions
 from ltrrie.sources.robot.writer import EnvWriter, count_reasons
 
 PINHOLE_MODELS = {"PINHOLE", "SIMPLE_PINHOLE"}
@@ -157,3 +159,15 @@ def ingest_colmap(model_dir, images_dir, build, env_id: str, scale: Optional[flo
         return writer.finish(scene_id=project_name(model_dir),
                              files={"colmap_model": model_dir.resolve(), "images": src_images.resolve()},
                              world_frame=world, report=report)
+
+
+class ColmapIngester(Ingester):
+    """``ltrrie ingest colmap``: an environment from an existing COLMAP model and the images it names."""
+
+    name = "colmap"
+    Options = ColmapOptions
+
+    def ingest(self, source, build, env_id: str, images=None, overwrite: bool = False, quiet: bool = True) -> Path:
+        if not images:
+            raise InputError(source, "a colmap source needs 'images': the folder of the images the model names")
+        return ingest_colmap(source, images, build, env_id, scale=self.options.scale, overwrite=overwrite)

@@ -12,6 +12,9 @@ import cv2
 import numpy as np
 
 from ltrrie.core.errors import InputError
+from ltrrie.sources.robot.options import McapIngestOptions
+
+_DEFAULT = McapIngestOptions()  # the defaults are the ingester's options' (one definition)
 
 
 def sharpness(image: np.ndarray, max_side: int = 640) -> float:
@@ -68,12 +71,12 @@ class Stop:
 
 @dataclass
 class KeyframeOptions:
-    blur_threshold: float = 30.0  # variance of Laplacian; 0 disables the blur check
-    min_translation: float = 0.3  # metres between kept frames; with min_rotation, 0 and 0 keep every sharp frame
-    min_rotation_deg: float = 15.0
+    blur_threshold: float = _DEFAULT.blur_threshold  # variance of Laplacian; 0 disables the blur check
+    min_translation: float = _DEFAULT.min_translation  # metres between kept frames; with min_rotation, 0 and 0 keep
+    min_rotation_deg: float = _DEFAULT.min_rotation  # every sharp frame
     stops: Optional[list] = None  # list[Stop]: keep only frames at these stop points
-    stop_radius: float = 0.3  # metres (horizontal) from the stop point
-    stop_yaw_tolerance_deg: float = 10.0
+    stop_radius: float = _DEFAULT.stop_radius  # metres (horizontal) from the stop point
+    stop_yaw_tolerance_deg: float = _DEFAULT.stop_yaw_tolerance
 
 
 @dataclass

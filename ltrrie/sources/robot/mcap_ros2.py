@@ -18,11 +18,13 @@ import numpy as np
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.progress import progress
+from ltrrie.sources.robot.ingester import Ingester
 from ltrrie.sources.robot.keyframes import FrameInfo, KeyframeOptions, select, sharpness
 from ltrrie.sources.robot.messages import (
     CAMERA_INFO_TYPES, IMAGE_TYPES, TF_TYPES, JsonDecoderFactory, MessageError, Undistorter, camera_model,
     compressed_kind, decode_colour, decode_depth, image_meta, payload, transforms,
 )
+from ltrrie.sources.robot.options import McapIngestOptions
 from ltrrie.sources.robot.tf import TfBuffer, TfError, TfNoPath
 from ltrrie.sources.robot.writer import EnvWriter, check_target, count_reasons
 
@@ -40,18 +42,26 @@ class McapOptions:
     quiet: bool = False
 
 
-def mcap_options(*, image_topic=None, camera_info_topic=None, depth_topic=None, frame=None, camera_frame=None,
-                 blur_threshold=30.0, min_translation=0.3, min_rotation=15.0, stops=None, stop_radius=0.3,
-                 stop_yaw_tolerance=10.0, quiet=False) -> McapOptions:
-    """McapOptions from the flat settings that ``ltrrie ingest mcap``'s flags and a build config's ``robot.mcap``
-    both give (``stops``: the stop points file, read here)."""
-    from ltrrie.sources.robot.keyframes import KeyframeOptions, read_stops
+def mcap_options(o: McapIngestOptions, quiet: bool = False) -> McapOptions:
+    """McapOptions from the ingester's options (``ltrrie ingest mcap``'s flags, a build config's
+    ``robot[].options``); ``stops``, the stop points file, is read here."""
+    from ltrrie.sources.robot.keyframes import read_stops
 
-    kf = KeyframeOptions(blur_threshold=blur_threshold, min_translation=min_translation,
-                         min_rotation_deg=min_rotation, stop_radius=stop_radius,
-                         stop_yaw_tolerance_deg=stop_yaw_tolerance, stops=read_stops(stops) if stops else None)
-    return McapOptions(image_topic=image_topic, camera_info_topic=camera_info_topic, depth_topic=depth_topic,
-                       world_frame=frame, camera_frame=camera_frame, keyframes=kf, quiet=quiet)
+    kf = KeyframeOptions(blur_threshold=o.blur_threshold, min_translation=o.min_translation,
+                         min_rotation_deg=o.min_rotation, stop_radius=o.stop_radius,
+                         stop_yaw_tolerance_deg=o.stop_yaw_tolerance, stops=read_stops(o.stops) if o.stops else None)
+    return McapOptions(image_topic=o.image_topic, camera_info_topic=o.camera_info_topic, depth_topic=o.depth_topic,
+                       world_frame=o.frame, camera_frame=o.camera_frame, keyframes=kf, quiet=quiet)
+
+
+class McapIngester(Ingester):
+    """``ltrrie ingest mcap``: an environment from a robot's MCAP log."""
+
+    name = "mcap"
+    Options = McapIngestOptions
+
+    def ingest(self, source, build, env_id: str, images=None, overwrite: bool = False, quiet: bool = True) -> Path:
+        return ingest_mcap(source, build, env_id, mcap_options(self.options, quiet), overwrite=overwrite)
 
 
 def _t(t_ns: int) -> str:

@@ -19,6 +19,8 @@ from ltrrie.core.errors import InputError
 from ltrrie.core.io import write_json
 from ltrrie.core.layout import COLMAP_MARKER
 from ltrrie.sources.robot.colmap import PINHOLE_MODELS, colmap_log, undistort, write_views
+from ltrrie.sources.robot.ingester import Ingester
+from ltrrie.sources.robot.options import PhotosOptions
 from ltrrie.sources.robot.writer import EnvWriter, count_reasons
 
 PHOTO_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
@@ -148,3 +150,16 @@ def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = Non
                  + (f", scaled by {s:g} to metres" if scale_known else ", scale unknown"))
         return writer.finish(scene_id=photo_dir.resolve().name, files={"photos": photo_dir.resolve()},
                              world_frame=world, report=report)
+
+
+class PhotosIngester(Ingester):
+    """``ltrrie ingest photos``: an environment from a folder of photos, posed with pycolmap."""
+
+    name = "photos"
+    Options = PhotosOptions
+
+    def ingest(self, source, build, env_id: str, images=None, overwrite: bool = False, quiet: bool = True) -> Path:
+        o = self.options
+        return ingest_photos(source, build, env_id, scale=o.scale, matcher=o.matcher, camera_model=o.camera_model,
+                             upright=o.upright, num_threads=o.threads, max_features=o.max_features,
+                             verbose=o.verbose, overwrite=overwrite)
