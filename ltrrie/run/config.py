@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Literal, Optional
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.options import apply_overrides, validate
@@ -57,32 +57,40 @@ class SceneRoot(Strict):
         return name
 
 
-class McapIngest(Strict):
-    """Options of a robot log's ingestion (as ``ltrrie ingest mcap``'s flags)."""
-    image_topic: Optional[str] = None
-    camera_info_topic: Optional[str] = None
-    depth_topic: Optional[str] = Field(None, description="default: the one depth image topic; '' : no depth")
-    frame: Optional[str] = Field(None, description="world frame (default: map, else odom, else the tf tree's root)")
-    camera_frame: Optional[str] = None
-    blur_threshold: float = Field(30.0, ge=0)
-    min_translation: float = Field(0.3, ge=0)
-    min_rotation: float = Field(15.0, ge=0, description="degrees")
-    stops: Optional[str] = Field(None, description="stop points file (JSON or lines), as --stops")
-    stop_radius: float = Field(0.3, gt=0)
-    stop_yaw_tolerance: float = Field(10.0, gt=0)
-
-
 class RobotSource(Strict):
     """A real environment captured by a robot or a camera, ingested into BUILD/scenes/<env>/ (instead of scanned
     and rendered), then detected, filtered and paired like the others."""
-    kind: Literal["mcap", "photos", "colmap"] = Field(description="a ROS 2 MCAP log, a photo folder (poses by "
-                                                     "pycolmap), or a COLMAP model")
+    kind: str = Field(description="the ingester: mcap (a ROS 2 / Foxglove MCAP log), photos (a photo folder, poses "
+                      "by pycolmap), colmap (a COLMAP model), or a plug-in of the ltrrie.ingesters entry points")
     path: str = Field(description="the .mcap file, the photo folder, or the COLMAP model folder")
     env: str = Field(description="environment name (its folder name)")
     images: Optional[str] = Field(None, description="colmap: the images the model names")
-    scale: Optional[float] = Field(None, gt=0, description="photos/colmap: metres per model unit (default unknown)")
-    matcher: Literal["auto", "exhaustive", "sequential"] = "auto"
-    mcap: McapIngest = Field(default_factory=McapIngest)
+    options: dict[str, Any] = Field(default_factory=dict, description="the ingester's own options, as `ltrrie ingest "
+                                    "KIND`'s flags (mcap: min_translation, stops, ...; photos: scale, matcher, ...; "
+                                    "colmap: scale)")
+
+    @field_validator("kind")
+    @classmethod
+    def _known_ingester(cls, name: str) -> str:
+        from ltrrie.core.errors import LtrrieError
+        from ltrrie.sources.robot import INGESTERS
+
+        try:
+            INGESTERS.get(name)
+        except LtrrieError as e:
+            raise ValueError(str(e)) from None
+        return name
+
+    @model_validator(mode="after")
+    def _ingester_options(self):
+        from ltrrie.core.errors import LtrrieError
+        from ltrrie.sources.robot import INGESTERS
+
+        try:
+            INGESTERS.validate(self.kind, self.options, prefix="options")
+        except LtrrieError as e:
+            raise ValueError(str(e)) from None
+        return self
 
 
 class ExecutorConfig(Strict):
