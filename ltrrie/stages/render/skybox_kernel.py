@@ -80,3 +80,12 @@ def set_threads(n: int) -> None:
     """Threads of the kernel for the calling thread: n, or every core numba knows for 0."""
     top = numba.config.NUMBA_NUM_THREADS
     numba.set_num_threads(top if n <= 0 else min(int(n), top))
+
+
+ROW_CHUNK = 16  # rows a thread takes at a time: on a busy machine a thread that falls behind leaves rows to the others
+
+
+def row_chunks():
+    """Dynamic scheduling of the kernel's rows in chunks of ``ROW_CHUNK`` (numba's default splits the rows into one
+    static block per thread, which waits for the slowest thread when other processes share the cores)."""
+    return numba.parallel_chunksize(ROW_CHUNK)

@@ -46,9 +46,10 @@ def lookup(faces: np.ndarray, pose, camera_to_world, intrinsics: dict, out: Opti
         out = np.empty((H, W, faces.shape[3]), np.uint8)
     skybox_kernel.set_threads(threads)
     M = np.ascontiguousarray(panorama_from_camera(pose, camera_to_world))
-    return skybox_kernel.cube_lookup(np.ascontiguousarray(faces), M, float(intrinsics["fx"]),
-                                     float(intrinsics["fy"]), float(intrinsics["cx"]), float(intrinsics["cy"]),
-                                     FACE_AXES, FACE_OF_AXIS, out)
+    with skybox_kernel.row_chunks():
+        return skybox_kernel.cube_lookup(np.ascontiguousarray(faces), M, float(intrinsics["fx"]),
+                                         float(intrinsics["fy"]), float(intrinsics["cx"]), float(intrinsics["cy"]),
+                                         FACE_AXES, FACE_OF_AXIS, out)
 
 
 def camera_rays(intrinsics: dict) -> np.ndarray:
