@@ -7,8 +7,14 @@ demo:
   mp3d: 1        # MP3D habitat layout homes (.glb, .house, _semantic.ply)
   size: small
 scenes: []       # add real scan roots here, e.g. - {root: /data/hm3d/val, source: hm3d}
+camera:          # the one camera: viewpoints aim with it, render takes the pictures (HSR head camera, as the paper)
+  width: 640
+  height: 480
+  hfov_deg: 60   # habitat's default is 90
+  above_floor: 1.0
+  pitch_deg: 0
 viewpoints:
-  per_floor: 8   # viewpoints sampled per floor (x3 views); default grid: 0.5 m, robot radius 0.25 m, camera 1.0 m
+  per_floor: 8   # viewpoints sampled per floor (x3 views); default grid: 0.5 m, robot radius 0.25 m
   # aim: nearest_framed   # aim at the nearest object that fits the picture (default nearest: the paper's rule)
 render:
   backend: raycast

@@ -15,7 +15,7 @@ from ltrrie.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 # Small and fast: few viewpoints per floor, small images.
-FAST = ["viewpoints.per_floor=3", "render.width=320", "render.height=240", "demo.hm3d=1", "demo.mp3d=1"]
+FAST = ["viewpoints.per_floor=3", "camera.width=320", "camera.height=240", "demo.hm3d=1", "demo.mp3d=1"]
 
 
 def build(out, *extra, workers=1):
@@ -68,6 +68,20 @@ def test_rerun_skips_and_config_change_reruns_only_affected_stages(clean_build, 
         assert marker["reused_stages"] == ["viewpoints", "render", "detect", "filter"]
     for env in json.loads((out / "report.json").read_text())["per_environment"]:
         assert set(env["stage_seconds"]) == {"pair"}
+
+
+def test_a_camera_change_reruns_viewpoints_and_everything_after(clean_build, tmp_path):
+    out = tmp_path / "cam"
+    shutil.copytree(clean_build, out)
+    assert build(out, "camera.hfov_deg=90") == 0
+    for env_id, marker in markers(out).items():
+        assert marker["reused_stages"] == []  # viewpoints onwards ran again (the scan's output was kept)
+        env = out / "scenes" / env_id
+        assert json.loads((env / "camera.json").read_text())["hfov_deg"] == 90.0
+        views = [json.loads(line) for line in (env / "views.jsonl").read_text().splitlines()]
+        assert views and all(abs(v["intrinsics"]["fx"] - 160.0) < 1e-9 for v in views)  # 320 / 2 / tan(45 deg)
+    for env in json.loads((out / "report.json").read_text())["per_environment"]:
+        assert set(env["stage_seconds"]) == {"viewpoints", "render", "detect", "filter", "pair"}
 
 
 def test_same_result_with_one_and_two_workers(clean_build, tmp_path):

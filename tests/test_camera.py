@@ -1,10 +1,9 @@
-"""The one camera (ltrrie.core.camera): intrinsics from ltrrie.core.frames, KEY=VALUE changes with errors naming
-the key, and the camera.json a build records."""
+"""The one camera (ltrrie.core.camera): intrinsics from ltrrie.core.frames, and the camera.json a build records."""
 from __future__ import annotations
 
 import pytest
 
-from ltrrie.core.camera import DEFAULT, Camera, read_recorded, with_values, write_recorded
+from ltrrie.core.camera import DEFAULT, Camera, read_recorded, write_recorded
 from ltrrie.core.errors import InputError
 from ltrrie.core.frames import intrinsics_from_hfov
 
@@ -15,17 +14,9 @@ def test_defaults_are_the_hsr_like_camera_and_intrinsics_come_from_frames():
     assert DEFAULT.aspect == 4 / 3
     cam = Camera(width=320, height=200, hfov_deg=90)
     assert cam.intrinsics() == intrinsics_from_hfov(320, 200, 90) and cam.intrinsics()["fx"] == pytest.approx(160)
-
-
-def test_with_values_converts_strings_and_names_bad_keys():
-    cam = with_values({"hfov_deg": "90", "width": "800"})
-    assert cam == Camera(width=800, hfov_deg=90.0)
-    assert with_values({"pitch_deg": -10}, base=cam) == Camera(width=800, hfov_deg=90.0, pitch_deg=-10)
-    with pytest.raises(InputError, match=r"unknown camera key\(s\) \['hfov'\]; known: width, height, hfov_deg"):
-        with_values({"hfov": "90"})
-    with pytest.raises(InputError, match="camera.hfov_deg: Input should be less than 179"):
-        with_values({"hfov_deg": "200"})
-    assert cam.differences(DEFAULT) == {"width": (800, 640), "hfov_deg": (90.0, 60.0)}
+    assert cam.differences(DEFAULT) == {"width": (320, 640), "height": (200, 480), "hfov_deg": (90.0, 60.0)}
+    with pytest.raises(ValueError, match="less than 179"):
+        Camera(hfov_deg=200)
 
 
 def test_recorded_camera_round_trips(tmp_path):

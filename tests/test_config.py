@@ -57,3 +57,29 @@ def test_robot_pipeline_config_is_valid():
     assert "key 'options.scale': Extra inputs are not permitted" in str(e.value)
     cfg = load_config("pipelines/robot.yaml", ["robot.0.kind=photos", "robot.0.options={scale: 2}"])
     assert cfg.robot[0].options == {"scale": 2}
+
+
+def test_one_camera_section_for_viewpoints_and_render(tmp_path):
+    from ltrrie.run.runner import stage_hashes, stage_options
+
+    cfg = load_config(write(tmp_path, "camera: {hfov_deg: 90, width: 320, height: 240}\n"))
+    opts = stage_options(cfg)
+    assert opts["viewpoints"]["camera"] == opts["render"]["camera"] == {
+        "width": 320, "height": 240, "hfov_deg": 90.0, "above_floor": 1.0, "pitch_deg": 0.0}
+    # a camera change reruns viewpoints and everything after it, not the scan
+    ref = {"source": "generic", "env_id": "e", "files": {}}
+    plain = load_config(write(tmp_path, "seed: 0\n"))
+    base = stage_hashes(plain, ref, stage_options(plain))
+    other = stage_hashes(cfg, ref, opts)
+    assert base["scan"] == other["scan"]
+    assert all(base[k] != other[k] for k in ("viewpoints", "render", "detect", "filter", "pair"))
+    # the old per-stage camera keys are gone, and the camera is set in one place only
+    for text, key in (("render: {width: 320}\n", "render.width"), ("render: {hfov_deg: 90}\n", "render.hfov_deg"),
+                      ("viewpoints: {camera_height: 1.2}\n", "viewpoints.camera_height"),
+                      ("viewpoints: {framing_hfov_deg: 90}\n", "viewpoints.framing_hfov_deg")):
+        with pytest.raises(InputError, match=f"key '{key}': unknown option"):
+            load_config(write(tmp_path, text))
+    with pytest.raises(InputError, match="key 'viewpoints.camera': set it in the config's top-level 'camera:' section"):
+        load_config(write(tmp_path, "viewpoints: {camera: {hfov_deg: 90}}\n"))
+    with pytest.raises(InputError, match="camera.hfov"):
+        load_config(write(tmp_path, "camera: {hfov: 90}\n"))

@@ -20,7 +20,7 @@ def demo_build(tmp_path_factory):
 
     build = tmp_path_factory.mktemp("demo-build")
     data = apply_overrides({"seed": 0, "demo": {"hm3d": 1, "mp3d": 0}},
-                           ["demo.size=small", "viewpoints.per_floor=4", "render.width=320", "render.height=240"])
+                           ["demo.size=small", "viewpoints.per_floor=4", "camera.width=320", "camera.height=240"])
     rr = run_build(BuildConfig.model_validate(data), build, log=lambda *a, **k: None)
     assert not rr.failed, rr.failed
     return build, rr.results[0]["env_id"]

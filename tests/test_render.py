@@ -226,8 +226,9 @@ def rendered_build(tmp_path_factory):
                                                         for o in scene.record.objects}))
     build = root / "build"
     assert main(["scan", str(raw), "--out", str(build)]) == 0
-    assert main(["viewpoints", str(build), "--per-floor", "3", "--seed", "4", "--quiet"]) == 0
-    assert main(["render", str(build), "--width", "160", "--height", "120", "--quiet"]) == 0
+    assert main(["viewpoints", str(build), "--per-floor", "3", "--seed", "4", "--width", "160", "--height", "120",
+                 "--quiet"]) == 0
+    assert main(["render", str(build), "--quiet"]) == 0  # with the camera the viewpoints were aimed with
     return build, scene
 
 
@@ -355,11 +356,37 @@ def test_render_workers_render_environments_in_parallel(rendered_build, tmp_path
     for d in ("images", "depth", "instances"):
         shutil.rmtree(twin / d)
     (twin / "views.jsonl").unlink()
-    assert main(["render", str(copy), "--workers", "2", "--width", "64", "--height", "48", "--quiet"]) == 0
+    assert main(["render", str(copy), "--workers", "2", "--quiet"]) == 0
     for env in (src, twin):
         views = [json.loads(x) for x in (env / "views.jsonl").read_text().splitlines()]
-        assert len(views) == 18 and all(v["width"] == 64 for v in views)
+        assert len(views) == 18 and all(v["width"] == 160 for v in views)
         assert all((env / v["image"]).exists() for v in views)
+
+
+def test_render_takes_the_camera_the_viewpoints_were_aimed_with(rendered_build, tmp_path, capsys):
+    import shutil
+
+    from ltrrie.cli import main
+
+    build, _ = rendered_build
+    copy = tmp_path / "build"
+    shutil.copytree(build, copy)
+    env = copy / "scenes" / "generic-house"
+    assert json.loads((env / "camera.json").read_text()) == {"width": 160, "height": 120, "hfov_deg": 60.0,
+                                                             "above_floor": 1.0, "pitch_deg": 0.0}
+    assert main(["render", str(copy), "--width", "160", "--quiet"]) == 0  # a flag that agrees is fine
+    before = (env / "views.jsonl").read_bytes()
+    capsys.readouterr()
+    assert main(["render", str(copy), "--hfov", "90", "--quiet"]) == 2  # one that differs is an error
+    err = capsys.readouterr().err
+    assert "camera.json" in err and "hfov_deg 90.0 (aimed with 60.0)" in err and "ltrrie viewpoints" in err
+    assert (env / "views.jsonl").read_bytes() == before  # nothing was rendered or removed
+    # aimed again with 90 degrees: render follows camera.json
+    assert main(["viewpoints", str(copy), "--per-floor", "3", "--seed", "4", "--width", "160", "--height", "120",
+                 "--hfov", "90", "--quiet"]) == 0
+    assert main(["render", str(copy), "--quiet"]) == 0
+    views = [json.loads(x) for x in (env / "views.jsonl").read_text().splitlines()]
+    assert views and all(v["intrinsics"]["fx"] == pytest.approx(80.0) for v in views)  # 160 / 2 / tan(45 deg)
 
 
 def test_untextured_faces_beside_textured_ones_use_their_colours():

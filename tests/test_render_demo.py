@@ -18,8 +18,9 @@ def demo_build(tmp_path_factory):
     homes = demo.generate(root / "raw", hm3d=1, mp3d=1, seed=11, size="small")
     build = root / "build"
     assert main(["scan", str(root / "raw"), "--out", str(build)]) == 0
-    assert main(["viewpoints", str(build), "--per-floor", "3", "--seed", "2", "--quiet"]) == 0
-    assert main(["render", str(build), "--width", "160", "--height", "120", "--quiet"]) == 0
+    assert main(["viewpoints", str(build), "--per-floor", "3", "--seed", "2", "--width", "160", "--height", "120",
+                 "--quiet"]) == 0
+    assert main(["render", str(build), "--quiet"]) == 0  # with the camera the viewpoints were aimed with
     return build, homes
 
 

@@ -55,14 +55,14 @@ def test_render_exits_2_on_a_corrupt_viewpoints_file_and_renders_the_other(tmp_p
     import shutil
 
     build = _generic_house(tmp_path)
-    assert main(["viewpoints", str(build), "--per-floor", "2", "--quiet"]) == 0
+    assert main(["viewpoints", str(build), "--per-floor", "2", "--width", "64", "--height", "48", "--quiet"]) == 0
     good = build / "scenes" / "generic-house"
     bad = build / "scenes" / "generic-twin"
     shutil.copytree(good, bad)
     (bad / "scene.json").write_text((bad / "scene.json").read_text().replace('"generic-house"', '"generic-twin"'))
     (bad / "viewpoints.jsonl").write_text('{"viewpoint_id": "v0", "env_id": "generic-twin"\n')  # cut off
     capsys.readouterr()
-    rc = main(["render", str(build), "--width", "64", "--height", "48", "--workers", "2", "--quiet"])
+    rc = main(["render", str(build), "--workers", "2", "--quiet"])  # the camera of camera.json: 64x48
     err = capsys.readouterr().err
     assert rc == 2
     assert "generic-twin: error:" in err and "viewpoints.jsonl:1" in err

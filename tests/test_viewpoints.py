@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 
+from ltrrie.core.camera import Camera
 from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
 from ltrrie.geometry.raycast import Caster
 from ltrrie.synth.boxes import SceneBuilder, box_house
@@ -61,7 +62,7 @@ def test_framed_means_every_box_corner_projects_inside_the_aimed_image():
     half = rng.uniform(0.05, 1.0, (400, 3))
     lo, hi = centre - half, centre + half
     for pitch in (0.0, -15.0):
-        got = framed(cams, lo, hi, pitch, 60.0, 4 / 3)
+        got = framed(cams, lo, hi, Camera(pitch_deg=pitch))
         intr = intrinsics_from_hfov(640, 480, 60.0)
         want = []
         for c, l, h in zip(cams, lo, hi):
@@ -94,6 +95,37 @@ def test_nearest_framed_prefers_an_object_that_fits_the_picture():
     only_wardrobe = [o for o in objs if o.instance_id == wardrobe]
     best, _, fit = aim(caster, cam, only_wardrobe, ViewpointOptions(aim="nearest_framed"))
     assert best[0] == 0 and not fit[0]
+
+
+def test_nearest_framed_checks_the_cameras_field_of_view():
+    """A shelf 1.5 m away, 2 m wide, fits a 90 degree view but not a 60 degree one; a vase 2.2 m away fits both: with
+    the camera's hfov at 90 nearest_framed aims at the shelf, at 60 at the vase (the framing follows the camera)."""
+    b = SceneBuilder()
+    _room(b)
+    shelf = b.box((3.0, 2.0, 0.4), (3.4, 4.0, 1.6), "shelf", "shelf", "receptacle")
+    vase = b.box((1.3, 0.5, 0.8), (1.6, 0.8, 1.2), "vase", "vase", "target")
+    scene = b.build()
+    objs = [o for o in scene.record.objects if o.role]
+    cam = np.array([[1.5, 3.0, 1.0]])
+    caster = Caster(scene.color)
+    best, _, fit = aim(caster, cam, objs, ViewpointOptions(aim="nearest_framed"))
+    assert objs[best[0]].instance_id == vase and fit[0]
+    best, _, fit = aim(caster, cam, objs, ViewpointOptions(aim="nearest_framed", camera=Camera(hfov_deg=90)))
+    assert objs[best[0]].instance_id == shelf and fit[0]
+    # and its aspect: a wide, low picture (640x240 at 90 degrees: 41 degrees high) cuts the shelf's top and bottom
+    wide = ViewpointOptions(aim="nearest_framed", camera=Camera(hfov_deg=90, width=640, height=240))
+    assert objs[aim(caster, cam, objs, wide)[0][0]].instance_id == vase
+    best, _, fit = aim(caster, cam, objs, ViewpointOptions(aim="nearest_framed", camera=Camera(hfov_deg=50)))
+    assert objs[best[0]].instance_id == vase
+
+
+def test_camera_height_and_pitch_place_the_viewpoints(house_viewpoints):
+    scene, vps, _, _ = house_viewpoints
+    cam = Camera(above_floor=1.25, pitch_deg=-10.0)
+    up, _, _ = compute_viewpoints(scene, ViewpointOptions(per_floor=8, camera=cam), seed=7)
+    assert up
+    for v in up:
+        assert v.position[2] == pytest.approx(v.floor_height + 1.25) and v.pitch_deg == -10.0
 
 
 @pytest.fixture(scope="module")

@@ -19,13 +19,15 @@ HELP = "views/s of detect + filter (semantic) beside the renderer's views/s on t
 
 
 def add_arguments(p) -> None:
+    from ltrrie.core.camera import DEFAULT
+
     p.add_argument("--build", help="an existing BUILD with rendered views (default: build one demo home)")
     p.add_argument("--env", help="the environment of --build (default: the one with the most views)")
     p.add_argument("--synthetic", action="store_true", help="use the synthetic box room instead of a demo home")
     p.add_argument("--size", choices=["small", "large"], default="small", help="demo home size")
     p.add_argument("--per-floor", type=int, default=20, help="viewpoints per floor of the demo home (x3 views)")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--width", type=int, default=DEFAULT.width, help="the camera's (default %(default)s)")
+    p.add_argument("--height", type=int, default=DEFAULT.height, help="the camera's (default %(default)s)")
     p.add_argument("--repeat", type=int, default=3, help="detect + filter runs (best and median are reported)")
     p.add_argument("--out", help="keep the bench build here (default: a temporary folder)")
 
@@ -36,7 +38,7 @@ def _demo_build(root: Path, args) -> tuple[Path, str, dict]:
 
     data = apply_overrides({"seed": 0, "demo": {"hm3d": 1, "mp3d": 0}},
                            [f"demo.size={args.size}", f"viewpoints.per_floor={args.per_floor}",
-                            f"render.width={args.width}", f"render.height={args.height}"])
+                            f"camera.width={args.width}", f"camera.height={args.height}"])
     build = root / "demo"
     rr = run_build(BuildConfig.model_validate(data), build, log=lambda *a, **k: None)
     ok = [r for r in rr.results if r.get("status") == "ok"]
@@ -112,7 +114,7 @@ def _time_renderer(build: Path, env_id: str) -> dict:
         from ltrrie.stages.render.stage import RenderOptions, render_views
 
         name = views[0].renderer or "raycast"
-        opts = RenderOptions(backend=name, width=views[0].width, height=views[0].height)
+        opts = RenderOptions(backend=name)  # the views are planned: their records carry the camera
         t = time.perf_counter()
         n = sum(1 for _ in render_views(loaded, views, opts))
     seconds = time.perf_counter() - t

@@ -22,13 +22,15 @@ HELP = "views/s of the raycast renderer (RGB+depth+ids) vs filament (RGB+depth) 
 
 
 def add_arguments(p) -> None:
+    from ltrrie.core.camera import DEFAULT
+
     p.add_argument("--size", choices=["small", "large"], default="large", help="demo home size (default large)")
     p.add_argument("--views", type=int, default=24, help="views rendered per backend per pass")
     p.add_argument("--repeat", type=int, default=3, help="timed passes of raycast and cast_rays, interleaved (best "
                    "reported); filament: one (it is slow)")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=480)
-    p.add_argument("--hfov", type=float, default=60.0)
+    p.add_argument("--width", type=int, default=DEFAULT.width, help="the camera's (default %(default)s)")
+    p.add_argument("--height", type=int, default=DEFAULT.height, help="the camera's (default %(default)s)")
+    p.add_argument("--hfov", type=float, default=DEFAULT.hfov_deg, help="the camera's (default %(default)s)")
     p.add_argument("--no-filament", action="store_true", help="skip the filament backend")
     p.add_argument("--texture-filter", choices=["mipmap", "bilinear"], default="mipmap",
                    help="raycast texture sampling (default mipmap)")
@@ -58,14 +60,15 @@ def _scene(root: Path, size: str, seed: int):
 
 
 def _views(loaded, n: int, args, seed: int):
+    from ltrrie.core.camera import Camera
     from ltrrie.core.records import Intrinsics
     from ltrrie.stages.render.stage import RenderOptions, plan_views
     from ltrrie.stages.viewpoints import ViewpointOptions, compute_viewpoints
 
     per_floor = max(1, math.ceil(n / 3 / max(1, len(loaded.record.floors) or 1)))
-    vps, _, _ = compute_viewpoints(loaded, ViewpointOptions(per_floor=per_floor), seed)
-    opts = RenderOptions(width=args.width, height=args.height, hfov_deg=args.hfov)
-    views = list(plan_views(vps, opts))[:n]
+    camera = Camera(width=args.width, height=args.height, hfov_deg=args.hfov)
+    vps, _, _ = compute_viewpoints(loaded, ViewpointOptions(per_floor=per_floor, camera=camera), seed)
+    views = list(plan_views(vps, RenderOptions(), camera))[:n]
     if not views:  # pragma: no cover - a scene without visible objects
         raise RuntimeError("no viewpoints in the bench scene")
     return [(v.intrinsics.model_dump() if isinstance(v.intrinsics, Intrinsics) else v.intrinsics,

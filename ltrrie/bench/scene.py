@@ -11,10 +11,12 @@ HELP = "one demo home through the whole build; JSON with views, seconds per stag
 
 
 def add_arguments(p) -> None:
+    from ltrrie.core.camera import DEFAULT
+
     p.add_argument("--size", choices=["small", "large"], default="large")
     p.add_argument("--per-floor", type=int, default=60, help="viewpoints per floor (x3 views each)")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--width", type=int, default=DEFAULT.width, help="the camera's (default %(default)s)")
+    p.add_argument("--height", type=int, default=DEFAULT.height, help="the camera's (default %(default)s)")
     p.add_argument("--compare", choices=["filament", "none"], default="filament",
                    help="also run the build with this render backend on the same home")
     p.add_argument("--workers", type=int, default=1)
@@ -46,8 +48,8 @@ def _one(cfg_overrides: list[str], out: Path, workers: int) -> dict:
             "pairs": env["counts"].get("pairs")}
 
 
-def _render_only(build: Path, env_id: str, backend: str, width: int, height: int, out: Path) -> dict:
-    """The render stage alone with another backend on the same scene and viewpoints."""
+def _render_only(build: Path, env_id: str, backend: str, out: Path) -> dict:
+    """The render stage alone with another backend on the same scene, viewpoints and camera."""
     import shutil
 
     from ltrrie.core import layout
@@ -55,16 +57,16 @@ def _render_only(build: Path, env_id: str, backend: str, width: int, height: int
 
     src, dst = layout.env_dir(build, env_id), layout.env_dir(out, env_id)
     dst.mkdir(parents=True, exist_ok=True)
-    for name in (layout.SCENE_JSON, layout.VIEWPOINTS):
+    for name in (layout.SCENE_JSON, layout.VIEWPOINTS, layout.CAMERA):
         shutil.copy2(src / name, dst / name)
     t0 = time.time()
-    counts = render_env(out, env_id, RenderOptions(backend=backend, width=width, height=height), 0)
+    counts = render_env(out, env_id, RenderOptions(backend=backend), 0)
     return {"render_seconds": round(time.time() - t0, 3), "counts": counts}
 
 
 def run(args) -> dict:
-    base = [f"demo.size={args.size}", f"viewpoints.per_floor={args.per_floor}", f"render.width={args.width}",
-            f"render.height={args.height}"]
+    base = [f"demo.size={args.size}", f"viewpoints.per_floor={args.per_floor}", f"camera.width={args.width}",
+            f"camera.height={args.height}"]
     with tempfile.TemporaryDirectory(prefix="ltrrie-bench-scene-") as tmp:
         root = Path(args.out) if args.out else Path(tmp)
         result = _one(base + ["render.backend=raycast"], root / "raycast", args.workers)
@@ -73,7 +75,7 @@ def run(args) -> dict:
             # The semantic detector needs instance ids, which filament does not render: compare the render stage
             # on the same scene and viewpoints, and what the whole build would take with it.
             env_id = json.loads((root / "raycast" / "report.json").read_text())["per_environment"][0]["env_id"]
-            other = _render_only(root / "raycast", env_id, args.compare, args.width, args.height, root / args.compare)
+            other = _render_only(root / "raycast", env_id, args.compare, root / args.compare)
             ours = result["seconds_per_stage"]["render"]
             result[f"{args.compare}_render_seconds"] = other["render_seconds"]
             result[f"render_speedup_vs_{args.compare}"] = round(other["render_seconds"] / max(ours, 1e-9), 2)

@@ -4,6 +4,7 @@ import sys
 
 
 def register(sub) -> None:
+    from ltrrie.cli._camera import add_camera_flags
     from ltrrie.cli._per_env import add_env_flags
     from ltrrie.core.options import add_flags
     from ltrrie.stages.render.stage import RenderOptions
@@ -12,9 +13,11 @@ def register(sub) -> None:
                        "(writes scenes/<env>/views.jsonl, images/, depth/, instances/)",
                        description="Each flag is the key of the config's `render:` section of that name.")
     p.add_argument("build", help="BUILD folder (after `ltrrie viewpoints`)")
-    add_flags(p, RenderOptions, aliases={"hfov_deg": ["--hfov"]})
+    add_flags(p, RenderOptions)
     p.add_argument("--options", nargs="+", default=[], metavar="KEY=VALUE",
                    help="the renderer's own options (render.options), e.g. texture_filter=bilinear")
+    add_camera_flags(p, "unset: the one the viewpoints were aimed with (scenes/<env>/camera.json); one that "
+                     "differs from that is an error")
     add_env_flags(p)
     p.set_defaults(func=run)
 
@@ -26,7 +29,9 @@ def _summary(r: dict) -> None:
 
 
 def run(args) -> int:
+    from ltrrie.cli._camera import camera_for_env
     from ltrrie.cli._per_env import exit_code, run_stage
+    from ltrrie.core import layout
     from ltrrie.core.options import default_of, from_args, parse_assignments
     from ltrrie.stages.render import RENDERERS
     from ltrrie.stages.render.stage import RenderOptions
@@ -34,6 +39,11 @@ def run(args) -> int:
     name = getattr(args, "backend", default_of(RenderOptions, "backend"))
     model = RENDERERS.options_model(name)  # an unknown name fails here, listing the known ones
     opts = from_args(args, RenderOptions, {"options": parse_assignments(args.options, "--options", model)})
-    results = run_stage(args, "render", "ltrrie.stages.render.stage:render_env",
-                        lambda env_id: (args.build, env_id, opts), None if args.quiet else _summary)
+
+    def args_of(env_id: str) -> tuple:  # a camera flag changes that field of the camera the env was aimed with
+        camera = camera_for_env(args, layout.env_dir(args.build, env_id))
+        return args.build, env_id, opts if camera is None else opts.model_copy(update={"camera": camera})
+
+    results = run_stage(args, "render", "ltrrie.stages.render.stage:render_env", args_of,
+                        None if args.quiet else _summary)
     return exit_code(results)

@@ -4,16 +4,18 @@ import sys
 
 
 def register(sub) -> None:
+    from ltrrie.cli._camera import add_camera_flags
     from ltrrie.cli._per_env import add_env_flags
     from ltrrie.core.options import add_flags
     from ltrrie.run.config import BuildConfig
     from ltrrie.stages.viewpoints import ViewpointOptions
 
     p = sub.add_parser("viewpoints", help="navigable grid points per floor, aimed at the nearest visible object "
-                       "(writes scenes/<env>/viewpoints.jsonl and topdown_floor<k>.png)",
+                       "(writes scenes/<env>/viewpoints.jsonl, camera.json and topdown_floor<k>.png)",
                        description="Each flag is the key of the config's `viewpoints:` section of that name.")
     p.add_argument("build", help="BUILD folder (after `ltrrie scan`)")
-    add_flags(p, ViewpointOptions, aliases={"pitch_deg": ["--pitch"]})
+    add_flags(p, ViewpointOptions)
+    add_camera_flags(p, "viewpoints aim with it and record it in camera.json for `ltrrie render`")
     add_flags(p, BuildConfig, ["seed"])
     add_env_flags(p)
     p.set_defaults(func=run)
@@ -27,12 +29,13 @@ def _summary(r: dict) -> None:
 
 
 def run(args) -> int:
+    from ltrrie.cli._camera import camera_or_default
     from ltrrie.cli._per_env import exit_code, run_stage
     from ltrrie.core.options import from_args
     from ltrrie.run.config import BuildConfig
     from ltrrie.stages.viewpoints import ViewpointOptions
 
-    opts = from_args(args, ViewpointOptions)
+    opts = from_args(args, ViewpointOptions, {"camera": camera_or_default(args).model_dump()})
     seed = from_args(args, BuildConfig).seed
     results = run_stage(args, "viewpoints", "ltrrie.stages.viewpoints:viewpoints_env",
                         lambda env_id: (args.build, env_id, opts, seed), None if args.quiet else _summary)

@@ -4,18 +4,17 @@ the robot (height of the optical centre above the floor, pitch).
 Viewpoints aim with it (the camera height, the pitch, and the framing check of ``aim: nearest_framed``: the same
 field of view and aspect as the rendered image) and write it to ``scenes/<env>/camera.json``; the renderer takes the
 camera from there, so the views are the pictures the aim was computed for. The build config has one ``camera:``
-section; ``ltrrie viewpoints`` and ``ltrrie render`` take ``--camera KEY=VALUE``. Intrinsics follow
-:mod:`ltrrie.core.frames` (square pixels, centred principal point).
+section; ``ltrrie viewpoints`` and ``ltrrie render`` have one flag per field (``--width``, ``--hfov-deg``, ...).
+Intrinsics follow :mod:`ltrrie.core.frames` (square pixels, centred principal point).
 """
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Optional
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from ltrrie.core import layout
-from ltrrie.core.errors import InputError
 from ltrrie.core.frames import intrinsics_from_hfov
 from ltrrie.core.io import read_json, write_json
 
@@ -46,25 +45,8 @@ class Camera(BaseModel):
         return {k: (getattr(self, k), getattr(other, k)) for k in type(self).model_fields
                 if getattr(self, k) != getattr(other, k)}
 
-    def describe(self) -> str:
-        return ", ".join(f"{k}={getattr(self, k)}" for k in type(self).model_fields)
-
 
 DEFAULT = Camera()
-
-
-def with_values(values: dict, base: Optional[Camera] = None, where: str = "--camera") -> Camera:
-    """``base`` (default: the default camera) with ``values`` (``{"hfov_deg": "90"}``: strings are converted to the
-    fields' types) replaced; a wrong key or value is an error naming the key and the known ones."""
-    base = base or DEFAULT
-    unknown = sorted(set(values) - set(Camera.model_fields))
-    if unknown:
-        raise InputError(where, f"unknown camera key(s) {unknown}; known: {', '.join(Camera.model_fields)}")
-    try:
-        return Camera.model_validate({**base.model_dump(), **values})
-    except ValidationError as e:
-        msgs = "; ".join(f"camera.{'.'.join(str(x) for x in err['loc'])}: {err['msg']}" for err in e.errors())
-        raise InputError(where, msgs) from None
 
 
 def write_recorded(env_dir, camera: Camera) -> None:

@@ -1,7 +1,8 @@
 """The build config (``pipelines/*.yaml``): one pydantic schema, validated with errors that name the key.
 
 Stage sections (``viewpoints``, ``render``, ``detect``, ``filter``, ``pair``) are validated by the stage's own
-options model (see :data:`ltrrie.run.stages.STAGES`), so a typo anywhere is reported with its full key path.
+options model (see :data:`ltrrie.run.stages.STAGES`), so a typo anywhere is reported with its full key path. The
+``camera:`` section (:class:`ltrrie.core.camera.Camera`) is given to the stages that take a camera.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from typing import Any, Literal, Optional
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from ltrrie.core.camera import Camera
 from ltrrie.core.errors import InputError
 from ltrrie.core.options import apply_overrides, validate
 
@@ -109,6 +111,8 @@ class BuildConfig(Strict):
     demo: Optional[DemoSource] = None
     scenes: list[SceneRoot] = Field(default_factory=list)
     robot: list[RobotSource] = Field(default_factory=list, description="robot logs, photo folders, COLMAP models")
+    camera: Camera = Field(default_factory=Camera, description="the one camera: viewpoints aim with it, render "
+                           "takes the pictures with it")
     viewpoints: dict[str, Any] = Field(default_factory=dict)
     render: dict[str, Any] = Field(default_factory=dict)
     detect: dict[str, Any] = Field(default_factory=dict)

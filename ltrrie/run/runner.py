@@ -23,7 +23,7 @@ WORK_DIR = ".work"
 
 def stage_options(cfg: BuildConfig) -> dict:
     """Each stage's validated options with their defaults filled in (what a stage hash covers)."""
-    return {s.name: s.make_options(getattr(cfg, s.name)).model_dump(mode="json") for s in STAGES}
+    return {s.name: s.make_options(s.section(cfg)).model_dump(mode="json") for s in STAGES}
 
 
 def stage_hashes(cfg: BuildConfig, ref: dict, opts: dict) -> dict:
@@ -104,7 +104,7 @@ def run_build(cfg: BuildConfig, build: Path, *, executor: str | None = None, wor
     n_workers = workers or ex_cfg.workers or default_workers()
     n_workers = max(1, min(n_workers, max(1, len(refs))))
     threads = threads_for(n_workers, ex_cfg.threads_per_worker)
-    options = {s.name: getattr(cfg, s.name) for s in STAGES}
+    options = {s.name: s.section(cfg) for s in STAGES}  # with the camera for the stages that take it
     resolved = stage_options(cfg)
     config_hash = canonical_hash(cfg.model_dump(mode="json"))
     tasks, results = [], []

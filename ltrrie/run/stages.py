@@ -3,6 +3,10 @@
 A stage is a plain function ``f(build: Path, env_id: str, opts, seed: int) -> dict`` from the stage's own module
 (written by the stage command too), with a pydantic options model. Outputs are globs relative to the environment
 folder; they are removed before the stage reruns, so a rerun never mixes old and new files.
+
+Build-wide sections (:data:`SHARED_SECTIONS`: the ``camera:``) are set once at the top of the config and handed to
+every stage whose options model has a field of that name (viewpoints aim with the camera, render checks it against
+the one they recorded), so a change there reruns the first such stage and everything after it.
 """
 from __future__ import annotations
 
@@ -12,6 +16,8 @@ from pathlib import Path
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.options import validate
+
+SHARED_SECTIONS = ("camera",)  # top-level config sections given to the stages whose options have that field
 
 
 @dataclass(frozen=True)
@@ -36,6 +42,19 @@ class Stage:
     def unknown_options(self, section: dict) -> list[str]:
         return sorted(set(section or {}) - self.known_options())
 
+    def config_keys(self) -> set:
+        """The keys the stage's own config section may hold (the shared sections are set at the top)."""
+        return self.known_options() - set(SHARED_SECTIONS)
+
+    def section(self, cfg) -> dict:
+        """The stage's config section with the shared sections its options take filled in from ``cfg``."""
+        section = dict(getattr(cfg, self.name) or {})
+        fields = self.load_options_model().model_fields
+        for key in SHARED_SECTIONS:
+            if key in fields:
+                section[key] = getattr(cfg, key).model_dump(mode="json")
+        return section
+
     def make_options(self, section: dict):
         """Validate a config section; unknown keys are errors even where the model itself would ignore them."""
         unknown = self.unknown_options(section)
@@ -46,7 +65,7 @@ class Stage:
 
 STAGES: tuple[Stage, ...] = (
     Stage("viewpoints", "ltrrie.stages.viewpoints:viewpoints_env", "ltrrie.stages.viewpoints:ViewpointOptions",
-          ("viewpoints.jsonl", "topdown_floor*.png")),
+          ("viewpoints.jsonl", "camera.json", "topdown_floor*.png")),
     Stage("render", "ltrrie.stages.render.stage:render_env", "ltrrie.stages.render.stage:RenderOptions",
           ("views.jsonl", "images/*", "depth/*", "instances/*")),
     Stage("detect", "ltrrie.stages.detect:detect_env", "ltrrie.stages.detect:DetectOptions", ("detections.jsonl",)),
@@ -74,11 +93,13 @@ def validate_stage_options(cfg, path) -> None:
     """Validate every stage section with its options model; errors name the full key."""
     for stage in STAGES:
         section = getattr(cfg, stage.name) or {}
-        msgs = [f"key '{stage.name}.{k}': unknown option (known: {', '.join(sorted(stage.known_options()))})"
-                for k in stage.unknown_options(section)]
+        keys = stage.config_keys()
+        msgs = [f"key '{stage.name}.{k}': set it in the config's top-level '{k}:' section" if k in SHARED_SECTIONS
+                else f"key '{stage.name}.{k}': unknown option (known: {', '.join(sorted(keys))})"
+                for k in sorted(set(section) - keys)]
         if msgs:
             raise InputError(path, "; ".join(msgs))
-        validate(stage.load_options_model(), section, path, prefix=stage.name)
+        validate(stage.load_options_model(), stage.section(cfg), path, prefix=stage.name)
 
 
 def clear_outputs(env_dir: Path, stage: Stage) -> None:

@@ -2,17 +2,18 @@
 receptacle (objects whose ``role`` is not null), as in the paper; the renderer adds the views turned 60 degrees
 left and right of each.
 
-Aiming: the camera sits ``camera_height`` above the floor point. Candidates are the objects of that floor (their
-box centre in the floor's band) between ``min_distance`` and ``max_distance`` (3D distance from the camera to the
-object's axis-aligned box), whose centre is within ``max_elevation_deg`` of the horizon (so it is in the picture
-without pitching) and which are visible: a ray from the camera to the box centre, or to one of eight points half way
-to its corners, first hits something inside the box. The nearest candidate wins (``aim: nearest``, the paper's
-rule); with ``aim: nearest_framed`` the nearest candidate whose whole box is in the picture of the aimed view (its
-eight corners inside the image of ``framing_hfov_deg`` and ``framing_aspect``, the render camera) wins, and the
+Aiming: the camera (:class:`ltrrie.core.camera.Camera`, the build's ``camera:`` section, written to ``camera.json``
+for the renderer) sits ``above_floor`` over the floor point, tilted by its ``pitch_deg``. Candidates are the objects
+of that floor (their box centre in the floor's band) between ``min_distance`` and ``max_distance`` (3D distance from
+the camera to the object's axis-aligned box), whose centre is within ``max_elevation_deg`` of the horizon (so it is
+in the picture without pitching) and which are visible: a ray from the camera to the box centre, or to one of eight
+points half way to its corners, first hits something inside the box. The nearest candidate wins (``aim: nearest``,
+the paper's rule); with ``aim: nearest_framed`` the nearest candidate whose whole box is in the picture of the aimed
+view (its eight corners inside the image of the camera's ``hfov_deg`` and ``width`` / ``height``) wins, and the
 nearest visible one only where none is framed, so that fewer aimed objects come out clipped at the image edge (up
-close, a chair seen from 1 m height without pitch rarely fits). The heading points at the winner's centre.
-A grid point with no visible object is dropped and counted (``no_visible_object``); ``framed`` counts the
-viewpoints whose aimed object's box fits the picture.
+close, a chair seen from 1 m height without pitch rarely fits). The heading points at the winner's centre. A grid
+point with no visible object is dropped and counted (``no_visible_object``); ``framed`` counts the viewpoints whose
+aimed object's box fits the picture.
 
 Scenes without labels (``aim_source``, :mod:`ltrrie.stages.aim_targets`): on a floor without labelled objects
 (``auto``, the default) or always (``geometry``) the candidates are the floor's geometric segments, the things
@@ -30,6 +31,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from ltrrie.core import layout
+from ltrrie.core.camera import Camera, write_recorded
 from ltrrie.geometry.floors import detect_floors
 from ltrrie.geometry.navgrid import NavGrid, NavParams, navigable_grid, sample_points
 from ltrrie.geometry.raycast import Caster
@@ -47,8 +49,6 @@ class ViewpointOptions(BaseModel):
     robot_radius: float = Field(0.25, ge=0)
     robot_height: float = Field(1.35, gt=0)
     resolution: float = Field(0.05, gt=0, description="raster cell of the obstacle and floor checks (m)")
-    camera_height: float = Field(1.0, gt=0, description="camera above the floor (m); HSR-like")
-    pitch_deg: float = Field(0.0, description="camera pitch, positive up")
     min_distance: float = Field(0.3, ge=0)
     max_distance: float = Field(8.0, gt=0)
     max_elevation_deg: float = Field(20.0, gt=0, le=90,
@@ -56,13 +56,13 @@ class ViewpointOptions(BaseModel):
     aim: Literal["nearest", "nearest_framed"] = Field(
         "nearest", description="nearest: the nearest visible object (the paper); nearest_framed: the nearest visible "
         "one whose box fits the aimed view, else the nearest")
-    framing_hfov_deg: float = Field(60.0, gt=1, lt=179, description="horizontal field of view the framing check "
-                                    "assumes (the render camera's hfov_deg)")
-    framing_aspect: float = Field(4 / 3, gt=0, description="width / height the framing check assumes")
     aim_source: AimSourceOption = Field(
         "auto", description="what to aim at: labels (the scene's labelled objects), geometry (things standing in "
         "the room, found from the geometry: segments.jsonl), auto (labels where a floor has them, else geometry)")
     topdown: bool = Field(True, description="write topdown_floor<k>.png")
+    camera: Camera = Field(default_factory=Camera, description="the camera (in a build: the config's top-level "
+                           "`camera:` section): its height above the floor and pitch place it, its picture is what "
+                           "nearest_framed checks")
 
     def nav_params(self) -> NavParams:
         return NavParams(spacing=self.spacing, robot_radius=self.robot_radius, robot_height=self.robot_height,
@@ -99,12 +99,12 @@ def _ray_box_entry(origins, dirs, lo, hi):
     return np.where(tmax >= tmin, tmin, np.inf)
 
 
-def framed(cams: np.ndarray, lo: np.ndarray, hi: np.ndarray, pitch_deg: float, hfov_deg: float,
-           aspect: float, margin_px: float = 1.0, width: float = 640.0) -> np.ndarray:
+def framed(cams: np.ndarray, lo: np.ndarray, hi: np.ndarray, camera: Camera, margin_px: float = 1.0) -> np.ndarray:
     """For camera centres (P, 3) each aimed at the centre of its box [lo, hi] (P, 3) (heading to the centre, the
-    given pitch): whether all eight corners of the box project inside the image, ``margin_px`` (of ``width``)
-    inside its edges, and in front of the camera. The camera axes are those of
+    camera's pitch): whether all eight corners of the box project inside the camera's image, ``margin_px`` inside
+    its edges, and in front of the camera. The camera axes are those of
     :func:`ltrrie.core.frames.camera_to_world_from_yaw`."""
+    pitch_deg, hfov_deg, aspect, width = camera.pitch_deg, camera.hfov_deg, camera.aspect, camera.width
     centre = 0.5 * (lo + hi)
     yaw = np.arctan2(centre[:, 1] - cams[:, 1], centre[:, 0] - cams[:, 0])
     p = math.radians(pitch_deg)
@@ -140,7 +140,8 @@ def aim(caster: Caster, cams: np.ndarray, objects, opts: ViewpointOptions):
     d = np.linalg.norm(np.maximum(np.maximum(lo[None] - cams[:, None], 0), cams[:, None] - hi[None]), axis=-1)
     rel = centre[None] - cams[:, None]
     horiz = np.linalg.norm(rel[..., :2], axis=-1)
-    elev = np.degrees(np.arctan2(rel[..., 2], horiz)) - opts.pitch_deg
+    cam = opts.camera
+    elev = np.degrees(np.arctan2(rel[..., 2], horiz)) - cam.pitch_deg
     ok = (d >= opts.min_distance) & (d <= opts.max_distance) & (np.abs(elev) <= opts.max_elevation_deg) & (horiz > 1e-6)
     ki, mi = np.nonzero(ok)
     if len(ki) == 0:
@@ -156,7 +157,7 @@ def aim(caster: Caster, cams: np.ndarray, objects, opts: ViewpointOptions):
     length = np.linalg.norm(dirs, axis=-1)
     visible = (hits.t >= entry - 0.02 / np.maximum(length, 1e-9)).any(axis=1)
     dv = np.where(visible, d[ki, mi], np.inf)
-    fits = framed(cams[ki], lo[mi], hi[mi], opts.pitch_deg, opts.framing_hfov_deg, opts.framing_aspect)
+    fits = framed(cams[ki], lo[mi], hi[mi], cam)
     if opts.aim == "nearest_framed":  # by camera, framed first, nearest first
         order = np.lexsort((dv, ~fits, ki))
     else:  # by camera, nearest first
@@ -194,7 +195,7 @@ def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Option
         counts["segments"] += len(segs)
         if segments is not None and segs:
             segments[floor.index] = segs
-        cams = grid.points[idx] + np.array([0.0, 0.0, opts.camera_height])
+        cams = grid.points[idx] + np.array([0.0, 0.0, opts.camera.above_floor])
         best, dist, fits = aim(caster, cams, objects, opts)
         for n, (gi, cam, b, dd, fit) in enumerate(zip(idx, cams, best, dist, fits)):
             if b < 0:
@@ -208,7 +209,7 @@ def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Option
             viewpoints.append(Viewpoint(
                 viewpoint_id=f"f{floor.index}-{int(gi):04d}", env_id=scene.env_id, floor_index=floor.index,
                 position=[round(float(x), 5) for x in cam], floor_height=round(float(grid.points[gi][2]), 5),
-                yaw_deg=round(yaw, 4), pitch_deg=opts.pitch_deg, aimed_instance_id=obj.instance_id,
+                yaw_deg=round(yaw, 4), pitch_deg=opts.camera.pitch_deg, aimed_instance_id=obj.instance_id,
                 aimed_distance=round(float(dd), 4), grid_index=[int(x) for x in grid.lattice[gi]],
                 aim_source=source, aimed_segment_id=obj.segment_id,
                 aimed_box=[[round(float(v), 4) for v in row] for row in obj.aabb]))
@@ -217,7 +218,8 @@ def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Option
 
 
 def viewpoints_env(build, env_id: str, opts: Optional[ViewpointOptions] = None, seed: int = 0) -> dict:
-    """Stage function: writes ``scenes/<env>/viewpoints.jsonl`` (and the top-down pictures); returns counts."""
+    """Stage function: writes ``scenes/<env>/viewpoints.jsonl``, ``camera.json`` (the camera they were aimed with,
+    which the renderer takes) and the top-down pictures; returns counts."""
     from ltrrie.core.io import read_json, write_jsonl
     from ltrrie.sources import load_scene
 
@@ -229,6 +231,7 @@ def viewpoints_env(build, env_id: str, opts: Optional[ViewpointOptions] = None, 
     segments: dict[int, list[Segment]] = {}
     vps, grids, counts = compute_viewpoints(loaded, opts, seed, caster, segments)
     write_jsonl(env / layout.VIEWPOINTS, vps)
+    write_recorded(env, opts.camera)
     all_segments = [s for k in sorted(segments) for s in segments[k]]
     if all_segments:
         write_jsonl(env / layout.SEGMENTS, all_segments)

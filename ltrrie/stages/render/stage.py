@@ -3,8 +3,10 @@
 
 View ids are ``<viewpoint_id>_c`` (the aimed view), ``_l60`` (turned left: yaw offset +60, counter-clockwise seen
 from above) and ``_r60`` (turned right: offset -60). Every view of a viewpoint carries the viewpoint's aimed
-instance id; the ``_c`` view is the one looking at it. The scene is loaded and the backend built once per
-environment; files are encoded and written on a small thread pool while the next view renders.
+instance id; the ``_c`` view is the one looking at it. The camera is the one the viewpoints were aimed with
+(``camera.json``, :mod:`ltrrie.core.camera`); the pose (height above the floor, pitch) is the viewpoint's. The scene
+is loaded and the backend built once per environment; files are encoded and written on a small thread pool while
+the next view renders.
 """
 from __future__ import annotations
 
@@ -18,7 +20,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ltrrie.core import layout
-from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov
+from ltrrie.core.camera import Camera, read_recorded
+from ltrrie.core.frames import camera_to_world_from_yaw
 from ltrrie.core.records import Intrinsics, Scene, View, Viewpoint
 from ltrrie.core.views import image_file
 
@@ -28,15 +31,15 @@ class RenderOptions(BaseModel):
 
     backend: str = Field("raycast", description="renderer: raycast (CPU ray casting), filament (open3d's "
                          "rasteriser, RGB + depth) or a plug-in of the ltrrie.renderers entry points")
-    width: int = Field(640, ge=8, le=8192)
-    height: int = Field(480, ge=8, le=8192)
-    hfov_deg: float = Field(60.0, gt=1, lt=179, description="horizontal field of view (HSR head camera: ~58-60)")
     yaw_offsets_deg: list[float] = Field(default_factory=lambda: [-60.0, 0.0, 60.0], description="views per "
                                          "viewpoint: yaw offsets from the aimed heading (degrees, positive left)")
     jpeg_quality: int = Field(95, ge=1, le=100, description="quality of the JPEG images")
     write_threads: int = Field(2, ge=1, description="threads encoding and writing files")
     options: dict[str, Any] = Field(default_factory=dict, description="the renderer's own options (raycast: "
                                     "texture_filter; filament: timeout_s, start_timeout_s, attempts)")
+    camera: Optional[Camera] = Field(None, description="the camera (in a build: the config's `camera:` section); "
+                                     "unset: the one the viewpoints were aimed with (camera.json); one that differs "
+                                     "from that is an error")
 
     @model_validator(mode="after")
     def _check(self):
@@ -54,16 +57,19 @@ def view_tag(offset: float) -> str:
     return f"l{mag}" if o > 0 else f"r{mag}"
 
 
-def plan_views(viewpoints: list[Viewpoint], opts: RenderOptions) -> Iterator[View]:
-    """View records (without file paths) of the viewpoints, in order."""
-    intr = intrinsics_from_hfov(opts.width, opts.height, opts.hfov_deg)
+def plan_views(viewpoints: list[Viewpoint], opts: RenderOptions, camera: Optional[Camera] = None) -> Iterator[View]:
+    """View records (without file paths) of the viewpoints, in order, taken with ``camera`` (default: the default
+    camera) from each viewpoint's position and pitch."""
+    camera = camera or Camera()
+    intr = camera.intrinsics()
     for vp in viewpoints:
         for off in opts.yaw_offsets_deg:
             T = camera_to_world_from_yaw(vp.position, math.radians(vp.yaw_deg + off), math.radians(vp.pitch_deg))
             vid = f"{vp.viewpoint_id}_{view_tag(off)}"
             yield View(view_id=vid, env_id=vp.env_id, viewpoint_id=vp.viewpoint_id, yaw_offset_deg=float(off),
                        aimed_instance_id=vp.aimed_instance_id, intrinsics=Intrinsics(**intr),
-                       camera_to_world=[[float(x) for x in row] for row in T], width=opts.width, height=opts.height,
+                       camera_to_world=[[float(x) for x in row] for row in T], width=camera.width,
+                       height=camera.height,
                        image=image_file(vid), floor_index=vp.floor_index, renderer=opts.backend)
 
 
@@ -94,11 +100,12 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
         raise InputError(vp_path, "no viewpoints: run `ltrrie viewpoints` first")
     scene = read_json(env / layout.SCENE_JSON, Scene)
     viewpoints = read_jsonl(vp_path, Viewpoint)
+    camera = aimed_camera(env, opts.camera)
     _clear(env, (f"{layout.IMAGES_DIR}/*", f"{layout.DEPTH_DIR}/*", f"{layout.INSTANCES_DIR}/*"))
     t0 = time.perf_counter()
     loaded = load_scene(scene)
     t_load = time.perf_counter() - t0
-    planned = list(plan_views(viewpoints, opts))
+    planned = list(plan_views(viewpoints, opts, camera))
     records: list[View] = []
     no_hit = 0
     t1 = time.perf_counter()
@@ -118,6 +125,23 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
     return {"views": len(records), "renderer": opts.backend, "no_hit_pixels": no_hit,
             "load_s": round(t_load, 3), "render_s": round(seconds, 3),
             "views_per_s": round(len(records) / seconds, 2) if seconds > 0 and records else None}
+
+
+def aimed_camera(env, asked: Optional[Camera] = None) -> Camera:
+    """The camera to render an environment with: the one its viewpoints were aimed with (``camera.json``); where
+    there is none (viewpoints written without one), ``asked`` or the default camera. ``asked`` differing from the
+    recorded one is an error: the aim (height, pitch, the framing check) was computed for that camera."""
+    from ltrrie.core.errors import InputError
+
+    recorded = read_recorded(env)
+    if recorded is None:
+        return asked or Camera()
+    if asked is not None and asked != recorded:
+        diff = ", ".join(f"{k} {a} (aimed with {b})" for k, (a, b) in asked.differences(recorded).items())
+        raise InputError(env / layout.CAMERA, f"the camera asked for differs from the one the viewpoints were aimed "
+                         f"with: {diff}; rerun `ltrrie viewpoints` with that camera (its views are rendered with "
+                         f"the camera they were aimed with), or leave the camera settings out")
+    return recorded
 
 
 def _clear(env, patterns) -> None:
