@@ -257,7 +257,7 @@ def add_flags(parser, model, fields: Optional[Iterable[str]] = None, *, flags: O
         if "choices" in kind:
             kind["metavar"] = "{" + ",".join(show(c) for c in kind["choices"]) + "}"
         elif kind.get("action") is None:
-            kind["metavar"] = name.upper()
+            kind["metavar"] = {int: "N", float: "X"}.get(kind["type"], name.upper())
         action = parser.add_argument(flags.get(name, flag_name(name)), *aliases.get(name, ()), dest=dest_prefix + name,
                                      default=argparse.SUPPRESS, help=field_help(model, name, help_extra.get(name, "")),
                                      **kind)

@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from ltrrie.core.camera import Camera
 from ltrrie.core.errors import InputError
 from ltrrie.core.options import apply_overrides, validate
+from ltrrie.synth.options import DemoHomes
 
 __all__ = ["BuildConfig", "apply_overrides", "canonical_hash", "load_config"]
 
@@ -25,13 +26,9 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class DemoSource(Strict):
+class DemoSource(DemoHomes):
     """Generate demo homes (real HM3D / MP3D on-disk formats) into BUILD/raw/demo before scanning."""
 
-    hm3d: int = Field(2, ge=0, description="HM3D-layout homes")
-    mp3d: int = Field(1, ge=0, description="MP3D-layout homes")
-    size: Literal["small", "large"] = Field("small", description="small: fast test homes (512 px textures); large: "
-                                            "about 1M triangles, 2048 px textures")
     seed: Optional[int] = Field(None, description="unset: the run seed")
 
 
