@@ -12,10 +12,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
+from pydantic import ValidationError
 from sqlalchemy import delete, func, select
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import iter_jsonl_numbered
+from ltrrie.core.options import format_errors, parse_value, split_assignment
 from ltrrie.core.records import Pair as PairRecord
 
 from annotation_site.db import Database
@@ -61,19 +63,13 @@ def merged_config(config: Optional[dict]) -> dict:
 
 
 def parse_setting(item: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` from the command line; VALUE is read as JSON when it parses (numbers, null, true)."""
-    if "=" not in item:
-        raise InputError("--set", f"expected KEY=VALUE, got {item!r}")
-    key, raw = item.split("=", 1)
-    key = key.strip()
+    """``KEY=VALUE`` from the command line, read by :mod:`ltrrie.core.options` (VALUE as JSON when it parses:
+    numbers, null, true; a YAML list; else the text)."""
+    key, raw = split_assignment(item, "--set")
     known = set(DEFAULTS) | {f"qc.{k}" for k in DEFAULTS["qc"]}
     if key not in known or key == "qc":
         raise InputError("--set", f"unknown setting {key!r}; known: {', '.join(sorted(known - {'qc'}))}")
-    try:
-        value = json.loads(raw)
-    except json.JSONDecodeError:
-        value = raw
-    return key, value
+    return key, parse_value(raw)
 
 
 def apply_settings(config: dict, settings: dict[str, Any]) -> dict:
@@ -176,10 +172,8 @@ def read_pairs(pairs_path: Path, gold: bool = False,
             obj = obj["pair"]
         try:
             rec = PairRecord.model_validate(obj).to_dict()
-        except Exception as e:  # pydantic ValidationError
-            first = e.errors()[0] if hasattr(e, "errors") else {"loc": (), "msg": str(e)}
-            loc = ".".join(str(x) for x in first["loc"])
-            raise InputError(pairs_path, f"not a valid Pair: {loc}: {first['msg']}", lineno) from None
+        except ValidationError as e:
+            raise InputError(pairs_path, f"not a valid Pair: {format_errors(e, limit=1)}", lineno) from None
         if rec["pair_id"] in seen:
             raise InputError(pairs_path, f"pair_id {rec['pair_id']!r} also on line {seen[rec['pair_id']]}", lineno)
         seen[rec["pair_id"]] = lineno
