@@ -1,6 +1,6 @@
-"""Small hand-written scene files that follow /work/shared/FORMATS.md, written with pygltflib / numpy / struct,
-independent of both the loaders and the demo generator (so neither can share one misunderstanding with the
-other). Used by tests/test_scenes_*.py, test_house.py and test_scan.py."""
+"""Small hand-written scene files in the HM3D v0.2 and Matterport3D release formats, written with pygltflib /
+numpy / struct, independent of both the loaders and the demo generator (so neither can share one misunderstanding
+with the other). Used by tests/test_scenes_*.py, test_house.py and test_scan.py."""
 from __future__ import annotations
 
 import io

@@ -1,4 +1,5 @@
-"""The demo scene generator writes the real HM3D / MP3D on-disk formats (../shared/FORMATS.md).
+"""The demo scene generator writes the real HM3D / MP3D on-disk formats (as the HM3D v0.2 and Matterport3D releases
+ship them).
 
 Every check reads the files with its own small parsers (pygltflib, a numpy PLY reader, a quote split of the
 semantic.txt, whitespace-split .house lines), never with the generator's code, and compares with the ground

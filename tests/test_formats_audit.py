@@ -1,7 +1,8 @@
-"""An audit of the scene readers against /work/shared/FORMATS.md: every file here is written by hand from the
-spec (plain text for .house / .semantic.txt, struct for binary PLY, pygltflib for glb), never by the project's
-demo generator, and each test checks what the readers return for one variant the spec allows (or that a bad
-file gets an InputError naming the file and line)."""
+"""An audit of the scene readers against the HM3D v0.2 and Matterport3D release formats (the glb, semantic.txt,
+.house and PLY files those releases ship): every file here is written by hand from the spec (plain text for
+.house / .semantic.txt, struct for binary PLY, pygltflib for glb), never by the project's demo generator, and each
+test checks what the readers return for one variant the spec allows (or that a bad file gets an InputError naming
+the file and line)."""
 from __future__ import annotations
 
 import io

@@ -1,4 +1,4 @@
-"""The .house parser on hand-written files following /work/shared/FORMATS.md."""
+"""The .house parser on hand-written files in the Matterport3D .house format (ASCII 1.1)."""
 from __future__ import annotations
 
 import numpy as np

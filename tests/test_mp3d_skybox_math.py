@@ -1,5 +1,6 @@
-"""The skybox conventions of ../shared/FORMATS-mp3d-panoramas.md: the 36 views, the face table, the cube-map
-lookup (compiled kernel and the plain-numpy formula), and the real connectivity poses."""
+"""The skybox conventions of the Matterport3DSimulator (peteanderson80/Matterport3DSimulator, src/lib/MatterSim.cpp
+and NavGraph.cpp): the 36 views, the face table, the cube-map lookup (compiled kernel and the plain-numpy
+formula), and the real connectivity poses."""
 from __future__ import annotations
 
 import math
@@ -14,7 +15,7 @@ from ltrrie.stages.render.skybox_lookup import lookup, lookup_numpy
 
 REFERENCE = Path(__file__).resolve().parent / "data" / "reference" / "mp3d_connectivity"  # the released files
 
-# The face table of FORMATS-mp3d-panoramas.md, written out again here (not taken from the module under test):
+# The face table the simulator's cube-map targets give, written out again (not taken from the module under test):
 # face: (looks along, image right, image down) in the panorama frame P (x right, y down, z towards face 3)
 DOC_FACES = {3: ("+z", "+x", "+y"), 4: ("+x", "-z", "+y"), 1: ("-z", "-x", "+y"), 2: ("-x", "+z", "+y"),
              0: ("-y", "-x", "-z"), 5: ("+y", "-x", "+z")}

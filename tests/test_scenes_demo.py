@@ -1,5 +1,5 @@
 """The loaders and `ltrrie scan` on the demo generator's homes, checked against the ground truth it returns
-(the generator and the loaders are written independently from FORMATS.md)."""
+(the generator and the loaders are written independently from the release formats)."""
 from __future__ import annotations
 
 import json

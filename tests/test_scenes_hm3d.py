@@ -1,4 +1,4 @@
-"""HM3D loader on small hand-written files (tests/scene_fixtures.py) that follow /work/shared/FORMATS.md."""
+"""HM3D loader on small hand-written files (tests/scene_fixtures.py) in the HM3D v0.2 release format."""
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""MP3D loader (habitat and original layouts) and the PLY reader, on hand-written files (FORMATS.md)."""
+"""MP3D loader (habitat and original layouts) and the PLY reader, on hand-written files in the release formats."""
 from __future__ import annotations
 
 import struct

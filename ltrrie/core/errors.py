@@ -1,7 +1,6 @@
 """Errors a user can act on: which file, which line, what was expected."""
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Optional
 
 
@@ -38,7 +37,3 @@ def require(module: str, extra: str, what: str = ""):
         return importlib.import_module(module)
     except ImportError as e:  # pragma: no cover - exercised in tests by a missing module name
         raise MissingExtra(extra, module, what) from e
-
-
-def relpath_or_abs(p) -> str:
-    return str(Path(p))

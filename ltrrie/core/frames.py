@@ -34,9 +34,6 @@ PIXEL_CONVENTION = (
 )
 DEPTH_SCALE_MM = 1000.0  # depth PNG stores uint16 millimetres
 
-# Rotation taking OpenGL/Open3D-render camera axes (x right, y up, z backward) to OpenCV camera axes.
-GL_TO_CV = np.diag([1.0, -1.0, -1.0])
-
 
 def intrinsics_from_hfov(width: int, height: int, hfov_deg: float) -> dict:
     """Pinhole intrinsics (square pixels, centred principal point) for a horizontal field of view."""
@@ -65,11 +62,6 @@ def camera_to_world_from_yaw(position, yaw_rad: float, pitch_rad: float = 0.0) -
     T[:3, 2] = forward
     T[:3, 3] = np.asarray(position, dtype=float)
     return T
-
-
-def yaw_towards(position, target) -> float:
-    d = np.asarray(target, dtype=float) - np.asarray(position, dtype=float)
-    return math.atan2(d[1], d[0])
 
 
 def project(points_world: np.ndarray, camera_to_world: np.ndarray, intr: dict) -> tuple[np.ndarray, np.ndarray]:

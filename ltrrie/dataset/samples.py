@@ -9,7 +9,6 @@ annotation id, a missing field or a rejected annotation is an error naming the f
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -20,12 +19,6 @@ from ltrrie.core.records import Pair, Sample, SampleSide
 
 REQUIRED = ("annotation_id", "pair_id", "instruction", "target_bbox", "receptacle_bbox")
 SAMPLES = "samples.jsonl"
-
-
-@dataclass(frozen=True)
-class AnnotationLine:
-    line: int
-    data: dict
 
 
 def _first(d: dict, *names):

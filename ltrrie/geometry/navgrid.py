@@ -56,12 +56,6 @@ class NavGrid:
         return np.stack([self.origin[0] + np.asarray(cols) * self.resolution,
                          self.origin[1] + np.asarray(rows) * self.resolution], axis=-1)
 
-    def cell_of_xy(self, xy) -> tuple[np.ndarray, np.ndarray]:
-        xy = np.asarray(xy, dtype=float)
-        c = np.round((xy[..., 0] - self.origin[0]) / self.resolution).astype(int)
-        r = np.round((xy[..., 1] - self.origin[1]) / self.resolution).astype(int)
-        return r, c
-
 
 def sample_triangles(vertices: np.ndarray, faces: np.ndarray, step: float, chunk: int = 200_000):
     """Yield (n, 3) points covering each triangle with a barycentric lattice of spacing <= ``step`` (vertices,

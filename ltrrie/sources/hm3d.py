@@ -1,4 +1,5 @@
-"""HM3D v0.2 scenes (``NNNNN-<hash>/`` folders), read as /work/shared/FORMATS.md describes them.
+"""HM3D v0.2 scenes (``NNNNN-<hash>/`` folders), read as the HM3D v0.2 release ships them (its glb and
+semantic-annotation downloads, in the layout habitat-sim loads: matterport/habitat-matterport-3dresearch).
 
 - colour: ``<hash>.glb`` (plain JPEG textures), or ``<hash>.basis.glb`` when the plain one is missing (Basis
   textures transcoded with opengl-basisu).

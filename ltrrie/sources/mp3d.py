@@ -1,4 +1,5 @@
-"""Matterport3D scans in either layout (/work/shared/FORMATS.md).
+"""Matterport3D scans in either layout: habitat's (as habitat-sim's MP3D scene dataset has them) and the original
+release's (``v1/scans/<scan>/``, niessner/Matterport ``data_organization.md``).
 
 - habitat ``<root>/<scan>/``: ``<scan>.glb`` (colour; Basis or plain textures), ``<scan>.house``,
   ``<scan>_semantic.ply`` (per-face ``object_id`` = the O-line index, -1 none).

@@ -1,5 +1,6 @@
 """Matterport3D as the Matterport3DSimulator sees it: the skybox panoramas of each scan at its connectivity
-viewpoints (../shared/FORMATS-mp3d-panoramas.md).
+viewpoints (peteanderson80/Matterport3DSimulator and the R2R / REVERIE connectivity files; conventions in
+:mod:`ltrrie.sources.formats.skybox`).
 
 A scan is a folder ``<scan>/`` (``v1/scans/<scan>/`` in the release) holding ``matterport_skybox_images/`` with the
 six ``<pano>_skybox<i>_sami.jpg`` faces of each panorama (or the simulator's ``<pano>_skybox_small.jpg`` strip), and

@@ -304,7 +304,7 @@ def _write_mp3d(folder: Path, scan: str, plan: Plan, meshes, textures, objects: 
 
 
 def house_text(scan: str, plan: Plan, objects: list[DemoObject], area, bounds) -> str:
-    """The .house file (ASCII 1.1) in the field order of FORMATS.md."""
+    """The .house file (ASCII 1.1) in the field order of :mod:`ltrrie.sources.formats.house`."""
     L = wr.house_line
     rng = np.random.default_rng(derive_seed(0, "house", scan))
     z0s = plan.floor_heights

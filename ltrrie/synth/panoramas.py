@@ -1,5 +1,5 @@
-"""Demo MP3D homes in the Matterport3DSimulator's layout: skybox panoramas at connectivity viewpoints
-(../shared/FORMATS-mp3d-panoramas.md), so the ``mp3d-panoramas`` source, the ``skybox`` renderer and the box
+"""Demo MP3D homes in the Matterport3DSimulator's layout: skybox panoramas at connectivity viewpoints (conventions
+in :mod:`ltrrie.sources.formats.skybox`), so the ``mp3d-panoramas`` source, the ``skybox`` renderer and the box
 detectors run end to end without the licensed scans.
 
 From a demo home written in the habitat layout (``<scan>.glb``, ``.house``, ``_semantic.ply``) and loaded,

@@ -1,4 +1,5 @@
-"""Writers of the real on-disk formats (see ../shared/FORMATS.md) for the demo homes.
+"""Writers of the real HM3D v0.2 and Matterport3D on-disk formats (the files those releases ship, as
+:mod:`ltrrie.sources.hm3d` and :mod:`ltrrie.sources.mp3d` describe them) for the demo homes.
 
 - glb (glTF 2.0 binary, pygltflib): one node without a transform, one mesh, one primitive per material;
   vertices stored Z-up exactly as HM3D and MP3D files store them; JPEG base-colour textures.

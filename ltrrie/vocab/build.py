@@ -1,10 +1,10 @@
 """Generate ltrrie/vocab/data/ from the HM3D-Semantics and Matterport3D reference tables.
 
-    python -m ltrrie.vocab.build /work/shared/reference [--out ltrrie/vocab/data] [--check]
+    python -m ltrrie.vocab.build REFERENCE_DIR [--out ltrrie/vocab/data] [--check]
 
-Inputs (in the reference folder): ``HM3D_CountsOfObjectTypes.csv`` (``name;count``), ``hm3dsem_category_mappings.tsv``
-(``raw_category, category, mpcat40``) and ``mp3d_category_mapping.tsv`` (TAB, CRLF; ``raw_category, category, ...,
-mpcat40``). The LTRRIE-FC paper does not publish its 121 + 48 class list, only that it was selected from the
+Inputs (in REFERENCE_DIR, tables the HM3D-Semantics and Matterport3D releases publish):
+``HM3D_CountsOfObjectTypes.csv`` (``name;count``), ``hm3dsem_category_mappings.tsv`` (``raw_category, category,
+mpcat40``) and ``mp3d_category_mapping.tsv`` (TAB, CRLF; ``raw_category, category, ..., mpcat40``). The LTRRIE-FC paper does not publish its 121 + 48 class list, only that it was selected from the
 HM3D-Semantics classes; the lists below are that selection, made by a person: frequent HM3D categories first,
 a target is a graspable everyday thing a robot could carry, a receptacle is furniture (or a large fixture or
 appliance) that things are put on or into. Everything else, structural parts and things fixed to walls and

@@ -1,5 +1,6 @@
 """Matterport3D skybox panoramas and the Matterport3DSimulator's 36 discretized views of each
-(../shared/FORMATS-mp3d-panoramas.md gives every convention with the simulator's source lines).
+(conventions from the simulator's source, peteanderson80/Matterport3DSimulator: src/lib/MatterSim.cpp,
+src/lib/NavGraph.cpp, scripts/downsize_skybox.py).
 
 Files: ``v1/scans/<scan>/matterport_skybox_images/<pano>_skybox<i>_sami.jpg``, i = 0..5, square faces of one size
 (1024 px in the release), or the simulator master's ``<pano>_skybox_small.jpg``: the six faces at 512 px side by

@@ -25,7 +25,6 @@ IMAGE_TYPES = IMAGE_RAW | IMAGE_COMPRESSED
 CAMERA_INFO_TYPES = {"sensor_msgs/msg/CameraInfo", "sensor_msgs/CameraInfo", "foxglove.CameraCalibration"}
 TF_TYPES = {"tf2_msgs/msg/TFMessage", "tf2_msgs/TFMessage", "foxglove.FrameTransform", "foxglove.FrameTransforms"}
 
-COLOUR_ENCODINGS = {"rgb8", "bgr8", "rgba8", "bgra8", "mono8", "8UC1", "8UC3", "mono16"}
 DEPTH_ENCODINGS = {"16UC1", "32FC1", "mono16"}
 
 

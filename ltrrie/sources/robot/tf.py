@@ -112,12 +112,6 @@ class TfBuffer:
             seen.add(p)
         return out
 
-    def edge_range(self, child: str) -> Optional[tuple[int, int]]:
-        e = self._edges.get(child)
-        if e is None or e.static:
-            return None
-        return e.times[0], e.times[-1]
-
     def _edge_at(self, child: str, t_ns: int) -> np.ndarray:
         e = self._edges[child]
         if e.static or len(e.times) == 1 and abs(t_ns - e.times[0]) <= self.tolerance_ns:

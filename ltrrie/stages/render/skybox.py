@@ -1,5 +1,5 @@
 """``skybox``: the Matterport3DSimulator's discretized views of each panorama, from the scan's skybox photos
-(scenes of the ``mp3d-panoramas`` source; conventions in ../shared/FORMATS-mp3d-panoramas.md).
+(scenes of the ``mp3d-panoramas`` source; conventions in :mod:`ltrrie.sources.formats.skybox`).
 
 Each viewpoint (a connectivity panorama) gives the views its ``views`` option asks for: ``aimed`` (default, the
 paper's three): the level view (elevation 0) whose heading is nearest the viewpoint's aim, and the level views two

@@ -1,5 +1,5 @@
-"""A view of a skybox panorama, pixel for pixel as the Matterport3DSimulator computes it
-(../shared/FORMATS-mp3d-panoramas.md, "The 36 discretized views").
+"""A view of a skybox panorama, pixel for pixel as the Matterport3DSimulator computes it (its 36 discretized views:
+peteanderson80/Matterport3DSimulator, src/lib/MatterSim.cpp; conventions in :mod:`ltrrie.sources.formats.skybox`).
 
 A pixel (col, row): camera ray d = ((col + 0.5 - cx) / fx, (row + 0.5 - cy) / fy, 1), world ray w = R d
 (R = the view's camera-to-world rotation), panorama ray d_P = R_pose^T w; its colour is the bilinear lookup of
