@@ -41,6 +41,8 @@ class SceneRoot(Strict):
                                         "files; unset: a connectivity/ folder beside the scans or above them")
     only: list[str] = Field(default_factory=list, description="keep only these env ids (empty: all)")
     limit: Optional[int] = Field(None, ge=1, description="keep the first N environments (sorted by env id)")
+    semantics: bool = Field(True, description="false: load the scenes as if they had no object labels (as `ltrrie "
+                            "scan --no-semantics`): viewpoints aim by geometry, detections get 3D instances")
 
     @field_validator("source")
     @classmethod

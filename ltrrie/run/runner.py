@@ -29,7 +29,10 @@ def stage_options(cfg: BuildConfig) -> dict:
 def stage_hashes(cfg: BuildConfig, ref: dict, opts: dict) -> dict:
     """One hash per stage over its own options and everything upstream: a change reruns only what it affects."""
     out = {}
-    prev = canonical_hash({"scan": ref["source"], "fp": sources.fingerprint(ref), "seed": cfg.seed, "v": __version__})
+    scan = {"scan": ref["source"], "fp": sources.fingerprint(ref), "seed": cfg.seed, "v": __version__}
+    if ref.get("semantics") is False:  # labels hidden: another scene.json (only then in the hash: old builds stay)
+        scan["semantics"] = False
+    prev = canonical_hash(scan)
     out["scan"] = prev
     for stage in stages_for(ref):
         prev = canonical_hash({"stage": stage.name, "opts": opts[stage.name], "up": prev})
