@@ -20,6 +20,9 @@ Scenes without labels (``aim_source``, :mod:`ltrrie.stages.aim_targets`): on a f
 standing in the room (:mod:`ltrrie.geometry.segments`), with the same rules; each viewpoint records its
 ``aim_source``, the aimed ``aimed_instance_id`` or ``aimed_segment_id``, and the ``aimed_box``. The segments go to
 ``segments.jsonl``.
+
+Panorama scans (the ``mp3d-panoramas`` source) have no grid: their viewpoints are the connectivity panoramas, aimed
+by the same rules (:mod:`ltrrie.stages.panorama_viewpoints`); no top-down pictures.
 """
 from __future__ import annotations
 
@@ -227,11 +230,17 @@ def viewpoints_env(build, env_id: str, opts: Optional[ViewpointOptions] = None, 
     env = layout.env_dir(build, env_id)
     scene = read_json(env / layout.SCENE_JSON, Scene)
     loaded = load_scene(scene)
-    caster = Caster(loaded.color)
     segments: dict[int, list[Segment]] = {}
-    vps, grids, counts = compute_viewpoints(loaded, opts, seed, caster, segments)
+    camera = opts.camera
+    if "panoramas" in loaded.extras:  # mp3d-panoramas: the connectivity panoramas are the viewpoints (no grid)
+        from ltrrie.stages.panorama_viewpoints import panorama_viewpoints
+
+        vps, counts, camera = panorama_viewpoints(loaded, opts, seed, segments, aim, _objects_on_floor)
+        grids: dict = {}
+    else:
+        vps, grids, counts = compute_viewpoints(loaded, opts, seed, Caster(loaded.color), segments)
     write_jsonl(env / layout.VIEWPOINTS, vps)
-    write_recorded(env, opts.camera)
+    write_recorded(env, camera)
     all_segments = [s for k in sorted(segments) for s in segments[k]]
     if all_segments:
         write_jsonl(env / layout.SEGMENTS, all_segments)

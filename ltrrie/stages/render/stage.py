@@ -4,9 +4,10 @@
 View ids are ``<viewpoint_id>_c`` (the aimed view), ``_l60`` (turned left: yaw offset +60, counter-clockwise seen
 from above) and ``_r60`` (turned right: offset -60). Every view of a viewpoint carries the viewpoint's aimed
 instance id; the ``_c`` view is the one looking at it. The camera is the one the viewpoints were aimed with
-(``camera.json``, :mod:`ltrrie.core.camera`); the pose (height above the floor, pitch) is the viewpoint's. The scene
-is loaded and the backend built once per environment; files are encoded and written on a small thread pool while
-the next view renders.
+(``camera.json``, :mod:`ltrrie.core.camera`); the pose (height above the floor, pitch) is the viewpoint's. A renderer
+that plans its own views (``plans_views``: ``skybox``, the discretized views of MP3D panoramas with the simulator's
+camera, :mod:`ltrrie.stages.render.skybox`) gets the viewpoints instead. The scene is loaded and the backend built
+once per environment; files are encoded and written on a small thread pool while the next view renders.
 """
 from __future__ import annotations
 
@@ -74,14 +75,16 @@ def plan_views(viewpoints: list[Viewpoint], opts: RenderOptions, camera: Optiona
 
 
 def render_views(loaded, views: list[View], opts: RenderOptions, backend=None):
-    """Yield (view, RenderResult) for each planned view, with one backend for the environment."""
+    """Yield (view, RenderResult) for each planned view, with one backend for the environment (a backend with
+    ``render_view(view)``, such as ``skybox``, gets the whole view record)."""
     from ltrrie.stages.render import RENDERERS
 
     own = backend is None
     backend = backend or RENDERERS.create(opts.backend, opts.options, loaded)
+    by_view = getattr(backend, "render_view", None)
     try:
         for v in views:
-            yield v, backend.render(v.intrinsics.model_dump(), np.asarray(v.camera_to_world))
+            yield v, by_view(v) if by_view else backend.render(v.intrinsics.model_dump(), np.asarray(v.camera_to_world))
     finally:
         if own:
             backend.close()
@@ -100,18 +103,27 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
         raise InputError(vp_path, "no viewpoints: run `ltrrie viewpoints` first")
     scene = read_json(env / layout.SCENE_JSON, Scene)
     viewpoints = read_jsonl(vp_path, Viewpoint)
-    camera = aimed_camera(env, opts.camera)
+    from ltrrie.stages.render import RENDERERS
+
+    # a renderer that plans its own views (skybox: the simulator's camera) has no camera.json to agree with
+    plans_views = getattr(RENDERERS.get(opts.backend), "plans_views", False)
+    camera = None if plans_views else aimed_camera(env, opts.camera)
     _clear(env, (f"{layout.IMAGES_DIR}/*", f"{layout.DEPTH_DIR}/*", f"{layout.INSTANCES_DIR}/*"))
     t0 = time.perf_counter()
     loaded = load_scene(scene)
     t_load = time.perf_counter() - t0
-    planned = list(plan_views(viewpoints, opts, camera))
     records: list[View] = []
     no_hit = 0
-    t1 = time.perf_counter()
     pending: deque = deque()
-    with ThreadPoolExecutor(max_workers=opts.write_threads) as pool:
-        for view, result in render_views(loaded, planned, opts):
+    with RENDERERS.create(opts.backend, opts.options, loaded) as backend, \
+            ThreadPoolExecutor(max_workers=opts.write_threads) as pool:
+        notes: dict = {}
+        if plans_views:  # skybox: each viewpoint's discretized views, not yaw offsets
+            planned, notes = backend.plan(viewpoints)
+        else:
+            planned = list(plan_views(viewpoints, opts, camera))
+        t1 = time.perf_counter()
+        for view, result in render_views(loaded, planned, opts, backend):
             while len(pending) >= 2 * opts.write_threads:  # bound the results held in memory
                 records.append(pending.popleft().result())
             pending.append(pool.submit(_finish, env, view, result, opts.jpeg_quality))
@@ -124,7 +136,7 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
     seconds = time.perf_counter() - t1
     return {"views": len(records), "renderer": opts.backend, "no_hit_pixels": no_hit,
             "load_s": round(t_load, 3), "render_s": round(seconds, 3),
-            "views_per_s": round(len(records) / seconds, 2) if seconds > 0 and records else None}
+            "views_per_s": round(len(records) / seconds, 2) if seconds > 0 and records else None, **notes}
 
 
 def aimed_camera(env, asked: Optional[Camera] = None) -> Camera:
