@@ -8,15 +8,15 @@ import pytest
 
 from ltrrie.cli import main
 from ltrrie.core.io import read_json, read_jsonl
-from ltrrie.sources.robot.keyframes import KeyframeOptions
-from ltrrie.sources.robot.mcap_ros2 import McapOptions, ingest_mcap
+from ltrrie.sources.robot.mcap_ros2 import ingest_mcap
+from ltrrie.sources.robot.options import McapIngestOptions
 from ltrrie.core.layout import env_dir
 from ltrrie.core.records import Scene, View
 from ltrrie.core.views import read_depth_mm, read_rgb
 
 from test_ingest_fixtures import home, write_robot_log  # noqa: F401  (home is a fixture)
 
-KEEP_ALL = KeyframeOptions(min_translation=0.0, min_rotation_deg=0.0)
+KEEP_ALL = McapIngestOptions(min_translation=0.0, min_rotation=0.0)
 
 
 def assert_same_picture(path, rgb):
@@ -71,7 +71,7 @@ def test_nearest_tf_sample_would_be_wrong(tmp_path, home):
 def test_frames_outside_the_tf_stream_are_dropped_with_a_reason(tmp_path, home):
     log = tmp_path / "r.mcap"
     truth, _ = write_robot_log(log, home, n_images=6, depth=False, tf_end_s=0.45)  # odom -> base_link ends early
-    ingest_mcap(log, tmp_path / "b", "e", McapOptions(keyframes=KEEP_ALL, quiet=True))
+    ingest_mcap(log, tmp_path / "b", "e", KEEP_ALL, quiet=True)
     assert [v.timestamp_ns for v in _views(tmp_path / "b", "e")] == sorted(truth)[:4]
     report = json.loads((env_dir(tmp_path / "b", "e") / "ingest_report.json").read_text())
     assert [d["t_ns"] for d in report["dropped"]] == sorted(truth)[4:]
@@ -81,7 +81,7 @@ def test_frames_outside_the_tf_stream_are_dropped_with_a_reason(tmp_path, home):
 def test_compressed_images_keep_their_jpeg_and_world_frame_option(tmp_path, home):
     log = tmp_path / "c.mcap"
     truth, _ = write_robot_log(log, home, n_images=4, compressed=True, depth=False)
-    env = ingest_mcap(log, tmp_path / "b", "c", McapOptions(keyframes=KEEP_ALL, world_frame="odom", quiet=True))
+    env = ingest_mcap(log, tmp_path / "b", "c", KEEP_ALL.model_copy(update={"frame": "odom"}), quiet=True)
     views = _views(tmp_path / "b", "c")
     assert len(views) == 4
     from test_ingest_fixtures import Robot
@@ -96,7 +96,7 @@ def test_compressed_images_keep_their_jpeg_and_world_frame_option(tmp_path, home
 def test_bgr8_images_come_out_rgb(tmp_path, home):
     log = tmp_path / "bgr.mcap"
     truth, _ = write_robot_log(log, home, n_images=2, encoding="bgr8", depth=False)
-    env = ingest_mcap(log, tmp_path / "b", "x", McapOptions(keyframes=KEEP_ALL, quiet=True))
+    env = ingest_mcap(log, tmp_path / "b", "x", KEEP_ALL, quiet=True)
     v = _views(tmp_path / "b", "x")[0]
     assert_same_picture(env / v.image, truth[v.timestamp_ns][1])
 
@@ -104,8 +104,7 @@ def test_bgr8_images_come_out_rgb(tmp_path, home):
 def test_pose_thresholds_thin_out_frames(tmp_path, home):
     log = tmp_path / "r.mcap"
     write_robot_log(log, home, n_images=12, depth=False)
-    ingest_mcap(log, tmp_path / "b", "k", McapOptions(
-        keyframes=KeyframeOptions(min_translation=0.25, min_rotation_deg=30.0), quiet=True))
+    ingest_mcap(log, tmp_path / "b", "k", McapIngestOptions(min_translation=0.25, min_rotation=30.0), quiet=True)
     views = _views(tmp_path / "b", "k")
     # the robot moves 0.054 m per frame: a frame is kept every 0.25 m, i.e. every 5th frame
     assert 2 <= len(views) <= 3

@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from ltrrie.core.errors import InputError
 from ltrrie.sources.robot import keyframes as kf
+from ltrrie.sources.robot.options import McapIngestOptions
 from ltrrie.sources.robot.messages import (
     MessageError, Undistorter, camera_model, decode_colour, decode_depth, image_meta, transforms,
 )
@@ -76,11 +77,11 @@ def _frames(poses, sharp=None):
 def test_blur_and_motion_thresholds():
     poses = [_T(0, (0.1 * i, 0, 0)) for i in range(10)]
     frames = _frames(poses, [100, 5, 100, 100, 100, 100, 100, 100, 100, 100])
-    kept, why = kf.select(frames, kf.KeyframeOptions(blur_threshold=30, min_translation=0.25, min_rotation_deg=90))
+    kept, why = kf.select(frames, McapIngestOptions(blur_threshold=30, min_translation=0.25, min_rotation=90))
     assert [k.index for k in kept] == [0, 3, 6, 9]
     assert why[1].startswith("blurred") and why[2].startswith("too close")
     rot = [_T(7 * i) for i in range(6)]
-    kept, _ = kf.select(_frames(rot), kf.KeyframeOptions(min_translation=1.0, min_rotation_deg=20))
+    kept, _ = kf.select(_frames(rot), McapIngestOptions(min_translation=1.0, min_rotation=20))
     assert [k.index for k in kept] == [0, 3]
 
 
@@ -111,8 +112,7 @@ def test_stops_with_headings_keep_the_sharpest_frame_per_heading():
     i60 = 4 + headings.index(60)
     sharp[i60 + 1] = 150.0  # heading 65: sharper, still within tolerance of 60
     stops = [kf.Stop("s1", 2.0, 0.0, [0.0, -60.0, 60.0])]
-    kept, why = kf.select(_frames(poses, sharp), kf.KeyframeOptions(stops=stops, stop_radius=0.3,
-                                                                   stop_yaw_tolerance_deg=10))
+    kept, why = kf.select(_frames(poses, sharp), McapIngestOptions(stop_radius=0.3, stop_yaw_tolerance=10), stops)
     got = {k.yaw_offset_deg: k.index for k in kept}
     assert set(got) == {0.0, -60.0, 60.0} and all(k.viewpoint == "s1" for k in kept)
     assert got[60.0] == i60 + 1 and got[0.0] == 4 + headings.index(0)
@@ -122,7 +122,7 @@ def test_stops_with_headings_keep_the_sharpest_frame_per_heading():
 
 def test_stops_without_headings_use_the_motion_thresholds():
     poses = [_cam(1.0, 1.0, h) for h in range(0, 180, 10)]
-    kept, _ = kf.select(_frames(poses), kf.KeyframeOptions(stops=[kf.Stop("a", 1.0, 1.0)], min_rotation_deg=45))
+    kept, _ = kf.select(_frames(poses), McapIngestOptions(min_rotation=45), [kf.Stop("a", 1.0, 1.0)])
     assert [k.yaw_offset_deg for k in kept] == [0.0, 50.0, 100.0, 150.0]
 
 

@@ -14,7 +14,6 @@ import numpy as np
 from ltrrie.core.errors import InputError
 from ltrrie.sources.robot.options import McapIngestOptions
 
-_DEFAULT = McapIngestOptions()  # the defaults are the ingester's options' (one definition)
 
 
 def sharpness(image: np.ndarray, max_side: int = 640) -> float:
@@ -70,24 +69,18 @@ class Stop:
 
 
 @dataclass
-class KeyframeOptions:
-    blur_threshold: float = _DEFAULT.blur_threshold  # variance of Laplacian; 0 disables the blur check
-    min_translation: float = _DEFAULT.min_translation  # metres between kept frames; with min_rotation, 0 and 0 keep
-    min_rotation_deg: float = _DEFAULT.min_rotation  # every sharp frame
-    stops: Optional[list] = None  # list[Stop]: keep only frames at these stop points
-    stop_radius: float = _DEFAULT.stop_radius  # metres (horizontal) from the stop point
-    stop_yaw_tolerance_deg: float = _DEFAULT.stop_yaw_tolerance
-
-
-@dataclass
 class Keyframe:
     index: int
     viewpoint: Optional[str] = None  # the stop id when stops are used
     yaw_offset_deg: float = 0.0
 
 
-def select(frames: list[FrameInfo], opt: KeyframeOptions) -> tuple[list[Keyframe], dict[int, str]]:
-    """Returns the kept frames (in time order) and a reason for every other frame (index -> reason)."""
+def select(frames: list[FrameInfo], opt: Optional[McapIngestOptions] = None,
+           stops: Optional[list[Stop]] = None) -> tuple[list[Keyframe], dict[int, str]]:
+    """Returns the kept frames (in time order) and a reason for every other frame (index -> reason). ``opt``: the
+    thresholds (``blur_threshold``, ``min_translation``, ``min_rotation``, ``stop_radius``, ``stop_yaw_tolerance``
+    of the ingester's options); ``stops``: keep only the frames at these stop points (``read_stops(opt.stops)``)."""
+    opt = opt or McapIngestOptions()
     reasons: dict[int, str] = {}
     usable = []
     for f in frames:
@@ -98,17 +91,17 @@ def select(frames: list[FrameInfo], opt: KeyframeOptions) -> tuple[list[Keyframe
         else:
             usable.append(f)
     usable.sort(key=lambda f: (f.t_ns, f.index))
-    if opt.stops:
-        kept = _select_at_stops(usable, opt, reasons)
+    if stops:
+        kept = _select_at_stops(usable, opt, stops, reasons)
     else:
         kept = _select_by_motion(usable, opt, reasons)
     kept.sort(key=lambda k: k.index)
     return kept, reasons
 
 
-def _far_enough(T_last, T, opt: KeyframeOptions) -> bool:
+def _far_enough(T_last, T, opt: McapIngestOptions) -> bool:
     d = float(np.linalg.norm(np.asarray(T)[:3, 3] - np.asarray(T_last)[:3, 3]))
-    return d >= opt.min_translation or rotation_angle_deg(T_last, T) >= opt.min_rotation_deg
+    return d >= opt.min_translation or rotation_angle_deg(T_last, T) >= opt.min_rotation
 
 
 def _select_by_motion(usable, opt, reasons) -> list[Keyframe]:
@@ -122,18 +115,18 @@ def _select_by_motion(usable, opt, reasons) -> list[Keyframe]:
             a = rotation_angle_deg(last.camera_to_world, f.camera_to_world)
             reasons[f.index] = (
                 f"too close to the last kept frame ({d:.3f} m < {opt.min_translation:g} m and "
-                f"{a:.1f} deg < {opt.min_rotation_deg:g} deg)"
+                f"{a:.1f} deg < {opt.min_rotation:g} deg)"
             )
     return kept
 
 
-def _select_at_stops(usable, opt, reasons) -> list[Keyframe]:
+def _select_at_stops(usable, opt, stops, reasons) -> list[Keyframe]:
     at_stop: dict[int, Stop] = {}
     for f in usable:
         p = f.camera_to_world[:3, 3]
         t_s = f.t_ns / 1e9
         best = None
-        for s in opt.stops:
+        for s in stops:
             if s.t_start_s is not None and t_s < s.t_start_s or s.t_end_s is not None and t_s > s.t_end_s:
                 continue
             d = math.hypot(p[0] - s.x, p[1] - s.y)
@@ -144,7 +137,7 @@ def _select_at_stops(usable, opt, reasons) -> list[Keyframe]:
         else:
             at_stop[f.index] = best[1]
     kept: list[Keyframe] = []
-    for s in opt.stops:
+    for s in stops:
         members = [f for f in usable if at_stop.get(f.index) is s]
         if s.yaws_deg:
             chosen: dict[int, tuple] = {}
@@ -152,10 +145,10 @@ def _select_at_stops(usable, opt, reasons) -> list[Keyframe]:
                 h = heading_deg(f.camera_to_world)
                 errs = [abs(_wrap_deg(h - y)) for y in s.yaws_deg]
                 k = int(np.argmin(errs))
-                if errs[k] > opt.stop_yaw_tolerance_deg:
+                if errs[k] > opt.stop_yaw_tolerance:
                     reasons[f.index] = (
                         f"heading not near a stop's yaw (stop {s.stop_id}: {h:.1f} deg, not within "
-                        f"{opt.stop_yaw_tolerance_deg:g} deg of {s.yaws_deg})"
+                        f"{opt.stop_yaw_tolerance:g} deg of {s.yaws_deg})"
                     )
                     continue
                 key = (f.sharpness, -errs[k])

@@ -10,7 +10,6 @@ Three passes over the log, each reading only the topics it needs through the MCA
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
@@ -19,7 +18,7 @@ import numpy as np
 from ltrrie.core.errors import InputError
 from ltrrie.core.progress import progress
 from ltrrie.sources.robot.ingester import Ingester
-from ltrrie.sources.robot.keyframes import FrameInfo, KeyframeOptions, select, sharpness
+from ltrrie.sources.robot.keyframes import FrameInfo, read_stops, select, sharpness
 from ltrrie.sources.robot.messages import (
     CAMERA_INFO_TYPES, IMAGE_TYPES, TF_TYPES, JsonDecoderFactory, MessageError, Undistorter, camera_model,
     compressed_kind, decode_colour, decode_depth, image_meta, payload, transforms,
@@ -29,29 +28,7 @@ from ltrrie.sources.robot.tf import TfBuffer, TfError, TfNoPath
 from ltrrie.sources.robot.writer import EnvWriter, check_target, count_reasons
 
 DEPTH_MAX_DT_NS = 25_000_000  # a depth frame pairs with the colour frame nearest in time, at most 25 ms away
-
-
-@dataclass
-class McapOptions:
-    image_topic: Optional[str] = None
-    camera_info_topic: Optional[str] = None
-    depth_topic: Optional[str] = None  # None: auto (one image topic with "depth" in its name); "" : no depth
-    world_frame: Optional[str] = None
-    camera_frame: Optional[str] = None  # overrides the image header's frame_id
-    keyframes: KeyframeOptions = field(default_factory=KeyframeOptions)
-    quiet: bool = False
-
-
-def mcap_options(o: McapIngestOptions, quiet: bool = False) -> McapOptions:
-    """McapOptions from the ingester's options (``ltrrie ingest mcap``'s flags, a build config's
-    ``robot[].options``); ``stops``, the stop points file, is read here."""
-    from ltrrie.sources.robot.keyframes import read_stops
-
-    kf = KeyframeOptions(blur_threshold=o.blur_threshold, min_translation=o.min_translation,
-                         min_rotation_deg=o.min_rotation, stop_radius=o.stop_radius,
-                         stop_yaw_tolerance_deg=o.stop_yaw_tolerance, stops=read_stops(o.stops) if o.stops else None)
-    return McapOptions(image_topic=o.image_topic, camera_info_topic=o.camera_info_topic, depth_topic=o.depth_topic,
-                       world_frame=o.frame, camera_frame=o.camera_frame, keyframes=kf, quiet=quiet)
+KEYFRAME_OPTIONS = ("blur_threshold", "min_translation", "min_rotation", "stop_radius", "stop_yaw_tolerance")
 
 
 class McapIngester(Ingester):
@@ -61,7 +38,7 @@ class McapIngester(Ingester):
     Options = McapIngestOptions
 
     def ingest(self, source, build, env_id: str, images=None, overwrite: bool = False, quiet: bool = True) -> Path:
-        return ingest_mcap(source, build, env_id, mcap_options(self.options, quiet), overwrite=overwrite)
+        return ingest_mcap(source, build, env_id, self.options, overwrite=overwrite, quiet=quiet)
 
 
 def _t(t_ns: int) -> str:
@@ -194,18 +171,22 @@ def _pick(log: _Log, given: Optional[str], types: set[str], what: str, option: s
     return cands[0]
 
 
-def ingest_mcap(log_path, build, env_id: str, opt: Optional[McapOptions] = None, overwrite: bool = False) -> Path:
-    opt = opt or McapOptions()
+def ingest_mcap(log_path, build, env_id: str, opt: Optional[McapIngestOptions] = None, overwrite: bool = False,
+                quiet: bool = False) -> Path:
+    """``BUILD/scenes/<env_id>/`` from the log at ``log_path`` with the ingester's options (``ltrrie ingest mcap``'s
+    flags, a build config's ``robot[].options``); ``opt.stops``, the stop points file, is read first."""
+    opt = opt or McapIngestOptions()
+    stops = read_stops(opt.stops) if opt.stops else None
     path = Path(log_path)
     check_target(build, env_id, overwrite)
     log = _Log(path)
     try:
-        return _ingest(log, build, env_id, opt, overwrite)
+        return _ingest(log, build, env_id, opt, stops, overwrite, quiet)
     finally:
         log.close()
 
 
-def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) -> Path:
+def _ingest(log: _Log, build, env_id: str, opt: McapIngestOptions, stops, overwrite: bool, quiet: bool) -> Path:
     path = log.path
     notes: list[str] = []
     image_topic = _pick(log, opt.image_topic, IMAGE_TYPES, "image", "--image-topic", exclude_depth=True)
@@ -257,10 +238,10 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
     # pass 2: metadata of every frame
     frames: list[FrameInfo] = []
     unstamped = 0
-    world = opt.world_frame
+    world = opt.frame
     camera_frame = None
     n_images = log.count(image_topic)
-    with progress(f"{env_id}: reading {image_topic}", n_images, quiet=opt.quiet) as advance:
+    with progress(f"{env_id}: reading {image_topic}", n_images, quiet=quiet) as advance:
         advance = _Batched(advance)
         for topic, sname, log_t, msg in log.iter([image_topic]):
             meta = image_meta(msg, sname)
@@ -296,7 +277,7 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
     if not frames:
         raise InputError(path, f"{image_topic} has no messages")
 
-    kept, reasons = select(frames, opt.keyframes)
+    kept, reasons = select(frames, opt, stops)
 
     # depth pairing: stamps of the depth topic, nearest to each kept frame
     depth_for: dict[int, int] = {}  # frame index -> depth message index
@@ -344,7 +325,7 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
         ready: dict[int, tuple] = {}
         img_i = dep_i = -1
         topics = [image_topic] + ([depth_topic] if depth_topic else [])
-        with progress(f"{env_id}: writing {len(kept)} views", len(kept), quiet=opt.quiet) as advance:
+        with progress(f"{env_id}: writing {len(kept)} views", len(kept), quiet=quiet) as advance:
             advance = _Batched(advance)
 
             def flush(final: bool = False):
@@ -413,8 +394,7 @@ def _ingest(log: _Log, build, env_id: str, opt: McapOptions, overwrite: bool) ->
             "kept": len(kept),
             "dropped_by_reason": count_reasons(r["reason"] for r in dropped),
             "dropped": dropped,
-            "keyframes": {k: v for k, v in vars(opt.keyframes).items() if k != "stops"}
-            | {"stops": len(opt.keyframes.stops or [])},
+            "keyframes": opt.model_dump(include=set(KEYFRAME_OPTIONS)) | {"stops": len(stops or [])},
             "notes": notes,
         }
         return writer.finish(
