@@ -189,7 +189,9 @@ class Instance(Record):
     class_: str = Field(alias="class", description="the most frequent class of its detections (score-weighted)")
     role: Role
     position: Vec3 = Field(description="median of its detections' points (world frame)")
-    world_box: AABB = Field(description="union of its detections' lifted extents")
+    world_box: AABB = Field(description="union of its detections' lifted extents (and of its segment's box)")
+    segment_id: Optional[str] = Field(None, description="the geometric segment (segments.jsonl) a receptacle lies "
+                                      "in, where the floor has segments")
     views: list[str]
     detections: int
 

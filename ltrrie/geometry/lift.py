@@ -13,22 +13,29 @@ Lifting one box (:func:`lift_box`):
 4. the object is the nearest part among those that span the box (at least ``min_span`` of its width and of its
    height, and within ``span_slack`` of the part that spans it most): a tight box touches its object on all four
    sides; the background behind a thin object (a chair, a table, a shelf) is farther, and an occluder in front
-   rarely spans the box as fully. Without such a part: the part with the most samples near the box centre;
+   rarely spans the box as fully. Without such a part: the part with the most samples near the box centre. Parts
+   are found on the box plus a ring around it (from ``ring_gap`` outside it): a part that goes on into the ring
+   (``max_leak`` of its samples) is not what the box was drawn around, and a farther part that stays inside and
+   holds ``behind_share`` of the box is taken instead (a cabinet behind a table: its visible fraction is then low);
 5. a target object (a small thing on or in a receptacle) loses its support: a horizontal layer of points at the
    bottom of its part (a table top, a shelf board, a bed) holding at least ``support_fraction`` of the part and
    reaching farther back than the rest, and the object is picked again from what is left;
 6. the surface point is the median of its points in the central half of the box (all of its points when too
    few); what is seen is the object's front, so its world point lies behind that, on the same ray: at the depth of
    its nearest points (10th percentile) plus half its smaller visible dimension (its thickness, guessed; at most
-   ``max_push``), never nearer than the surface point. Its extent is the ``extent_percentiles`` box of its points (and the point), its
-   size the larger of the box's metric width and height at the part's depth; ``visible_fraction`` = its samples /
-   (its samples + samples in front of it).
+   ``max_push``), never nearer than the surface point. Its extent is the ``extent_percentiles`` box of its points
+   (and the point), its size the larger of the box's metric width and height at the part's depth;
+   ``visible_fraction`` = its samples / (its samples + samples in front of it).
 
 Association (:func:`associate`): detections are joined when their classes are compatible (same class, or the
 same group), they come from different views, and their points are at most ``tau_abs + tau_rel * size`` apart (the
-larger size of the two); candidate joins are taken closest first (relative to that limit); two groups merge only
-when no view holds a detection of both (one instance never takes two boxes of one view) and their mean points are
-within the limit too (no chains). Instances are numbered by their first detection in input order.
+larger size of the two); or, for two items of one class marked ``overlap`` (furniture: a bed, a desk, a counter seen
+from two sides, or one view showing only a part, whose visible fronts lie far apart), when the footprints of their
+extents overlap by ``min_overlap`` of the smaller; or when they have one class and lie in the same geometric
+segment (one standing thing, where the scene has segments). Candidate joins are taken closest first (relative to
+their limit); two groups merge only when no view holds a detection of both (one instance never takes two boxes of
+one view) and their mean points are within the limit, or they share a segment, or their extents overlap so, too (no
+chains). Instances are numbered by their first detection in input order.
 """
 from __future__ import annotations
 
@@ -46,6 +53,12 @@ class LiftParams:
     jump_abs: float = 0.04  # metres: grid neighbours further apart in depth than jump_abs + jump_rel * depth * stride
     jump_rel: float = 0.025  # are on two sides of a depth edge
     min_span: float = 0.5  # the object's part spans at least this share of the box's width and height
+    ring_gap: float = 0.08  # the ring around the box starts this share of the box's size outside it ...
+    ring_gap_px: float = 6.0  # ... and at least this many pixels (a detector's box may cut its object a little)
+    ring_width: float = 0.1  # its width, a share of the box's size ...
+    ring_width_px: float = 4.0  # ... and at least this many pixels
+    max_leak: float = 0.15  # a part holding this share of the ring's samples goes on beyond the box: not its object
+    behind_share: float = 0.15  # ... if a farther part that stays inside holds this share of the box's samples
     span_slack: float = 0.1  # ... and nearly as much as the part that spans the box most
     support_tolerance: float = 0.02  # metres: half thickness of a support layer
     support_fraction: float = 0.15  # a support layer holds at least this share of the part's points
@@ -67,6 +80,7 @@ class Lifted:
     depth: Optional[float] = None  # median depth of its points (m)
     visible_fraction: Optional[float] = None  # its samples / (its samples + samples in front of it)
     samples: int = 0
+    area_px: Optional[float] = None  # pixels of the box showing the object (its samples times the stride squared)
     reason: Optional[str] = None
 
     @property
@@ -74,18 +88,32 @@ class Lifted:
         return self.reason is None
 
 
-def _grid(bbox, width: int, height: int, max_samples: int):
+def _grid(bbox, width: int, height: int, max_samples: int, p: "LiftParams"):
+    """Sample rows and cols over the box and a ring around it (clipped to the image), the stride, the index ranges
+    of the box's own samples, and the mask of the ring samples (at least ``ring_gap`` outside the box)."""
     x0, y0, x1, y1 = (float(v) for v in bbox)
     c0, r0 = max(0, int(math.floor(x0))), max(0, int(math.floor(y0)))
     c1, r1 = min(width, int(math.ceil(x1))), min(height, int(math.ceil(y1)))
     if c1 <= c0 or r1 <= r0:
         return None
     stride = max(1, int(math.ceil(math.sqrt((c1 - c0) * (r1 - r0) / max(1, max_samples)))))
-    cols = np.arange(c0 + (stride - 1) // 2, c1, stride)
-    rows = np.arange(r0 + (stride - 1) // 2, r1, stride)
-    if len(cols) == 0 or len(rows) == 0:
+    gap = int(math.ceil(max(p.ring_gap_px, p.ring_gap * max(c1 - c0, r1 - r0))))
+    far = gap + int(math.ceil(max(p.ring_width_px, p.ring_width * max(c1 - c0, r1 - r0))))
+    start_c = c0 + (stride - 1) // 2
+    start_r = r0 + (stride - 1) // 2
+    n_before_c, n_before_r = int(min(far, start_c) // stride), int(min(far, start_r) // stride)
+    cols = np.arange(start_c - n_before_c * stride, min(width, c1 + far), stride)
+    rows = np.arange(start_r - n_before_r * stride, min(height, r1 + far), stride)
+    inc = (cols >= c0) & (cols < c1)
+    inr = (rows >= r0) & (rows < r1)
+    if not inc.any() or not inr.any():
         return None
-    return rows, cols, stride
+    box = (int(np.argmax(inr)), int(len(inr) - np.argmax(inr[::-1])), int(np.argmax(inc)),
+           int(len(inc) - np.argmax(inc[::-1])))
+    out_c = (cols < c0 - gap) | (cols >= c1 + gap)
+    out_r = (rows < r0 - gap) | (rows >= r1 + gap)
+    ring = out_r[:, None] | out_c[None, :]
+    return rows, cols, stride, box, ring
 
 
 def _parts(d: np.ndarray, keep: np.ndarray, stride: int, p: LiftParams) -> tuple[np.ndarray, int]:
@@ -144,6 +172,22 @@ def _pick(labels: np.ndarray, count: int, d: np.ndarray, p: LiftParams) -> int:
     return int(np.argmax(central))
 
 
+def _behind(labels: np.ndarray, count: int, d: np.ndarray, leak: np.ndarray, k: int, p: LiftParams,
+            default: int) -> int:
+    """The nearest part farther than part ``k`` that stays inside the box (leak below max_leak) and holds at least
+    behind_share of the box's samples: the object, seen past the occluder ``k``; ``default`` when there is none."""
+    lab = labels[labels >= 0]
+    sizes = np.bincount(lab, minlength=count)
+    n = max(1, int((d > 0).sum()))
+    dk = float(np.median(d[labels == k]))
+    best, best_d = default, np.inf
+    for j in np.nonzero((sizes >= max(p.min_points, p.behind_share * n)) & (leak < p.max_leak))[0]:
+        dj = float(np.median(d[labels == j]))
+        if dk < dj < best_d:
+            best, best_d = int(j), dj
+    return best
+
+
 def _support_layer(z: np.ndarray, depth: np.ndarray, p: LiftParams) -> Optional[float]:
     """Height of the support a target stands on, from its part's points (world heights ``z``, depths ``depth``):
     the lowest horizontal layer (+- support_tolerance) in the lower half of their height range holding at least
@@ -178,33 +222,47 @@ def lift_box(depth: np.ndarray, intrinsics, camera_to_world, bbox: Sequence[floa
     get = (lambda k: intrinsics[k]) if isinstance(intrinsics, dict) else (lambda k: getattr(intrinsics, k))
     fx, fy, cx, cy = (float(get(k)) for k in ("fx", "fy", "cx", "cy"))
     H, W = depth.shape[:2]
-    g = _grid(bbox, W, H, p.max_samples)
+    g = _grid(bbox, W, H, p.max_samples, p)
     if g is None:
         return Lifted(reason="box outside the image")
-    rows, cols, stride = g
-    d = depth[np.ix_(rows, cols)].astype(np.float64)
+    rows, cols, stride, (ra, rb, ca, cb), ring = g
+    D = depth[np.ix_(rows, cols)].astype(np.float64)
+    d = D[ra:rb, ca:cb]
     valid = d > 0
     if valid.sum() < p.min_points:
         return Lifted(reason="no depth inside the box")
     u = (cols + 0.5)[None, :]
     v = (rows + 0.5)[:, None]
-    cam = np.stack([(u - cx) / fx * d, (v - cy) / fy * d, d], axis=-1)
+    cam = np.stack([(u - cx) / fx * D, (v - cy) / fy * D, D], axis=-1)
     T = np.asarray(camera_to_world, dtype=np.float64)
-    world = cam @ T[:3, :3].T + T[:3, 3]
-    keep = valid.copy()
+    WORLD = cam @ T[:3, :3].T + T[:3, 3]
+    world = WORLD[ra:rb, ca:cb]
+    KEEP = D > 0
     if floor_z is not None:
-        keep &= world[..., 2] > floor_z + p.floor_tolerance
-    labels, count = _parts(d, keep, stride, p)
-    k = _pick(labels, count, d, p)
+        KEEP &= WORLD[..., 2] > floor_z + p.floor_tolerance
+    keep = KEEP[ra:rb, ca:cb]
+    ring_valid = ring & (D > 0)
+
+    def choose(keep_all):
+        labels_all, count = _parts(D, keep_all, stride, p)
+        labels = labels_all[ra:rb, ca:cb]
+        k = _pick(labels, count, d, p)
+        if k >= 0 and ring_valid.any():
+            leak = np.bincount(labels_all[ring_valid & (labels_all >= 0)], minlength=count) / ring_valid.sum()
+            if leak[k] >= p.max_leak:  # it goes on beyond the box: an occluder in front of the object?
+                k = _behind(labels, count, d, leak, k, p, k)
+        return labels, k
+
+    labels, k = choose(KEEP)
     if k < 0:
         return Lifted(reason="no object-sized part inside the box (all floor or too few samples)")
     part = labels == k
     if target:
         h = _support_layer(world[..., 2][part], d[part], p)
         if h is not None:
-            keep2 = keep & ~(part & (world[..., 2] <= h))
-            labels2, count2 = _parts(d, keep2, stride, p)
-            k2 = _pick(labels2, count2, d, p)
+            KEEP2 = KEEP.copy()
+            KEEP2[ra:rb, ca:cb] &= ~(part & (world[..., 2] <= h))
+            labels2, k2 = choose(KEEP2)
             if k2 >= 0:
                 part = labels2 == k2
     pts = world[part]
@@ -229,7 +287,7 @@ def lift_box(depth: np.ndarray, intrinsics, camera_to_world, bbox: Sequence[floa
     ahead = valid & ~part & (d < dm - (p.front_margin + 0.03 * dm))
     n_part, n_front = int(part.sum()), int(ahead.sum())
     return Lifted(point=point, lo=lo, hi=hi, size=size, depth=dm, visible_fraction=n_part / (n_part + n_front),
-                  samples=n_part)
+                  samples=n_part, area_px=float(n_part * stride * stride))
 
 
 def estimate_floor_z(points_z: np.ndarray, camera_z: float, bin_size: float = 0.02) -> Optional[float]:
@@ -249,6 +307,8 @@ def estimate_floor_z(points_z: np.ndarray, camera_z: float, bin_size: float = 0.
 class AssociationParams:
     tau_abs: float = 0.1  # metres
     tau_rel: float = 0.5  # times the larger object size
+    min_overlap: float = 0.5  # items that may overlap also join when their extents' footprints overlap this much
+    segment_rel: float = 0.5  # the rank of a join between two items of one segment (among the distance ones)
 
 
 @dataclass
@@ -260,6 +320,10 @@ class Item:
     point: np.ndarray
     size: float
     group: Optional[str] = None  # classes of one group are compatible (None: only the same class)
+    lo: Optional[np.ndarray] = None  # extent of its lifted points (for the overlap test)
+    hi: Optional[np.ndarray] = None
+    overlap: bool = False  # may join by footprint overlap (furniture: large, seen from different sides)
+    segment: Optional[str] = None  # the standing thing (geometric segment) it lies in: items of one segment join
 
 
 @dataclass
@@ -268,6 +332,9 @@ class _Cluster:
     views: set = field(default_factory=set)
     total: np.ndarray = field(default_factory=lambda: np.zeros(3))
     size: float = 0.0
+    lo: Optional[np.ndarray] = None
+    hi: Optional[np.ndarray] = None
+    segments: set = field(default_factory=set)  # (segment, class) of its members
 
     @property
     def mean(self) -> np.ndarray:
@@ -276,6 +343,15 @@ class _Cluster:
 
 def compatible(a: Item, b: Item) -> bool:
     return a.cls == b.cls or (a.group is not None and a.group == b.group)
+
+
+def footprint_overlap(lo_a, hi_a, lo_b, hi_b) -> np.ndarray:
+    """Intersection of the x/y footprints over the smaller footprint (0 where the z ranges do not meet);
+    broadcasts over leading axes."""
+    inter = np.clip(np.minimum(hi_a[..., :2], hi_b[..., :2]) - np.maximum(lo_a[..., :2], lo_b[..., :2]), 0, None)
+    area = lambda lo, hi: np.prod(np.clip(hi[..., :2] - lo[..., :2], 1e-4, None), axis=-1)  # noqa: E731
+    zmeet = np.minimum(hi_a[..., 2], hi_b[..., 2]) >= np.maximum(lo_a[..., 2], lo_b[..., 2])
+    return np.where(zmeet, np.prod(inter, axis=-1) / np.minimum(area(lo_a, hi_a), area(lo_b, hi_b)), 0.0)
 
 
 def associate(items: Sequence[Item], params: Optional[AssociationParams] = None) -> np.ndarray:
@@ -293,6 +369,13 @@ def associate(items: Sequence[Item], params: Optional[AssociationParams] = None)
                     for i, it in enumerate(items)])
     vkeys: dict = {}
     view = np.array([vkeys.setdefault(it.view, len(vkeys)) for it in items])
+    has_box = np.array([it.lo is not None and it.hi is not None for it in items])
+    LO = np.array([it.lo if h else it.point for it, h in zip(items, has_box)], dtype=np.float64)
+    HI = np.array([it.hi if h else it.point for it, h in zip(items, has_box)], dtype=np.float64)
+    large = has_box & np.array([it.overlap for it in items], bool)
+    skeys: dict = {}
+    seg = np.array([-1 - i if it.segment is None else skeys.setdefault(it.segment, len(skeys))
+                    for i, it in enumerate(items)])
     edges = []
     for i in range(n - 1):  # one row at a time: memory stays O(n)
         j = np.arange(i + 1, n)
@@ -302,12 +385,20 @@ def associate(items: Sequence[Item], params: Optional[AssociationParams] = None)
             continue
         dist = np.linalg.norm(P[j] - P[i], axis=1)
         lim = p.tau_abs + p.tau_rel * np.maximum(S[j], S[i])
-        near = dist <= lim
-        for jj, rel in zip(j[near], (dist / lim)[near]):
-            edges.append((float(rel), i, int(jj)))
+        rel = dist / lim
+        if large[i]:
+            both = large[j] & (cls[j] == cls[i])
+            ov = np.zeros(len(j))
+            ov[both] = footprint_overlap(LO[i], HI[i], LO[j[both]], HI[j[both]])
+            rel = np.minimum(rel, np.where(ov >= p.min_overlap, 2.0 * (1.0 - ov), np.inf))
+        rel = np.where((seg[j] == seg[i]) & (cls[j] == cls[i]), np.minimum(rel, p.segment_rel), rel)
+        near = rel <= 1.0
+        for jj, r in zip(j[near], rel[near]):
+            edges.append((float(r), i, int(jj)))
     edges.sort()
     parent = list(range(n))
-    clusters = {i: _Cluster([i], {int(view[i])}, P[i].copy(), float(S[i])) for i in range(n)}
+    clusters = {i: _Cluster([i], {int(view[i])}, P[i].copy(), float(S[i]), LO[i].copy(), HI[i].copy(),
+                            {(int(seg[i]), int(cls[i]))} if seg[i] >= 0 else set()) for i in range(n)}
 
     def find(x: int) -> int:
         while parent[x] != x:
@@ -323,7 +414,9 @@ def associate(items: Sequence[Item], params: Optional[AssociationParams] = None)
         if ca.views & cb.views:
             continue
         lim = p.tau_abs + p.tau_rel * max(ca.size, cb.size)
-        if np.linalg.norm(ca.mean - cb.mean) > lim:
+        if np.linalg.norm(ca.mean - cb.mean) > lim and not (ca.segments & cb.segments) and not (
+                large[i] and large[j] and cls[i] == cls[j]
+                and footprint_overlap(ca.lo, ca.hi, cb.lo, cb.hi) >= p.min_overlap):
             continue
         if b < a:
             a, b, ca, cb = b, a, cb, ca
@@ -332,6 +425,8 @@ def associate(items: Sequence[Item], params: Optional[AssociationParams] = None)
         ca.views |= cb.views
         ca.total += cb.total
         ca.size = max(ca.size, cb.size)
+        ca.lo, ca.hi = np.minimum(ca.lo, cb.lo), np.maximum(ca.hi, cb.hi)
+        ca.segments |= cb.segments
         del clusters[b]
     roots = np.array([find(i) for i in range(n)])
     _, first = np.unique(roots, return_index=True)

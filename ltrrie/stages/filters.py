@@ -11,7 +11,9 @@ In order (the first that fails names the reason):
 ``occluded``  visible fraction below the threshold, when the detector measured it (a separate, lower threshold
               for the 3D-box estimate, which underestimates the fraction), or from the depth inside the box for
               boxes-only detectors (:mod:`ltrrie.stages.instances`; a view without depth lists the check in the
-              detection's ``not_checked``).
+              detection's ``not_checked``), and once their boxes are associated into instances, from the
+              projection of the instance's 3D box (what the depth inside one box cannot see: a chair mostly
+              behind a table shows only its back in its box), with the ``aabb`` threshold.
 ``artifact``  the box and a margin around it (``context`` of its size) hold too many pixels with no depth (no hit:
               a hole in the scan or open sky), or too many "pits": pixels farther than ``(1 + jump_ratio)`` times
               both neighbours ``jump_px`` away on one axis, which is what a hole in a reconstructed surface looks like
@@ -232,10 +234,15 @@ def filter_env(build, env_id: str, opts: Optional[FilterOptions] = None, seed: i
     from ltrrie.stages import instances
 
     scene = read_json(env / layout.SCENE_JSON, Scene)
-    lifted, sizes = instances.prepare(detections, views, scene, opts.instances,
-                                      lambda d, v: passes_before_occluded(d, v, opts))
+    summary, lifted = instances.prepare(detections, views, scene, opts.instances,
+                                        lambda d, v: passes_before_occluded(d, v, opts))
     kept, dropped = apply_filters(detections, views, opts)
-    found, assigned = instances.assign(kept, scene, opts.instances, sizes)
+    found, assigned = instances.assign(kept, scene, opts.instances, lifted, instances.read_segments(env))
+    if opts.occluded.enabled and found:
+        kept, hidden, found = instances.occluded_by_instance(kept, found, views, lifted,
+                                                             opts.occluded.min_visible_fraction_aabb, assigned)
+        dropped += [DroppedDetection(**d.model_dump(by_alias=True), reason="occluded", detail=why)
+                    for d, why in hidden]
     write_jsonl(env / layout.CANDIDATES, kept)
     write_jsonl(env / layout.DROPPED, dropped)
     if found:
@@ -244,7 +251,7 @@ def filter_env(build, env_id: str, opts: Optional[FilterOptions] = None, seed: i
         (env / layout.INSTANCES).unlink()
     reasons = collections.Counter(d.reason for d in dropped)
     return {"env_id": env_id, "detections": len(detections), "kept": len(kept), "dropped": len(dropped),
-            "reasons": {r: reasons[r] for r in sorted(reasons)}, "instances": {**lifted, **assigned}}
+            "reasons": {r: reasons[r] for r in sorted(reasons)}, "instances": {**summary, **assigned}}
 
 
 def summary_lines(results: list[dict]) -> list[str]:

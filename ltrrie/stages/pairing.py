@@ -1,8 +1,10 @@
 """Pairs: a target-object candidate image with a receptacle candidate image of the same environment.
 
 Hard rules: the two images differ; the target and the receptacle are different instances; the target does not
-already rest on or in that receptacle (3D boxes from scene.json: the target's footprint centre lies over the
-receptacle's footprint and its bottom lies within the receptacle's height band, both with ``rest_margin``); at most
+already rest on or in that receptacle (3D boxes from scene.json, or for instances associated from boxes-only
+detections the boxes of ``instances.jsonl``: the target's footprint centre lies over the receptacle's footprint and
+its bottom lies within the receptacle's height band, both with ``rest_margin``, or ``rest_margin_associated`` for
+associated instances, whose boxes are the lifted points of what the views saw); at most
 one pair per (target instance, receptacle instance); one image serves in at most ``max_image_uses`` pairs.
 
 Balance: pairs are picked greedily, each time the allowed combination whose target class and receptacle class have
@@ -37,6 +39,8 @@ class PairOptions(BaseModel):
     per_env: int = Field(20, ge=0, description="pairs per environment at most")
     max_image_uses: int = Field(3, ge=1, description="pairs one image may appear in")
     rest_margin: float = Field(0.05, ge=0, description="metres of slack for the 'already on or in' test")
+    rest_margin_associated: float = Field(0.1, ge=0, description="the same for associated instances (boxes of "
+                                          "the points their views saw)")
     combos_per_instance_pair: int = Field(3, ge=1, description="best image combinations kept per instance pair")
     prefer_rare_classes: bool = Field(True, description="among equally used classes, pick the rarer ones first")
 
@@ -75,20 +79,25 @@ def _pair_id(env_id: str, t: Detection, r: Detection) -> str:
 
 
 def _side(env_id: str, d: Detection, view: View, image_boxes: list[Detection]) -> PairSide:
-    others = [CandidateBox(bbox=o.bbox, class_=o.class_, role=o.role, instance_id=o.instance_id, score=o.score)
+    others = [CandidateBox(bbox=o.bbox, class_=o.class_, role=o.role, instance_id=o.instance_id, score=o.score,
+                           instance_source=o.instance_source)
               for o in image_boxes if o is not d]
     return PairSide(view_id=d.view_id, image=f"{layout.SCENES}/{env_id}/{view.image}", bbox=d.bbox, class_=d.class_,
+                    instance_source=d.instance_source,
                     instance_id=d.instance_id, score=d.score, width=view.width, height=view.height, candidates=others)
 
 
 def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection], opts: PairOptions,
-               seed: int) -> list[Pair]:
-    """Pick up to ``opts.per_env`` pairs of one environment (deterministic for the same inputs and seed)."""
+               seed: int, instance_boxes: Optional[dict] = None) -> list[Pair]:
+    """Pick up to ``opts.per_env`` pairs of one environment (deterministic for the same inputs and seed);
+    ``instance_boxes``: world boxes of the associated instances (instances.jsonl) by instance id."""
     env_id = scene.env_id
     cands = [c for c in candidates if c.view_id in views]
     targets = [(i, c) for i, c in enumerate(cands) if c.role == "target"]
     recs = [(j, c) for j, c in enumerate(cands) if c.role == "receptacle"]
     aabb = {o.instance_id: o.aabb for o in scene.objects}
+    associated = set(instance_boxes or {}) - set(aabb)
+    aabb.update({k: v for k, v in (instance_boxes or {}).items() if k in associated})
     by_view: dict[str, list[Detection]] = collections.defaultdict(list)
     for c in cands:
         by_view[c.view_id].append(c)
@@ -104,8 +113,9 @@ def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection]
             rk = _instance_key(r, j)
             if tk == rk:
                 continue
+            margin = opts.rest_margin_associated if {t.instance_id, r.instance_id} & associated else opts.rest_margin
             if (t.instance_id in aabb and r.instance_id in aabb
-                    and rests_on_or_in(aabb[t.instance_id], aabb[r.instance_id], opts.rest_margin)):
+                    and rests_on_or_in(aabb[t.instance_id], aabb[r.instance_id], margin)):
                 continue
             best[(tk, rk)].append((qt * _quality(r, views[r.view_id]), i, j))
     combos = []
@@ -171,7 +181,13 @@ def pair_env(build, env_id: str, opts: Optional[PairOptions] = None, seed: int =
     if not (env / layout.CANDIDATES).exists():
         raise InputError(env / layout.CANDIDATES, "no candidates: run `ltrrie filter` first")
     candidates = read_jsonl(env / layout.CANDIDATES, Detection)
-    pairs = make_pairs(scene, views, candidates, opts, seed)
+    boxes = None
+    if (env / layout.INSTANCES).exists():
+        from ltrrie.core.records import Instance
+        from ltrrie.stages.instances import instance_boxes
+
+        boxes = instance_boxes(read_jsonl(env / layout.INSTANCES, Instance))
+    pairs = make_pairs(scene, views, candidates, opts, seed, boxes)
     write_jsonl(env / layout.PAIRS, pairs)
     return {"env_id": env_id, "pairs": len(pairs),
             "target_classes": dict(collections.Counter(p.target.class_ for p in pairs)),

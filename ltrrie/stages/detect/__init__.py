@@ -38,14 +38,26 @@ class DetectOptions(BaseModel):
     """The ``detect`` section of a build config (and the flags of ``ltrrie detect``)."""
 
     model_config = ConfigDict(extra="forbid")
-    detector: str = Field("auto", description="detector name; auto = semantic when the scene has labels, else owlv2")
+    detector: str = Field("auto", description="detector name; auto = semantic where the scene has labels, else the "
+                          "`unlabeled` one (a folder may mix labelled and unlabelled scenes)")
     options: dict[str, Any] = Field(default_factory=dict, description="the detector's own options")
+    unlabeled: str = Field("owlv2", description="with detector auto: the detector of scenes without labels (owlv2, "
+                           "coco-json, a plug-in); its boxes get 3D instances in the filter stage")
+    unlabeled_options: Optional[dict[str, Any]] = Field(None, description="its options (default: `options`)")
 
     @model_validator(mode="after")
     def _check(self):
         if self.detector != "auto":
             DETECTORS.validate(self.detector, self.options)
+        elif self.unlabeled_options is not None:
+            DETECTORS.validate(self.unlabeled, self.unlabeled_options)
         return self
+
+    def for_scene(self, name: str) -> tuple[str, dict]:
+        """(detector, its options) once ``auto`` is resolved to ``name`` for a scene."""
+        if self.detector == "auto" and name != "semantic" and self.unlabeled_options is not None:
+            return name, self.unlabeled_options
+        return name, self.options
 
 
 def load_env_views(build, env_id: str) -> tuple[Scene, list[ViewData], Path]:
@@ -58,12 +70,12 @@ def load_env_views(build, env_id: str) -> tuple[Scene, list[ViewData], Path]:
     return scene, views, env
 
 
-def resolve_detector_name(name: str, scene: Scene, views: list[ViewData]) -> str:
+def resolve_detector_name(name: str, scene: Scene, views: list[ViewData], unlabeled: str = "owlv2") -> str:
     if name != "auto":
         return name
     from ltrrie.stages.detect.semantic import scene_has_labels
 
-    return "semantic" if scene_has_labels(scene, [v.record for v in views]) else "owlv2"
+    return "semantic" if scene_has_labels(scene, [v.record for v in views]) else unlabeled
 
 
 def run_detector(detector, views: list[ViewData], scene: Scene) -> list[Detection]:
@@ -81,9 +93,9 @@ def detect_env(build, env_id: str, opts: Optional[DetectOptions] = None, seed: i
     """Run the detector over one environment's views and write ``detections.jsonl``; returns a summary."""
     opts = opts or DetectOptions()
     scene, views, env = load_env_views(build, env_id)
-    name = resolve_detector_name(opts.detector, scene, views)
+    name, options = opts.for_scene(resolve_detector_name(opts.detector, scene, views, opts.unlabeled))
     if detector is None or getattr(detector, "name", None) != name:
-        detector = DETECTORS.create(name, opts.options)
+        detector = DETECTORS.create(name, options)
     detections = run_detector(detector, views, scene)
     for d in detections:
         d.env_id = d.env_id or env_id
