@@ -160,6 +160,29 @@ def read_panoramas(conn: Connectivity, skybox_dir: Path, warnings: list) -> tupl
     return out, counts
 
 
+def segmentation_geometry(path) -> TexturedMesh:
+    """The triangles of a segmentation PLY (vertex colours where it has them), without ids."""
+    from ltrrie.sources.formats.gltf import check_geometry
+    from ltrrie.sources.formats.ply import read_ply, triangles
+
+    ply = read_ply(path)
+    if "vertex" not in ply or "face" not in ply:
+        raise InputError(path, "the PLY needs 'vertex' and 'face' elements")
+    v, f = ply["vertex"], ply["face"]
+    lists = f.get("vertex_indices", f.get("vertex_index"))
+    if lists is None or not all(k in v for k in ("x", "y", "z")):
+        raise InputError(path, "vertices need x, y, z and faces vertex_indices")
+    tri, _ = triangles(path, lists)
+    colors = np.stack([v[c] for c in ("red", "green", "blue")], axis=1).astype(np.uint8) \
+        if all(c in v for c in ("red", "green", "blue")) else None
+    mesh = TexturedMesh(vertices=np.stack([v["x"], v["y"], v["z"]], axis=1).astype(np.float64), faces=tri,
+                        vertex_colors=colors)
+    check_geometry(path, mesh)
+    if len(tri) and (tri.min() < 0 or tri.max() >= len(mesh.vertices)):
+        raise InputError(path, f"a face index points past the {len(mesh.vertices)} vertices")
+    return mesh
+
+
 def connectivity_floors(panoramas: list) -> list[Floor]:
     """Storeys from the panoramas' floor heights (pose z - height) when there is no .house: heights more than
     ``STOREY_GAP`` apart are different floors; each floor's height is the median of its panoramas'."""
@@ -218,13 +241,17 @@ def load(ref: SceneRef) -> LoadedScene:
     if "segmentation_ply" in files and house is not None:
         semantic = load_segmentation_ply(files["segmentation_ply"], house, warnings)
         used["segmentation_ply"] = files["segmentation_ply"]
-    elif "segmentation_ply" in files:
-        warnings.append(f"{files['segmentation_ply'].name}: ignored without the .house file (its segments name "
-                        f"the objects)")
     elif house is not None:
         warnings.append(f"{scan}: no house_segmentations/{scan}.ply: no instance images or depth by ray casting")
-    mesh = semantic.mesh if semantic is not None else TexturedMesh(vertices=np.zeros((0, 3)),
-                                                                   faces=np.zeros((0, 3), np.int64))
+    if semantic is not None:
+        mesh = semantic.mesh
+    elif "segmentation_ply" in files:  # without the .house its segments name no objects: geometry only
+        mesh = segmentation_geometry(files["segmentation_ply"])
+        used["segmentation_ply"] = files["segmentation_ply"]
+        warnings.append(f"{files['segmentation_ply'].name}: geometry only (depth, line of sight, the geometry aim): "
+                        f"without the .house file its segments name no objects")
+    else:
+        mesh = TexturedMesh(vertices=np.zeros((0, 3)), faces=np.zeros((0, 3), np.int64))
     floors = house.floors() if house is not None and house.levels else connectivity_floors(panoramas)
     record = scene_record(ref.env_id, DATASET, scan, mesh, objects, used, split_hint=ref.split_hint,
                           has_semantics=semantic is not None, floors=floors)

@@ -72,7 +72,7 @@ def panorama_viewpoints(loaded, opts, seed: int, segments: dict, aim, objects_on
     scene = loaded.record
     floors = list(scene.floors)
     panos = loaded.extras["panoramas"]
-    has_mesh = loaded.semantic is not None and len(loaded.color.faces) > 0
+    has_mesh = len(loaded.color.faces) > 0  # the segmentation mesh (with or without object ids)
     heights = [p.pano.height for p in panos if p.pano.height is not None]
     camera = simulator_camera(float(np.median(heights)) if heights else DEFAULT_HEIGHT)
     opts = opts.model_copy(update={"camera": camera})

@@ -123,13 +123,15 @@ class SkyboxBackend(Backend):
         self.panoramas = {p.pano.image_id: p for p in panos}
         self.scan = loaded.record.scene_id
         o = self.options
-        has_mesh = loaded.semantic is not None
-        if (o.instances == "mesh" or o.depth_from_mesh) and not has_mesh:
-            need = "instances: mesh" if o.instances == "mesh" else "depth_from_mesh"
+        has_mesh = len(loaded.color.faces) > 0  # the segmentation mesh
+        has_ids = loaded.semantic is not None  # ... and its segments' objects (the .house)
+        if (o.instances == "mesh" and not has_ids) or (o.depth_from_mesh and not has_mesh):
+            need = "instances: mesh" if o.instances == "mesh" and not has_ids else "depth_from_mesh"
             raise InputError(loaded.record.files.get("connectivity", self.scan),
-                             f"{need} needs the segmentation mesh house_segmentations/{self.scan}.ply, which the "
-                             f"scan does not have")
-        self.renders_instances = has_mesh and o.instances != "none"
+                             f"{need} needs the segmentation mesh house_segmentations/{self.scan}.ply"
+                             f"{' and the .house file' if need != 'depth_from_mesh' else ''}, which the scan does "
+                             f"not have")
+        self.renders_instances = has_ids and o.instances != "none"
         self._mesh = None
         if self.renders_instances or o.depth_from_mesh:
             from ltrrie.stages.render.raycast import RaycastBackend
