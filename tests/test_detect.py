@@ -123,7 +123,7 @@ def test_registry_names_and_unknown():
     assert {"semantic", "owlv2", "coco-json"} <= set(DETECTORS.names())
     with pytest.raises(UnknownPlugin) as e:
         DETECTORS.get("nope")
-    assert "coco-json, owlv2, semantic" in str(e.value)
+    assert "coco-json, owlv2, reverie-bboxes, semantic" in str(e.value)
 
 
 def test_bad_detector_options_list_the_known_ones():
@@ -168,7 +168,7 @@ def test_cli_detect(tmp_path, capsys):
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert [x["env_id"] for x in lines] == ["e1", "e2"] and lines[0]["visible_method"].keys() == {"aabb"}
     assert main(["detect", str(tmp_path), "--detector", "nope"]) == 2
-    assert "known detectors: coco-json, owlv2, semantic" in capsys.readouterr().err
+    assert "known detectors: coco-json, owlv2, reverie-bboxes, semantic" in capsys.readouterr().err
     assert main(["detect", "--list"]) == 0
     assert "semantic" in capsys.readouterr().out.split()
 

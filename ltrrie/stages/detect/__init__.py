@@ -3,7 +3,8 @@
 
 Built-in detectors: ``semantic`` (ground truth from instance images; the default when the scene has labels),
 ``owlv2`` (open vocabulary, needs the ``owlv2`` extra and local weights), ``coco-json`` (detections computed
-elsewhere, e.g. Detic, read from a COCO results file); more from the entry-point group ``ltrrie.detectors``
+elsewhere, e.g. Detic, read from a COCO results file), ``reverie-bboxes`` (REVERIE's boxes on the skybox views
+of MP3D panoramas); more from the entry-point group ``ltrrie.detectors``
 (``name = "package.module:DetectorClass"``). Nothing is imported until a detector is asked for, so a missing
 optional extra (torch for owlv2) only matters to whoever uses that detector.
 """
@@ -29,6 +30,7 @@ DETECTORS = Registry("detector", "ltrrie.detectors", {
     "semantic": "ltrrie.stages.detect.semantic:SemanticDetector",
     "owlv2": "ltrrie.stages.detect.owlv2:Owlv2Detector",
     "coco-json": "ltrrie.stages.detect.coco_json:CocoJsonDetector",
+    "reverie-bboxes": "ltrrie.stages.detect.reverie_bboxes:ReverieBBoxesDetector",
 })
 
 CHUNK = 32  # views whose pixels are held at once
