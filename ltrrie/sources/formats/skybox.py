@@ -13,7 +13,7 @@ ideal 90 degree pinhole image (f = N / 2, principal point N / 2, pixel centres a
 Views: index k = 0..35, heading (k mod 12) x 30 degrees (0 = world +y, growing towards +x), elevation
 (k div 12 - 1) x 30 degrees (positive up); 640 x 480, vertical FOV 60 degrees. The heading is a world angle: the
 pose's rotation does not enter it. A view pixel's colour is the bilinear lookup of its ray, turned into P, in the
-face whose look axis is nearest, clamped inside that face (:func:`ltrrie.stages.render.skybox.lookup_numpy`).
+face whose look axis is nearest, clamped inside that face (:func:`ltrrie.stages.render.skybox_lookup.lookup_numpy`).
 """
 from __future__ import annotations
 
