@@ -92,6 +92,8 @@ def test_stage_commands_share_the_env_workers_and_quiet_flags(tmp_path, capsys):
 def test_workers_get_cores_over_workers_threads():
     """The build's rule, in real worker processes: each of N workers gets cores // N threads (OMP_NUM_THREADS and
     the renderer's LTRRIE_THREADS)."""
+    import os
+
     from ltrrie.run.executors import default_workers
     from ltrrie.run.per_env import exit_code, run_per_env
 
@@ -100,6 +102,12 @@ def test_workers_get_cores_over_workers_threads():
                               quiet=True)
         assert [r["env_id"] for r in results] == ["a", "b"] and exit_code(results) == 0
         assert {r["counts"] for r in results} == {str(max(1, default_workers() // workers))}
+    pids = {w: {r["counts"] for r in run_per_env("probe", "os:getpid", lambda env_id: (), ["a", "b"], workers=w,
+                                                  quiet=True)} for w in (1, 2)}
+    assert pids[1] == {os.getpid()} and os.getpid() not in pids[2]  # one worker: inline, in this process
+    results = run_per_env("probe", "importlib:import_module", lambda env_id: ("json",), ["a", "b"], workers=2,
+                          quiet=True)  # a module does not pickle: the worker says so instead of dying silently
+    assert exit_code(results) == 1 and all("could not be sent back" in r["error"] for r in results)
     results = run_per_env("probe", "ltrrie.core.io:read_json", lambda env_id: (f"/nonexistent/{env_id}.json",),
                           ["a", "b"], workers=2, quiet=True)
     assert exit_code(results) == 2 and all("file not found" in r["error"] and r["bad_input"] for r in results)

@@ -2,7 +2,8 @@
 
 ``local``: one fresh worker process per environment (forkserver), at most ``workers`` at a time. A worker that
 dies (out of memory, segfault in native code) fails only its environment. ``ray``: one Ray task per environment,
-on a local instance or a cluster (``ray_address``); BUILD must then be on storage all nodes share.
+on a local instance or a cluster (``ray_address``); BUILD must then be on storage all nodes share. ``inline``: the
+tasks one after the other in this process (the stage commands with one worker).
 """
 from __future__ import annotations
 
@@ -120,9 +121,27 @@ class RayExecutor:
                 ray.shutdown()
 
 
+class InlineExecutor:
+    """One task after the other in this process: a stage command with one worker (``--workers 1``, or one
+    environment). No process to start, so a small environment takes no longer than its own work; the thread rule
+    applies as in a worker, the memory cap does not, and a crash in native code ends the command."""
+
+    name = "inline"
+
+    def __init__(self, threads: int):
+        self.threads = threads
+
+    def run(self, tasks: list[dict], on_start: OnEvent, on_done: OnEvent) -> None:
+        for task in tasks:
+            on_start(task)
+            on_done(run_task({**task, "threads": self.threads, "max_memory_gb": None}))
+
+
 def make_executor(kind: str, workers: int, threads: int, address: str | None):
     if kind == "local":
         return LocalExecutor(workers)
     if kind == "ray":
         return RayExecutor(workers, threads, address)
-    raise ValueError(f"unknown executor {kind!r}; known: local, ray")
+    if kind == "inline":
+        return InlineExecutor(threads)
+    raise ValueError(f"unknown executor {kind!r}; known: local, ray, inline")

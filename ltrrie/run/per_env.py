@@ -2,7 +2,8 @@
 (``ltrrie scan``, ``viewpoints``, ``render``, ``detect``, ``filter``, ``pair``, ``preview``) runs.
 
 Each environment is one task of :class:`~ltrrie.run.executors.LocalExecutor` (a fresh worker process, at most
-``workers`` at a time, ``cores // workers`` threads each, as ``ltrrie build``), shown by the build's progress
+``workers`` at a time, ``cores // workers`` threads each, as ``ltrrie build``; with one worker, of the
+:class:`~ltrrie.run.executors.InlineExecutor`: one after the other in this process), shown by the build's progress
 display. A failed environment is reported and the others go on; :func:`exit_code` says what went wrong.
 """
 from __future__ import annotations
@@ -49,10 +50,11 @@ def run_per_env(stage: str, func: str, args_of: Callable[[str], tuple], env_ids:
         counts = result.get("counts")
         display.done({**result, "counts": counts if isinstance(counts, dict) else {}})
 
-    display.begin(total=len(tasks), skipped=0, workers=n, threads=threads, executor="local")
+    kind = "inline" if n == 1 else "local"  # one worker: no process to start
+    display.begin(total=len(tasks), skipped=0, workers=n, threads=threads, executor=kind)
     try:
         if tasks:
-            make_executor("local", n, threads, None).run(tasks, display.started, on_done)
+            make_executor(kind, n, threads, None).run(tasks, display.started, on_done)
     finally:
         if display.live is not None and display.live.is_started:
             display.live.stop()

@@ -196,7 +196,11 @@ def child_main(task: dict, conn) -> None:
     except BaseException as e:  # pragma: no cover
         result = {"env_id": task["env_id"], "status": "error", "stage": "worker", "error": repr(e)}
     try:
-        conn.send(result)
+        try:
+            conn.send(result)
+        except Exception as e:  # a result that does not pickle: say so instead of dying without a word
+            conn.send({"env_id": task["env_id"], "status": "error", "stage": task.get("stage", "worker"),
+                       "error": f"the worker's result could not be sent back: {type(e).__name__}: {e}"})
     finally:
         conn.close()
         sys.stdout.flush()
