@@ -8,7 +8,7 @@ def register(sub) -> None:
     from ltrrie.dataset.export.driver import ExportOptions
 
     p = sub.add_parser(
-        "export", help="export a split BUILD as a dataset: jsonl (default), lab, hf, webdataset, croissant",
+        "export", help="export a split BUILD as a dataset: jsonl (always), lab, hf, webdataset, croissant",
         description="Export the samples of `ltrrie split` as a dataset folder. jsonl (always written: stats, eval and "
         "the other formats use it): train/val/test.jsonl, val_/test_<source>.jsonl, galleries/, images/. lab: "
         "lab/data/, a drop-in data/ folder for the DM2RM lab's RelaX-Former (databases, per-split and gallery files, "
