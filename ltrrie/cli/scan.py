@@ -11,13 +11,11 @@ def register(sub) -> None:
 
     p = sub.add_parser("scan", help="find every scene under ROOT (HM3D, MP3D, meshes), write BUILD/scenes/<env>/"
                                     "scene.json and BUILD/scan_report.jsonl",
-                       description="--source and --connectivity are the keys of a `scenes:` entry of the config.")
+                       description="--source, --connectivity and --semantics are the keys of a `scenes:` entry of the "
+                       "config.")
     p.add_argument("root", help="folder with HM3D scene folders, MP3D scans and/or mesh files (mixed is fine)")
     p.add_argument("--out", required=True, help="build folder")
-    add_flags(p, SceneRoot, ["source", "connectivity"])
-    p.add_argument("--no-semantics", action="store_true",
-                   help="load the scenes as if they had no object labels (no objects, no instance ids; config "
-                   "scenes[].semantics: false), e.g. to measure the geometry aim and 3D instances against the labels")
+    add_flags(p, SceneRoot, ["source", "connectivity", "semantics"])
     add_env_flags(p, "scenes (env ids)")
     p.set_defaults(func=run)
 
@@ -43,7 +41,7 @@ def run(args) -> int:
                  "bad_input": bool(r.get("bad_input")), "triangles": 0, "objects": 0, "unmapped": []}
                 for r in results]
 
-    report = scan(args.root, args.out, source=opts.source, semantics=not args.no_semantics, run=load,
+    report = scan(args.root, args.out, source=opts.source, semantics=opts.semantics, run=load,
                   connectivity=opts.connectivity)
     failed = [r for r in report if r["status"] != "ok"]
     for r in report:
