@@ -106,7 +106,8 @@ def test_annotate_init_states_the_study_defaults():
     from annotation_site.studies import DEFAULTS
 
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    init = next(a for a in sub.choices["annotate"]._actions if isinstance(a, argparse._SubParsersAction)).choices["init"]
+    annotate = sub.choices["annotate"]
+    init = next(a for a in annotate._actions if isinstance(a, argparse._SubParsersAction)).choices["init"]
     helps = {s: a.help or "" for a in init._actions for s in a.option_strings}
     for flag, want in (("--per-pair", DEFAULTS["per_pair"]), ("--tasks-per-session", DEFAULTS["tasks_per_session"]),
                        ("--lease-minutes", DEFAULTS["lease_seconds"] / 60)):

@@ -99,7 +99,8 @@ def find_scenes(root, source: str = "auto", **source_options) -> tuple[list[Scen
     (e.g. one MP3D scan in both layouts: the first found loads, the other is reported)."""
     refs = discover(root, source, **source_options)
     if not refs:
-        raise InputError(root, f"no scenes found (sources tried: {source if source != 'auto' else ', '.join(SOURCES.names())})")
+        tried = source if source != "auto" else ", ".join(SOURCES.names())
+        raise InputError(root, f"no scenes found (sources tried: {tried})")
     seen: dict[str, SceneRef] = {}
     unique, duplicates = [], []
     for r in refs:
