@@ -3,13 +3,14 @@ against the same formula in plain numpy, on the same views in one run, and how f
 
 The panoramas are those of a demo MP3D home written in the Matterport3DSimulator's layout (1024 px faces rendered
 by the raycast renderer), read back through the ``mp3d-panoramas`` source; every view index 0..35 of each. Timed:
-the lookup alone (faces decoded beforehand; ``--repeat`` passes of the kernel, best reported, interleaved with one
-numpy pass). Agreement: per pixel the largest difference over the three channels, in grey levels. Also reported:
-decoding a panorama's six JPEG faces, and the whole backend (lookup plus instance ids ray cast from the
-segmentation mesh) per view.
+the lookup alone (faces decoded beforehand; ``--repeat`` passes of the kernel on every core and on one thread, best
+of each reported, interleaved with one numpy pass: numpy runs on one core). Agreement: per pixel the largest
+difference over the three channels, in grey levels. Also reported: decoding a panorama's six JPEG faces, and the
+whole backend (lookup plus instance ids ray cast from the segmentation mesh) per view.
 """
 from __future__ import annotations
 
+import os
 import resource
 import tempfile
 import time
@@ -24,12 +25,14 @@ def add_arguments(p) -> None:
     p.add_argument("--panoramas", type=int, default=3, help="panoramas whose 36 views are timed (default 3)")
     p.add_argument("--face-size", type=int, default=1024, help="skybox face size of the demo home (default 1024, "
                    "the release's)")
-    p.add_argument("--repeat", type=int, default=3, help="timed passes of the kernel (best reported)")
+    p.add_argument("--repeat", type=int, default=5, help="timed passes of the kernel, on every core and on one (best "
+                   "reported)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--root", help="keep the demo home here (default: a temporary folder)")
 
 
 def run(args) -> dict:
+    from ltrrie.geometry.raycast import default_threads
     from ltrrie.sources import discover
     from ltrrie.sources.formats import skybox as sb
     from ltrrie.stages.render.skybox import SkyboxBackend
@@ -54,7 +57,7 @@ def run(args) -> dict:
                  for f, p in zip(faces, panos) for k in range(sb.VIEW_COUNT)]
         out = np.empty((K["height"], K["width"], 3), np.uint8)
         lookup(*views[0], K, out=out)  # compile / load the cached kernel
-        best = np.inf
+        best, best_1 = np.inf, np.inf
         t_numpy = 0.0
         diffs = np.zeros(256, np.int64)
         for rep in range(max(1, args.repeat)):
@@ -62,6 +65,10 @@ def run(args) -> dict:
             for f, pose, T in views:
                 lookup(f, pose, T, K, out=out)
             best = min(best, time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            for f, pose, T in views:
+                lookup(f, pose, T, K, out=out, threads=1)
+            best_1 = min(best_1, time.perf_counter() - t0)
             if rep == 0:  # the numpy pass, between the kernel passes, and the agreement on every view
                 for f, pose, T in views:
                     t1 = time.perf_counter()
@@ -89,6 +96,9 @@ def run(args) -> dict:
             "kernel_views_per_s": round(kernel_vps, 1),
             "numpy_views_per_s": round(numpy_vps, 2),
             "kernel_vs_numpy": round(kernel_vps / numpy_vps, 1),
+            "kernel_threads": int(default_threads() or os.cpu_count() or 1),
+            "kernel_1_thread_views_per_s": round(len(views) / best_1, 1),
+            "kernel_1_thread_vs_numpy": round(len(views) / best_1 / numpy_vps, 1),
             "max_abs_diff": int(np.flatnonzero(diffs)[-1]),
             "within_2_fraction": round(float(diffs[:3].sum() / n_px), 6),
             "identical_fraction": round(float(diffs[0] / n_px), 6),

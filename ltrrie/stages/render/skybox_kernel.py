@@ -62,15 +62,15 @@ def cube_lookup(faces, M, fx, fy, cx, cy, axes, face_of, out):  # pragma: no cov
             v0 = int(v)
             au = u - u0
             av = v - v0
-            du = C if u0 + 1 < N else 0
-            dv = N * C if v0 + 1 < N else 0
-            p00 = ((f * N + v0) * N + u0) * C
+            du = np.uintp(C if u0 + 1 < N else 0)
+            dv = np.uintp(N * C if v0 + 1 < N else 0)
+            p00 = np.uintp(((f * N + v0) * N + u0) * C)  # unsigned: no negative-index wraparound test per load
             w00 = (1.0 - au) * (1.0 - av)
             w01 = au * (1.0 - av)
             w10 = (1.0 - au) * av
             w11 = au * av
             for k in range(C):
-                p = p00 + k
+                p = p00 + np.uintp(k)
                 val = (w00 * flat[p] + w01 * flat[p + du] + w10 * flat[p + dv] + w11 * flat[p + dv + du] + 0.5)
                 out[r, c, k] = np.uint8(min(val, 255.0))
     return out
