@@ -1,4 +1,5 @@
-"""``ltrrie annotate export``: one annotation a line (accepted ones by default), gold tasks left out."""
+"""``ltrrie annotate export``: one annotation a line (accepted ones by default), gold tasks left out; a SoSci
+import's ``respondent_serial`` (``RD01_01``) comes from its interview's session."""
 from __future__ import annotations
 
 import json
@@ -10,7 +11,7 @@ from sqlalchemy import select
 from ltrrie.core.io import atomic_write_text
 
 from annotation_site.db import Database
-from annotation_site.models import Annotation, Annotator, Pair, Study
+from annotation_site.models import Annotation, Annotator, Pair, Study, WorkSession
 from annotation_site.review import annotation_dict, study_qc
 from annotation_site.studies import get_study
 
@@ -25,13 +26,14 @@ def export_rows(db: Database, study_name: Optional[str] = None, statuses: Iterab
         rows = []
         for study in studies:
             result = study_qc(s, study)
-            q = (select(Annotation, Pair, Annotator.hash).join(Pair, Pair.id == Annotation.pair_id)
+            q = (select(Annotation, Pair, Annotator.hash, WorkSession.params).join(Pair, Pair.id == Annotation.pair_id)
                  .join(Annotator, Annotator.id == Annotation.annotator_id)
+                 .outerjoin(WorkSession, WorkSession.id == Annotation.session_id)
                  .where(Annotation.study_id == study.id, Annotation.status.in_(statuses))
                  .order_by(Annotation.created_at, Annotation.id))
             if not include_gold:
                 q = q.where(Annotation.is_gold.is_(False))
-            rows.extend(annotation_dict(a, p, h, study, result) for a, p, h in s.execute(q).all())
+            rows.extend(annotation_dict(a, p, h, study, result, params) for a, p, h, params in s.execute(q).all())
     return rows
 
 

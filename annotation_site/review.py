@@ -93,9 +93,10 @@ def annotation_rows(s, study: Study, limit: int = 20, offset: int = 0, status: O
     if status:
         q = q.where(Annotation.status == status)
     q = q.order_by(Annotation.created_at.desc(), Annotation.id).offset(offset).limit(limit)
+    q = q.add_columns(WorkSession.params).outerjoin(WorkSession, WorkSession.id == Annotation.session_id)
     rows = []
-    for a, p, who in s.execute(q).all():
-        d = annotation_dict(a, p, who.hash, study, result)
+    for a, p, who, params in s.execute(q).all():
+        d = annotation_dict(a, p, who.hash, study, result, params)
         if for_admin_page:
             d.update(is_gold=a.is_gold, platform_id=who.platform_id, target_choice=a.target_choice,
                      receptacle_choice=a.receptacle_choice)
@@ -107,8 +108,20 @@ def annotation_rows(s, study: Study, limit: int = 20, offset: int = 0, status: O
     return rows
 
 
-def annotation_dict(a: Annotation, p: Pair, annotator_hash: str, study: Study, result: qc.StudyQC) -> dict:
-    """One annotation as exported: ltrrie.core.records.Annotation field names, plus the export's own short names."""
+RESPONDENT_SERIAL = "RD01_01"  # the SoSci variable an imported interview keeps in its session's params
+
+
+def respondent_serial(params: Optional[dict]) -> Optional[str]:
+    """The SoSci respondent's serial of an imported interview's session (``RD01_01``), None if empty. Only SoSci
+    imports set it (a site session's params come from the platform's URL or the API client)."""
+    value = str((params or {}).get(RESPONDENT_SERIAL) or "").strip()
+    return value or None
+
+
+def annotation_dict(a: Annotation, p: Pair, annotator_hash: str, study: Study, result: qc.StudyQC,
+                    session_params: Optional[dict] = None) -> dict:
+    """One annotation as exported: ltrrie.core.records.Annotation field names, plus the export's own short names.
+    ``session_params``: its session's, for ``respondent_serial``."""
     from datetime import datetime, timezone
 
     flags = result.annotation_flags.get(a.id, list(a.qc_flags or []))
@@ -135,4 +148,5 @@ def annotation_dict(a: Annotation, p: Pair, annotator_hash: str, study: Study, r
         "qc_flags": flags,
         "created_at": datetime.fromtimestamp(a.created_at, timezone.utc).isoformat(timespec="seconds"),
         "origin": a.origin,
+        "respondent_serial": respondent_serial(session_params) if a.origin == "sosci" else None,
     }

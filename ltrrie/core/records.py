@@ -249,6 +249,8 @@ class Annotation(Record):
     receptacle_class: Optional[str] = None
     reselected: Optional[bool] = Field(None, description="either box was re-selected (a candidate or a drawn box)")
     origin: Optional[str] = Field(None, description="where it was collected: site or sosci")
+    respondent_serial: Optional[str] = Field(None, description="SoSci: the respondent's serial (RD01_01) of the "
+                                             "interview; the {serial} of the lab export's instruction ids")
 
 
 class SampleSide(Record):
@@ -274,6 +276,7 @@ class Sample(Record):
     study: Optional[str] = None
     time_on_task_s: Optional[float] = None
     qc_flags: list[str] = Field(default_factory=list)
+    respondent_serial: Optional[str] = Field(None, description="the annotation's respondent_serial (SoSci RD01_01)")
 
 
 # Records whose JSON Schema is written to schemas/<name>.schema.json

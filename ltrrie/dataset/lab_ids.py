@@ -8,9 +8,13 @@ contain ``npy``, ``jpg`` or ``features`` (an ``x`` is put after their first lett
 - environment: the scene's own id from BUILD/scenes/<env_id>/scene.json (``scene_id``: the HM3D hash such as
   ``TEEsavR23oF``, the MP3D scan, a file stem), else the env_id without its source prefix;
 - image: the view id (``vp0003_c`` -> ``vp0003c``);
-- a group of environments (one gallery): its members' lab ids joined by ``-`` in env_id order.
+- a group of environments (one gallery): its members' lab ids joined by ``-`` in env_id order;
+- the ``{serial}`` of an instruction id ``{env}_target_{img}_to_dest_{img}_{serial}``: the respondent's serial
+  (SoSci ``RD01_01``, as the lab's create_database_json.py takes it) where the instruction has one, else the
+  export's serial (the instructions of the same image pair counted in sample-id order).
 
-Two ids that come out the same get ``x2``, ``x3``, ... in sorted order of the originals, so the map is one to one.
+Two ids that come out the same get ``x2``, ``x3``, ... in sorted order of the originals, so the map is one to one
+(serials: among the instructions of the same image pair).
 """
 from __future__ import annotations
 
@@ -77,3 +81,17 @@ def image_ids(view_ids: Iterable[str]) -> dict[str, str]:
 
 def group_id(members: Iterable[str], lab_env: dict[str, str]) -> str:
     return "-".join(lab_env[e] for e in sorted(members))
+
+
+def instruction_serials(instructions: Iterable[tuple[str, Optional[str]]]) -> dict[str, str]:
+    """(export instruction_id, respondent serial or None) -> {instruction_id: the lab serial}; unique among the
+    instructions of one image pair (the ids that differ only in the serial)."""
+    by_pair: dict[str, dict[str, str]] = {}
+    for iid, respondent in instructions:
+        pair, own = iid.rsplit("_", 1)
+        given = _NOT_ALNUM.sub("", respondent or "")
+        by_pair.setdefault(pair, {})[iid] = clean(given) if given else own
+    out: dict[str, str] = {}
+    for cleaned in by_pair.values():
+        out.update(unique(cleaned, cleaned))
+    return out

@@ -4,8 +4,9 @@ Input: BUILD/pairs.jsonl (:class:`ltrrie.core.records.Pair`) and the annotation 
 one accepted annotation a line. The reader is tolerant about the annotation file's naming, because two spellings
 exist for some fields: ``annotator`` or ``annotator_hash``, ``seconds`` or ``time_on_task_s``; the classes and
 instance ids of re-selected boxes come as ``target_class`` / ``target_instance_id`` (same for the receptacle) and
-fall back to the pair's own. Nothing is skipped silently: an annotation of an unknown pair, a repeated
-annotation id, a missing field or a rejected annotation is an error naming the file and line.
+fall back to the pair's own; ``respondent_serial`` (a SoSci import's RD01_01) is kept. Nothing is skipped
+silently: an annotation of an unknown pair, a repeated annotation id, a missing field or a rejected annotation is an
+error naming the file and line.
 """
 from __future__ import annotations
 
@@ -74,6 +75,14 @@ def _side(pair_side, ann: dict, role: str, path, line) -> SampleSide:
                       reselected=bool(reselected))
 
 
+def _serial(value) -> Optional[str]:
+    """A SoSci respondent serial as text (the site exports it as text; a hand-made file may give a number)."""
+    if value is None or isinstance(value, bool):
+        return None
+    text = str(value).strip()
+    return text or None
+
+
 def build_samples(build, annotations_path) -> list[Sample]:
     """Join every annotation line with its pair; samples come out sorted by (env_id, pair_id, annotation_id)."""
     annotations_path = Path(annotations_path)
@@ -113,6 +122,7 @@ def build_samples(build, annotations_path) -> list[Sample]:
             annotator_hash=_first(ann, "annotator", "annotator_hash"), study=ann.get("study"),
             time_on_task_s=float(seconds) if seconds is not None else None,
             qc_flags=list(ann.get("qc_flags") or []),
+            respondent_serial=_serial(ann.get("respondent_serial")),
         ))
     samples.sort(key=lambda s: (s.env_id, s.pair_id, s.sample_id))
     return samples

@@ -160,6 +160,8 @@ def test_import_the_labs_download(study, tmp_path, capsys):
     exported = {r["annotation_id"]: r for r in export_rows(db, "s1", ("pending",))}
     third = [a for a, _, params in anns if params["CASE"] == "3"]
     assert len(third) == 30 and all("duplicate_own" in exported[a.id]["qc_flags"] for a in third)  # flagged, kept
+    assert {exported[a.id]["respondent_serial"] for a, _ in first.values()} == {"483920"}  # RD01_01, exported
+    assert {exported[a.id]["respondent_serial"] for a in third} == {"774411"}
     # importing again adds nothing
     assert main(["annotate", "import", db_url, str(f), "--format", "sosci"]) == 0
     again = json.loads(capsys.readouterr().out)

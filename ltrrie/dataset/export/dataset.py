@@ -5,7 +5,8 @@ candidates.jsonl, and builds one record per instruction:
 
 - ``image_id`` of an image is ``{env_id}_{view_id}``; the image file is ``images/{env_id}/{view_id}{ext}``.
 - ``instruction_id`` is ``{env}_target_{target view}_to_dest_{receptacle view}_{serial}`` (the lab's form), the
-  serial counting the instructions of the same image pair in sample-id order.
+  serial counting the instructions of the same image pair in sample-id order (the lab export's ids take a SoSci
+  respondent's serial instead where the sample has one: :mod:`ltrrie.dataset.lab_ids`).
 - The gallery of an environment is every image that a sample of that environment uses (as target or
   receptacle image); an environment is in one split only, so this is also "the images of its split and
   environment". ``relevant_image_ids`` of a side are the gallery images that show the same instance (a kept
@@ -61,6 +62,7 @@ class DatasetRecords:
     info: dict = field(default_factory=dict)
     gallery_of: dict[str, str] = field(default_factory=dict)  # env_id -> gallery_id
     lab_env: dict[str, str] = field(default_factory=dict)  # env_id -> lab environment id
+    respondent_serial: dict[str, str] = field(default_factory=dict)  # sample_id -> SoSci RD01_01, where there is one
 
     def groups(self, split: str) -> dict[str, dict]:
         """gallery_id -> {"source", "environments"} of the split's groups that hold exported environments (every
@@ -201,7 +203,8 @@ def collect(build) -> DatasetRecords:
     ids = [r["instruction_id"] for split in SPLITS for r in records[split]]
     assert len(ids) == len(set(ids)), "instruction ids are unique"
     return DatasetRecords(build, records, images, split_doc, gallery_of=gallery_of,
-                          lab_env={e: lab_env[e] for e in by_env})
+                          lab_env={e: lab_env[e] for e in by_env},
+                          respondent_serial={s.sample_id: s.respondent_serial for s in samples if s.respondent_serial})
 
 
 def open_dataset(dataset) -> Path:

@@ -50,7 +50,8 @@ class LabPseudoGT(Record):
 
 class LabRecord(Record):
     """A record of lab/data/{hm3d/hm3d_dataset,ltrpo_dataset}/*.json (database and per-split files)."""
-    instruction_id: str = Field(description="{env}_target_{img}_to_dest_{img}_{serial}: no '_' inside env or img")
+    instruction_id: str = Field(description="{env}_target_{img}_to_dest_{img}_{serial}: no '_' inside env or img; "
+                                "serial = the SoSci respondent's RD01_01 where there is one")
     mode: Literal["<target>", "<destination>"]
     instruction: str
     gpt3_embeddings: "str | list[float]" = Field(description="path of the ada embedding .npy (their GPT step saves "

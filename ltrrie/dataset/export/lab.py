@@ -6,9 +6,10 @@ lab/README.md and in the README's "Training with the lab's code".
 
 - ``data/hm3d/hm3d_dataset/hm3d_database.json``, ``data/ltrpo_dataset/ltrpo_database.json``: every split, two
   records per instruction (``<target>`` then ``<destination>``), the fields of their ``create_database_json.py``
-  (``instruction_id`` ``{env}_target_{img}_to_dest_{img}_{serial}``, ``mode``, ``instruction``, ``gpt3_embeddings``
-  (where their GPT step saves it), ``gt_bbox_id`` ``["image_{env}_{img}"]``, ``image_path``, ``environment`` (the bare
-  scene id), ``full_image_feature_path``, ``full_image_feature_path_2d``, ``other``: this dataset's record) and the
+  (``instruction_id`` ``{env}_target_{img}_to_dest_{img}_{serial}``, the serial a SoSci respondent's ``RD01_01``
+  where the instruction has one, ``mode``, ``instruction``, ``gpt3_embeddings`` (where their GPT step saves it),
+  ``gt_bbox_id`` ``["image_{env}_{img}"]``, ``image_path``, ``environment`` (the bare scene id),
+  ``full_image_feature_path``, ``full_image_feature_path_2d``, ``other``: this dataset's record) and the
   "no LLM output" values their loader accepts: ``instruction_chatgpt`` and ``llm_data.destination`` /
   ``llm_data.modified_instruction`` ``NA``. ``hm3d_database_no_gpt.json``: the same without those (what their
   ``save_openai_api_results.py`` reads).
@@ -41,7 +42,7 @@ from ltrrie.core import layout
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import atomic_write_text, default_file_mode, write_json
 from ltrrie.dataset.export.dataset import DatasetRecords
-from ltrrie.dataset.lab_ids import image_ids
+from ltrrie.dataset.lab_ids import image_ids, instruction_serials
 
 DIR = "lab"
 CARD_LINE = ("`lab/`: a `data/` folder for the lab's training code (RelaX-Former): database and per-split JSON "
@@ -110,6 +111,8 @@ class LabTree:
         self.lab_img = {env: image_ids(views) for env, views in env_views.items()}
         self.lab_env = data.lab_env
         self.scenes = {env: _scene(data.build, env) for env in env_views}
+        self.serials = instruction_serials((r["instruction_id"], data.respondent_serial.get(r["sample_id"]))
+                                           for r in data.all_records())
         self._build()
 
     # ids and paths of one image
@@ -130,7 +133,7 @@ class LabTree:
         env = self.lab_env[rec["env_id"]]
         t_img = self.lab_img[rec["env_id"]][rec["target"]["view_id"]]
         r_img = self.lab_img[rec["env_id"]][rec["receptacle"]["view_id"]]
-        serial = rec["instruction_id"].rsplit("_", 1)[1]
+        serial = self.serials[rec["instruction_id"]]
         iid = f"{env}_target_{t_img}_to_dest_{r_img}_{serial}"
         if iid in self.ids["instructions"]:
             raise InputError(self.data.build, f"lab instruction id {iid} names two instructions")
@@ -144,7 +147,8 @@ class LabTree:
         other = {"split": rec["split"], "original_split": self.scenes.get(rec["env_id"], {}).get("split_hint"),
                  "source": rec["source"], "env_id": rec["env_id"], "gallery_id": rec.get("gallery_id"),
                  "instruction_id": rec["instruction_id"], "sample_id": rec["sample_id"], "pair_id": rec["pair_id"],
-                 "annotator": rec["annotator"], "targ": side(rec["target"]), "dest": side(rec["receptacle"])}
+                 "annotator": rec["annotator"], "respondent_serial": self.data.respondent_serial.get(rec["sample_id"]),
+                 "targ": side(rec["target"]), "dest": side(rec["receptacle"])}
         out = []
         for mode, key, _ in MODES:
             p = self.paths(part, rec[key]["image_id"])
