@@ -144,13 +144,14 @@ def many_envs(n_hm3d: int, n_mp3d: int, seed: int = 0, max_pairs: int = 4) -> di
     return out
 
 
-def synthetic_samples(n_envs: int = 800, n_samples: int = 7000, n_mp3d: int = 90, seed: int = 0):
-    """Sample records (no files) for speed tests: uneven environments, as ltrrie.bench.split generates them."""
+def synthetic_samples(seed: int = 0, **sizes):
+    """Sample records (no files) for speed tests: uneven environments, as ltrrie.bench.split generates them (its
+    defaults, or ``sizes``: n_envs, n_samples, n_mp3d, mp3d_samples)."""
     from ltrrie.bench.split import synthetic_environments
     from ltrrie.core.records import Sample, SampleSide
 
     out = []
-    for e in synthetic_environments(n_envs, n_samples, n_mp3d, seed):
+    for e in synthetic_environments(seed=seed, **sizes):
         for i in range(e.samples):
             side = SampleSide(view_id=f"v{i}", image=f"scenes/{e.env_id}/images/v{i}.jpg", bbox=[0, 0, 10, 10],
                               class_="cup", instance_id=1)

@@ -34,13 +34,6 @@ def _planted(groups: dict, seed: int, extra: list[int] = ()):
 
 PAPER_GROUPS = {("test", "hm3d"): (182, 40), ("test", "mp3d"): (231, 2), ("val", "hm3d"): (183, 40),
                 ("val", "mp3d"): (171, 2), ("train", "hm3d"): (2935, 630), ("train", "mp3d"): (2879, 60)}
-# the targets of the earlier paper breakdown (HM3D 261 / 31 + MP3D 93 / 11 in val, 236 / 24 + 177 / 18 in test):
-# reachable on the bench's synthetic environments, whose MP3D scans are as small as the HM3D scenes
-SYNTHETIC_TARGETS = {"train": {"samples": 5814, "environments": 690},
-                     "val": {"samples": 354, "environments": 42, "sources": {
-                         "hm3d": {"samples": 261, "environments": 31}, "mp3d": {"samples": 93, "environments": 11}}},
-                     "test": {"samples": 413, "environments": 42, "sources": {
-                         "hm3d": {"samples": 236, "environments": 24}, "mp3d": {"samples": 177, "environments": 18}}}}
 
 
 def _check_exact(a, targets):
@@ -132,7 +125,7 @@ def test_assign_with_more_environments_than_targets_leaves_the_rest_unused():
 
 
 def test_assign_is_seeded_and_deterministic():
-    envs = synthetic_environments(300, 2600, 40, seed=3)
+    envs = synthetic_environments(300, 2600, 40, seed=3, mp3d_samples=None)
     targets = parse_targets({"val": {"samples": 120, "environments": 14}, "test": {"samples": 150, "environments": 16}})
     a1, a2, b = assign(envs, targets, 7), assign(list(reversed(envs)), targets, 7), assign(envs, targets, 8)
     assert a1.split_of == a2.split_of
@@ -142,7 +135,7 @@ def test_assign_is_seeded_and_deterministic():
 
 
 def test_small_splits_are_not_biased_towards_small_or_large_environments():
-    envs = synthetic_environments(400, 3500, 0, seed=1)
+    envs = synthetic_environments(400, 3500, 0, seed=1, mp3d_samples=None)
     mean_size = sum(e.samples for e in envs) / len(envs)
     targets = parse_targets({"val": {"samples": round(30 * mean_size), "environments": 30},
                              "test": {"environments": 30, "samples": round(30 * mean_size)}})
@@ -167,9 +160,10 @@ def test_unreachable_targets_report_the_difference():
 
 
 def test_split_is_fast_and_exact_on_800_envs_7000_samples():
-    targets = parse_targets(SYNTHETIC_TARGETS)
+    targets = load_targets("paper")
     for seed in range(3):
-        envs = environments_of(synthetic_samples(800, 7000, 90, seed))
+        envs = environments_of(synthetic_samples(seed))
+        assert (len(envs), sum(e.samples for e in envs)) == (800, 7000)
         t0 = time.perf_counter()
         a = assign(envs, targets, seed)
         dt = time.perf_counter() - t0
@@ -251,13 +245,28 @@ def test_bad_annotations_name_file_and_line(tmp_path, edit, msg):
     assert main(["split", str(fb.build), "--annotations", str(fb.annotations)]) == 2
 
 
-def test_bench_split_json(capsys, tmp_path):
-    (tmp_path / "t.json").write_text(json.dumps(SYNTHETIC_TARGETS))
-    assert main(["bench", "split", "--json", "--seeds", "2", "--targets", str(tmp_path / "t.json")]) == 0
+def test_bench_split_json(capsys):
+    assert main(["bench", "split", "--json"]) == 0  # the defaults: paper targets, 800 envs, 5 seeds
     r = json.loads(capsys.readouterr().out)
-    assert r["dp_exact"]["exact_runs"] == 2 and r["dp_exact"]["max_abs_diff"] == 0
+    assert (r["targets"], r["environments"], r["samples"], r["mp3d_environments"]) == ("paper", 800, 7000, 40)
+    assert r["dp_exact"]["runs"] == 5 and r["dp_exact"]["exact_runs"] == 5 and r["dp_exact"]["max_abs_diff"] == 0
     assert r["dp_exact"]["seconds_max"] < 2.0
-    assert r["shuffle_greedy"]["runs"] == 2
+    assert r["shuffle_greedy"]["runs"] == 5 and r["shuffle_greedy"]["sum_abs_diff_mean"] > 0
+
+
+def test_bench_split_synthetic_environments_are_sized_like_ltrrie_fc():
+    envs = synthetic_environments()
+    mp3d = sorted(e.samples for e in envs if e.source == "mp3d")
+    hm3d = [e.samples for e in envs if e.source == "hm3d"]
+    assert (len(mp3d), sum(mp3d), len(hm3d), sum(hm3d)) == (40, 4000, 760, 3000)
+    assert mp3d[4] >= 40 and mp3d[-1] <= 300 and 80 <= mp3d[20] <= 120  # about 100 a scan
+    assert max(hm3d) < mp3d[0] and min(hm3d) >= 1
+    assert synthetic_environments(seed=1) != envs and synthetic_environments() == envs
+    same_mean = synthetic_environments(300, 2600, 40, mp3d_samples=None)
+    assert sum(e.samples for e in same_mean if e.source == "mp3d") == round(2600 * 40 / 300)
+    with pytest.raises(ValueError, match="at least one sample each"):
+        synthetic_environments(300, 2600, 40)  # 4,000 samples do not fit in 2,600
+    assert main(["bench", "split", "--samples", "3000"]) == 2
 
 
 def test_scaled_targets_keep_the_paper_shares():
