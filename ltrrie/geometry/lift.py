@@ -48,7 +48,7 @@ import numpy as np
 
 @dataclass
 class LiftParams:
-    max_samples: int = 1600  # pixels sampled per box at most (a regular grid)
+    max_samples: int = 800  # pixels sampled per box at most (a regular grid)
     floor_tolerance: float = 0.04  # points this close above the floor (or below it) are floor
     jump_abs: float = 0.04  # metres: grid neighbours further apart in depth than jump_abs + jump_rel * depth * stride
     jump_rel: float = 0.025  # are on two sides of a depth edge
@@ -290,16 +290,19 @@ def lift_box(depth: np.ndarray, intrinsics, camera_to_world, bbox: Sequence[floa
                   samples=n_part, area_px=float(n_part * stride * stride))
 
 
-def estimate_floor_z(points_z: np.ndarray, camera_z: float, bin_size: float = 0.02) -> Optional[float]:
-    """World height of the floor from the heights of a view's (or an environment's) points: the densest layer at
-    least 0.3 m below the camera; None when no point is that low."""
+def estimate_floor_z(points_z: np.ndarray, camera_z: float, bin_size: float = 0.02,
+                     dense: float = 0.3) -> Optional[float]:
+    """World height of the floor from the heights of points seen by cameras at about ``camera_z`` (one view's, or
+    an environment's): the lowest layer at least 0.3 m below the camera holding ``dense`` of the densest layer's
+    points (a table top seen up close may hold more points than the floor, but it is higher); None when no point is
+    that low."""
     z = np.asarray(points_z, dtype=np.float64)
     z = z[np.isfinite(z) & (z < camera_z - 0.3)]
     if len(z) < 10:
         return None
     lo = float(z.min())
     counts = np.bincount(np.floor((z - lo) / bin_size).astype(np.int64))
-    b = int(np.argmax(counts))
+    b = int(np.argmax(counts >= dense * counts.max()))
     return lo + (b + 0.5) * bin_size
 
 

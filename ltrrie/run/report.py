@@ -53,6 +53,11 @@ def _img(src: str, alt: str, width: int = 320) -> str:
     return f'<img src="{html.escape(src)}" alt="{html.escape(alt)}" width="{width}" loading="lazy">'
 
 
+def _shares(counts: dict | None, names: dict) -> str:
+    """"geometry 20" / "labels 12, geometry 3" from a count dict (names: key -> shown name)."""
+    return ", ".join(f"{names.get(k, k)} {n}" for k, n in sorted((counts or {}).items(), key=lambda kv: -kv[1]))
+
+
 def render_html(build: Path, report: dict) -> str:
     rows = []
     for r in report["per_environment"]:
@@ -62,10 +67,19 @@ def render_html(build: Path, report: dict) -> str:
             status = "ok (up to date)"
         err = html.escape(r.get("error", "")) if r.get("status") == "error" else ""
         drops = ", ".join(f"{k}: {v}" for k, v in (c.get("dropped") or {}).items())
+        aim = _shares(c.get("aim"), {"labels": "labels", "geometry": "geometry"})
+        if c.get("segments"):
+            aim += f" ({c['segments']} segments)"
+        detector = ", ".join(sorted(c.get("detector") or {}))
+        instances = _shares(c.get("instances"), {"scene": "scene labels", "associated": "associated in 3D",
+                                                  "none": "none"})
+        if c.get("associated_instances"):
+            instances += f" ({c['associated_instances']} instances)"
         rows.append(
             f"<tr class='{html.escape(r.get('status', ''))}'><td>{html.escape(r['env_id'])}</td><td>{html.escape(str(status))}</td>"
             f"<td>{c.get('floors', '')}</td><td>{c.get('viewpoints', '')}</td><td>{c.get('views', '')}</td>"
-            f"<td>{c.get('detections', '')}</td><td>{html.escape(drops)}</td><td>{c.get('pairs', '')}</td>"
+            f"<td>{html.escape(aim)}</td><td>{c.get('detections', '')}</td><td>{html.escape(detector)}</td>"
+            f"<td>{html.escape(instances)}</td><td>{html.escape(drops)}</td><td>{c.get('pairs', '')}</td>"
             f"<td>{r.get('seconds', '')}</td><td>{r.get('peak_rss_mb', '')}</td><td>{html.escape(r.get('stage', '') if err else '')} {err}</td></tr>")
     pictures = []
     for r in report["per_environment"]:
@@ -96,7 +110,8 @@ tr.error{{background:#fdd}}.pair{{display:inline-block;margin:4px}}section{{marg
 <p>{report['environments']['ok']} of {report['environments']['total']} environments ok, {report['environments']['failed']} failed,
 {report['environments']['skipped_up_to_date']} up to date; {report['seconds']} s with {report['workers']} {report['executor']} workers.
 Totals: {t['views']} views, {t['detections']} detections, {t['candidates']} kept, {t['pairs']} pairs; drops {html.escape(json.dumps(t['dropped']))}.</p>
-<table><tr><th>environment</th><th>status</th><th>floors</th><th>viewpoints</th><th>views</th><th>detections</th><th>dropped</th>
+<table><tr><th>environment</th><th>status</th><th>floors</th><th>viewpoints</th><th>views</th><th>aim</th><th>detections</th>
+<th>detector</th><th>instances of the kept boxes</th><th>dropped</th>
 <th>pairs</th><th>seconds</th><th>peak MB</th><th>error</th></tr>{''.join(rows)}</table>
 {''.join(f"<p class='error'>{html.escape(json.dumps(p))}</p>" for p in report['problems'])}
 <p>All views with kept and dropped boxes: <a href="preview/index.html">preview/index.html</a></p>

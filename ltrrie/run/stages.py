@@ -65,11 +65,12 @@ class Stage:
 
 STAGES: tuple[Stage, ...] = (
     Stage("viewpoints", "ltrrie.stages.viewpoints:viewpoints_env", "ltrrie.stages.viewpoints:ViewpointOptions",
-          ("viewpoints.jsonl", "camera.json", "topdown_floor*.png")),
+          ("viewpoints.jsonl", "camera.json", "topdown_floor*.png", "segments.jsonl")),
     Stage("render", "ltrrie.stages.render.stage:render_env", "ltrrie.stages.render.stage:RenderOptions",
           ("views.jsonl", "images/*", "depth/*", "instances/*")),
     Stage("detect", "ltrrie.stages.detect:detect_env", "ltrrie.stages.detect:DetectOptions", ("detections.jsonl",)),
-    Stage("filter", "ltrrie.stages.filters:filter_env", "ltrrie.stages.filters:FilterOptions", ("candidates.jsonl", "dropped.jsonl")),
+    Stage("filter", "ltrrie.stages.filters:filter_env", "ltrrie.stages.filters:FilterOptions",
+          ("candidates.jsonl", "dropped.jsonl", "instances.jsonl")),
     Stage("pair", "ltrrie.stages.pairing:pair_env", "ltrrie.stages.pairing:PairOptions", ("pairs.jsonl",)),
 )
 

@@ -77,6 +77,14 @@ def env_counts(env_dir: Path) -> dict:
     counts["views"] = _count_lines(env_dir / layout.VIEWS)
     counts["detections"] = _count_lines(env_dir / layout.DETECTIONS)
     counts["candidates"] = _count_lines(env_dir / layout.CANDIDATES)
+    # what the viewpoints aimed at, which detector ran, where the kept boxes' instances come from (report.html)
+    for key, name, field in (("aim", layout.VIEWPOINTS, "aim_source"), ("detector", layout.DETECTIONS, "detector"),
+                             ("instances", layout.CANDIDATES, "instance_source")):
+        if (env_dir / name).exists():
+            counts[key] = dict(sorted(collections.Counter(str(r.get(field) or "none")
+                                                          for r in iter_jsonl(env_dir / name)).items()))
+    counts["segments"] = _count_lines(env_dir / layout.SEGMENTS)
+    counts["associated_instances"] = _count_lines(env_dir / layout.INSTANCES)
     reasons: collections.Counter = collections.Counter()
     if (env_dir / layout.DROPPED).exists():
         reasons.update(d.get("reason", "?") for d in iter_jsonl(env_dir / layout.DROPPED))

@@ -13,7 +13,7 @@ In order (the first that fails names the reason):
               boxes-only detectors (:mod:`ltrrie.stages.instances`; a view without depth lists the check in the
               detection's ``not_checked``), and once their boxes are associated into instances, from the
               projection of the instance's 3D box (what the depth inside one box cannot see: a chair mostly
-              behind a table shows only its back in its box), with the ``aabb`` threshold.
+              behind a table shows only its back in its box; ``instances.min_instance_fraction``).
 ``artifact``  the box and a margin around it (``context`` of its size) hold too many pixels with no depth (no hit:
               a hole in the scan or open sky), or too many "pits": pixels farther than ``(1 + jump_ratio)`` times
               both neighbours ``jump_px`` away on one axis, which is what a hole in a reconstructed surface looks like
@@ -238,9 +238,9 @@ def filter_env(build, env_id: str, opts: Optional[FilterOptions] = None, seed: i
                                         lambda d, v: passes_before_occluded(d, v, opts))
     kept, dropped = apply_filters(detections, views, opts)
     found, assigned = instances.assign(kept, scene, opts.instances, lifted, instances.read_segments(env))
-    if opts.occluded.enabled and found:
+    if opts.occluded.enabled and opts.instances.min_instance_fraction > 0 and found:
         kept, hidden, found = instances.occluded_by_instance(kept, found, views, lifted,
-                                                             opts.occluded.min_visible_fraction_aabb, assigned)
+                                                             opts.instances.min_instance_fraction, assigned)
         dropped += [DroppedDetection(**d.model_dump(by_alias=True), reason="occluded", detail=why)
                     for d, why in hidden]
     write_jsonl(env / layout.CANDIDATES, kept)

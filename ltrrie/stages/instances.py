@@ -19,8 +19,8 @@ Compatible classes: the same class, or (``groups: mpcat40``) classes of one role
 than the catch-all ones (objects, misc, furniture, appliances, table): dresser / nightstand / chest of drawers,
 chair / armchair, shelf / bookshelf, table / desk / coffee table, ...
 
-The floor under a view is the floor of its ``floor_index`` in scene.json, else (robot logs, photos) the densest
-layer of the view's points at least 0.3 m under the camera.
+The floor under a view is the floor of its ``floor_index`` in scene.json, else (robot logs, photos) the lowest
+dense layer of the points of the environment's views at least 0.3 m under the cameras.
 """
 from __future__ import annotations
 
@@ -49,8 +49,11 @@ class InstanceOptions(BaseModel):
     tau_abs: float = Field(0.1, ge=0, description="metres: two detections of an instance are at most tau_abs + "
                            "tau_rel * the larger object size apart")
     tau_rel: float = Field(0.5, ge=0)
-    max_samples: int = Field(1600, ge=16, description="depth samples per box at most")
+    max_samples: int = Field(800, ge=16, description="depth samples per box at most")
     min_span: float = Field(0.5, gt=0, le=1, description="the object's part spans this share of the box at least")
+    min_instance_fraction: float = Field(
+        0.15, ge=0, le=1, description="drop as occluded a box showing less than this share of its instance's "
+        "projected 3D box (0: off; the box of all the instance's views is larger than the object, so this is low)")
 
     def lift_params(self) -> LiftParams:
         return LiftParams(max_samples=self.max_samples, min_span=self.min_span)
@@ -72,20 +75,42 @@ def _floor_heights(scene: Scene) -> dict[int, float]:
     return {f.index: float(f.height) for f in scene.floors}
 
 
-def _view_floor(view, depth: np.ndarray, floors: dict[int, float]) -> Optional[float]:
+def _point_heights(view, depth: np.ndarray, step: int = 8) -> np.ndarray:
     rec = view.record
-    if rec.floor_index is not None and rec.floor_index in floors:
-        return floors[rec.floor_index]
     T = np.asarray(rec.camera_to_world, dtype=np.float64)
     intr = rec.intrinsics
     H, W = depth.shape
-    rows, cols = np.mgrid[0:H:8, 0:W:8]
+    rows, cols = np.mgrid[0:H:step, 0:W:step]
     d = depth[rows, cols].astype(np.float64)
     ok = d > 0
     cam = np.stack([(cols[ok] + 0.5 - intr.cx) / intr.fx * d[ok], (rows[ok] + 0.5 - intr.cy) / intr.fy * d[ok], d[ok]],
                    axis=-1)
-    z = cam @ T[2, :3] + T[2, 3]
-    return estimate_floor_z(z, float(T[2, 3]))
+    return cam @ T[2, :3] + T[2, 3]
+
+
+def environment_floor(views: dict, sample: int = 40) -> Optional[float]:
+    """The floor under a robot's or a camera's views (no floors in scene.json): the lowest dense layer of the points
+    of up to ``sample`` views spread over the run, relative to the cameras' median height."""
+    with_depth = [v for _, v in sorted(views.items()) if v.record.depth is not None]
+    if not with_depth:
+        return None
+    picked = with_depth[:: max(1, len(with_depth) // sample)][:sample]
+    zs, cams = [], []
+    for v in picked:
+        depth = v.depth_m()
+        if depth is None:
+            continue
+        zs.append(_point_heights(v, depth, 16))
+        cams.append(float(np.asarray(v.record.camera_to_world)[2][3]))
+        v.drop_pixels()
+    return estimate_floor_z(np.concatenate(zs), float(np.median(cams))) if zs else None
+
+
+def _view_floor(view, floors: dict[int, float], env_floor: Optional[float]) -> Optional[float]:
+    rec = view.record
+    if rec.floor_index is not None and rec.floor_index in floors:
+        return floors[rec.floor_index]
+    return env_floor
 
 
 def prepare(detections: list[Detection], views: dict, scene: Scene, opts: InstanceOptions,
@@ -97,6 +122,7 @@ def prepare(detections: list[Detection], views: dict, scene: Scene, opts: Instan
     sizes: dict[int, float] = {}
     areas: dict[int, float] = {}
     floors = _floor_heights(scene)
+    env_floor = None if floors else environment_floor(views)
     params = opts.lift_params()
     by_view: dict[str, list[Detection]] = collections.defaultdict(list)
     for d in detections:
@@ -121,7 +147,7 @@ def prepare(detections: list[Detection], views: dict, scene: Scene, opts: Instan
         if not todo:
             continue
         depth = view.depth_m()
-        floor_z = _view_floor(view, depth, floors)
+        floor_z = _view_floor(view, floors, env_floor)
         for d in todo:
             r = lift_box(depth, view.record.intrinsics, view.record.camera_to_world, d.bbox, floor_z,
                          target=d.role == "target", params=params)

@@ -4,7 +4,8 @@ Hard rules: the two images differ; the target and the receptacle are different i
 already rest on or in that receptacle (3D boxes from scene.json, or for instances associated from boxes-only
 detections the boxes of ``instances.jsonl``: the target's footprint centre lies over the receptacle's footprint and
 its bottom lies within the receptacle's height band, both with ``rest_margin``, or ``rest_margin_associated`` for
-associated instances, whose boxes are the lifted points of what the views saw); at most
+associated instances, whose boxes are the lifted points of what the views saw; where boxes were associated, one
+that could not be placed in 3D is not paired); at most
 one pair per (target instance, receptacle instance); one image serves in at most ``max_image_uses`` pairs.
 
 Balance: pairs are picked greedily, each time the allowed combination whose target class and receptacle class have
@@ -93,8 +94,12 @@ def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection]
     ``instance_boxes``: world boxes of the associated instances (instances.jsonl) by instance id."""
     env_id = scene.env_id
     cands = [c for c in candidates if c.view_id in views]
-    targets = [(i, c) for i, c in enumerate(cands) if c.role == "target"]
-    recs = [(j, c) for j, c in enumerate(cands) if c.role == "receptacle"]
+    # where boxes were associated into 3D instances, a box that could not be placed (no depth in it) cannot be
+    # checked against the hard rules: it stays a candidate box on the pair sides but is not paired itself
+    placed_only = any(c.instance_source == "associated" for c in cands)
+    pairable = [c.instance_id is not None or not placed_only for c in cands]
+    targets = [(i, c) for i, c in enumerate(cands) if c.role == "target" and pairable[i]]
+    recs = [(j, c) for j, c in enumerate(cands) if c.role == "receptacle" and pairable[j]]
     aabb = {o.instance_id: o.aabb for o in scene.objects}
     associated = set(instance_boxes or {}) - set(aabb)
     aabb.update({k: v for k, v in (instance_boxes or {}).items() if k in associated})
