@@ -23,9 +23,11 @@ def register(sub) -> None:
 
 def _summary(r: dict) -> None:
     c = r["counts"]
-    print(f"{r['env_id']}: {c['floors']} floor(s), {c['grid_points']} grid points, {c['viewpoints']} viewpoints, "
-          f"{c['framed']} with the aimed object's box in the picture ({c['no_visible_object']} sampled points saw "
-          "no object)", file=sys.stderr)
+    aim = ", ".join(f"{k} {n}" for k, n in sorted((c.get("aim_source") or {}).items()))
+    seg = f", {c['segments']} segments" if c.get("segments") else ""
+    print(f"{r['env_id']}: {c['floors']} floor(s), {c['grid_points']} grid points, {c['viewpoints']} viewpoints "
+          f"(aimed by {aim or 'nothing'}{seg}), {c['framed']} with the aimed object's box in the picture "
+          f"({c['no_visible_object']} sampled points saw no object)", file=sys.stderr)
 
 
 def run(args) -> int:
