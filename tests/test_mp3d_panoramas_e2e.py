@@ -284,7 +284,8 @@ def test_build_config(homes, tmp_path):
     cfg = Path(__file__).resolve().parents[1] / "pipelines" / "mp3d_panoramas.yaml"
     out = tmp_path / "build"
     rc = main(["build", str(cfg), "--out", str(out), "--quiet", "--workers", "1",
-               "--set", f"scenes.0.root={root / 'pano'}", "--set", f"scenes.0.connectivity={root / 'pano' / 'mp3d' / 'connectivity'}"])
+               "--set", f"scenes.0.root={root / 'pano'}",
+               "--set", f"scenes.0.connectivity={root / 'pano' / 'mp3d' / 'connectivity'}"])
     assert rc == 0
     views = read_jsonl(out / "scenes" / pano.env_id / "views.jsonl", View)
     assert views and all(v.renderer == "skybox" and v.elevation_deg == 0.0 for v in views)

@@ -90,7 +90,8 @@ def test_connectivity_folder(demo, tmp_path):
     assert rec["files"]["connectivity"] == str(elsewhere / conn.name)
     with pytest.raises(InputError, match="--connectivity: not a folder"):
         scan(raw, tmp_path / "c", connectivity=tmp_path / "nothing")
-    with pytest.raises(LtrrieError, match=r"connectivty belong to none of the sources .* \(their options: connectivity\)"):
+    with pytest.raises(LtrrieError,
+                       match=r"connectivty belong to none of the sources .* \(their options: connectivity\)"):
         discover(raw, connectivty=str(elsewhere))
 
 

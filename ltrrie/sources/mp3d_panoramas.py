@@ -224,8 +224,9 @@ def load(ref: SceneRef) -> LoadedScene:
     panoramas, counts = read_panoramas(conn, skybox_dir, warnings)
     if not panoramas:
         first = next((w for w in warnings), None)
+        why = f"; first: {first}" if first else ""
         raise InputError(files["connectivity"], f"no panorama of {scan} loads ({counts['entries']} entries, "
-                                                f"{counts['excluded']} excluded)" + (f"; first: {first}" if first else ""))
+                                                f"{counts['excluded']} excluded){why}")
     used: dict = {"connectivity": files["connectivity"]}
     used.update({f"{SKYBOX_ROLE}{q.name}": q for p in panoramas
                  for q in (p.skybox.faces if p.kind == "faces" else [p.skybox.small])})

@@ -111,8 +111,9 @@ def segmentation_ply(vertices: np.ndarray, colors, faces: np.ndarray, segment: n
     return header + v.tobytes() + f.tobytes()
 
 
-def _connectivity(loaded, panos: list, floors_z: list) -> list:
-    """visible / unobstructed between every pair of panoramas (cameras, and 0.3 m above the floor)."""
+def _connectivity(loaded, panos: list, floors_z: list) -> tuple[np.ndarray, np.ndarray]:
+    """(visible, unobstructed) between every pair of panoramas: a clear line between the cameras; and also 0.3 m
+    above the floor, on one floor, at most ``MAX_EDGE`` apart."""
     from ltrrie.geometry.raycast import Caster
 
     caster = Caster(loaded.color)
@@ -181,7 +182,9 @@ def write_panorama_scan(loaded, scan: str, root, seed: int, face_size: int = FAC
     ids = np.asarray(sem.face_instance, np.int64)
     cat = _object_categories(loaded.extras.get("house"))
     segment = np.where(ids > 0, ids - 1, -1)
-    category = np.where(ids > 0, cat[np.clip(ids - 1, 0, max(len(cat) - 1, 0))] if len(cat) else -1, -1)
+    category = np.full(len(ids), -1, np.int64)  # the C index of the face's object (-1: none)
+    if len(cat):
+        category[ids > 0] = cat[ids[ids > 0] - 1]
     (seg / f"{scan}.ply").write_bytes(segmentation_ply(sem.mesh.vertices, sem.mesh.vertex_colors, sem.mesh.faces,
                                                        segment, category))
     records = [Panorama(image_id=q.image_id, index=k, pose=q.pose, included=q.included, visible=list(vis[k]),

@@ -161,7 +161,8 @@ class ReverieBBoxesDetector(Detector):
                         continue
                     out.append(Detection(
                         view_id=view.view_id, env_id=scene.env_id, class_=cls, role=role, bbox=[x0, y0, x1, y1],
-                        score=1.0, instance_id=obj_id + 1, detector=self.name, area_px=int(round((x1 - x0) * (y1 - y0))),
+                        score=1.0, instance_id=obj_id + 1, detector=self.name,
+                        area_px=int(round((x1 - x0) * (y1 - y0))),
                         truncated=bool(x0 <= 0 or y0 <= 0 or x1 >= W or y1 >= H)))
         return out
 

@@ -90,7 +90,8 @@ def plan_views(viewpoints: list[Viewpoint], opts: SkyboxOptions, scan: str, back
     for vp in viewpoints:
         ks, fell_back = indices_for(vp, opts)
         fallback += int(fell_back)
-        ref_yaw = sb.yaw_of_heading(sb.nearest_heading_step(vp.yaw_deg) * sb.STEP_DEG)  # yaw offsets from the aimed view
+        # yaw offsets are from the aimed view
+        ref_yaw = sb.yaw_of_heading(sb.nearest_heading_step(vp.yaw_deg) * sb.STEP_DEG)
         for k in ks:
             h, e = sb.view_heading_elevation(k)
             T = sb.view_camera_to_world(h, e, vp.position)
