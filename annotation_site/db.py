@@ -19,7 +19,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-from sqlalchemy import create_engine, event, text
+from sqlalchemy import create_engine, event
 from sqlalchemy.engine import Engine, make_url
 from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
@@ -67,7 +67,7 @@ class Database:
         return self.dialect == "sqlite"
 
     @contextmanager
-    def write(self, retries: int = 5) -> Iterator[Session]:
+    def write(self) -> Iterator[Session]:
         """A write transaction: BEGIN IMMEDIATE on SQLite. Commits on success, rolls back on error."""
         lock = self._write_lock
         if lock is not None:
@@ -254,8 +254,3 @@ def head_revision() -> str:
     from alembic.script import ScriptDirectory
 
     return ScriptDirectory.from_config(alembic_config("sqlite://")).get_current_head()
-
-
-def ping(database: Database) -> None:
-    with database.engine.connect() as conn:
-        conn.execute(text("SELECT 1"))

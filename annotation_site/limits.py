@@ -20,7 +20,6 @@ import time
 from collections import deque
 from typing import Callable, Optional
 
-KINDS = ("admin", "worker", "invite")
 DEFAULT_LIMIT = 10
 DEFAULT_WINDOW_S = 300.0
 LIMIT_ENV = "LTRRIE_AUTH_FAILURES"

@@ -15,10 +15,6 @@ from typing import Any, Optional
 from sqlalchemy import JSON, Boolean, Float, ForeignKey, Index, Integer, String, Text, UniqueConstraint, text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-ANNOTATION_STATUSES = ("pending", "accepted", "rejected")
-TASK_STATES = ("open", "leased", "done")
-LEASE_STATES = ("active", "submitted", "expired")
-
 
 class Base(DeclarativeBase):
     type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON}

@@ -35,7 +35,6 @@ import numpy as np
 ANNOTATION_FLAGS = ("too_fast", "too_short", "not_english", "duplicate_own", "near_duplicate_own",
                     "duplicate_study", "near_duplicate_study", "gold_failed", "beyond_k")
 STICKY_FLAGS = ("gold_failed", "beyond_k")  # decided when the annotation was stored, kept by recomputation
-ANNOTATOR_FLAGS = ("repeats", "too_fast", "not_english", "gold_failed")
 
 ENGLISH_FUNCTION_WORDS = frozenset("""
 a an the to of in on at by for from with into onto off over under above below behind beside between near next

@@ -232,10 +232,6 @@ def _resume(s, db, session_id, now, lease_s, quota, completed) -> Optional[Claim
     return None
 
 
-def _completed(s, session_id: str) -> int:
-    return s.scalar(select(_COMPLETED), {"session": session_id}) or 0
-
-
 def _done(s, session_id, completed, quota, reason, now) -> ClaimResult:
     if completed > 0:
         s.execute(update(WorkSession).where(WorkSession.id == session_id, WorkSession.completed_at.is_(None))

@@ -47,7 +47,6 @@ from annotation_site.security import load_keys, new_id
 from annotation_site.studies import get_study, image_path, merged_config
 
 COLUMN = re.compile(r"^BX(\d+)_01$")
-TIME = re.compile(r"^TIME(\d{3})$")
 MISSING = {"", "-9", "-1", "-2"}
 ITEMS = 30
 FIRST_ITEM_PAGE = 2
@@ -145,11 +144,6 @@ def read_rows(path: Path) -> tuple[list[str], list[Row]]:
             raise InputError(path, f"CASE must be the interview number, got {case!r}", line)
         rows.append(Row(line, {h: (rec[i] if i < len(rec) else "") for i, h in enumerate(header)}))
     return header, rows
-
-
-def read_table(path: Path) -> list[dict[str, str]]:
-    """The data rows as dicts (header name -> text)."""
-    return [r.values for r in read_rows(path)[1]]
 
 
 def read_map(path: Path) -> dict[str, str]:

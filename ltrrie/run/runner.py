@@ -1,7 +1,6 @@
 """``ltrrie build``: plan the environments, run what is out of date, move results into place, merge and report."""
 from __future__ import annotations
 
-import json
 import shutil
 import time
 import uuid
@@ -11,7 +10,7 @@ from pathlib import Path
 from ltrrie import __version__
 from ltrrie.core import layout
 from ltrrie.run.config import BuildConfig, canonical_hash
-from ltrrie.core.io import atomic_write_text, read_json, replace_dir, write_json
+from ltrrie.core.io import atomic_write_text, read_json, replace_dir
 from ltrrie.core.seeds import derive_seed
 from ltrrie.run import sources
 from ltrrie.run.executors import default_workers, make_executor, threads_for

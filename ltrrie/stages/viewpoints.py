@@ -27,7 +27,6 @@ by the same rules (:mod:`ltrrie.stages.panorama_viewpoints`); no top-down pictur
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Literal, Optional
 
 import numpy as np

@@ -9,7 +9,6 @@ plain numpy.
 """
 from __future__ import annotations
 
-import math
 import os
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
