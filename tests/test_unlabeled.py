@@ -2,7 +2,6 @@
 aim, a boxes-only noisy detector (coco-json) made from ground truth the build never sees, 3D instances in the
 filter stage, pairs and the exported relevant images, all checked against the labels (ltrrie.bench.unlabeled)."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

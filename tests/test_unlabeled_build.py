@@ -12,7 +12,6 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-import pytest
 import yaml
 
 from ltrrie.bench.unlabeled import Noise, box_key, noisy_detections, pairwise, write_coco

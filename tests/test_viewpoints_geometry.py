@@ -1,6 +1,5 @@
 """Viewpoints aimed from the geometry (aim_source geometry / auto on floors without labels)."""
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest

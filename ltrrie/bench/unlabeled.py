@@ -194,7 +194,7 @@ def _stages(build: Path, env_id: str, seconds: dict, vp_opts, detect_opts, per_f
 
 def _warm_up() -> None:
     """Load the renderer's compiled kernels and the libraries once, so neither build pays it in its timings."""
-    import scipy.ndimage  # noqa: F401
+    import scipy.ndimage  # noqa: F401  (its first import takes about a second)
 
     from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov
     from ltrrie.stages.render.raycast import RaycastBackend

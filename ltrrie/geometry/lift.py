@@ -240,7 +240,6 @@ def lift_box(depth: np.ndarray, intrinsics, camera_to_world, bbox: Sequence[floa
     KEEP = D > 0
     if floor_z is not None:
         KEEP &= WORLD[..., 2] > floor_z + p.floor_tolerance
-    keep = KEEP[ra:rb, ca:cb]
     ring_valid = ring & (D > 0)
 
     def choose(keep_all):

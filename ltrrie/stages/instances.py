@@ -199,9 +199,9 @@ def read_segments(env_dir) -> list:
 
 def assign(kept: list[Detection], scene: Scene, opts: InstanceOptions, lifted: Optional[dict] = None,
            segments: Optional[list] = None) -> tuple[list[Instance], dict]:
-    """Step 2 of the module doc, in place on ``kept`` (``lifted``: from :func:`prepare`; ``segments``: the environment's geometric segments, where it has them: a
-    receptacle lying in one joins the other compatible receptacles in it, and the instance's box takes the
-    segment's); returns the associated instances and a summary."""
+    """Step 2 of the module doc, in place on ``kept`` (``lifted``: from :func:`prepare`; ``segments``: the
+    environment's geometric segments, where it has them: a receptacle lying in one joins the other receptacles of
+    its class in it, and the instance's box takes the segment's); returns the associated instances and a summary."""
     sizes = (lifted or {}).get("sizes", {})
     segments = segments or []
     t0 = time.perf_counter()
