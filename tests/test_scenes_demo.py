@@ -17,7 +17,7 @@ from ltrrie.sources import load_scene
 def built(tmp_path_factory):
     root = tmp_path_factory.mktemp("demo")
     homes = demo.generate(root / "raw", hm3d=2, mp3d=1, seed=3, size="small")
-    report = scan(root / "raw", root / "build", workers=2)
+    report = scan(root / "raw", root / "build")
     return homes, report, root / "build"
 
 
