@@ -29,6 +29,10 @@ class Detector:
     def __init__(self, options: Optional[DetectorOptions] = None, **kwargs):
         self.options = options if options is not None else validate_options(self.Options, kwargs,
                                                                              f"detector '{self.name}'")
+        self.setup()
+
+    def setup(self) -> None:
+        """What the detector sets up once its options are validated (``self.options``); nothing here."""
 
     def detect(self, views: list[ViewData], scene: Scene) -> list[Detection]:  # pragma: no cover - interface
         raise NotImplementedError

@@ -46,8 +46,7 @@ class CocoJsonDetector(Detector):
     name = "coco-json"
     Options = CocoJsonOptions
 
-    def __init__(self, options: Optional[CocoJsonOptions] = None, **kwargs):
-        super().__init__(options, **kwargs)
+    def setup(self) -> None:
         self._by_file: Optional[dict] = None
         self.unmapped: collections.Counter = collections.Counter()  # category name -> results skipped, so far
 

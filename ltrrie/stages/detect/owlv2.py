@@ -83,8 +83,7 @@ class Owlv2Detector(Detector):
     name = "owlv2"
     Options = Owlv2Options
 
-    def __init__(self, options: Optional[Owlv2Options] = None, **kwargs):
-        super().__init__(options, **kwargs)
+    def setup(self) -> None:
         self.queries = resolve_classes(self.options.classes)
         self._model = None
 

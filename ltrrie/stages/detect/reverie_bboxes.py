@@ -103,8 +103,7 @@ class ReverieBBoxesDetector(Detector):
     name = "reverie-bboxes"
     Options = ReverieOptions
 
-    def __init__(self, options: Optional[ReverieOptions] = None, **kwargs):
-        super().__init__(options, **kwargs)
+    def setup(self) -> None:
         self._boxes: Optional[dict] = None
         self.unmapped: collections.Counter = collections.Counter()  # names without a class -> boxes skipped
         self.not_rendered = 0  # boxes of views this build did not render

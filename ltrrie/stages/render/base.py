@@ -2,7 +2,8 @@
 
 A backend is a class with a ``name`` and an ``Options`` pydantic model (its own settings, ``render.options`` of a
 build config), built once per environment from a LoadedScene (``Backend(loaded, options)``, or
-``Backend(loaded, **settings)``) and then asked for views: ``render(intrinsics: dict, camera_to_world: (4, 4)) -> RenderResult``. Conventions (camera
+``Backend(loaded, **settings)``; a backend builds what it needs in :meth:`Backend.setup`, which runs once its
+options are validated) and then asked for views: ``render(intrinsics: dict, camera_to_world: (4, 4)) -> RenderResult``. Conventions (camera
 frame, pixel centres, depth = z along the optical axis) are those of :mod:`ltrrie.core.frames`.
 """
 from __future__ import annotations
@@ -39,6 +40,10 @@ class Backend:
         self.loaded = loaded
         self.options = options if options is not None else validate_options(self.Options, settings,
                                                                              f"renderer '{self.name}'")
+        self.setup()
+
+    def setup(self) -> None:
+        """What the backend builds once per environment (``self.loaded``, ``self.options`` are set); none here."""
 
     def render(self, intrinsics: dict, camera_to_world) -> RenderResult:  # pragma: no cover - interface
         raise NotImplementedError

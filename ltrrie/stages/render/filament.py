@@ -50,8 +50,7 @@ class FilamentBackend(Backend):
     renders_instances = False
     Options = FilamentOptions
 
-    def __init__(self, loaded, options: Optional[FilamentOptions] = None, **settings):
-        super().__init__(loaded, options, **settings)
+    def setup(self) -> None:
         self.timeout_s, self.start_timeout_s = self.options.timeout_s, self.options.start_timeout_s
         self.attempts = self.options.attempts
         self._parts = None

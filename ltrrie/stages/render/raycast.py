@@ -36,9 +36,8 @@ class RaycastBackend(Backend):
     renders_instances = True
     Options = RaycastOptions
 
-    def __init__(self, loaded, options: Optional[RaycastOptions] = None, **settings):
-        super().__init__(loaded, options, **settings)
-        color = loaded.color
+    def setup(self) -> None:
+        color = self.loaded.color
         self.mesh = color
         self.caster = Caster(color)
         self.nthreads = self.caster.nthreads
@@ -64,7 +63,7 @@ class RaycastBackend(Backend):
             self.colour_mode = kernels.FACE_COLOURS
         else:
             self.colour_mode = kernels.GREY
-        self._init_semantic(loaded.semantic)
+        self._init_semantic(self.loaded.semantic)
 
     # -- semantics ------------------------------------------------------------------------------------------------
     def _init_semantic(self, sem) -> None:

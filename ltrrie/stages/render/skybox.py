@@ -114,8 +114,8 @@ class SkyboxBackend(Backend):
     Options = SkyboxOptions
     plans_views = True
 
-    def __init__(self, loaded, options: Optional[SkyboxOptions] = None, **settings):
-        super().__init__(loaded, options, **settings)
+    def setup(self) -> None:
+        loaded = self.loaded
         panos = loaded.extras.get("panoramas")
         if panos is None:
             raise InputError(loaded.record.files.get("connectivity", loaded.record.env_id),
