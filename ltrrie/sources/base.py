@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator, Optional
+from typing import Any, Callable, Iterator, Optional
 
 import numpy as np
 
@@ -124,3 +124,24 @@ class SceneRef:
 
 
 DiscoverFn = Callable[[Path], Iterator[SceneRef]]
+
+
+SKIP_DIRS = {".git", "__pycache__"}  # never searched for scenes (nor are hidden folders)
+
+
+def find_folders(root: Path, claim: Callable[[Path], Any]) -> list[tuple[Path, Any]]:
+    """``(folder, claim(folder))`` for each folder under ``root`` (``root`` included) that ``claim`` returns a value
+    other than None for, sorted by folder name; a claimed folder is not searched further."""
+    stack, found = [Path(root)], []
+    while stack:
+        d = stack.pop()
+        value = claim(d)
+        if value is not None:
+            found.append((d, value))
+            continue
+        try:
+            stack += sorted((e for e in d.iterdir() if e.is_dir() and e.name not in SKIP_DIRS
+                             and not e.name.startswith(".")), reverse=True)
+        except OSError:
+            continue
+    return sorted(found, key=lambda t: t[0].name)

@@ -22,7 +22,7 @@ from typing import Iterator, Optional
 import numpy as np
 
 from ltrrie.core.errors import InputError
-from ltrrie.sources.base import LoadedScene, SceneRef, SemanticLayer, TexturedMesh, texel_index
+from ltrrie.sources.base import SKIP_DIRS, LoadedScene, SceneRef, SemanticLayer, TexturedMesh, texel_index
 from ltrrie.sources.formats.gltf import check_geometry, load_mesh
 from ltrrie.sources.objects import instance_boxes, make_object, scene_record
 
@@ -32,7 +32,6 @@ SPLITS = ("train", "val", "test", "minival")
 TXT_HEADER = "HM3D Semantic Annotations"
 _LINE_HEAD = re.compile(r"^\s*(-?\d+)\s*,\s*([0-9A-Fa-f]{6})\s*,\s*$")
 _LINE_TAIL = re.compile(r"^\s*,\s*(-?\d+)\s*$")
-_SKIP_DIRS = {".git", "__pycache__"}
 
 
 @dataclass
@@ -68,7 +67,7 @@ def _iter_dirs(root: Path) -> Iterator[Path]:
         except OSError:
             continue
         for e in entries:
-            if e.is_dir() and e.name not in _SKIP_DIRS and not e.name.startswith("."):
+            if e.is_dir() and e.name not in SKIP_DIRS and not e.name.startswith("."):
                 if FOLDER_RE.match(e.name):
                     yield e
                 else:

@@ -19,7 +19,7 @@ from typing import Iterator, Optional
 import numpy as np
 
 from ltrrie.core.errors import InputError
-from ltrrie.sources.base import LoadedScene, SceneRef, SemanticLayer, TexturedMesh
+from ltrrie.sources.base import LoadedScene, SceneRef, SemanticLayer, TexturedMesh, find_folders
 from ltrrie.sources.formats.gltf import check_geometry, load_mesh
 from ltrrie.sources.formats.house import House, parse_house
 from ltrrie.sources.hm3d import split_hint_for
@@ -29,7 +29,6 @@ from ltrrie.sources.formats.ply import read_ply, triangles
 
 NAME = "mp3d"
 SCAN_RE = re.compile(r"^[A-Za-z0-9]{6,16}$")
-_SKIP_DIRS = {".git", "__pycache__"}
 _SEGMENT_NAMES = ("face_segment", "segment_id")
 
 
@@ -62,21 +61,7 @@ def _layout(d: Path) -> Optional[dict]:
 
 
 def discover(root) -> Iterator[SceneRef]:
-    root = Path(root)
-    stack = [root]
-    found = []
-    while stack:
-        d = stack.pop()
-        files = _layout(d) if SCAN_RE.match(d.name) else None
-        if files is not None:
-            found.append((d, files))
-            continue
-        try:
-            stack += sorted((e for e in d.iterdir() if e.is_dir() and e.name not in _SKIP_DIRS
-                             and not e.name.startswith(".")), reverse=True)
-        except OSError:
-            continue
-    for d, files in sorted(found, key=lambda t: t[0].name):
+    for d, files in find_folders(Path(root), lambda d: _layout(d) if SCAN_RE.match(d.name) else None):
         yield SceneRef(env_id=env_id_for(d.name), source=NAME, path=d, files=files,
                        split_hint=split_hint_for(d / "x") or SPLIT_OF.get(d.name), loader=load)
 

@@ -26,7 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.records import Floor
-from ltrrie.sources.base import LoadedScene, SceneRef, TexturedMesh
+from ltrrie.sources.base import LoadedScene, SceneRef, TexturedMesh, find_folders
 from ltrrie.sources.formats import skybox as sb
 from ltrrie.sources.formats.connectivity import Connectivity, Panorama, connectivity_file, read_connectivity
 from ltrrie.sources.formats.house import parse_house
@@ -41,7 +41,6 @@ CONNECTIVITY_DIR = "connectivity"
 SCAN_RE = re.compile(r"^[A-Za-z0-9]{6,16}$")
 SKYBOX_ROLE = "skybox/"  # files roles of the faces: skybox/<file name>
 STOREY_GAP = 1.5  # connectivity floors further apart than this (m) are two storeys (when there is no .house)
-_SKIP_DIRS = {".git", "__pycache__"}
 
 
 @dataclass
@@ -105,18 +104,7 @@ def discover(root, options: Optional[Options] = None) -> Iterator[SceneRef]:
     if conn is not None and not conn.is_dir():
         raise InputError(conn, "--connectivity: not a folder (the simulator's connectivity/ with "
                                "<scan>_connectivity.json files)")
-    stack, found = [root], []
-    while stack:
-        d = stack.pop()
-        if _is_scan(d):
-            found.append(d)
-            continue
-        try:
-            stack += sorted((e for e in d.iterdir() if e.is_dir() and e.name not in _SKIP_DIRS
-                             and not e.name.startswith(".")), reverse=True)
-        except OSError:
-            continue
-    for d in sorted(found, key=lambda p: p.name):
+    for d, _ in find_folders(root, lambda d: _is_scan(d) or None):
         files = _files(d, d.name, root, conn)
         if conn is not None:
             files.setdefault("connectivity", connectivity_file(conn, d.name))
