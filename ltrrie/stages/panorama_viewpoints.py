@@ -28,29 +28,6 @@ NO_AIM_YAW = 90.0  # heading 0 (world +y)
 DEFAULT_HEIGHT = 1.5  # camera above the floor when a connectivity entry has no height
 
 
-def _nearest_without_mesh(cams: np.ndarray, objects, opts) -> tuple[np.ndarray, np.ndarray]:
-    """(index into objects or -1, distance) of the nearest object box within the distance and elevation limits."""
-    best = np.full(len(cams), -1)
-    best_d = np.full(len(cams), np.inf)
-    if not len(cams) or not objects:
-        return best, best_d
-    lo = np.array([o.aabb[0] for o in objects], float)
-    hi = np.array([o.aabb[1] for o in objects], float)
-    centre = 0.5 * (lo + hi)
-    d = np.linalg.norm(np.maximum(np.maximum(lo[None] - cams[:, None], 0), cams[:, None] - hi[None]), axis=-1)
-    rel = centre[None] - cams[:, None]
-    horiz = np.linalg.norm(rel[..., :2], axis=-1)
-    elev = np.degrees(np.arctan2(rel[..., 2], horiz))
-    ok = (d >= opts.min_distance) & (d <= opts.max_distance) & (np.abs(elev) <= opts.max_elevation_deg) \
-        & (horiz > 1e-6)
-    d = np.where(ok, d, np.inf)
-    k = np.argmin(d, axis=1)
-    found = np.isfinite(d[np.arange(len(cams)), k])
-    best[found] = k[found]
-    best_d[found] = d[np.arange(len(cams)), k][found]
-    return best, best_d
-
-
 def simulator_camera(above_floor: float = DEFAULT_HEIGHT):
     """The skybox views' camera (640 x 480, vertical FOV 60 degrees, level) as a :class:`~ltrrie.core.camera.Camera`:
     what ``nearest_framed`` checks and ``camera.json`` records for a panorama scan."""
@@ -113,11 +90,7 @@ def panorama_viewpoints(loaded, opts, seed: int, segments: dict, aim, objects_on
             counts["segments"] += len(segs)
             if segs:
                 segments[fi] = segs
-        if has_mesh:
-            best, dist, fits = aim(caster, cams, targets, opts)
-        else:
-            best, dist = _nearest_without_mesh(cams, targets, opts)
-            fits = np.zeros(len(cams), bool)
+        best, dist, fits = aim(caster, cams, targets, opts)  # no caster without the mesh: the nearest box
         for (p, z), cam, b, d, fit in zip(items, cams, best, dist, fits):
             vp = Viewpoint(viewpoint_id=p.pano.image_id, env_id=scene.env_id, floor_index=fi,
                            position=[round(float(x), 6) for x in cam], floor_height=round(float(z), 5),

@@ -126,10 +126,25 @@ def framed(cams: np.ndarray, lo: np.ndarray, hi: np.ndarray, camera: Camera, mar
     return inside.all(axis=1)
 
 
-def aim(caster: Caster, cams: np.ndarray, objects, opts: ViewpointOptions):
+def _in_sight(caster: Caster, cams: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Per camera-box pair (P,): whether a ray to the box's centre or half way to one of its corners reaches it."""
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    offsets = np.concatenate([np.zeros((1, 3)), 0.25 * signs])  # centre, and half way to each corner
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    targets = centre[:, None, :] + offsets[None] * (2 * half[:, None, :])  # (P, 9, 3)
+    origins = np.broadcast_to(cams[:, None, :], targets.shape)
+    dirs = targets - origins  # t = 1 at the target
+    hits = caster.cast(origins, dirs)
+    entry = _ray_box_entry(origins, dirs, lo[:, None, :] - 0.01, hi[:, None, :] + 0.01)
+    length = np.linalg.norm(dirs, axis=-1)
+    return (hits.t >= entry - 0.02 / np.maximum(length, 1e-9)).any(axis=1)
+
+
+def aim(caster: Optional[Caster], cams: np.ndarray, objects, opts: ViewpointOptions):
     """For each camera centre (K, 3): (index into ``objects`` or -1, distance, framed) of the aimed object: the
     nearest visible one, or with ``aim: nearest_framed`` the nearest visible one whose box fits the aimed view,
-    else the nearest visible one."""
+    else the nearest visible one. Without a mesh (``caster`` None): the nearest box within the distance and
+    elevation limits, with no line-of-sight check, none counted framed."""
     K, M = len(cams), len(objects)
     best = np.full(K, -1)
     best_d = np.full(K, np.inf)
@@ -148,18 +163,12 @@ def aim(caster: Caster, cams: np.ndarray, objects, opts: ViewpointOptions):
     ki, mi = np.nonzero(ok)
     if len(ki) == 0:
         return best, best_d, best_framed
-    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-    offsets = np.concatenate([np.zeros((1, 3)), 0.25 * signs])  # centre, and half way to each corner
-    half = 0.5 * (hi - lo)
-    targets = centre[mi][:, None, :] + offsets[None] * (2 * half[mi][:, None, :])  # (P, 9, 3)
-    origins = np.broadcast_to(cams[ki][:, None, :], targets.shape)
-    dirs = targets - origins  # t = 1 at the target
-    hits = caster.cast(origins, dirs)
-    entry = _ray_box_entry(origins, dirs, lo[mi][:, None, :] - 0.01, hi[mi][:, None, :] + 0.01)
-    length = np.linalg.norm(dirs, axis=-1)
-    visible = (hits.t >= entry - 0.02 / np.maximum(length, 1e-9)).any(axis=1)
+    if caster is None:
+        visible, fits = np.ones(len(ki), bool), np.zeros(len(ki), bool)
+    else:
+        visible = _in_sight(caster, cams[ki], lo[mi], hi[mi])
+        fits = framed(cams[ki], lo[mi], hi[mi], cam)
     dv = np.where(visible, d[ki, mi], np.inf)
-    fits = framed(cams[ki], lo[mi], hi[mi], cam)
     if opts.aim == "nearest_framed":  # by camera, framed first, nearest first
         order = np.lexsort((dv, ~fits, ki))
     else:  # by camera, nearest first
