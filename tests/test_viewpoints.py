@@ -19,6 +19,19 @@ def _room(builder, size=(10.0, 6.0)):
         builder.box(lo, hi, "wall")
 
 
+_CAM = np.array([[1.5, 3.0, 1.0]])  # the aim tests' camera: 1.5 m from the west wall, half way across
+_VASE = ((1.3, 0.5, 0.8), (1.6, 0.8, 1.2), "vase", "target")
+
+
+def _room_scene(*boxes):
+    """The room with these boxes ``(lo, hi, name, role)``: their instance ids, the objects with a role, a caster."""
+    b = SceneBuilder()
+    _room(b)
+    ids = [b.box(lo, hi, name, name, role) for lo, hi, name, role in boxes]
+    scene = b.build()
+    return ids, [o for o in scene.record.objects if o.role], Caster(scene.color)
+
+
 def test_nearest_visible_object_wins_over_a_nearer_hidden_one():
     b = SceneBuilder()
     _room(b)
@@ -29,27 +42,21 @@ def test_nearest_visible_object_wins_over_a_nearer_hidden_one():
     scene = b.build()
     caster = Caster(scene.color)
     objs = [o for o in scene.record.objects if o.role]
-    cam = np.array([[1.5, 3.0, 1.0]])
-    best, dist, _ = aim(caster, cam, objs, ViewpointOptions())
+    best, dist, _ = aim(caster, _CAM, objs, ViewpointOptions())
     assert objs[best[0]].instance_id == visible != hidden
+    # with no mesh to look through (no caster: a panorama scan without its segmentation mesh) the nearer box wins
+    best, _, fit = aim(None, _CAM, objs, ViewpointOptions(aim="nearest_framed"))
+    assert objs[best[0]].instance_id == hidden and not fit.any()
     # without the partition the cup is nearer and is chosen
-    b2 = SceneBuilder()
-    _room(b2)
-    cup = b2.box((3.0, 2.8, 0.7), (3.2, 3.0, 0.9), "cup", "cup", "target")
-    b2.box((1.0, 5.0, 0.6), (1.3, 5.3, 1.1), "vase", "vase", "target")
-    s2 = b2.build()
-    objs2 = [o for o in s2.record.objects if o.role]
-    best2, _, _ = aim(Caster(s2.color), cam, objs2, ViewpointOptions())
+    (cup, _), objs2, caster2 = _room_scene(((3.0, 2.8, 0.7), (3.2, 3.0, 0.9), "cup", "target"),
+                                           ((1.0, 5.0, 0.6), (1.3, 5.3, 1.1), "vase", "target"))
+    best2, _, _ = aim(caster2, _CAM, objs2, ViewpointOptions())
     assert objs2[best2[0]].instance_id == cup
 
 
 def test_objects_out_of_the_vertical_view_are_not_aimed_at():
-    b = SceneBuilder()
-    _room(b)
-    b.box((2.0, 3.0, 0.0), (2.1, 3.1, 0.1), "cup", "cup", "target")  # on the floor, 0.5 m away: 60 deg below
-    scene = b.build()
-    objs = [o for o in scene.record.objects if o.role]
-    best, _, _ = aim(Caster(scene.color), np.array([[1.5, 3.0, 1.0]]), objs, ViewpointOptions())
+    _, objs, caster = _room_scene(((2.0, 3.0, 0.0), (2.1, 3.1, 0.1), "cup", "target"))  # on the floor, 60 deg below
+    best, _, _ = aim(caster, _CAM, objs, ViewpointOptions())
     assert best[0] == -1
 
 
@@ -79,43 +86,29 @@ def test_framed_means_every_box_corner_projects_inside_the_aimed_image():
 def test_nearest_framed_prefers_an_object_that_fits_the_picture():
     """A wardrobe 0.5 m away does not fit a 60 degree view; a vase 3 m away does: nearest aims at the wardrobe,
     nearest_framed at the vase."""
-    b = SceneBuilder()
-    _room(b)
-    wardrobe = b.box((2.0, 2.2, 0.0), (2.6, 3.8, 2.2), "wardrobe", "wardrobe", "receptacle")
-    vase = b.box((1.3, 0.5, 0.8), (1.6, 0.8, 1.2), "vase", "vase", "target")
-    scene = b.build()
-    objs = [o for o in scene.record.objects if o.role]
-    cam = np.array([[1.5, 3.0, 1.0]])
-    caster = Caster(scene.color)
-    best, _, fit = aim(caster, cam, objs, ViewpointOptions())
+    (wardrobe, vase), objs, caster = _room_scene(((2.0, 2.2, 0.0), (2.6, 3.8, 2.2), "wardrobe", "receptacle"), _VASE)
+    best, _, fit = aim(caster, _CAM, objs, ViewpointOptions())
     assert objs[best[0]].instance_id == wardrobe and not fit[0]
-    best, _, fit = aim(caster, cam, objs, ViewpointOptions(aim="nearest_framed"))
+    best, _, fit = aim(caster, _CAM, objs, ViewpointOptions(aim="nearest_framed"))
     assert objs[best[0]].instance_id == vase and fit[0]
     # nothing fits: the nearest visible object, as with nearest
     only_wardrobe = [o for o in objs if o.instance_id == wardrobe]
-    best, _, fit = aim(caster, cam, only_wardrobe, ViewpointOptions(aim="nearest_framed"))
+    best, _, fit = aim(caster, _CAM, only_wardrobe, ViewpointOptions(aim="nearest_framed"))
     assert best[0] == 0 and not fit[0]
 
 
 def test_nearest_framed_checks_the_cameras_field_of_view():
     """A shelf 1.5 m away, 2 m wide, fits a 90 degree view but not a 60 degree one; a vase 2.2 m away fits both: with
     the camera's hfov at 90 nearest_framed aims at the shelf, at 60 at the vase (the framing follows the camera)."""
-    b = SceneBuilder()
-    _room(b)
-    shelf = b.box((3.0, 2.0, 0.4), (3.4, 4.0, 1.6), "shelf", "shelf", "receptacle")
-    vase = b.box((1.3, 0.5, 0.8), (1.6, 0.8, 1.2), "vase", "vase", "target")
-    scene = b.build()
-    objs = [o for o in scene.record.objects if o.role]
-    cam = np.array([[1.5, 3.0, 1.0]])
-    caster = Caster(scene.color)
-    best, _, fit = aim(caster, cam, objs, ViewpointOptions(aim="nearest_framed"))
+    (shelf, vase), objs, caster = _room_scene(((3.0, 2.0, 0.4), (3.4, 4.0, 1.6), "shelf", "receptacle"), _VASE)
+    best, _, fit = aim(caster, _CAM, objs, ViewpointOptions(aim="nearest_framed"))
     assert objs[best[0]].instance_id == vase and fit[0]
-    best, _, fit = aim(caster, cam, objs, ViewpointOptions(aim="nearest_framed", camera=Camera(hfov_deg=90)))
+    best, _, fit = aim(caster, _CAM, objs, ViewpointOptions(aim="nearest_framed", camera=Camera(hfov_deg=90)))
     assert objs[best[0]].instance_id == shelf and fit[0]
     # and its aspect: a wide, low picture (640x240 at 90 degrees: 41 degrees high) cuts the shelf's top and bottom
     wide = ViewpointOptions(aim="nearest_framed", camera=Camera(hfov_deg=90, width=640, height=240))
-    assert objs[aim(caster, cam, objs, wide)[0][0]].instance_id == vase
-    best, _, fit = aim(caster, cam, objs, ViewpointOptions(aim="nearest_framed", camera=Camera(hfov_deg=50)))
+    assert objs[aim(caster, _CAM, objs, wide)[0][0]].instance_id == vase
+    best, _, fit = aim(caster, _CAM, objs, ViewpointOptions(aim="nearest_framed", camera=Camera(hfov_deg=50)))
     assert objs[best[0]].instance_id == vase
 
 
