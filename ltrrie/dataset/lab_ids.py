@@ -7,7 +7,11 @@ contain ``npy``, ``jpg`` or ``features`` (an ``x`` is put after their first lett
 
 - environment: the scene's own id from BUILD/scenes/<env_id>/scene.json (``scene_id``: the HM3D hash such as
   ``TEEsavR23oF``, the MP3D scan, a file stem), else the env_id without its source prefix;
-- image: the view id (``vp0003_c`` -> ``vp0003c``);
+- image: the view id (``vp0003_c`` -> ``vp0003c``); a view of an MP3D panorama with a ``lab_image_name``
+  (``<scan>/<pano>/idNN.jpg``, the ``skybox`` renderer's) is named as the lab's MP3D images are: waypoint ``<pano>``
+  and view ``idNN`` (:func:`mp3d_view_name`), so its lab image id is ``image_{env}_{pano}_{idNN}`` (their
+  ``convert_mp3d_dataset.py``: ``"image_" + "_".join(image_path.split("/")[-3:])`` without ``.jpg``) and its file
+  ``EXTRACTED_IMGS_/{env}/{pano}/idNN.jpg``; the ``{img}`` of its instruction ids stays the cleaned view id;
 - a group of environments (one gallery): its members' lab ids joined by ``-`` in env_id order;
 - the ``{serial}`` of an instruction id ``{env}_target_{img}_to_dest_{img}_{serial}``: the respondent's serial
   (SoSci ``RD01_01``, as the lab's create_database_json.py takes it) where the instruction has one, else the
@@ -77,6 +81,20 @@ def image_ids(view_ids: Iterable[str]) -> dict[str, str]:
     """view_id -> lab image id, one to one within one environment."""
     view_ids = sorted(set(view_ids))
     return unique(view_ids, {v: clean(v, "img") for v in view_ids})
+
+
+_LAB_VIEW = re.compile(r"id\d\d")
+VIEWS = 36  # the simulator's discretized views of a panorama: idNN, NN = 00..35
+
+
+def mp3d_view_name(lab_image_name: str) -> Optional[tuple[str, str]]:
+    """(waypoint, view) of a ``<scan>/<pano>/idNN.jpg`` lab image name: the pano id cleaned (a Matterport pano id,
+    32 hex digits, is unchanged) and ``idNN``; None when the name is not of that form."""
+    parts = lab_image_name.split("/")
+    stem = parts[-1][:-4] if parts[-1].endswith(".jpg") else ""
+    if len(parts) != 3 or not parts[1] or not _LAB_VIEW.fullmatch(stem) or int(stem[2:]) >= VIEWS:
+        return None
+    return clean(parts[1], "vp"), stem
 
 
 def group_id(members: Iterable[str], lab_env: dict[str, str]) -> str:

@@ -51,6 +51,7 @@ class ImageEntry:
     path: str  # path inside DATASET
     width: Optional[int] = None
     height: Optional[int] = None
+    lab_image_name: Optional[str] = None  # skybox views: the lab's <scan>/<pano>/idNN.jpg (views.jsonl)
 
 
 @dataclass
@@ -120,11 +121,12 @@ def _instance_views(build: Path, env_id: str, pairs_by_env: dict) -> dict[str, s
     return shown
 
 
-def _view_sizes(build: Path, env_id: str) -> dict[str, tuple[int, int]]:
+def _view_info(build: Path, env_id: str) -> dict[str, tuple]:
+    """view_id -> (width, height, lab_image_name) of the environment's views.jsonl."""
     vpath = layout.env_dir(build, env_id) / layout.VIEWS
     if not vpath.exists():
         return {}
-    return {v["view_id"]: (v.get("width"), v.get("height")) for v in iter_jsonl(vpath)}
+    return {v["view_id"]: (v.get("width"), v.get("height"), v.get("lab_image_name")) for v in iter_jsonl(vpath)}
 
 
 def collect(build) -> DatasetRecords:
@@ -159,7 +161,7 @@ def collect(build) -> DatasetRecords:
     for env_id in sorted(by_env):
         env_samples = sorted(by_env[env_id], key=lambda s: s.sample_id)
         shown = _instance_views(build, env_id, pairs_by_env)
-        sizes = _view_sizes(build, env_id)
+        view_info = _view_info(build, env_id)
         gallery: dict[str, str] = {}  # view_id -> image_id
         for s in env_samples:
             for side in (s.target, s.receptacle):
@@ -171,9 +173,10 @@ def collect(build) -> DatasetRecords:
                 src = (build / side.image).resolve()
                 if not src.exists():
                     raise InputError(build / "samples.jsonl", f"image {side.image} of sample {s.sample_id} not found")
-                w, h = sizes.get(side.view_id, (None, None))
+                w, h, lab_name = view_info.get(side.view_id, (None, None, None))
                 images[iid] = ImageEntry(iid, env_id, s.source, s.split, side.view_id, src,
-                                         f"{IMAGES}/{env_id}/{side.view_id}{src.suffix.lower() or '.jpg'}", w, h)
+                                         f"{IMAGES}/{env_id}/{side.view_id}{src.suffix.lower() or '.jpg'}", w, h,
+                                         lab_name)
                 gallery[side.view_id] = iid
         serial: dict[tuple, int] = defaultdict(int)
         for s in env_samples:

@@ -56,9 +56,12 @@ class LabRecord(Record):
     instruction: str
     gpt3_embeddings: "str | list[float]" = Field(description="path of the ada embedding .npy (their GPT step saves "
                                                  "it), or the embedding inline")
-    gt_bbox_id: list[str] = Field(description='["image_{env}_{img}", ...]: one in the database and train, every '
-                                  "image of the group showing the instance in val_unseen / test (annotated first)")
-    image_path: list[str] = Field(description="paths of the gt_bbox_id images, relative to their repository root")
+    gt_bbox_id: list[str] = Field(description='["image_{env}_{img}", ...] (MP3D panorama views: '
+                                  '"image_{env}_{pano}_idNN", the lab\'s MP3D form): one in the database and train, '
+                                  "every image of the group showing the instance in val_unseen / test (annotated "
+                                  "first)")
+    image_path: list[str] = Field(description="paths of the gt_bbox_id images, relative to their repository root "
+                                  "(MP3D panorama views: data/EXTRACTED_IMGS_/{env}/{pano}/idNN.jpg)")
     environment: str = Field(description="the bare scene id (HM3D hash, MP3D scan): no '-' or '_'")
     full_image_feature_path: list[str]
     full_image_feature_path_2d: list[str]

@@ -22,7 +22,11 @@ lab/README.md and in the README's "Training with the lab's code".
   and ``{hm3d,ltrpo}_{split}_id2path.json``.
 - the images at the ``image_path`` given: HM3D ``data/hm3d/ltrrie/{split}/{env}/raw/{img}.jpg``, MP3D
   ``data/EXTRACTED_IMGS_/{env}/{img}.jpg`` (their MP3D code derives the image path from the feature path), linked
-  (or copied) from the BUILD, re-encoded as JPEG (quality 95) where the BUILD image is not one.
+  (or copied) from the BUILD, re-encoded as JPEG (quality 95) where the BUILD image is not one. MP3D views of the
+  panoramas (a ``lab_image_name`` ``<scan>/<pano>/idNN.jpg``: the ``skybox`` renderer) are where the lab's are:
+  ``data/EXTRACTED_IMGS_/{env}/{pano}/idNN.jpg``, id ``image_{env}_{pano}_idNN`` (their env / waypoint / view
+  split on ``_``), features ``data/image_features/{env}/{pano}/idNN.npy`` (and ``_2d``, the LLaVA and GPT-4V
+  paths by their replaces); rendered MP3D meshes keep ``{env}/{img}``.
 - ``ids.json``: ``{"images": {lab gt_bbox_id: image_id}, "instructions": {lab instruction_id: instruction_id}}``;
   ``environments.json``: the env lists of each split for their ``envs_dict`` and ``main.py``;
   ``finish.py``: fills the per-split files from their own steps' outputs and stacks the eval features; README.md.
@@ -42,7 +46,7 @@ from ltrrie.core import layout
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import atomic_write_text, default_file_mode, write_json
 from ltrrie.dataset.export.dataset import DatasetRecords
-from ltrrie.dataset.lab_ids import image_ids, instruction_serials
+from ltrrie.dataset.lab_ids import image_ids, instruction_serials, mp3d_view_name
 
 DIR = "lab"
 CARD_LINE = ("`lab/`: a `data/` folder for the lab's training code (RelaX-Former): database and per-split JSON "
@@ -109,24 +113,53 @@ class LabTree:
         for e in data.images.values():
             env_views[e.env_id].add(e.view_id)
         self.lab_img = {env: image_ids(views) for env, views in env_views.items()}
+        self.lab_view = self._lab_views()
         self.lab_env = data.lab_env
         self.scenes = {env: _scene(data.build, env) for env in env_views}
         self.serials = instruction_serials((r["instruction_id"], data.respondent_serial.get(r["sample_id"]))
                                            for r in data.all_records())
         self._build()
 
+    def _lab_views(self) -> dict[str, tuple[str, str]]:
+        """image_id -> (waypoint, view) of the MP3D images named as the lab's (views with a lab_image_name)."""
+        out: dict[str, tuple[str, str]] = {}
+        taken: dict[tuple, str] = {}
+        for image_id, e in sorted(self.data.images.items()):
+            if e.source != "mp3d" or not e.lab_image_name:
+                continue
+            name = mp3d_view_name(e.lab_image_name)
+            views = layout.env_dir(self.data.build, e.env_id) / layout.VIEWS
+            if name is None:
+                raise InputError(views, f"view {e.view_id}: lab_image_name {e.lab_image_name!r} is not "
+                                 "<scan>/<pano>/idNN.jpg")
+            if (e.env_id, name) in taken:
+                raise InputError(views, f"views {taken[(e.env_id, name)]} and {e.view_id} have the same lab image "
+                                 f"name {e.lab_image_name}")
+            taken[(e.env_id, name)] = e.view_id
+            out[image_id] = name
+        return out
+
     # ids and paths of one image
-    def gt_id(self, image_id: str) -> str:
+    def _name(self, image_id: str) -> tuple[str, str, str]:
+        """(env, id part, path part): ``{img}`` twice, or the lab's MP3D ``{pano}_{idNN}`` and ``{pano}/{idNN}``."""
         e = self.data.images[image_id]
-        return f"image_{self.lab_env[e.env_id]}_{self.lab_img[e.env_id][e.view_id]}"
+        env = self.lab_env[e.env_id]
+        if image_id in self.lab_view:
+            waypoint, view = self.lab_view[image_id]
+            return env, f"{waypoint}_{view}", f"{waypoint}/{view}"
+        img = self.lab_img[e.env_id][e.view_id]
+        return env, img, img
+
+    def gt_id(self, image_id: str) -> str:
+        env, key, _ = self._name(image_id)
+        return f"image_{env}_{key}"
 
     def paths(self, part: Part, image_id: str) -> dict:
-        e = self.data.images[image_id]
-        env, img = self.lab_env[e.env_id], self.lab_img[e.env_id][e.view_id]
-        image = part.image_path(LAB_SPLIT[e.split], env, img)
-        feat = f"{part.features}/{env}/{img}.npy"
+        env, _, rel = self._name(image_id)
+        image = part.image_path(LAB_SPLIT[self.data.images[image_id].split], env, rel)
+        feat = f"{part.features}/{env}/{rel}.npy"
         return {"img_path": image, "full_image_feature_path": feat,
-                "full_image_feature_path_2d": f"{part.features_2d}/{env}/{img}.npy",
+                "full_image_feature_path_2d": f"{part.features_2d}/{env}/{rel}.npy",
                 "gpt4v_embeddings": part.gpt4v(image, feat)}
 
     def _records(self, part: Part, rec: dict) -> list[dict]:

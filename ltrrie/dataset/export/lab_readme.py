@@ -62,6 +62,10 @@ def readme(tree, image_methods: list[str]) -> str:
              "`data/eval_features/`) | `bboxId_list`: the gallery of the group (every image), sorted |",
              "| `{hm3d,ltrpo}_{split}_id2path.json` | image id -> image, feature, GPT-4V embedding paths |",
              "| `data/hm3d/ltrrie/{split}/{env}/raw/{img}.jpg`, `data/EXTRACTED_IMGS_/{env}/{img}.jpg` | the images |",
+             "| `data/EXTRACTED_IMGS_/{env}/{pano}/idNN.jpg` | MP3D views of the skybox panoramas, in the lab's own "
+             "layout (the simulator's view `idNN` of waypoint `{pano}`): id `image_{env}_{pano}_idNN`, features "
+             "`data/image_features/{env}/{pano}/idNN.npy` (their `image_features` <-> `EXTRACTED_IMGS_`, `npy` <-> "
+             "`jpg` replaces map one to the other) |",
              "| `ids.json` | lab image id -> `image_id`, lab instruction id -> `instruction_id` of the jsonl export |",
              "| `environments.json` | the environment files of val_unseen and test (for their `main.py`) |",
              "| `finish.py` | step 7 below (ltrrie's, not theirs) |", "",
@@ -82,6 +86,11 @@ def readme(tree, image_methods: list[str]) -> str:
         for split, c in counts.items():
             lines.append(f"- {names[part]} {split}: {c['files']} file(s), {c['records']} records, "
                          f"{c['images']} images")
+    mp3d = [e for e in tree.data.images.values() if e.source == "mp3d"]
+    if mp3d:
+        n = len(tree.lab_view)
+        lines.append(f"- MP3D images: {n} views of panoramas at `data/EXTRACTED_IMGS_/{{env}}/{{pano}}/idNN.jpg` (the "
+                     f"lab's names), {len(mp3d) - n} other views at `data/EXTRACTED_IMGS_/{{env}}/{{img}}.jpg`")
     for src, n in sorted(tree.left_out.items()):
         lines.append(f"- not in this tree: {n} instructions of source {src} (their code reads HM3D-FC and MP3D-FC "
                      "only; they are in the jsonl export)")
