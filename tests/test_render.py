@@ -13,7 +13,7 @@ from ltrrie.core.plugins import UnknownPlugin
 from ltrrie.stages.render import RENDERERS
 from ltrrie.core.views import read_depth, read_instances
 from ltrrie.stages.render.raycast import RaycastBackend
-from ltrrie.synth.boxes import SceneBuilder, box_house, textured_quad
+from ltrrie.synth.boxes import box_house, textured_quad, write_generic
 from ltrrie.sources.base import LoadedScene, SemanticLayer, TexturedMesh
 
 
@@ -211,19 +211,12 @@ def test_vertex_colours_and_no_hit_pixels():
 
 @pytest.fixture(scope="module")
 def rendered_build(tmp_path_factory):
-    import trimesh
-
     from ltrrie.cli import main
 
     root = tmp_path_factory.mktemp("render")
     scene = box_house(2)
     raw = root / "raw"
-    raw.mkdir()
-    trimesh.Trimesh(scene.color.vertices, scene.color.faces, face_colors=scene.color.face_colors,
-                    process=False).export(raw / "house.ply")
-    np.save(raw / "house.labels.npy", scene.semantic.face_instance)
-    (raw / "house.labels.json").write_text(json.dumps({str(o.instance_id): o.raw_category
-                                                        for o in scene.record.objects}))
+    write_generic(scene, raw)
     build = root / "build"
     assert main(["scan", str(raw), "--out", str(build)]) == 0
     assert main(["viewpoints", str(build), "--per-floor", "3", "--seed", "4", "--width", "160", "--height", "120",

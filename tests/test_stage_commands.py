@@ -33,19 +33,10 @@ STAGE_COMMANDS = ("viewpoints", "render", "detect", "filter", "pair", "preview")
 
 def _generic_house(root):
     """A two-storey box house as a generic mesh with per-face labels, scanned into BUILD (real files, real scan)."""
-    import numpy as np
-    import trimesh
+    from ltrrie.synth.boxes import box_house, write_generic
 
-    from ltrrie.synth.boxes import box_house
-
-    scene = box_house(2)
     raw = root / "raw"
-    raw.mkdir()
-    trimesh.Trimesh(scene.color.vertices, scene.color.faces, face_colors=scene.color.face_colors,
-                    process=False).export(raw / "house.ply")
-    np.save(raw / "house.labels.npy", scene.semantic.face_instance)
-    (raw / "house.labels.json").write_text(json.dumps({str(o.instance_id): o.raw_category
-                                                        for o in scene.record.objects}))
+    write_generic(box_house(2), raw)
     build = root / "build"
     assert main(["scan", str(raw), "--out", str(build), "--quiet"]) == 0
     return build

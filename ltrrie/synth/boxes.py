@@ -97,6 +97,25 @@ def box_house(storeys: int = 2, size=(8.0, 6.0), storey_height: float = 3.0, sla
     return b.build()
 
 
+def write_generic(scene: LoadedScene, folder, stem: str = "house"):
+    """A box scene as the generic source reads it: ``folder/<stem>.ply`` (face colours) with its per-face labels
+    ``<stem>.labels.npy`` and their raw names ``<stem>.labels.json``; the mesh's path."""
+    import json
+    from pathlib import Path
+
+    import trimesh
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    mesh = folder / f"{stem}.ply"
+    trimesh.Trimesh(scene.color.vertices, scene.color.faces, face_colors=scene.color.face_colors,
+                    process=False).export(mesh)
+    np.save(folder / f"{stem}.labels.npy", scene.semantic.face_instance)
+    (folder / f"{stem}.labels.json").write_text(json.dumps({str(o.instance_id): o.raw_category
+                                                            for o in scene.record.objects}))
+    return mesh
+
+
 def textured_quad(texture: np.ndarray, size: float = 2.0, z: float = 0.0) -> LoadedScene:
     """One textured square on the plane z, facing up, x and y in [0, size]: uv (0,0) at (0,0), u along +x, v along
     +y (image row 0 = v 1 = the +y edge, per :class:`TexturedMesh`)."""
