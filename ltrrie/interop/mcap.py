@@ -49,54 +49,39 @@ def _xyz(title: str, keys: str, desc: str) -> dict:
             "properties": {k: {"type": "number"} for k in keys}}
 
 
+def _schema(name: str, description: str, **properties) -> dict:
+    """A Foxglove message schema as JSON Schema: an object with a ``timestamp`` and these properties."""
+    return {"title": name, "description": description, "type": "object",
+            "properties": {"timestamp": _TIME, **properties}}
+
+
+_SIZED = {"frame_id": {"type": "string"}, "width": {"type": "integer", "minimum": 0},
+          "height": {"type": "integer", "minimum": 0}}  # an image's frame and size, as RawImage and calibration say
+
 # The fields of Foxglove's schemas (https://docs.foxglove.dev/docs/visualization/message-schemas/), as JSON Schema.
 SCHEMAS = {
-    "foxglove.CompressedImage": {
-        "title": "foxglove.CompressedImage", "description": "A compressed image", "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string", "description": "Optical frame of the camera (x right, y down, z forward)"},
-            "data": {"type": "string", "contentEncoding": "base64", "description": "Compressed image data"},
-            "format": {"type": "string", "description": "Image format: jpeg, png, webp"},
-        },
-    },
-    "foxglove.RawImage": {
-        "title": "foxglove.RawImage", "description": "A raw image", "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "width": {"type": "integer", "minimum": 0},
-            "height": {"type": "integer", "minimum": 0},
-            "encoding": {"type": "string", "description": "Pixel encoding, e.g. 16UC1"},
-            "step": {"type": "integer", "minimum": 0, "description": "Bytes per row"},
-            "data": {"type": "string", "contentEncoding": "base64"},
-        },
-    },
-    "foxglove.CameraCalibration": {
-        "title": "foxglove.CameraCalibration", "description": "Camera calibration parameters", "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "width": {"type": "integer", "minimum": 0},
-            "height": {"type": "integer", "minimum": 0},
-            "distortion_model": {"type": "string", "description": "plumb_bob or rational_polynomial"},
-            "D": _numbers(None, "Distortion parameters"),
-            "K": _numbers(9, "Intrinsic matrix of the raw image, 3x3 row-major"),
-            "R": _numbers(9, "Rectification matrix, 3x3 row-major"),
-            "P": _numbers(12, "Projection matrix of the rectified image, 3x4 row-major"),
-        },
-    },
-    "foxglove.FrameTransform": {
-        "title": "foxglove.FrameTransform", "description": "A transform between two reference frames in 3D space",
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "parent_frame_id": {"type": "string"},
-            "child_frame_id": {"type": "string"},
-            "translation": _xyz("foxglove.Vector3", "xyz", "Origin of the child frame in the parent frame"),
-            "rotation": _xyz("foxglove.Quaternion", "xyzw", "Orientation of the child frame in the parent frame"),
-        },
-    },
+    "foxglove.CompressedImage": _schema(
+        "foxglove.CompressedImage", "A compressed image",
+        frame_id={"type": "string", "description": "Optical frame of the camera (x right, y down, z forward)"},
+        data={"type": "string", "contentEncoding": "base64", "description": "Compressed image data"},
+        format={"type": "string", "description": "Image format: jpeg, png, webp"}),
+    "foxglove.RawImage": _schema(
+        "foxglove.RawImage", "A raw image", **_SIZED,
+        encoding={"type": "string", "description": "Pixel encoding, e.g. 16UC1"},
+        step={"type": "integer", "minimum": 0, "description": "Bytes per row"},
+        data={"type": "string", "contentEncoding": "base64"}),
+    "foxglove.CameraCalibration": _schema(
+        "foxglove.CameraCalibration", "Camera calibration parameters", **_SIZED,
+        distortion_model={"type": "string", "description": "plumb_bob or rational_polynomial"},
+        D=_numbers(None, "Distortion parameters"),
+        K=_numbers(9, "Intrinsic matrix of the raw image, 3x3 row-major"),
+        R=_numbers(9, "Rectification matrix, 3x3 row-major"),
+        P=_numbers(12, "Projection matrix of the rectified image, 3x4 row-major")),
+    "foxglove.FrameTransform": _schema(
+        "foxglove.FrameTransform", "A transform between two reference frames in 3D space",
+        parent_frame_id={"type": "string"}, child_frame_id={"type": "string"},
+        translation=_xyz("foxglove.Vector3", "xyz", "Origin of the child frame in the parent frame"),
+        rotation=_xyz("foxglove.Quaternion", "xyzw", "Orientation of the child frame in the parent frame")),
 }
 
 
