@@ -28,6 +28,19 @@ def _study(request: Request, name: str) -> Study:
     return study
 
 
+def _read(request: Request, study: str, query, **kw):
+    """``query(session, study, **kw)`` in one read transaction, for an admin (the JSON API's study reads)."""
+    current_admin(request)
+    st = _study(request, study)
+    with request.app.state.site.db.read() as s:
+        return query(s, st, **kw)
+
+
+def _overviews(s) -> list[dict]:
+    """The progress of every study, in the order they were made."""
+    return [review.overview(s, st) for st in s.scalars(select(Study).order_by(Study.id)).all()]
+
+
 # -- JSON API --------------------------------------------------------------------------------------------------
 class ReviewIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -49,36 +62,26 @@ class AnnotatorReviewOut(BaseModel):
 @router.get("/api/v1/admin/studies", responses=ERRORS, tags=["admin"], summary="Progress of every study")
 def api_studies(request: Request) -> list[dict]:
     current_admin(request)
-    db = request.app.state.site.db
-    with db.read() as s:
-        return [review.overview(s, st) for st in s.scalars(select(Study).order_by(Study.id)).all()]
+    with request.app.state.site.db.read() as s:
+        return _overviews(s)
 
 
 @router.get("/api/v1/admin/studies/{study}", responses=ERRORS, tags=["admin"], summary="Progress of one study")
 def api_study(study: str, request: Request) -> dict:
-    current_admin(request)
-    st = _study(request, study)
-    with request.app.state.site.db.read() as s:
-        return review.overview(s, st)
+    return _read(request, study, review.overview)
 
 
 @router.get("/api/v1/admin/studies/{study}/annotators", responses=ERRORS, tags=["admin"],
             summary="Per-annotator figures and QC flags")
 def api_annotators(study: str, request: Request) -> list[dict]:
-    current_admin(request)
-    st = _study(request, study)
-    with request.app.state.site.db.read() as s:
-        return review.annotators(s, st)
+    return _read(request, study, review.annotators)
 
 
 @router.get("/api/v1/admin/studies/{study}/annotations", responses=ERRORS, tags=["admin"],
             summary="Annotations, newest first, with QC flags")
 def api_annotations(study: str, request: Request, status: Optional[Literal["pending", "accepted", "rejected"]] = None,
                     limit: int = Query(50, ge=1, le=1000), offset: int = Query(0, ge=0, le=10_000_000)) -> list[dict]:
-    current_admin(request)
-    st = _study(request, study)
-    with request.app.state.site.db.read() as s:
-        return review.annotation_rows(s, st, limit=limit, offset=offset, status=status)
+    return _read(request, study, review.annotation_rows, limit=limit, offset=offset, status=status)
 
 
 @router.post("/api/v1/admin/studies/{study}/annotations/{annotation_id}/review", response_model=ReviewOut,
@@ -107,9 +110,8 @@ def admin_index(request: Request):
         if request.cookies.get(ADMIN_COOKIE):  # a session that has ended: the browser need not send it again
             response.delete_cookie(ADMIN_COOKIE, path="/")
         return response
-    db = request.app.state.site.db
-    with db.read() as s:
-        studies = [review.overview(s, st) for st in s.scalars(select(Study).order_by(Study.id)).all()]
+    with request.app.state.site.db.read() as s:
+        studies = _overviews(s)
         sessions = security.admin_session_count(s)
     return render(request, "admin_index.html", studies=studies, sessions=sessions, via_cookie=a.via_cookie,
                   csrf=request.app.state.site.keys().csrf(a.csrf_scope))
@@ -138,9 +140,7 @@ async def admin_logout(request: Request):
     a = admin_for_change(request, form.get("csrf_token"))
     if a.via_cookie:
         await in_thread(request.app.state.site.db.run, lambda s: security.end_admin_sessions(s, a.session_id))
-    response = RedirectResponse("/admin", status_code=303)
-    response.delete_cookie(ADMIN_COOKIE, path="/")
-    return response
+    return _logged_out()
 
 
 @router.post("/admin/logout-everywhere", include_in_schema=False)
@@ -150,6 +150,11 @@ async def admin_logout_everywhere(request: Request):
     form = await read_form(request)
     admin_for_change(request, form.get("csrf_token"))
     await in_thread(request.app.state.site.db.run, security.end_admin_sessions)
+    return _logged_out()
+
+
+def _logged_out() -> RedirectResponse:
+    """Back to the admin page, the browser told to forget the session cookie."""
     response = RedirectResponse("/admin", status_code=303)
     response.delete_cookie(ADMIN_COOKIE, path="/")
     return response
@@ -174,19 +179,21 @@ def admin_study(study: str, request: Request, status: Optional[str] = None, page
 
 @router.post("/admin/studies/{study}/annotations/{annotation_id}/review", include_in_schema=False)
 async def admin_review_annotation(study: str, annotation_id: str, request: Request):
-    form = await read_form(request)
-    admin_for_change(request, form.get("csrf_token"))
-    st = _study(request, study)
-    await in_thread(queue.review_annotation, request.app.state.site.db, st.id, annotation_id, form.get("status", ""))
-    return RedirectResponse(_back(study, form), status_code=303)
+    return await _review_form(request, study, queue.review_annotation, annotation_id)
 
 
 @router.post("/admin/studies/{study}/annotators/{annotator}/review", include_in_schema=False)
 async def admin_review_annotator(study: str, annotator: str, request: Request):
+    return await _review_form(request, study, queue.review_annotator, annotator)
+
+
+async def _review_form(request: Request, study: str, review_fn, subject: str):
+    """The admin page's accept / reject form: ``review_fn(db, study id, subject, status)``, then back to the page
+    (and the filter and page it was on)."""
     form = await read_form(request)
     admin_for_change(request, form.get("csrf_token"))
     st = _study(request, study)
-    await in_thread(queue.review_annotator, request.app.state.site.db, st.id, annotator, form.get("status", ""))
+    await in_thread(review_fn, request.app.state.site.db, st.id, subject, form.get("status", ""))
     return RedirectResponse(_back(study, form), status_code=303)
 
 
