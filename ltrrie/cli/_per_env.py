@@ -1,21 +1,49 @@
-"""What every per-environment stage command shares: the flags ``--env``, ``--workers`` and ``--quiet``, and one
-execution path (:func:`ltrrie.run.per_env.run_per_env`: the runner's executors, its threads-per-worker rule and
-progress display). Exit codes as the CLI's: 0 ok, 1 an environment failed, 2 one had bad input."""
+"""What every per-environment stage command shares: its parser (BUILD and the flags ``--env``, ``--workers`` and
+``--quiet``), one execution path (:func:`ltrrie.run.per_env.run_per_env`: the runner's executors, its
+threads-per-worker rule and progress display), the per-environment result lines (or JSON lines) and the exit codes
+of the CLI: 0 ok, 1 an environment failed, 2 one had bad input."""
 from __future__ import annotations
 
+import json
 from typing import Callable, Optional
 
 from ltrrie.run.per_env import exit_code  # noqa: F401  (the stage commands' exit code)
 
 
+def stage_command(sub, name: str, run: Callable, help: str, build_help: str = "the BUILD folder", *,
+                  section: Optional[str] = None, build_optional: bool = False, **parser_kw):
+    """The parser of a stage command over the environments of BUILD: ``ltrrie <name> BUILD`` (``build_optional``:
+    BUILD may be left out) with the :func:`add_env_flags`; ``section``: the config section whose keys its generated
+    flags are (said in the description). The stage's own flags are added to the parser returned."""
+    from ltrrie.cli._command import command
+
+    if section is not None:
+        parser_kw.setdefault("description", f"Each flag is the key of the config's `{section}:` section of that name.")
+    p = command(sub, name, run, help, ("build", build_help, "?") if build_optional else ("build", build_help),
+                **parser_kw)
+    add_env_flags(p)
+    return p
+
+
 def add_env_flags(p, what: str = "environments") -> None:
-    """``--env E ...``, ``--workers N`` (from the executor options, as ``ltrrie build``) and ``--quiet``."""
+    """``--env E ...``, ``--workers N`` (from the executor options, as ``ltrrie build``) and ``--quiet``, in a group
+    of their own."""
     from ltrrie.core.options import add_flags
     from ltrrie.run.config import ExecutorConfig
 
-    p.add_argument("--env", nargs="+", default=None, metavar="E", help=f"only these {what}")
-    add_flags(p, ExecutorConfig, ["workers"])
-    p.add_argument("--quiet", action="store_true", help="no progress display")
+    group = p.add_argument_group("environments", "which environments, how many at a time, and the progress display")
+    group.add_argument("--env", nargs="+", default=None, metavar="E", help=f"only these {what}")
+    add_flags(group, ExecutorConfig, ["workers"])
+    group.add_argument("--quiet", action="store_true", help="no progress display")
+
+
+def report(results: list[dict], as_json: bool, line: Callable[[dict], str]) -> list[dict]:
+    """The counts of the environments that went through, each printed as a JSON line (``--json``) or as
+    ``line(counts)``; returned for the command's totals."""
+    done = [r["counts"] for r in results if r["status"] == "ok"]
+    for counts in done:
+        print(json.dumps(counts) if as_json else line(counts))
+    return done
 
 
 def workers(args) -> Optional[int]:

@@ -1,26 +1,29 @@
 from __future__ import annotations
 
-import json
-
 
 def register(sub) -> None:
-    from ltrrie.cli._per_env import add_env_flags
+    from ltrrie.cli._command import add_json_flag
+    from ltrrie.cli._per_env import stage_command
     from ltrrie.core.options import add_flags
     from ltrrie.stages.detect import DetectOptions
 
-    p = sub.add_parser("detect", help="run a detector over the views: writes scenes/<env>/detections.jsonl")
-    p.add_argument("build", nargs="?", help="the BUILD folder")
+    p = stage_command(sub, "detect", run, "run a detector over the views: writes scenes/<env>/detections.jsonl",
+                      build_optional=True)  # not with --list
     add_flags(p, DetectOptions, ["detector"])
     p.add_argument("--options", nargs="*", default=[], metavar="KEY=VALUE",
                    help="the detector's own options (detect.options), e.g. visibility=aabb")
     p.add_argument("--list", action="store_true", help="list the known detectors and exit")
-    p.add_argument("--json", action="store_true", help="print the summaries as JSON lines")
-    add_env_flags(p)
-    p.set_defaults(func=run)
+    add_json_flag(p, "the summaries as JSON lines")
+
+
+def _summary(s: dict) -> str:
+    note = f"  ({s['note']})" if s.get("note") else ""
+    return (f"{s['env_id']}: {s['detector']}: {s['views']} views -> {s['detections']} detections "
+            f"{s['by_role']} visible fraction by {s['visible_method']}{note}")
 
 
 def run(args) -> int:
-    from ltrrie.cli._per_env import exit_code, run_stage
+    from ltrrie.cli._per_env import exit_code, report, run_stage
     from ltrrie.core.options import default_of, from_args, parse_assignments
     from ltrrie.stages.detect import DETECTORS, DetectOptions
 
@@ -35,14 +38,7 @@ def run(args) -> int:
     model = None if name == "auto" else DETECTORS.options_model(name)  # an unknown name fails, listing the known
     opts = from_args(args, DetectOptions, {"options": parse_assignments(args.options, "--options", model)})
     results = run_stage(args, "detect", "ltrrie.stages.detect:detect_env", lambda env_id: (args.build, env_id, opts))
-    done = [r["counts"] for r in results if r["status"] == "ok"]
-    for s in done:
-        if args.json:
-            print(json.dumps(s))
-        else:
-            note = f"  ({s['note']})" if s.get("note") else ""
-            print(f"{s['env_id']}: {s['detector']}: {s['views']} views -> {s['detections']} detections "
-                  f"{s['by_role']} visible fraction by {s['visible_method']}{note}")
+    done = report(results, args.json, _summary)
     if not args.json:
         print(f"detections: {sum(s['detections'] for s in done)}")
     return exit_code(results)

@@ -1,22 +1,18 @@
 from __future__ import annotations
 
-import json
-
 
 def register(sub) -> None:
-    from ltrrie.cli._per_env import add_env_flags
+    from ltrrie.cli._command import add_json_flag
+    from ltrrie.cli._per_env import stage_command
 
-    p = sub.add_parser("filter", help="drop tiny, clipped, occluded and artifact boxes with reasons: writes "
-                       "scenes/<env>/candidates.jsonl and dropped.jsonl")
-    p.add_argument("build", help="the BUILD folder")
+    p = stage_command(sub, "filter", run, "drop tiny, clipped, occluded and artifact boxes with reasons: writes "
+                      "scenes/<env>/candidates.jsonl and dropped.jsonl")
     p.add_argument("--config", default=None, help="a YAML/JSON file with the filter options (the config's "
                    "`filter:` section, or a whole build config)")
     p.add_argument("--set", nargs="*", default=[], metavar="FILTER.KEY=VALUE",
                    help="override one option (a key of the config's `filter:` section), e.g. tiny.min_width=30 "
                    "artifact.enabled=false")
-    p.add_argument("--json", action="store_true", help="print the per-environment results as JSON lines")
-    add_env_flags(p)
-    p.set_defaults(func=run)
+    add_json_flag(p, "the per-environment results as JSON lines")
 
 
 def load_options(config: str | None, overrides: list[str]):
@@ -37,17 +33,13 @@ def load_options(config: str | None, overrides: list[str]):
 
 
 def run(args) -> int:
-    from ltrrie.cli._per_env import exit_code, run_stage
+    from ltrrie.cli._per_env import exit_code, report, run_stage
     from ltrrie.stages.filters import summary_lines
 
     opts = load_options(args.config, args.set)
     results = run_stage(args, "filter", "ltrrie.stages.filters:filter_env", lambda env_id: (args.build, env_id, opts))
-    done = [r["counts"] for r in results if r["status"] == "ok"]
-    for r in done:
-        if args.json:
-            print(json.dumps(r))
-        else:
-            print(f"{r['env_id']}: kept {r['kept']} of {r['detections']}  dropped {r['reasons']}")
+    done = report(results, args.json, lambda r: f"{r['env_id']}: kept {r['kept']} of {r['detections']}  dropped "
+                  f"{r['reasons']}")
     if not args.json:
         print("\n".join(summary_lines(done)))
     return exit_code(results)

@@ -1,30 +1,26 @@
 from __future__ import annotations
 
 import collections
-import json
 
 
 def register(sub) -> None:
-    from ltrrie.cli._per_env import add_env_flags
+    from ltrrie.cli._command import add_json_flag
+    from ltrrie.cli._per_env import stage_command
     from ltrrie.core.options import add_flags
     from ltrrie.run.config import BuildConfig
     from ltrrie.stages.pairing import PairOptions
 
-    p = sub.add_parser("pair", help="pair target-object images with receptacle images per environment: writes "
-                       "scenes/<env>/pairs.jsonl and BUILD/pairs.jsonl",
-                       description="Each flag is the key of the config's `pair:` section of that name.")
-    p.add_argument("build", help="the BUILD folder")
+    p = stage_command(sub, "pair", run, "pair target-object images with receptacle images per environment: writes "
+                      "scenes/<env>/pairs.jsonl and BUILD/pairs.jsonl", section="pair")
     add_flags(p, PairOptions)
     add_flags(p, BuildConfig, ["seed"], help_extra={"seed": "(per environment: derive_seed(seed, env id))"})
-    p.add_argument("--json", action="store_true", help="print the per-environment results as JSON lines")
-    add_env_flags(p)
-    p.set_defaults(func=run)
+    add_json_flag(p, "the per-environment results as JSON lines")
 
 
 def run(args) -> int:
     from pathlib import Path
 
-    from ltrrie.cli._per_env import exit_code, run_stage
+    from ltrrie.cli._per_env import exit_code, report, run_stage
     from ltrrie.core import layout
     from ltrrie.core.options import from_args
     from ltrrie.core.seeds import derive_seed
@@ -37,13 +33,9 @@ def run(args) -> int:
     targets, receptacles = collections.Counter(), collections.Counter()
     results = run_stage(args, "pair", "ltrrie.stages.pairing:pair_env",
                         lambda env_id: (args.build, env_id, opts, derive_seed(seed, env_id)))
-    for res in results:
-        if res["status"] != "ok":
-            continue
-        r = res["counts"]
+    for r in report(results, args.json, lambda r: f"{r['env_id']}: {r['pairs']} pairs"):
         targets.update(r["target_classes"])
         receptacles.update(r["receptacle_classes"])
-        print(json.dumps(r) if args.json else f"{res['env_id']}: {r['pairs']} pairs")
     n = merge_pairs(Path(args.build), layout.env_ids(args.build))
     if not args.json:
         print(f"{layout.PAIRS}: {n} pairs from all environments")

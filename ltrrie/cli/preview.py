@@ -2,17 +2,14 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from ltrrie.cli._per_env import add_env_flags
+    from ltrrie.cli._per_env import stage_command
     from ltrrie.core.options import add_flags
     from ltrrie.stages.preview import PreviewOptions
 
-    p = sub.add_parser("preview", help="HTML page and PNG contact sheets: kept boxes, dropped boxes with reasons, "
-                       "pairs side by side (BUILD/preview/index.html)")
-    p.add_argument("build", help="the BUILD folder")
+    p = stage_command(sub, "preview", run, "HTML page and PNG contact sheets: kept boxes, dropped boxes with reasons, "
+                      "pairs side by side (BUILD/preview/index.html)")
     p.add_argument("--out", default=None, help="output folder; unset: BUILD/preview")
     add_flags(p, PreviewOptions)
-    add_env_flags(p)
-    p.set_defaults(func=run)
 
 
 def run(args) -> int:

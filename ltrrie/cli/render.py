@@ -5,14 +5,13 @@ import sys
 
 def register(sub) -> None:
     from ltrrie.cli._camera import add_camera_flags
-    from ltrrie.cli._per_env import add_env_flags
+    from ltrrie.cli._per_env import stage_command
     from ltrrie.core.options import add_flags
     from ltrrie.stages.render.stage import RenderOptions
 
-    p = sub.add_parser("render", help="render the views of every viewpoint: RGB, depth, instance ids "
-                       "(writes scenes/<env>/views.jsonl, images/, depth/, instances/)",
-                       description="Each flag is the key of the config's `render:` section of that name.")
-    p.add_argument("build", help="BUILD folder (after `ltrrie viewpoints`)")
+    p = stage_command(sub, "render", run, "render the views of every viewpoint: RGB, depth, instance ids (writes "
+                      "scenes/<env>/views.jsonl, images/, depth/, instances/)", "BUILD folder (after `ltrrie "
+                      "viewpoints`)", section="render")
     add_flags(p, RenderOptions)
     p.add_argument("--options", nargs="+", default=[], metavar="KEY=VALUE",
                    help="the renderer's own options (render.options), e.g. texture_filter=bilinear")
@@ -21,8 +20,6 @@ def register(sub) -> None:
                    "paper's three), level (12) or all (36)")
     add_camera_flags(p, "unset: the one the viewpoints were aimed with (scenes/<env>/camera.json); one that "
                      "differs from that is an error")
-    add_env_flags(p)
-    p.set_defaults(func=run)
 
 
 def _summary(r: dict) -> None:

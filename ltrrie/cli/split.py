@@ -21,26 +21,27 @@ groups (gallery_id = lab group id). Environments that fit no split (only with a 
 written with split null and listed as unused."""
 
 
+DESCRIPTION = ("Join accepted annotations with their pairs into samples, then assign whole environments to train / "
+               "val / test so that sample and environment counts (per split and per source in val/test) hit the "
+               "targets exactly when reachable, else as close as possible (the report shows the difference). No "
+               "environment is in two splits. Seeded and deterministic. Writes BUILD/samples.jsonl (every sample with "
+               "its split) and BUILD/split.json (environments per split and source, targets, report).")
+
+
 def register(sub) -> None:
     import argparse
 
+    from ltrrie.cli._command import add_json_flag, command
     from ltrrie.core.options import add_flags
     from ltrrie.dataset.split import SplitOptions
 
-    p = sub.add_parser(
-        "split", help="assign whole environments to train/val/test with exact counts; writes samples.jsonl, split.json",
-        description="Join accepted annotations with their pairs into samples, then assign whole environments to "
-        "train / val / test so that sample and environment counts (per split and per source in val/test) hit the "
-        "targets exactly when reachable, else as close as possible (the report shows the difference). No "
-        "environment is in two splits. Seeded and deterministic. Writes BUILD/samples.jsonl (every sample with its "
-        "split) and BUILD/split.json (environments per split and source, targets, report).",
-        epilog=TARGETS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("build", help="BUILD folder (reads pairs.jsonl)")
+    p = command(sub, "split", run, "assign whole environments to train/val/test with exact counts; writes "
+                "samples.jsonl, split.json", ("build", "BUILD folder (reads pairs.jsonl)"), description=DESCRIPTION,
+                epilog=TARGETS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--annotations", help="accepted annotations JSONL (`ltrrie annotate export`); "
                    "unset: BUILD/annotations.jsonl")
     add_flags(p, SplitOptions)
-    p.add_argument("--json", action="store_true", help="print split.json's report as JSON instead of a table")
-    p.set_defaults(func=run)
+    add_json_flag(p, "split.json's report as JSON instead of a table")
 
 
 def run(args) -> int:

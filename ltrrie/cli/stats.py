@@ -3,20 +3,21 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+DESCRIPTION = """Figures of an exported dataset beside the paper's LTRRIE-FC figures (6,581 instructions / 7,148
+images / 774 environments / vocabulary 2,491 / 103,263 words / 15.69 words per instruction), counted as the lab's
+statistics script counts: counts per split and source, class histograms of targets and receptacles, and a PNG
+histogram of instruction lengths."""  # --help folds the lines
+
 
 def register(sub) -> None:
+    from ltrrie.cli._command import add_json_flag, command
     from ltrrie.dataset.stats import WORD_RULE
 
-    p = sub.add_parser(
-        "stats", help="dataset figures (instructions, images, environments, vocabulary, words) beside the paper's",
-        description="Figures of an exported dataset beside the paper's LTRRIE-FC figures (6,581 instructions / 7,148 "
-        "images / 774 environments / vocabulary 2,491 / 103,263 words / 15.69 words per instruction), counted as the "
-        "lab's statistics script counts: counts per split and source, class histograms of targets and receptacles, "
-        f"and a PNG histogram of instruction lengths. Word rule: {WORD_RULE}.")
-    p.add_argument("dataset", help="DATASET folder (`ltrrie export`)")
-    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p = command(sub, "stats", run, "dataset figures (instructions, images, environments, vocabulary, words) beside the "
+                "paper's", ("dataset", "DATASET folder (`ltrrie export`)"),
+                description=f"{DESCRIPTION} Word rule: {WORD_RULE}.")
+    add_json_flag(p, "the figures as JSON")
     p.add_argument("--png", help="histogram picture path; unset: DATASET/stats/instruction_lengths.png")
-    p.set_defaults(func=run)
 
 
 def run(args) -> int:

@@ -5,20 +5,17 @@ import sys
 
 def register(sub) -> None:
     from ltrrie.cli._camera import add_camera_flags
-    from ltrrie.cli._per_env import add_env_flags
+    from ltrrie.cli._per_env import stage_command
     from ltrrie.core.options import add_flags
     from ltrrie.run.config import BuildConfig
     from ltrrie.stages.viewpoints import ViewpointOptions
 
-    p = sub.add_parser("viewpoints", help="navigable grid points per floor, aimed at the nearest visible object "
-                       "(writes scenes/<env>/viewpoints.jsonl, camera.json and topdown_floor<k>.png)",
-                       description="Each flag is the key of the config's `viewpoints:` section of that name.")
-    p.add_argument("build", help="BUILD folder (after `ltrrie scan`)")
+    p = stage_command(sub, "viewpoints", run, "navigable grid points per floor, aimed at the nearest visible object "
+                      "(writes scenes/<env>/viewpoints.jsonl, camera.json and topdown_floor<k>.png)",
+                      "BUILD folder (after `ltrrie scan`)", section="viewpoints")
     add_flags(p, ViewpointOptions)
     add_camera_flags(p, "viewpoints aim with it and record it in camera.json for `ltrrie render`")
     add_flags(p, BuildConfig, ["seed"])
-    add_env_flags(p)
-    p.set_defaults(func=run)
 
 
 def _summary(r: dict) -> None:

@@ -1,0 +1,21 @@
+"""What every command module's parser starts and ends with: the sub-parser, its positional inputs and its
+``func``; and the ``--json`` flag the commands that print results share."""
+from __future__ import annotations
+
+from typing import Callable
+
+
+def command(sub, name: str, run: Callable, help: str, *inputs: tuple, **parser_kw):
+    """``ltrrie <name>``: a sub-parser of ``sub`` (``parser_kw``: description, epilog, ...) with the positional
+    ``inputs`` ``(name, help)`` or ``(name, help, nargs)``, calling ``run(args)``; the command's flags are added to
+    the parser returned."""
+    p = sub.add_parser(name, help=help, **parser_kw)
+    for arg, arg_help, *nargs in inputs:
+        p.add_argument(arg, help=arg_help, **({"nargs": nargs[0]} if nargs else {}))
+    p.set_defaults(func=run)
+    return p
+
+
+def add_json_flag(p, what: str) -> None:
+    """``--json``: print ``what`` (e.g. "the manifest as JSON") instead of the lines for a reader."""
+    p.add_argument("--json", action="store_true", help=f"print {what}")
