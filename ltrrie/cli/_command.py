@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Callable
 
+ENV_INPUTS = (("build", "build folder"), ("env", "environment id (folder under BUILD/scenes/)"))  # one env's exports
+
 
 def command(sub, name: str, run: Callable, help: str, *inputs: tuple, **parser_kw):
     """``ltrrie <name>``: a sub-parser of ``sub`` (``parser_kw``: description, epilog, ...) with the positional

@@ -2,15 +2,16 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
+    from ltrrie.cli._command import command
     from ltrrie.core.options import add_flags
     from ltrrie.run.config import ExecutorConfig
 
-    p = sub.add_parser("build", help="run the whole build (scan, viewpoints, render, detect, filter, pair) from a config",
-                       description="Run scan -> floors and viewpoints -> render -> detect -> filter -> pair for every "
-                       "environment of a pipeline config and leave BUILD/pairs.jsonl for the annotation site. Each "
-                       "finished environment is moved into place atomically with a marker; a rerun skips environments "
-                       "whose marker matches and reruns only the stages a config change affects.")
-    p.add_argument("config", help="pipeline YAML (e.g. pipelines/demo.yaml)")
+    p = command(sub, "build", run, "run the whole build (scan, viewpoints, render, detect, filter, pair) from a config",
+                ("config", "pipeline YAML (e.g. pipelines/demo.yaml)"),
+                description="Run scan -> floors and viewpoints -> render -> detect -> filter -> pair for every "
+                "environment of a pipeline config and leave BUILD/pairs.jsonl for the annotation site. Each finished "
+                "environment is moved into place atomically with a marker; a rerun skips environments whose marker "
+                "matches and reruns only the stages a config change affects.")
     p.add_argument("--out", required=True, help="BUILD folder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key (dotted, list items by index: scenes.0.root=/data/hm3d/val)")
@@ -20,7 +21,6 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="rebuild every environment even when up to date")
     p.add_argument("--quiet", action="store_true", help="no live display")
     p.add_argument("--log-json", metavar="FILE", help="append JSON-lines progress events to FILE")
-    p.set_defaults(func=run)
 
 
 def run(args) -> int:

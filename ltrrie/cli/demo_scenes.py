@@ -6,28 +6,26 @@ import time
 
 
 def register(sub) -> None:
+    from ltrrie.cli._command import add_json_flag, command
     from ltrrie.core.options import add_flags
     from ltrrie.run.config import BuildConfig
     from ltrrie.synth.options import DemoHomes, DemoPanoramas
 
-    p = sub.add_parser(
-        "demo-scenes",
-        help="write procedural demo homes in the HM3D v0.2 and MP3D (habitat) on-disk formats",
+    p = command(
+        sub, "demo-scenes", run, "write procedural demo homes in the HM3D v0.2 and MP3D (habitat) on-disk formats",
+        ("out", "output folder"),
         description="Write OUT/hm3d/<split>/NNNNN-<hash>/ (.glb, .semantic.glb, .semantic.txt) and "
         "OUT/mp3d/<scan>/ (.glb, .house, _semantic.ply); with --mp3d-panoramas the MP3D homes in the "
         "Matterport3DSimulator's layout instead: OUT/mp3d/v1/scans/<scan>/matterport_skybox_images/"
         "<pano>_skybox<i>_sami.jpg (faces rendered from the home), house_segmentations/<scan>.house and .ply, and "
-        "OUT/mp3d/connectivity/<scan>_connectivity.json. Same seed, same bytes.",
-    )
-    p.add_argument("out", help="output folder")
+        "OUT/mp3d/connectivity/<scan>_connectivity.json. Same seed, same bytes.")
     add_flags(p, DemoHomes)
     add_flags(p, BuildConfig, ["seed"])
     add_flags(p, DemoPanoramas)
-    p.add_argument("--json", action="store_true", help="print one JSON line per home instead of a table")
+    add_json_flag(p, "one JSON line per home instead of a table")
     p.add_argument("--truth", metavar="FILE", default=None,
                    help="also write the ground truth (floors, rooms, every object's id, name, box and support) as "
                    "JSON to FILE; the scene folders themselves hold only the real files")
-    p.set_defaults(func=run)
 
 
 def run(args) -> int:

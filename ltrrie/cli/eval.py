@@ -6,23 +6,20 @@ import json
 def register(sub) -> None:
     import argparse
 
+    from ltrrie.cli._command import add_json_flag, command
     from ltrrie.core.options import add_flags
     from ltrrie.dataset.evaluate import EvalOptions
     from ltrrie.dataset.evaluate import __doc__ as doc
 
-    p = sub.add_parser(
-        "eval", help="MRR, MRR@10 and Recall@5/10/20 of predicted rankings (or of a random baseline)",
-        description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("dataset", help="DATASET folder (`ltrrie export`)")
-    p.add_argument("predictions", nargs="?", help="PREDICTIONS JSONL (not with --baseline)")
+    p = command(sub, "eval", run, "MRR, MRR@10 and Recall@5/10/20 of predicted rankings (or of a random baseline)",
+                ("dataset", "DATASET folder (`ltrrie export`)"),
+                ("predictions", "PREDICTIONS JSONL (not with --baseline)", "?"),
+                description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_flags(p, EvalOptions)
     p.add_argument("--baseline", choices=["random"], help="evaluate a baseline instead of PREDICTIONS")
     p.add_argument("--save-predictions", metavar="FILE", help="with --baseline: write its rankings as PREDICTIONS")
-    p.add_argument("--json", action="store_true",
-                   help='print {"target": {...}, "receptacle": {...}, "mean": {...}} as fractions (query), or '
-                   '{"protocol": "lab", "split": ..., "hm3d": {"mrr", "recall@1", ...}, "mp3d": {...}} in percent '
-                   '(lab)')
-    p.set_defaults(func=run)
+    add_json_flag(p, '{"target": {...}, "receptacle": {...}, "mean": {...}} as fractions (query), or {"protocol": '
+                  '"lab", "split": ..., "hm3d": {"mrr", "recall@1", ...}, "mp3d": {...}} in percent (lab)')
 
 
 def run(args) -> int:

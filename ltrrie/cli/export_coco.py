@@ -2,11 +2,12 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    p = sub.add_parser("export-coco", help="COCO detection JSON of the kept detections (candidates.jsonl)")
-    p.add_argument("build", help="the BUILD folder")
+    from ltrrie.cli._command import command
+
+    p = command(sub, "export-coco", run, "COCO detection JSON of the kept detections (candidates.jsonl)",
+                ("build", "the BUILD folder"))
     p.add_argument("--out", required=True, help="the JSON file to write")
     p.add_argument("--env", nargs="*", default=None, metavar="E", help="only these environments")
-    p.set_defaults(func=run)
 
 
 def run(args) -> int:

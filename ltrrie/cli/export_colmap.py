@@ -3,13 +3,13 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    p = sub.add_parser("export-colmap", help="an environment's views as a COLMAP project (images/ + sparse/0)")
-    p.add_argument("build", help="build folder")
-    p.add_argument("env", help="environment id (folder under BUILD/scenes/)")
+    from ltrrie.cli._command import ENV_INPUTS, command
+
+    p = command(sub, "export-colmap", run, "an environment's views as a COLMAP project (images/ + sparse/0)",
+                *ENV_INPUTS)
     p.add_argument("--out", required=True, help="the project folder to write")
     p.add_argument("--text", action="store_true", help="also write the model as .txt")
     p.add_argument("--no-images", action="store_true", help="do not copy the images into DIR/images")
-    p.set_defaults(func=run)
 
 
 def run(args) -> int:

@@ -3,11 +3,11 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    p = sub.add_parser("export-mcap", help="an environment's views as an MCAP file (Foxglove image, calibration, tf)")
-    p.add_argument("build", help="build folder")
-    p.add_argument("env", help="environment id (folder under BUILD/scenes/)")
+    from ltrrie.cli._command import ENV_INPUTS, command
+
+    p = command(sub, "export-mcap", run, "an environment's views as an MCAP file (Foxglove image, calibration, tf)",
+                *ENV_INPUTS)
     p.add_argument("--out", required=True, help="the .mcap file to write")
-    p.set_defaults(func=run)
 
 
 def run(args) -> int:

@@ -15,21 +15,20 @@ SUBCOMMANDS = {
 
 
 def register(sub) -> None:
+    from ltrrie.cli._command import command
     from ltrrie.core.options import add_flags
     from ltrrie.sources.robot import options
 
     p = sub.add_parser("ingest", help="make an environment from a robot log (MCAP), a photo folder or a COLMAP model")
     isub = p.add_subparsers(dest="source", metavar="SOURCE")
     for name, (help_text, inputs, model_name) in SUBCOMMANDS.items():
-        s = isub.add_parser(name, help=help_text, description="Each option flag is a key of the build config's "
-                            f"`robot[].options` for kind {name}.")
-        for arg, arg_help in inputs:
-            s.add_argument(arg, help=arg_help)
+        s = command(isub, name, run, help_text, *inputs, description="Each option flag is a key of the build config's "
+                    f"`robot[].options` for kind {name}.")
         _common(s)
         add_flags(s, getattr(options, model_name))
         if name == "mcap":
             s.add_argument("--no-depth", action="store_true", help="write no depth images (depth_topic '')")
-        s.set_defaults(func=run, inputs=[arg for arg, _ in inputs], options_model=model_name)
+        s.set_defaults(inputs=[arg for arg, _ in inputs], options_model=model_name)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 

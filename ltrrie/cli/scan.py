@@ -5,19 +5,18 @@ import sys
 
 
 def register(sub) -> None:
+    from ltrrie.cli._command import command
     from ltrrie.cli._per_env import add_env_flags
     from ltrrie.core.options import add_flags
     from ltrrie.run.config import SceneRoot
 
-    p = sub.add_parser("scan", help="find every scene under ROOT (HM3D, MP3D, meshes), write BUILD/scenes/<env>/"
-                                    "scene.json and BUILD/scan_report.jsonl",
-                       description="--source, --connectivity and --semantics are the keys of a `scenes:` entry of the "
-                       "config.")
-    p.add_argument("root", help="folder with HM3D scene folders, MP3D scans and/or mesh files (mixed is fine)")
+    p = command(sub, "scan", run, "find every scene under ROOT (HM3D, MP3D, meshes), write BUILD/scenes/<env>/"
+                "scene.json and BUILD/scan_report.jsonl",
+                ("root", "folder with HM3D scene folders, MP3D scans and/or mesh files (mixed is fine)"),
+                description="--source, --connectivity and --semantics are the keys of a `scenes:` entry of the config.")
     p.add_argument("--out", required=True, help="build folder")
     add_flags(p, SceneRoot, ["source", "connectivity", "semantics"])
     add_env_flags(p, "scenes (env ids)")
-    p.set_defaults(func=run)
 
 
 def run(args) -> int:

@@ -2,10 +2,11 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    p = sub.add_parser("schemas", help="write or check the JSON Schemas in schemas/ (generated from the records)")
+    from ltrrie.cli._command import command
+
+    p = command(sub, "schemas", run, "write or check the JSON Schemas in schemas/ (generated from the records)")
     p.add_argument("--write", action="store_true", help="regenerate schemas/*.schema.json")
     p.add_argument("--check", action="store_true", help="exit 1 when schemas/ differs from the records")
-    p.set_defaults(func=run)
 
 
 def run(args) -> int:

@@ -5,10 +5,11 @@ import json
 
 
 def register(sub) -> None:
-    p = sub.add_parser("vocab", help="print the target / receptacle class vocabulary (or map raw names with --lookup)")
-    p.add_argument("--json", action="store_true", help='print {"targets": [...], "receptacles": [...]}')
+    from ltrrie.cli._command import add_json_flag, command
+
+    p = command(sub, "vocab", run, "print the target / receptacle class vocabulary (or map raw names with --lookup)")
+    add_json_flag(p, '{"targets": [...], "receptacles": [...]}')
     p.add_argument("--lookup", nargs="+", metavar="NAME", help="map raw category names to (class, role)")
-    p.set_defaults(func=run)
 
 
 def run(args) -> int:
