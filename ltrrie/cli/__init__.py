@@ -1,6 +1,7 @@
 """The ``ltrrie`` command. Sub-commands are the other modules of this package, one each, found automatically:
-a module defines ``register(subparsers)`` that adds its parser(s) with ``set_defaults(func=...)``; ``func(args)``
-returns an exit code (0 ok, 1 something failed, 2 bad usage or input)."""
+a module defines ``register(subparsers)`` that adds its parser(s) with ``func`` (``_command.command``; the stage
+commands over a build's environments: ``_per_env.stage_command``); ``func(args)`` returns an exit code (0 ok, 1
+something failed, 2 bad usage or input). Modules named ``_*`` are the commands' shared helpers."""
 from __future__ import annotations
 
 import argparse
