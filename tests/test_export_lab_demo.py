@@ -31,7 +31,8 @@ def exported(tmp_path_factory):
     root = tmp_path_factory.mktemp("labdemo")
     build = root / "build"
     assert main(["build", str(ROOT / "pipelines/demo.yaml"), "--out", str(build), "--quiet", "--workers", "2",
-                 "--set", "viewpoints.per_floor=3", "--set", "demo.hm3d=4", "--set", "demo.mp3d=3"]) == 0
+                 "--set", "viewpoints.per_floor=3", "--set", "demo.hm3d=4", "--set", "demo.mp3d=3",
+                 "--set", "camera.width=320", "--set", "camera.height=240"]) == 0  # the lab tree needs no more
     pairs = read_jsonl(build / "pairs.jsonl")
     envs = {p["env_id"] for p in pairs}
     assert sum(e.startswith("hm3d-") for e in envs) == 4 and sum(e.startswith("mp3d-") for e in envs) == 3
