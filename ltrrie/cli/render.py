@@ -15,9 +15,6 @@ def register(sub) -> None:
     add_flags(p, RenderOptions)
     p.add_argument("--options", nargs="+", default=[], metavar="KEY=VALUE",
                    help="the renderer's own options (render.options), e.g. texture_filter=bilinear")
-    p.add_argument("--views", choices=["aimed", "level", "all"], default=None,
-                   help="--backend skybox: which of each panorama's 36 views, as --options views=...: aimed (the "
-                   "paper's three), level (12) or all (36)")
     add_camera_flags(p, "unset: the one the viewpoints were aimed with (scenes/<env>/camera.json); one that "
                      "differs from that is an error")
 
@@ -39,8 +36,6 @@ def run(args) -> int:
     name = getattr(args, "backend", default_of(RenderOptions, "backend"))
     model = RENDERERS.options_model(name)  # an unknown name fails here, listing the known ones
     options = parse_assignments(args.options, "--options", model)
-    if args.views is not None:
-        options["views"] = args.views
     opts = from_args(args, RenderOptions, {"options": options})
 
     def args_of(env_id: str) -> tuple:  # a camera flag changes that field of the camera the env was aimed with

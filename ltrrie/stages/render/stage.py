@@ -15,7 +15,7 @@ import math
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, Iterator, Optional
+from typing import Any, Iterator, Literal, Optional
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -41,13 +41,28 @@ class RenderOptions(BaseModel):
     camera: Optional[Camera] = Field(None, description="the camera (in a build: the config's `camera:` section); "
                                      "unset: the one the viewpoints were aimed with (camera.json); one that differs "
                                      "from that is an error")
+    views: Optional[Literal["aimed", "level", "all"]] = Field(
+        None, description="backend skybox: which of each panorama's 36 views: aimed (the paper's three), level (12) "
+        "or all (36); the same as options.views")
+    depth_from_mesh: Optional[bool] = Field(None, description="backend skybox: each view's depth ray cast from the "
+                                            "scan's mesh; the same as options.depth_from_mesh")
 
     @model_validator(mode="after")
     def _check(self):
         from ltrrie.stages.render import RENDERERS
 
+        for key in RENDERER_SHORTHANDS:  # render.views is render.options.views: one value reaches the renderer
+            value = getattr(self, key)
+            if value is None:
+                continue
+            if key in self.options and self.options[key] != value:
+                raise ValueError(f"{key}={value!r} and options.{key}={self.options[key]!r} disagree")
+            self.options = {**self.options, key: value}
         RENDERERS.validate(self.backend, self.options)
         return self
+
+
+RENDERER_SHORTHANDS = ("views", "depth_from_mesh")  # RenderOptions fields that are options of the renderer
 
 
 def view_tag(offset: float) -> str:
