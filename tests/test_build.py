@@ -1,12 +1,8 @@
-"""The build runner end to end on real demo homes: resume, partial reruns, worker-count independence, a bad scene,
-a real SIGKILL, and Ray. Nothing is mocked: demo homes in the real HM3D/MP3D formats, the real stages."""
+"""The build runner end to end on real demo homes: resume, partial reruns, worker-count independence, a bad scene.
+Nothing is mocked: demo homes in the real HM3D/MP3D formats, the real stages. (A real SIGKILL and Ray:
+test_build_resume.py, a file of its own so that the two run on two workers.)"""
 import json
-import os
 import shutil
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -103,36 +99,3 @@ def test_bad_scene_is_reported_and_run_goes_on(clean_build, tmp_path):
     assert len(failed) == 1 and victim.name in failed[0]["error"]
     assert report["environments"]["ok"] == report["environments"]["total"] - 1
     assert (out / "pairs.jsonl").read_text().strip()
-
-
-def test_kill_and_resume_equals_clean_run(clean_build, tmp_path):
-    out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "ltrrie", "build", str(ROOT / "pipelines/demo.yaml"), "--out", str(out), "--quiet",
-           "--workers", "1"]
-    for s in FAST:
-        cmd += ["--set", s]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    while time.time() < deadline and not list((out / "scenes").glob("*/.ltrrie-done.json")):
-        time.sleep(0.05)
-    time.sleep(0.3)  # into the second environment
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert not (out / "pairs.jsonl").exists() or (out / "pairs.jsonl").read_bytes() != b"partial"
-    assert build(out) == 0
-    assert (out / "pairs.jsonl").read_bytes() == (clean_build / "pairs.jsonl").read_bytes()
-    for env in (clean_build / "scenes").iterdir():
-        a = sorted(p.relative_to(env).as_posix() for p in env.rglob("*") if p.is_file() and p.name != ".ltrrie-done.json")
-        b_env = out / "scenes" / env.name
-        b = sorted(p.relative_to(b_env).as_posix() for p in b_env.rglob("*") if p.is_file() and p.name != ".ltrrie-done.json")
-        assert a == b
-
-
-def test_ray_executor_gives_the_same_pairs(clean_build, tmp_path):
-    import ray  # noqa: F401  (the ray extra is installed by `make test`)
-    out = tmp_path / "ray"
-    os.environ.setdefault("RAY_DISABLE_USAGE_STATS", "1")
-    args = ["--executor", "ray"]
-    assert main(["build", str(ROOT / "pipelines/demo.yaml"), "--out", str(out), "--quiet", "--workers", "2", *args,
-                 *sum((["--set", s] for s in FAST), [])]) == 0
-    assert (out / "pairs.jsonl").read_bytes() == (clean_build / "pairs.jsonl").read_bytes()
