@@ -39,12 +39,12 @@ $(VENV_STAMP):
 
 $(BASE_STAMP): $(VENV_STAMP) pyproject.toml
 	$(call apt_install,$(APT_BASE))
-	$(BIN)/python -m pip install -q $(PIP_ARGS) -e .
+	$(BIN)/python -m pip install -q --no-compile $(PIP_ARGS) -e .
 	@touch $@
 
 $(FULL_STAMP): $(BASE_STAMP) pyproject.toml
 	$(call apt_install,$(APT_FULL))
-	$(BIN)/python -m pip install -q $(PIP_ARGS) -e ".[$(EXTRAS)]"
+	$(BIN)/python -m pip install -q --no-compile $(PIP_ARGS) -e ".[$(EXTRAS)]"
 	@echo "$(EXTRAS)" > $@
 
 demo: setup-base
