@@ -8,6 +8,7 @@ file of env E when record["environment"] in E.split("-"), train = in no val/test
 calc_score places each relevant image at sorted(scores, reverse=True).index(its score), one lower while taken."""
 import json
 import random
+import re
 import subprocess
 import sys
 from fractions import Fraction
@@ -65,7 +66,9 @@ def test_database_records_and_ids_survive_their_parsing(exported):
             assert t["instruction"] == d["instruction"] == recs[ids["instructions"][t["instruction_id"]]]["instruction"]
         for it in db:
             env, word_t, t_img, word_to, word_dest, d_img, serial = it["instruction_id"].split("_")
-            assert (word_t, word_to, word_dest) == ("target", "to", "dest") and serial.isdigit()
+            assert (word_t, word_to, word_dest) == ("target", "to", "dest")
+            # a serial (a count, or a SoSci RD01_01) with x2, x3, ... where one respondent wrote two of one image pair
+            assert re.fullmatch(r"\d+(x\d+)?", serial), serial
             assert env == it["environment"] and "-" not in env
             r = recs[ids["instructions"][it["instruction_id"]]]
             assert it["environment"] == r["env_id"].split("-")[-1]  # the bare scene id (HM3D hash, MP3D scan)

@@ -141,7 +141,8 @@ def format_table(s: dict) -> str:
             lines.append(f"{'':<8}{src:<8}{sd['instructions']:>8}{sd['images']:>8}{sd['environments']:>6}")
         g = d["galleries"]
         if g["count"]:
-            lines.append(f"{'':<8}{g['count']} galleries of {g['images_min']}-{g['images_max']} images "
+            word = "gallery" if g["count"] == 1 else "galleries"
+            lines.append(f"{'':<8}{g['count']} {word} of {g['images_min']}-{g['images_max']} images "
                          f"(mean {g['images_mean']})")
     for key, name in (("target_classes", "target classes"), ("receptacle_classes", "receptacle classes")):
         top = list(s[key].items())[:10]
