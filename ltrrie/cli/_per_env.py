@@ -1,7 +1,9 @@
-"""What every per-environment stage command shares: its parser (BUILD and the flags ``--env``, ``--workers`` and
-``--quiet``), one execution path (:func:`ltrrie.run.per_env.run_per_env`: the runner's executors, its
-threads-per-worker rule and progress display), the per-environment result lines (or JSON lines) and the exit codes
-of the CLI: 0 ok, 1 an environment failed, 2 one had bad input."""
+"""What every per-environment stage command shares: its parser (BUILD and the flags ``--env``, ``--workers``,
+``--quiet`` and, for the stages of the chain, ``--rerun-after``), one execution path
+(:func:`ltrrie.run.per_env.run_in_place`: the runner's executors, its threads-per-worker rule and progress display,
+the outputs written beside the old ones and swapped in, inputs made stale by a rerun refused), the
+per-environment result lines (or JSON lines) and the exit codes of the CLI: 0 ok, 1 an environment failed, 2 one
+had bad input."""
 from __future__ import annotations
 
 import json
@@ -22,7 +24,21 @@ def stage_command(sub, name: str, run: Callable, help: str, build_help: str = "t
     p = command(sub, name, run, help, ("build", build_help, "?") if build_optional else ("build", build_help),
                 **parser_kw)
     add_env_flags(p)
+    from ltrrie.run.markers import ORDER
+
+    if name in ORDER:
+        add_rerun_flag(p)
     return p
+
+
+RERUN_HELP = ("then run again, in the same environments, every later stage that has outputs (with the options each "
+              "last ran with, recorded in scenes/<env>/.ltrrie-done.json); without it, their outputs stay and the "
+              "next stage command refuses them as made from older inputs")
+
+
+def add_rerun_flag(p) -> None:
+    """``--rerun-after``: the stages after this one run again on what it made."""
+    p.add_argument("--rerun-after", action="store_true", help=RERUN_HELP)
 
 
 def add_env_flags(p, what: str = "environments") -> None:
@@ -54,12 +70,15 @@ def workers(args) -> Optional[int]:
 
 
 def run_stage(args, stage: str, func: str, args_of: Callable[[str], tuple],
-              on_result: Optional[Callable[[dict], None]] = None, env_ids: Optional[list[str]] = None) -> list[dict]:
-    """``func(*args_of(env))`` for each selected environment of ``args.build`` (``--env``), through the executors."""
+              on_result: Optional[Callable[[dict], None]] = None, env_ids: Optional[list[str]] = None,
+              **in_place) -> list[dict]:
+    """``func(*args_of(env))`` for each selected environment of ``args.build`` (``--env``), through the executors,
+    in place (:func:`ltrrie.run.per_env.run_in_place`; ``in_place``: its other keywords)."""
     from ltrrie.core import layout
-    from ltrrie.run.per_env import run_per_env
+    from ltrrie.run.per_env import run_in_place
 
     n = workers(args)
     envs = env_ids if env_ids is not None else layout.select_envs(args.build, args.env)
-    return run_per_env(stage, func, args_of, envs, workers=n, quiet=args.quiet, on_result=on_result)
+    return run_in_place(stage, func, args_of, envs, args.build, workers=n, quiet=args.quiet, on_result=on_result,
+                        rerun_after=getattr(args, "rerun_after", False), **in_place)
 

@@ -16,13 +16,17 @@ def run(args) -> int:
     from pathlib import Path
 
     from ltrrie.cli._per_env import exit_code, run_stage
+    from ltrrie.core.errors import InputError
     from ltrrie.core.options import from_args
     from ltrrie.stages.preview import PreviewOptions, write_index
 
     opts = from_args(args, PreviewOptions)
     out = Path(args.out) if args.out else Path(args.build) / "preview"
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "--out: exists and is not a folder")
     results = run_stage(args, "preview", "ltrrie.stages.preview:env_preview",
-                        lambda env_id: (args.build, env_id, out / env_id, opts))
-    index = write_index(out, [r["counts"] for r in results if r["status"] == "ok"])
-    print(f"wrote {index}")
+                        lambda env_id: (args.build, env_id, out / env_id, opts), folder_of=lambda env_id: out / env_id)
+    done = [r["counts"] for r in results if r["status"] == "ok"]
+    if done:  # nothing went through: the index stays as it was
+        print(f"wrote {write_index(out, done)}")
     return exit_code(results)

@@ -6,7 +6,7 @@ import sys
 
 def register(sub) -> None:
     from ltrrie.cli._command import command
-    from ltrrie.cli._per_env import add_env_flags
+    from ltrrie.cli._per_env import add_env_flags, add_rerun_flag
     from ltrrie.core.options import add_flags
     from ltrrie.run.config import SceneRoot
 
@@ -17,22 +17,35 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="build folder")
     add_flags(p, SceneRoot, ["source", "connectivity", "semantics"])
     add_env_flags(p, "scenes (env ids)")
+    add_rerun_flag(p)
+
+
+def _record(args: tuple) -> tuple:
+    """What a scan's hash covers (its marker's options): the source, its files (names, sizes, times), the labels
+    switch and the code version; no seed."""
+    from ltrrie import __version__
+    from ltrrie.run.sources import fingerprint, ref_to_dict
+
+    _, _, ref, semantics = args
+    return {"source": ref.source, "files": fingerprint(ref_to_dict(ref)), "semantics": semantics,
+            "version": __version__}, None
 
 
 def run(args) -> int:
     from ltrrie.cli._per_env import workers
     from ltrrie.core.options import from_args
     from ltrrie.run.config import SceneRoot
-    from ltrrie.run.per_env import BAD_INPUT, FAILED, run_per_env
+    from ltrrie.run.per_env import BAD_INPUT, FAILED, run_in_place
     from ltrrie.stages.scan import scan
 
     opts = from_args(args, SceneRoot, {"root": args.root})
     n = workers(args)
 
-    def load(refs, out, semantics):  # each scene in a worker process, as the other stage commands
+    def load(refs, out, semantics):  # each scene in a worker process, in place, as the other stage commands
         by_env = {r.env_id: r for r in refs if not args.env or r.env_id in args.env}
-        results = run_per_env("scan", "ltrrie.stages.scan:scan_one", lambda e: (by_env[e], out, semantics),
-                              list(by_env), workers=n, quiet=args.quiet)
+        results = run_in_place("scan", "ltrrie.stages.scan:scan_env", lambda e: (out, e, by_env[e], semantics),
+                               list(by_env), out, record_of=_record, worked=lambda line: line["status"] == "ok",
+                               rerun_after=args.rerun_after, workers=n, quiet=args.quiet)
         return [r["counts"] if r["status"] == "ok" else  # the worker died: no line of its own
                 {"env_id": r["env_id"], "source": by_env[r["env_id"]].source, "path": str(by_env[r["env_id"]].path),
                  "status": "error", "error": {"file": str(by_env[r["env_id"]].path), "line": None,

@@ -67,6 +67,23 @@ def replace_dir(tmp, final, park=None) -> Path:
     return final
 
 
+def link_tree(src, dst, skip=frozenset()) -> None:
+    """``dst`` = the files of ``src`` as hard links (copies where a link is not possible), less the paths in
+    ``skip`` (relative to ``src``, as posix text). Whoever then changes a file there must replace it (write a new
+    file, rename it over) and never write into it, so ``src``'s files stay as they were."""
+    src, dst = Path(src), Path(dst)
+    for root, dirs, files in os.walk(src):
+        rel = Path(root).relative_to(src)
+        (dst / rel).mkdir(parents=True, exist_ok=True)
+        for f in files:
+            if (rel / f).as_posix() in skip:
+                continue
+            try:
+                os.link(Path(root) / f, dst / rel / f)
+            except OSError:
+                shutil.copy2(Path(root) / f, dst / rel / f)
+
+
 def atomic_write_text(path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 

@@ -1,6 +1,7 @@
 """Where every stage reads and writes inside a BUILD folder (one definition, used by all stages).
 
 BUILD/
+  .work/                            private copies of environment folders being made, swapped in when done
   scan_report.jsonl                 one line per scene found by `ltrrie scan` (ok or the error)
   pairs.jsonl                       all environments' pairs (for the annotation site)
   scenes/<env_id>/
@@ -34,6 +35,7 @@ DEPTH_DIR = "depth"
 INSTANCES_DIR = "instances"
 # beside a COLMAP model ltrrie wrote (export-colmap, ingest photos): env id, model and image folders, scale known
 COLMAP_MARKER = "ltrrie_export.json"
+WORK_DIR = ".work"  # BUILD/.work/: private copies of environment folders being made (build and stage commands)
 
 
 def env_dir(build, env_id: str) -> Path:

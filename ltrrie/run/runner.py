@@ -10,14 +10,14 @@ from pathlib import Path
 from ltrrie import __version__
 from ltrrie.core import layout
 from ltrrie.run.config import BuildConfig, canonical_hash
-from ltrrie.core.io import atomic_write_text, read_json, replace_dir
+from ltrrie.core.io import atomic_write_text, replace_dir
 from ltrrie.core.seeds import derive_seed
 from ltrrie.run import sources
 from ltrrie.run.executors import default_workers, make_executor, threads_for
 from ltrrie.run.stages import STAGES, stages_for
-from ltrrie.run.worker import MARKER
+from ltrrie.run.markers import read as read_marker
 
-WORK_DIR = ".work"
+WORK_DIR = layout.WORK_DIR
 
 
 def stage_options(cfg: BuildConfig) -> dict:
@@ -50,16 +50,6 @@ def first_stale_stage(marker: dict | None, want: dict) -> int | None:
         if have.get(name) != want[name]:
             return i
     return None
-
-
-def read_marker(env_dir: Path) -> dict | None:
-    p = env_dir / MARKER
-    if not p.exists():
-        return None
-    try:
-        return read_json(p)
-    except Exception:
-        return None
 
 
 def move_into_place(build: Path, env_id: str, tmp_env: Path) -> None:

@@ -16,10 +16,9 @@ import traceback
 from pathlib import Path
 
 from ltrrie.core import layout
-from ltrrie.core.io import iter_jsonl, write_json
+from ltrrie.core.io import iter_jsonl, link_tree, write_json
+from ltrrie.run.markers import MARKER
 from ltrrie.run.stages import clear_outputs, ingested, stages_for
-
-MARKER = ".ltrrie-done.json"
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS", "LTRRIE_THREADS")
 
 
@@ -43,19 +42,6 @@ def _die_with_parent() -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except Exception:  # pragma: no cover - non-Linux
         pass
-
-
-def _hardlink_tree(src: Path, dst: Path) -> None:
-    for root, dirs, files in os.walk(src):
-        rel = Path(root).relative_to(src)
-        (dst / rel).mkdir(parents=True, exist_ok=True)
-        for f in files:
-            if rel == Path(".") and f == MARKER:
-                continue
-            try:
-                os.link(Path(root) / f, dst / rel / f)
-            except OSError:
-                shutil.copy2(Path(root) / f, dst / rel / f)
 
 
 def _count_lines(p: Path) -> int:
@@ -115,7 +101,7 @@ def run_env_task(task: dict) -> dict:
         stages = stages_for(task["ref"])
         first = int(task["first_stage"])  # 0 = scan (ingest for a robot source), i = stages[i-1]
         if first > 0:
-            _hardlink_tree(layout.env_dir(build, env_id), tmp_env)
+            link_tree(layout.env_dir(build, env_id), tmp_env, skip={MARKER})
             for stage in stages[first - 1:]:
                 clear_outputs(tmp_env, stage)
         else:
@@ -135,10 +121,14 @@ def run_env_task(task: dict) -> dict:
             stage_seconds[stage.name] = round(time.time() - t0, 3)
         current = "marker"
         counts = env_counts(tmp_env)
+        hashes = list(task["stage_hashes"].items())  # the chain, in order: each stage made from the one before
+        runs = {name: {"input": hashes[i - 1][1] if i else None, "seed": int(task["seed"]),
+                       "options": _resolved(stages, name, task["options"])} for i, (name, _) in enumerate(hashes)}
         marker = {
             "env_id": env_id,
             "config_hash": task["config_hash"],
             "stage_hashes": task["stage_hashes"],
+            "stage_runs": runs,
             "code_version": task["code_version"],
             "seed": task["seed"],
             "counts": counts,
@@ -155,6 +145,12 @@ def run_env_task(task: dict) -> dict:
         kind = "out of memory" if isinstance(e, MemoryError) else type(e).__name__
         return {"env_id": env_id, "status": "error", "stage": current, "error": f"{kind}: {e}", "traceback": tb,
                 "seconds": round(time.time() - t_start, 3), "peak_rss_mb": peak_rss_mb(), "tmp_env": str(tmp_env)}
+
+
+def _resolved(stages, name: str, options: dict):
+    """A stage's options as they ran (defaults filled in), as JSON; None for the scan (or ingest)."""
+    stage = next((s for s in stages if s.name == name), None)
+    return None if stage is None else stage.make_options(options.get(name) or {}).model_dump(mode="json")
 
 
 def _limits(task: dict) -> None:

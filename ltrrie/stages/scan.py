@@ -75,7 +75,6 @@ def scan_one(ref: SceneRef, out, semantics: bool = True) -> dict:
     t0 = time.perf_counter()
     line = {"env_id": ref.env_id, "source": ref.source, "path": str(ref.path), "status": "ok", "error": None,
             "triangles": 0, "objects": 0, "unmapped": [], "floors": 0, "warnings": []}
-    scene_json = layout.env_dir(out, ref.env_id) / layout.SCENE_JSON
     try:
         rec, warnings = write_scene(ref, out, semantics)
         line.update(triangles=rec.triangle_count, objects=len(rec.objects), unmapped=rec.unmapped_raw_categories,
@@ -87,11 +86,14 @@ def scan_one(ref: SceneRef, out, semantics: bool = True) -> dict:
         line.update(status="error", error={"file": str(ref.path), "line": None,
                                            "reason": f"{type(e).__name__}: {e}",
                                            "traceback": traceback.format_exc(limit=4)}, bad_input=False)
-    if line["status"] == "error" and scene_json.exists():
-        scene_json.unlink()  # a stale scene.json would make later stages process a scene that no longer loads
-        line["removed_stale_scene_json"] = True
     line["seconds"] = round(time.perf_counter() - t0, 3)
     return line
+
+
+def scan_env(out, env_id: str, ref: SceneRef, semantics: bool = True) -> dict:
+    """:func:`scan_one` as a stage function (``f(build, env_id, ...)``: ``ltrrie scan`` runs it in place, so a
+    scene that fails leaves its folder as it was)."""
+    return scan_one(ref, out, semantics)
 
 
 def find_scenes(root, source: str = "auto", **source_options) -> tuple[list[SceneRef], list[dict]]:
