@@ -27,6 +27,7 @@ import hashlib
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -66,6 +67,7 @@ class Walk:
     api_reselected: list = field(default_factory=list)
     sosci: dict = field(default_factory=dict)  # RD01_01 serial -> {pair_id: text}
     split_paper: dict = field(default_factory=dict)  # split.json after --targets paper
+    served: tuple = ()  # the server's exit status, its output, its URL
 
     def out(self, step: str, i: int = 0) -> str:
         return self.ran[step][i].stdout
@@ -225,12 +227,13 @@ def walk(tmp_path_factory) -> Walk:
         w.browser = mine[0]
         w.browser["accepted_total"] = _accept_all(base, password)
     finally:
-        server.terminate()
+        server.terminate()  # what Ctrl+C or a service manager's stop does
         try:
-            server.wait(15)
+            out, _ = server.communicate(timeout=15)
         except subprocess.TimeoutExpired:
             server.kill()
-            server.wait(5)
+            out, _ = server.communicate(timeout=5)
+        w.served = (server.returncode, out, base)
     run("export")
     run("split-paper")
     w.split_paper = json.loads((w.cwd / "demo-build/split.json").read_text())
@@ -270,6 +273,10 @@ def test_site_steps_store_every_submit_and_export_them(walk):
     imported = json.loads(w.out("sosci-import"))
     assert imported["added"] == sum(len(t) for t in w.sosci.values()) and imported["unfinished"] == 1
     assert "CASE 3" in w.ran["sosci-import"][0].stderr
+    rc, out, base = w.served
+    # stopped by SIGTERM after a graceful shutdown (uvicorn re-raises the signal it caught), not by our SIGKILL
+    assert rc in (0, -signal.SIGTERM) and f"serving on {base}/" in out, (rc, out[-2000:])
+    assert "Traceback" not in out
 
 
 def test_sosci_kit_has_a_picture_per_pair(walk):
@@ -289,8 +296,14 @@ def test_sosci_kit_has_a_picture_per_pair(walk):
 def test_paper_targets_are_out_of_reach_on_a_demo_build_and_the_report_says_so(walk):
     doc = walk.split_paper
     assert doc["exact"] is False
-    missed = [doc["report"][s][k] for s in SPLITS for k in ("samples_diff", "environments_diff")]
-    assert any(missed)
+    def diffs(d):  # every `..._diff` of the report, at any depth (splits, sources)
+        for k, v in d.items():
+            if isinstance(v, dict):
+                yield from diffs(v)
+            elif k.endswith("_diff") and isinstance(v, int):
+                yield v
+
+    assert any(diffs(doc["report"]))  # by how much each target was missed
     printed = walk.out("split-paper")
     assert "all targets hit exactly" not in printed and "5814" in printed
     envs = [e for s in SPLITS for e in doc["splits"][s]["environments"]]
