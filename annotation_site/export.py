@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Iterable, Optional
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 
 from ltrrie.core.io import atomic_write_text
 
@@ -35,6 +35,18 @@ def export_rows(db: Database, study_name: Optional[str] = None, statuses: Iterab
                 q = q.where(Annotation.is_gold.is_(False))
             rows.extend(annotation_dict(a, p, h, study, result, params) for a, p, h, params in s.execute(q).all())
     return rows
+
+
+def pending_count(db: Database, study_name: Optional[str] = None, include_gold: bool = False) -> int:
+    """Annotations still pending review, of one study or all, gold ones only with ``include_gold`` (as
+    :func:`export_rows` would write them; the admin page counts gold apart)."""
+    with db.read() as s:
+        q = select(func.count()).select_from(Annotation).where(Annotation.status == "pending")
+        if study_name:
+            q = q.where(Annotation.study_id == get_study(s, study_name).id)
+        if not include_gold:
+            q = q.where(Annotation.is_gold.is_(False))
+        return s.scalar(q) or 0
 
 
 def export_jsonl(db: Database, out, study_name: Optional[str] = None, statuses: Iterable[str] = ("accepted",),

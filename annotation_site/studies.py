@@ -8,16 +8,20 @@ import random
 import re
 import secrets
 import time
+import types
+import typing
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Literal, Optional
+from urllib.parse import urlsplit
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 from sqlalchemy import delete, func, select
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import iter_jsonl_numbered
-from ltrrie.core.options import format_errors, parse_value, split_assignment
+from ltrrie.core.options import error_keys, format_errors, split_assignment, value_for
 from ltrrie.core.records import Pair as PairRecord
 
 from annotation_site.db import Database
@@ -26,30 +30,79 @@ from annotation_site.security import new_id, sha256_hex
 
 STUDY_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}\Z")
 
-# Every setting a study has, with its default. ``ltrrie annotate init --set KEY=VALUE`` changes one
-# (dotted keys for qc.*). QC thresholds only decide which flags are shown; nothing is excluded automatically.
-DEFAULTS: dict[str, Any] = {
-    "per_pair": 3,  # annotations wanted per pair (K task slots); --per-pair, or --set per_pair=K
-    "title": "Tell a robot what to carry where",
-    "lease_seconds": 900,  # a task is reserved for its annotator this long (15 min)
-    "tasks_per_session": 10,  # tasks one visit (Prolific session, MTurk assignment, invite use) gets
-    "completion_code": None,  # shown after the last task; generated when the study is created
-    "completion_url": None,  # redirect after the last task; {code} and the entry parameters are filled in
-    "entry": "open",  # open: platform ids in the entry URL are enough; invite: only invite links work
-    "gold_every": 0,  # 0: no gold tasks; N: a gold task after every N tasks (each annotator gets each gold once)
-    "min_chars": 1,  # shorter is refused (4xx)
-    "max_chars": 1000,  # longer is refused (4xx)
-    "qc": {
-        "min_seconds": 10.0,  # annotation flag too_fast below this time on task
-        "min_words": 5,  # annotation flag too_short below this many words
-        "english_min_score": 0.5,  # annotation flag not_english below this score (0..1)
-        "near_duplicate": 0.8,  # Jaccard similarity of character 4-grams counted as near-duplicate
-        "annotator_min_annotations": 3,  # annotator flags need at least this many annotations
-        "annotator_repeat_fraction": 0.3,  # annotator flag repeats: this share of own texts (near-)duplicate
-        "annotator_fast_fraction": 0.5,  # annotator flag too_fast: this share of annotations too fast
-        "annotator_not_english_fraction": 0.5,
-    },
-}
+# -- settings: one model per group (the study's, its QC thresholds); ``ltrrie annotate init --set KEY=VALUE``
+# changes one (dotted keys for qc.*), and every value is checked at init (type and range). QC thresholds only
+# decide which flags are shown; nothing is excluded automatically.
+_PRINTABLE = r"^[^\x00-\x1f\x7f]*$"
+
+
+class QCSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+    min_seconds: float = Field(10.0, ge=0, description="annotation flag too_fast below this time on task (seconds)")
+    min_words: int = Field(5, ge=0, description="annotation flag too_short below this many words")
+    english_min_score: float = Field(0.5, ge=0, le=1, description="annotation flag not_english below this score")
+    near_duplicate: float = Field(0.8, gt=0, le=1, description="Jaccard similarity of character 4-grams counted as "
+                                                               "near-duplicate")
+    annotator_min_annotations: int = Field(3, ge=1, description="annotator flags need at least this many annotations")
+    annotator_repeat_fraction: float = Field(0.3, gt=0, le=1, description="annotator flag repeats: this share of "
+                                                                          "own texts (near-)duplicate")
+    annotator_fast_fraction: float = Field(0.5, gt=0, le=1, description="annotator flag too_fast: this share of "
+                                                                        "annotations too fast")
+    annotator_not_english_fraction: float = Field(0.5, gt=0, le=1)
+
+
+class StudySettings(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+    per_pair: int = Field(3, ge=1, le=100, description="annotations wanted per pair (K task slots); --per-pair")
+    title: str = Field("Tell a robot what to carry where", min_length=1, max_length=200, pattern=_PRINTABLE)
+    lease_seconds: float = Field(900.0, gt=0, le=7 * 86400, description="a task is reserved for its annotator this "
+                                                                         "long (15 min); --lease-minutes")
+    lease_max_seconds: Optional[float] = Field(
+        None, gt=0, description="the longest a task stays reserved while its annotator keeps working (the page "
+                                "renews the reservation while they type); default 4 x lease_seconds")
+    tasks_per_session: int = Field(10, ge=1, le=100000, description="tasks one visit (Prolific session, MTurk "
+                                                                    "assignment, invite use) gets")
+    completion_code: Optional[str] = Field(None, min_length=1, max_length=64, pattern=_PRINTABLE,
+                                           description="shown after the last task; generated for a new study")
+    completion_url: Optional[str] = Field(None, max_length=2000, description="redirect after the last task; {code} "
+                                                                             "and the entry parameters are filled in")
+    entry: Literal["open", "invite"] = Field("open", description="open: platform ids in the entry URL are enough; "
+                                                                 "invite: only invite links work")
+    gold_every: int = Field(0, ge=0, le=100000, description="0: no gold tasks; N: a gold task after every N tasks "
+                                                            "(each annotator gets each gold once)")
+    min_chars: int = Field(1, ge=1, le=20000, description="shorter is refused (4xx)")
+    max_chars: int = Field(1000, ge=1, le=20000, description="longer is refused (4xx)")
+    qc: QCSettings = Field(default_factory=QCSettings)
+
+    @field_validator("completion_url")
+    @classmethod
+    def _http_url(cls, v: Optional[str]) -> Optional[str]:
+        if v is not None:
+            parts = urlsplit(v)
+            if parts.scheme not in ("http", "https") or not parts.netloc or re.search(r"[\x00-\x20\x7f]", v):
+                raise PydanticCustomError("url", "{v!r} is not an http:// or https:// URL", {"v": v})
+        return v
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "StudySettings":
+        if self.min_chars > self.max_chars:
+            raise PydanticCustomError("min_max", "min_chars {lo} is more than max_chars {hi}",
+                                      {"lo": self.min_chars, "hi": self.max_chars})
+        if self.lease_max_seconds is not None and self.lease_max_seconds < self.lease_seconds:
+            raise PydanticCustomError("lease_max", "lease_max_seconds {m:g} is less than lease_seconds {s:g}",
+                                      {"m": self.lease_max_seconds, "s": self.lease_seconds})
+        return self
+
+
+# what each check of the model allows, for the error message (a model-level check: the key it names)
+_ALLOWED_CHECKS = {"min_chars": "at most max_chars", "lease_max_seconds": "at least lease_seconds"}
+
+DEFAULTS: dict[str, Any] = StudySettings().model_dump()
+
+
+def lease_max_seconds(cfg: dict) -> float:
+    """The longest one task stays reserved with renewals (``lease_max_seconds``, default 4 x ``lease_seconds``)."""
+    return float(cfg.get("lease_max_seconds") or 4 * float(cfg["lease_seconds"]))
 
 
 def merged_config(config: Optional[dict]) -> dict:
@@ -62,14 +115,84 @@ def merged_config(config: Optional[dict]) -> dict:
     return out
 
 
+def _setting_field(key: str):
+    model, name = (QCSettings, key[3:]) if key.startswith("qc.") else (StudySettings, key)
+    return model.model_fields.get(name)
+
+
+def allowed_values(key: str) -> str:
+    """What a setting takes, in words: ``a whole number 1..100000``, ``one of: open, invite``, ..."""
+    if key in _ALLOWED_CHECKS:
+        return _ALLOWED_CHECKS[key]
+    info = _setting_field(key)
+    if info is None:
+        return ""
+    ann = info.annotation
+    if typing.get_origin(ann) in (typing.Union, types.UnionType):  # Optional[X]: what X takes
+        ann = next(a for a in typing.get_args(ann) if a is not type(None))
+    if key == "completion_url":
+        text = "an http:// or https:// URL"
+    elif typing.get_origin(ann) is typing.Literal:
+        text = "one of: " + ", ".join(typing.get_args(ann))
+    elif ann in (int, float):
+        lo = hi = None
+        for m in info.metadata:
+            for attr, op in (("ge", ">="), ("gt", ">")):
+                if getattr(m, attr, None) is not None:
+                    lo = (op, getattr(m, attr))
+            for attr, op in (("le", "<="), ("lt", "<")):
+                if getattr(m, attr, None) is not None:
+                    hi = (op, getattr(m, attr))
+        text = "a whole number" if ann is int else "a number"
+        if ann is int and lo and hi and lo[0] == ">=" and hi[0] == "<=":
+            text += f" {lo[1]:g}..{hi[1]:g}"
+        else:
+            text += "".join(f" {op} {v:g}" for op, v in ([lo] if lo else [])) + \
+                    (" and" if lo and hi else "") + "".join(f" {op} {v:g}" for op, v in ([hi] if hi else []))
+    elif ann is str:
+        lengths = [(getattr(m, "min_length", None), getattr(m, "max_length", None)) for m in info.metadata]
+        lo = next((a for a, _ in lengths if a is not None), 0)
+        hi = next((b for _, b in lengths if b is not None), None)
+        text = f"text of {lo}..{hi} printable characters" if hi else "text"
+    else:
+        text = ann.__name__
+    return text
+
+
+def settings_keys() -> list[str]:
+    return sorted([k for k in StudySettings.model_fields if k != "qc"] + [f"qc.{k}" for k in QCSettings.model_fields])
+
+
 def parse_setting(item: str) -> tuple[str, Any]:
     """``KEY=VALUE`` from the command line, read by :mod:`ltrrie.core.options` (VALUE as JSON when it parses:
-    numbers, null, true; a YAML list; else the text)."""
+    numbers, null, true; a YAML list; else the text; the text as typed for a text setting)."""
     key, raw = split_assignment(item, "--set")
-    known = set(DEFAULTS) | {f"qc.{k}" for k in DEFAULTS["qc"]}
-    if key not in known or key == "qc":
-        raise InputError("--set", f"unknown setting {key!r}; known: {', '.join(sorted(known - {'qc'}))}")
-    return key, parse_value(raw)
+    if key not in settings_keys():
+        raise InputError("--set", f"unknown setting {key!r}; known: {', '.join(settings_keys())}")
+    return key, value_for(StudySettings, key, raw)
+
+
+def check_settings(config: dict, flags: Optional[dict[str, str]] = None) -> dict:
+    """A study's stored settings (``config``: the keys set, qc as a dict) checked against :class:`StudySettings`;
+    the first bad one is an InputError naming its flag (``flags``: key -> flag it came from) or ``--set`` and key,
+    and what it allows. Returns the config with each value as the model has it (``"5"`` stays refused)."""
+    flags = flags or {}
+    data = {k: v for k, v in (config or {}).items()}
+    try:
+        model = StudySettings.model_validate(data)
+    except ValidationError as e:
+        key, msg = error_keys(e)[0]
+        if not key or key in _ALLOWED_CHECKS:  # a check of the model: name the first key it names
+            key = next((k for k in _ALLOWED_CHECKS if k in msg), key)
+        allowed = allowed_values(key)
+        where = flags.get(key, "--set")
+        label = "" if where != "--set" else f"key '{key}': "
+        raise InputError(where, f"{label}{msg}" + (f" (allowed: {allowed})" if allowed else "")) from None
+    dumped = model.model_dump()
+    out = {k: dumped[k] for k in data if k != "qc"}
+    if "qc" in data:
+        out["qc"] = {k: dumped["qc"][k] for k in data["qc"]}
+    return out
 
 
 def apply_settings(config: dict, settings: dict[str, Any]) -> dict:
@@ -208,10 +331,13 @@ def _comparable(data: dict) -> dict:
 
 
 def init_study(db: Database, name: str, pairs_path=None, per_pair: Optional[int] = None, gold_path=None,
-               settings: Optional[dict[str, Any]] = None, images_root=None) -> ImportReport:
+               settings: Optional[dict[str, Any]] = None, images_root=None,
+               flags: Optional[dict[str, str]] = None) -> ImportReport:
     """Create study ``name`` or extend it: new pairs get K task slots, known pair ids are left as they are
     (re-importing adds nothing twice), a new K adds or removes open slots of every pair. Image files (links
-    resolved) must lie inside the pairs file's folder or inside ``images_root``."""
+    resolved) must lie inside the pairs file's folder or inside ``images_root``. The settings with those stored
+    before are checked (:func:`check_settings`; ``flags``: the command-line flag each key came from) before
+    anything is stored."""
     if not STUDY_NAME.match(name):
         raise InputError("--study", f"study name {name!r}: letters, digits, '_', '.', '-' only (at most 64)")
     settings = dict(settings or {})
@@ -232,14 +358,14 @@ def init_study(db: Database, name: str, pairs_path=None, per_pair: Optional[int]
     with db.write() as s:
         study = s.scalar(select(Study).where(Study.name == name))
         if study is None:
-            config = apply_settings({"completion_code": secrets.token_hex(4).upper()}, settings or {})
+            config = check_settings(apply_settings({"completion_code": secrets.token_hex(4).upper()}, settings), flags)
             study = Study(name=name, per_pair=per_pair or DEFAULTS["per_pair"], config=config, created_at=now)
             s.add(study)
             s.flush()
             report.created_study = True
         else:
             if settings:
-                study.config = apply_settings(study.config, settings)
+                study.config = check_settings(apply_settings(study.config, settings), flags)
             if per_pair is not None:
                 study.per_pair = per_pair
         report.per_pair = study.per_pair

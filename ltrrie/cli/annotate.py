@@ -41,7 +41,7 @@ def register(sub) -> None:
     q = asub.add_parser("serve", help="run the web site")
     q.add_argument("db", metavar="DB")
     q.add_argument("--host", default="127.0.0.1")
-    q.add_argument("--port", type=int, default=8000)
+    q.add_argument("--port", type=int, default=8000, help="1-65535 (default 8000)")
     q.add_argument("--workers", type=int, default=1, help="server processes (default 1)")
     q.add_argument("--log-level", default="warning")
     q.add_argument("--auth-failures", type=int, default=DEFAULT_LIMIT, metavar="N",
@@ -120,16 +120,17 @@ def _init(args) -> int:
     from annotation_site import security, studies
 
     settings = dict(studies.parse_setting(s) for s in args.set)
-    if args.tasks_per_session is not None:
-        settings["tasks_per_session"] = args.tasks_per_session
-    if args.lease_minutes is not None:
-        settings["lease_seconds"] = args.lease_minutes * 60
-    if args.completion_code is not None:
-        settings["completion_code"] = args.completion_code
-    if args.completion_url is not None:
-        settings["completion_url"] = args.completion_url
+    flags = {}
+    for key, flag, value in (("tasks_per_session", "--tasks-per-session", args.tasks_per_session),
+                             ("lease_seconds", "--lease-minutes",
+                              None if args.lease_minutes is None else args.lease_minutes * 60),
+                             ("completion_code", "--completion-code", args.completion_code),
+                             ("completion_url", "--completion-url", args.completion_url)):
+        if value is not None:
+            settings[key], flags[key] = value, flag
     db = _db(args, migrate=True)
-    report = studies.init_study(db, args.study, args.pairs, args.per_pair, args.gold, settings, args.images_root)
+    report = studies.init_study(db, args.study, args.pairs, args.per_pair, args.gold, settings, args.images_root,
+                                 flags)
     new_token = None
     with db.write() as s:
         security.load_keys(s)
@@ -154,14 +155,18 @@ def _serve(args) -> int:
 
     import uvicorn
 
-    db = _db(args)
-    db.dispose()
     from annotation_site.app import DB_ENV
-
     from annotation_site.limits import LIMIT_ENV, WINDOW_ENV
 
+    if not 1 <= args.port <= 65535:
+        raise InputError("--port", f"{args.port} is not a port: ports are 1-65535")
+    if args.workers < 1:
+        raise InputError("--workers", f"{args.workers}: need at least 1 server process")
     if args.auth_failures < 1 or not args.auth_window > 0:
         raise InputError("--auth-failures/--auth-window", "need N >= 1 and a window > 0 seconds")
+    db = _db(args)
+    _check_stored_settings(db)
+    db.dispose()
     os.environ[DB_ENV] = args.db
     os.environ[LIMIT_ENV], os.environ[WINDOW_ENV] = str(args.auth_failures), repr(args.auth_window)
     print(f"serving on http://{args.host}:{args.port}/ (admin: /admin)", file=sys.stderr, flush=True)
@@ -169,6 +174,23 @@ def _serve(args) -> int:
                 workers=max(1, args.workers), log_level=args.log_level, access_log=False,
                 timeout_graceful_shutdown=5, backlog=2048)
     return 0
+
+
+def _check_stored_settings(db) -> None:
+    """Every study's stored settings pass the settings model (a database written before init checked them may
+    hold a bad one, which would make requests fail): else an error naming the study and the key."""
+    from sqlalchemy import select
+
+    from annotation_site import studies
+    from annotation_site.models import Study
+
+    with db.read() as s:
+        for name, config in s.execute(select(Study.name, Study.config)).all():
+            try:
+                studies.check_settings(config or {})
+            except InputError as e:
+                raise InputError(f"study {name!r}", f"{e.reason}; fix it with `ltrrie annotate init DB --study "
+                                                    f"{name} --set KEY=VALUE`") from None
 
 
 def _invite(args) -> int:
@@ -201,12 +223,9 @@ def _export(args) -> int:
     n = export_jsonl(db, args.out, args.study, statuses, args.include_gold)
     print(f"wrote {n} annotations to {args.out}", file=sys.stderr)
     if statuses == ["accepted"]:
-        from sqlalchemy import func, select
+        from annotation_site.export import pending_count
 
-        from annotation_site.models import Annotation
-
-        with db.read() as s:
-            pending = s.scalar(select(func.count()).select_from(Annotation).where(Annotation.status == "pending"))
+        pending = pending_count(db, args.study, args.include_gold)
         if pending:
             print(f"{pending} annotations are still pending review (not exported): review them on /admin, or "
                   "export them with --status accepted,pending", file=sys.stderr)

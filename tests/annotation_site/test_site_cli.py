@@ -129,3 +129,84 @@ def test_cli_errors_are_clear(db_url, tmp_path, capsys):
         assert "cannot open the database" in err and "ltrrie_no_such_database" in err
     assert main(["annotate", "init", str(tmp_path / "x.db"), "--pairs", str(tmp_path / "missing.jsonl")]) == 2
     assert "missing.jsonl" in capsys.readouterr().err
+
+
+def test_init_validates_every_setting(tmp_path, build, capsys):
+    """Issue 24.3: a bad study setting is an init error naming the key (or flag) and the allowed values; nothing is
+    stored, so the site never answers 500 for it later."""
+    db = str(tmp_path / "v.db")
+    bad = [(["--set", "qc.min_seconds=abc"], "qc.min_seconds", "a number >= 0"),
+           (["--set", "gold_every=abc"], "gold_every", "a whole number 0..100000"),
+           (["--set", "tasks_per_session=-3"], "tasks_per_session", "a whole number 1..100000"),
+           (["--set", "entry=bogus"], "entry", "one of: open, invite"),
+           (["--set", "qc.near_duplicate=5"], "qc.near_duplicate", "a number > 0 and <= 1"),
+           (["--set", "gold_every=true"], "gold_every", "a whole number 0..100000"),
+           (["--tasks-per-session", "0"], "--tasks-per-session", "a whole number 1..100000"),
+           (["--lease-minutes", "-1"], "--lease-minutes", "a number > 0"),
+           (["--completion-url", "ftp://x"], "--completion-url", "an http:// or https:// URL"),
+           (["--set", "min_chars=50", "--set", "max_chars=10"], "min_chars", "at most max_chars")]
+    for extra, key, allowed in bad:
+        assert main(["annotate", "init", db, "--pairs", str(build), *extra]) == 2, extra
+        err = capsys.readouterr().err
+        assert key in err and allowed in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert main(["annotate", "init", db, "--pairs", str(build), "--set", "qc.min_seconds=2.5", "--set",
+                 "entry=invite", "--lease-minutes", "1", "--set", "completion_code=1234"]) == 0
+    capsys.readouterr()
+    # a later init that would break the stored settings (lease longer than the renewal limit) is refused too
+    assert main(["annotate", "init", db, "--set", "lease_max_seconds=30"]) == 2
+    assert "lease_max_seconds" in capsys.readouterr().err
+    from annotation_site import studies
+
+    d = Database(db)
+    with d.read() as s:
+        cfg = studies.get_study(s, "default").config
+    assert cfg["qc"]["min_seconds"] == 2.5 and cfg["entry"] == "invite" and cfg["lease_seconds"] == 60
+    assert cfg["completion_code"] == "1234" and "lease_max_seconds" not in cfg
+    d.dispose()
+
+
+def test_serve_refuses_a_port_out_of_range_and_bad_stored_settings(tmp_path, build, capsys):
+    """Issue 24.4: ports are 1-65535 (99999 used to print it and listen on 34463). A database whose settings were
+    stored before init checked them is refused too, naming the study and the key."""
+    db = str(tmp_path / "p.db")
+    assert main(["annotate", "init", db, "--pairs", str(build)]) == 0
+    capsys.readouterr()
+    for port in ("99999", "0", "-1"):
+        assert main(["annotate", "serve", db, "--port", port]) == 2
+        err = capsys.readouterr().err
+        assert "--port" in err and "1-65535" in err and "serving" not in err
+    d = Database(db)
+    with d.write() as s:  # what an init before the settings were checked could store
+        s.scalar(select(Study)).config = {"qc": {"min_seconds": "abc"}}
+    d.dispose()
+    assert main(["annotate", "serve", db, "--port", "8000"]) == 2
+    err = capsys.readouterr().err
+    assert "study 'default'" in err and "qc.min_seconds" in err and "serving" not in err
+
+
+def test_export_counts_the_pending_of_its_study_without_gold(db_url, build, tmp_path, capsys):
+    """Issues 24.8 and 25.7: the pending count of `export --study s1` is s1's, and gold annotations are not
+    counted (the admin page counts them apart)."""
+    from ltrrie.synth.site_builds import make_build
+
+    gold = make_build(tmp_path / "gold", n_pairs=1, seed=7, pairs_name="gold.jsonl", prefix="gold")
+    for study, extra in (("s1", ["--gold", str(gold), "--set", "gold_every=1"]), ("s2", [])):
+        assert main(["annotate", "init", db_url, "--pairs", str(build), "--study", study, *extra]) == 0
+    capsys.readouterr()
+    db = Database(db_url)
+    keys = db.run(load_keys)
+    for name, n in (("s1", 3), ("s2", 2)):  # s1: 2 pending + 1 gold, s2: 2 pending
+        with db.read() as s:
+            st = s.scalar(select(Study).where(Study.name == name))
+        e = queue.enter(db, keys, st, "api", f"w-{name}", "sess")
+        for i in range(n):
+            r = queue.claim(db, st, e.session_id, e.annotator_id)
+            queue.submit(db, st, e.session_id, e.annotator_id, r.lease.id, Submission(f"k-{name}-{i}-x", f"{TEXT} {i}"))
+    db.dispose()
+    out = str(tmp_path / "o.jsonl")
+    assert main(["annotate", "export", db_url, "--out", out, "--study", "s1"]) == 0
+    assert "2 annotations are still pending review" in capsys.readouterr().err
+    assert main(["annotate", "export", db_url, "--out", out]) == 0
+    assert "4 annotations are still pending review" in capsys.readouterr().err
+    assert main(["annotate", "export", db_url, "--out", out, "--include-gold", "--study", "s1"]) == 0
+    assert "3 annotations are still pending review" in capsys.readouterr().err
