@@ -106,10 +106,16 @@ def _is_label_row(header: list[str], rec: list[str]) -> bool:
     return not any(_DATA_LIKE.match(cell(n)) for n in ("STARTED", "FINISHED", "TIME_SUM", "LASTPAGE", "MAXPAGE"))
 
 
+def _read_bytes(path) -> bytes:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "file not found")
+    return path.read_bytes()
+
+
 def read_rows(path: Path) -> tuple[list[str], list[Row]]:
     """(header, data rows with their first line numbers); a second row of labels is skipped."""
-    path = Path(path)
-    text = _decode(path, path.read_bytes())
+    text = _decode(path, _read_bytes(path))
     reader = csv.reader(io.StringIO(text, newline=""), delimiter="\t", quotechar='"', strict=True)
     records: list[tuple[int, list[str]]] = []
     start = 1
@@ -147,7 +153,13 @@ def read_rows(path: Path) -> tuple[list[str], list[Row]]:
 
 
 def read_map(path: Path) -> dict[str, str]:
-    text = Path(path).read_text(encoding="utf-8-sig")
+    path = Path(path)
+    try:
+        text = _read_bytes(path).decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(path, "not UTF-8 text: expected column,pair_id lines") from None
+    if not text.strip():
+        raise InputError(path, "empty file: expected column,pair_id lines")
     dialect = "excel-tab" if "\t" in text.splitlines()[0] else "excel"
     out = {}
     for lineno, row in enumerate(csv.reader(io.StringIO(text), dialect=dialect), 1):

@@ -206,3 +206,17 @@ def test_malformed_downloads_name_the_line(study, tmp_path, capsys, edit, msg):
     with db.read() as s:
         assert s.scalars(select(Annotation)).all() == []  # nothing half-imported
     db.dispose()
+
+
+def test_a_missing_or_unreadable_download_or_map_is_a_one_line_error(study, tmp_path, capsys):
+    db_url, _ = study
+    capsys.readouterr()
+    assert main(["annotate", "import", db_url, str(tmp_path / "nope.csv"), "--format", "sosci"]) == 2
+    assert capsys.readouterr().err.strip() == f"ltrrie annotate: error: {tmp_path / 'nope.csv'}: file not found"
+    f = _download(tmp_path / "d.csv", lab_header(items=1, pages=2), [])
+    assert main(["annotate", "import", db_url, str(f), "--format", "sosci", "--map", str(tmp_path / "m.csv")]) == 2
+    assert capsys.readouterr().err.strip() == f"ltrrie annotate: error: {tmp_path / 'm.csv'}: file not found"
+    for raw, what in ((b"", "empty file"), (b"BX01_01,\xff\n", "not UTF-8 text")):
+        (tmp_path / "m.csv").write_bytes(raw)
+        assert main(["annotate", "import", db_url, str(f), "--format", "sosci", "--map", str(tmp_path / "m.csv")]) == 2
+        assert capsys.readouterr().err.strip().startswith(f"ltrrie annotate: error: {tmp_path / 'm.csv'}: {what}")
