@@ -46,11 +46,12 @@ def _instruction(rng: random.Random) -> str:
 
 
 def make_build(root, envs: dict[str, tuple[str, int]] | None = None, views_per_env: int = 4,
-               per_pair: int = 1, seed: int = 0, reselect_every: int = 5) -> FakeBuild:
+               per_pair: int = 1, seed: int = 0, reselect_every: int = 5, scene_files: bool = True) -> FakeBuild:
     """A BUILD folder under ``root``: ``envs`` maps env_id -> (source, number of pairs). Every view shows three
     objects (two targets, one receptacle) drawn as coloured boxes; instances repeat across the views of an
     environment, so relevant_image_ids can hold several images. ``per_pair`` annotations per pair, from a pool of
-    annotators; every ``reselect_every``-th one re-selects the target to another candidate box."""
+    annotators; every ``reselect_every``-th one re-selects the target to another candidate box. ``scene_files``
+    False: only pairs.jsonl and the annotations (what ``ltrrie split`` reads), for large builds."""
     rng = random.Random(seed)
     root = Path(root)
     build = root / "build"
@@ -58,12 +59,14 @@ def make_build(root, envs: dict[str, tuple[str, int]] | None = None, views_per_e
     all_pairs: list[Pair] = []
     for env_id, (source, n_pairs) in envs.items():
         edir = layout.env_dir(build, env_id)
-        edir.mkdir(parents=True, exist_ok=True)
+        if scene_files:
+            edir.mkdir(parents=True, exist_ok=True)
         # instances: 1..4 targets, 10..12 receptacles
         t_inst = {i: TARGET_CLASSES[(i + len(env_id)) % len(TARGET_CLASSES)] for i in range(1, 5)}
         r_inst = {i: RECEPTACLE_CLASSES[(i + len(env_id)) % len(RECEPTACLE_CLASSES)] for i in range(10, 13)}
-        write_json(edir / layout.SCENE_JSON, Scene(env_id=env_id, source=source, scene_id=env_id.split("-")[-1],
-                                                  has_semantics=True).to_dict())
+        if scene_files:
+            write_json(edir / layout.SCENE_JSON, Scene(env_id=env_id, source=source,
+                                                      scene_id=env_id.split("-")[-1], has_semantics=True).to_dict())
         views, cands = [], []
         boxes_of: dict[str, list[Detection]] = {}
         for j in range(views_per_env):
@@ -83,14 +86,19 @@ def make_build(root, envs: dict[str, tuple[str, int]] | None = None, views_per_e
                               bbox=[4, 26, 60, 46], score=0.95, instance_id=ri, detector="semantic")]
             boxes_of[view_id] = dets
             cands.extend(dets)
-            _jpeg(edir / image, rng, [(d.bbox, (30 * (d.instance_id % 8), 255 - 20 * (d.instance_id % 10), 90))
-                                      for d in dets])
+            if scene_files:
+                _jpeg(edir / image, rng, [(d.bbox, (30 * (d.instance_id % 8), 255 - 20 * (d.instance_id % 10), 90))
+                                          for d in dets])
+            else:
+                rng.randrange(40, 200)  # the draw _jpeg makes: the same pairs either way
         tiny = Detection(view_id=views[0].view_id, env_id=env_id, class_="cup", role="target", bbox=[0, 0, 3, 3],
                          score=0.5, instance_id=99, detector="semantic")
-        write_jsonl(edir / layout.VIEWS, views)
-        write_jsonl(edir / layout.DETECTIONS, [*cands, tiny])
-        write_jsonl(edir / layout.CANDIDATES, cands)
-        write_jsonl(edir / layout.DROPPED, [DroppedDetection(**tiny.model_dump(), reason="tiny", detail="3x3 px")])
+        if scene_files:
+            write_jsonl(edir / layout.VIEWS, views)
+            write_jsonl(edir / layout.DETECTIONS, [*cands, tiny])
+            write_jsonl(edir / layout.CANDIDATES, cands)
+            write_jsonl(edir / layout.DROPPED, [DroppedDetection(**tiny.model_dump(), reason="tiny",
+                                                                 detail="3x3 px")])
         view_ids = [v.view_id for v in views]
         for p in range(n_pairs):
             tv, rv = rng.sample(view_ids, 2) if len(view_ids) > 1 else (view_ids[0], view_ids[0])

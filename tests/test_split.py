@@ -1,4 +1,5 @@
 import json
+import re
 import random
 import time
 
@@ -251,6 +252,8 @@ def test_bench_split_json(capsys):
     assert (r["targets"], r["environments"], r["samples"], r["mp3d_environments"]) == ("paper", 800, 7000, 40)
     assert r["dp_exact"]["runs"] == 5 and r["dp_exact"]["exact_runs"] == 5 and r["dp_exact"]["max_abs_diff"] == 0
     assert r["dp_exact"]["seconds_max"] < 2.0
+    assert r["dp_exact"]["held_runs"] == {"totals": 5, "structure": 5, "source_samples": 5}
+    assert r["shuffle_greedy"]["held_runs"]["totals"] < 5
     assert r["shuffle_greedy"]["runs"] == 5 and r["shuffle_greedy"]["sum_abs_diff_mean"] > 0
 
 
@@ -382,3 +385,126 @@ def test_bad_groups_are_errors_naming_the_targets_file(tmp_path, capsys, groups,
 def test_groups_and_environment_count_must_agree():
     with pytest.raises(InputError, match="2 environments in its groups but environments is 3"):
         parse_targets({"val": {"sources": {"hm3d": {"environments": 3, "groups": [["a", "b"]]}}}, "test": {}})
+
+
+def test_paper_targets_on_data_like_the_issue_hit_the_published_totals_and_the_lab_groups(tmp_path, capsys):
+    """Issue 19: 684 HM3D + 90 small MP3D scans, 6,581 samples (MP3D scans of 1-23 samples): the assumed per-source
+    counts (MP3D val 171 / test 231 in 2 scans) are out of reach, and they are a preference: the published totals
+    5,814 / 354 / 413 samples in 690 / 42 / 42 environments and the lab's 40 HM3D scenes in 9 groups of 2-6 plus 2
+    MP3D scans hold; the report says which tier missed and by how much."""
+    envs = synthetic_environments(774, 6581, 90, seed=3, mp3d_samples=None)
+    mp3d = [e.samples for e in envs if e.source == "mp3d"]
+    assert (len(mp3d), sum(e.samples for e in envs), max(mp3d)) == (90, 6581, 23)
+    fb = make_build(tmp_path, envs={e.env_id: (e.source, e.samples) for e in envs}, views_per_env=3,
+                    reselect_every=0, scene_files=False)
+    t0 = time.perf_counter()
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", "paper",
+                 "--seed", "3"]) == 0
+    assert time.perf_counter() - t0 < 10
+    out = capsys.readouterr().out
+    doc = json.loads((fb.build / "split.json").read_text())
+    r = doc["report"]
+    assert [(r[s]["samples"], r[s]["environments"]) for s in ("train", "val", "test")] == \
+        [(5814, 690), (354, 42), (413, 42)]
+    for split in ("val", "test"):
+        assert (r[split]["sources"]["hm3d"]["environments"], r[split]["sources"]["mp3d"]["environments"]) == (40, 2)
+        hm = [g for g in doc["splits"][split]["groups"] if g["source"] == "hm3d"]
+        assert len(hm) == 9 and all(2 <= len(g["environments"]) <= 6 for g in hm), [len(g["environments"]) for g in hm]
+        assert sum(len(g["environments"]) for g in hm) == 40
+        assert r[split]["sources"]["hm3d"]["group_sizes"] == [len(g["environments"]) for g in hm]
+        # the MP3D preference is as close as two scans allow: val and test hold the four largest
+        assert r[split]["sources"]["mp3d"]["samples_diff"] < 0
+    assert r["val"]["sources"]["mp3d"]["samples"] + r["test"]["sources"]["mp3d"]["samples"] == \
+        sum(sorted(mp3d, reverse=True)[:4])
+    p = r["priorities"]
+    assert p["totals"]["held"] and p["structure"]["held"] and not p["source_samples"]["held"]
+    missed = sum(abs(r[s]["sources"][src]["samples_diff"]) for s in ("val", "test") for src in ("hm3d", "mp3d"))
+    assert p["source_samples"]["samples_missed"] == missed > 0
+    assert doc["exact"] is True and r["exact"] is True
+    assert "(a) split totals: exact" in out and "(b) structure" in out and "held" in out
+    assert f"(c) per-source samples (a preference): missed by {missed} samples" in out
+    assert "groups  val hm3d: 9 (target 9, 2-6 environments each)" in out
+    assert "all targets hit exactly" not in out
+    assert doc["targets"]["val"]["sources"]["hm3d"]["group_size"] == [2, 6]
+    from ltrrie.dataset.export.dataset_card import _split_held  # the dataset card says the same
+
+    assert _split_held(doc) == ("hit exactly for the split totals and structure; the per-source sample counts "
+                                f"(a preference) missed by {missed} samples")
+
+
+def test_partition_keeps_group_sizes_and_balances_images():
+    from ltrrie.dataset.split import partition
+
+    for seed in range(30):
+        rng = random.Random(seed)
+        k = rng.randint(18, 54)
+        # skewed gallery sizes: a few scenes with many images, many with few (largest-first alone made 1-scene groups)
+        envs = [Env(f"hm3d-{i:03d}", "hm3d", 1, max(1, int(rng.lognormvariate(1.5, 1.0)))) for i in range(k)]
+        groups = partition(envs, 9, random.Random(seed), (2, 6))
+        assert len(groups) == 9 and sorted(e.env_id for g in groups for e in g) == [e.env_id for e in envs]
+        assert all(2 <= len(g) <= 6 for g in groups), [len(g) for g in groups]
+        sizes = [sum(e.images for e in g) for g in groups]
+        # no move or swap of one scene between two groups makes them more even (within the size bounds)
+        for a in range(9):
+            for b in range(9):
+                gap = sizes[a] - sizes[b]
+                for x in groups[a]:
+                    if len(groups[a]) > 2 and len(groups[b]) < 6:
+                        assert not 0 < x.images < gap, (seed, sizes)
+                    for y in groups[b]:
+                        assert not 0 < x.images - y.images < gap, (seed, sizes)
+    # counts that no number of groups can keep within the sizes: the nearest count of groups that can
+    assert [len(g) for g in partition([Env(f"e{i}", "hm3d", 1, 1) for i in range(10)], 9, random.Random(0), (2, 6))] \
+        == [2] * 5
+    assert sorted(len(g) for g in partition([Env(f"e{i}", "hm3d", 1, 1) for i in range(60)], 9, random.Random(0),
+                                            (2, 6))) == [6] * 10
+    assert [len(g) for g in partition([Env("e", "hm3d", 1, 1)], 5, random.Random(0), None)] == [1]
+
+
+@pytest.mark.parametrize("bad, msg", [
+    ({"val": {"sources": {"hm3dd": {"environments": 1}}}, "test": {}},
+     "val.sources: unknown source 'hm3dd'; known: ['generic', 'hm3d', 'mp3d', 'robot']"),
+    ({"val": {"sources": {"hm3d": {"groups": 2, "group_size": [3, 2]}}}, "test": {}}, "1 <= min <= max"),
+    ({"val": {"sources": {"hm3d": {"groups": 2, "group_size": 4}}}, "test": {}}, "group_size must be"),
+    ({"val": {"sources": {"hm3d": {"group_size": [2, 6]}}}, "test": {}}, "group_size needs groups"),
+])
+def test_bad_source_targets_are_errors(bad, msg):
+    with pytest.raises(InputError, match=re.escape(msg)):
+        parse_targets(bad)
+
+
+def test_split_command_unknown_source_names_it_and_the_known_ones(tmp_path, capsys):
+    fb = make_build(tmp_path, envs=many_envs(4, 1, seed=2), per_pair=1)
+    targets = tmp_path / "targets.yaml"
+    targets.write_text("val: {sources: {hm3dd: {environments: 1}}}\ntest: {environments: 1}\n")
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", str(targets)]) == 2
+    err = capsys.readouterr().err
+    assert "targets.yaml" in err and "unknown source 'hm3dd'" in err and "'hm3d', 'mp3d'" in err
+    assert "Traceback" not in err and not (fb.build / "split.json").exists()
+
+
+def test_groups_that_cannot_be_made_are_reported_not_hit(tmp_path, capsys):
+    """``groups: 5`` over one environment: one group is made, the report shows the count beside its target."""
+    fb = make_build(tmp_path, envs=many_envs(4, 1, seed=2), per_pair=1)
+    targets = tmp_path / "targets.json"
+    targets.write_text(json.dumps({"val": {"sources": {"hm3d": {"environments": 1, "groups": 5}}},
+                                   "test": {"environments": 1}}))
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", str(targets)]) == 0
+    out = capsys.readouterr().out
+    assert "all targets hit exactly" not in out and "targets not all reachable" in out
+    assert "groups  val hm3d: 1 (target 5)" in out
+    doc = json.loads((fb.build / "split.json").read_text())
+    hm = doc["report"]["val"]["sources"]["hm3d"]
+    assert (hm["environments"], hm["groups"], hm["groups_target"], hm["groups_diff"]) == (1, 1, 5, -4)
+    assert doc["exact"] is False and doc["report"]["priorities"]["structure"] == {
+        "held": False, "environments_missed": 0, "groups_missed": 4, "groups_out_of_size": 0}
+    assert doc["report"]["priorities"]["totals"]["held"] is True
+    # with sizes asked for, a group below its minimum is reported too
+    targets.write_text(json.dumps({"val": {"sources": {"hm3d": {"environments": 1, "groups": 1,
+                                                                "group_size": [2, 6]}}},
+                                   "test": {"environments": 1}}))
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", str(targets)]) == 0
+    out = capsys.readouterr().out
+    assert "groups  val hm3d: 1 (target 1, 2-6 environments each); environments [1]" in out
+    doc = json.loads((fb.build / "split.json").read_text())
+    assert doc["report"]["val"]["sources"]["hm3d"]["groups_out_of_size"] == 1 and doc["exact"] is False

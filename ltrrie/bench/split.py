@@ -3,7 +3,9 @@ environments, 7,000 samples, paper targets): seconds and how far each lands from
 
 The synthetic environments are sized as LTRRIE-FC's are: many small HM3D scenes (760, about 4 samples each) and a
 few tens of large MP3D scans (40 holding 4,000 samples, about 100 each, from about 30 to 250), so that the paper's
-val and test, 40 HM3D scenes with 183 / 182 samples plus 2 MP3D scans with 171 / 231, are there to be found."""
+val and test, 40 HM3D scenes with 183 / 182 samples plus 2 MP3D scans with 171 / 231, are there to be found. With
+small MP3D scans (``--envs 774 --samples 6581 --mp3d 90 --mp3d-samples 765``) the per-source sample counts are out
+of reach and the report's tiers show the totals and the structure held without them (``held_runs``)."""
 from __future__ import annotations
 
 import random
@@ -57,13 +59,15 @@ def add_arguments(p) -> None:
 
 
 def _distance(report) -> dict:
-    """Sum and max of |reached - target| over every split total and per-source target."""
-    diffs = []
+    """Sum and max of |reached - target| over every split total and per-source target, and over the totals alone."""
+    diffs, totals = [], []
     for split in ("train", "val", "test"):
         d = report[split]
+        totals += [abs(d[k]) for k in ("samples_diff", "environments_diff") if k in d]
         for entry in [d, *d["sources"].values()]:
             diffs += [abs(entry[k]) for k in ("samples_diff", "environments_diff") if k in entry]
-    return {"sum_abs_diff": sum(diffs), "max_abs_diff": max(diffs, default=0)}
+    return {"sum_abs_diff": sum(diffs), "max_abs_diff": max(diffs, default=0),
+            "totals_max_abs_diff": max(totals, default=0)}
 
 
 def run(args) -> dict:
@@ -76,7 +80,7 @@ def run(args) -> dict:
         raise InputError("--envs/--samples/--mp3d/--mp3d-samples", str(e)) from None
     results = {}
     for name, fn in (("dp_exact", assign), ("shuffle_greedy", naive_assign)):
-        times, exact, dist = [], 0, []
+        times, exact, dist, tiers = [], 0, [], {"totals": 0, "structure": 0, "source_samples": 0}
         for seed in range(args.seeds):
             envs = synthetic_environments(args.envs, args.samples, args.mp3d, seed, args.mp3d_samples)
             t0 = time.perf_counter()
@@ -84,6 +88,8 @@ def run(args) -> dict:
             times.append(time.perf_counter() - t0)
             exact += bool(a.exact)
             dist.append(_distance(a.report))
+            for tier in tiers:
+                tiers[tier] += bool(a.report["priorities"][tier]["held"])
         results[name] = {
             "seconds_median": round(statistics.median(times), 4),
             "seconds_max": round(max(times), 4),
@@ -91,6 +97,8 @@ def run(args) -> dict:
             "runs": args.seeds,
             "sum_abs_diff_mean": statistics.mean(d["sum_abs_diff"] for d in dist),
             "max_abs_diff": max(d["max_abs_diff"] for d in dist),
+            "totals_max_abs_diff": max(d["totals_max_abs_diff"] for d in dist),
+            "held_runs": tiers,  # per tier: (a) totals, (b) structure, (c) per-source samples
         }
     return {"benchmark": "split", "environments": args.envs, "samples": args.samples, "mp3d_environments": args.mp3d,
             "mp3d_samples": args.mp3d_samples, "targets": args.targets, **results}

@@ -4,28 +4,34 @@ import json
 from pathlib import Path
 
 TARGETS_HELP = """\
-targets: `paper` = the paper's 5,814 / 354 / 413 samples in 690 / 42 / 42 environments; val and test each
-hold 40 HM3D scenes in 9 galleries (groups) plus 2 MP3D scans, as the lab's code (RelaX-Former) has them. Per-source
-sample counts are not published; assumed: HM3D 183 (val) / 182 (test) from the lab's group sizes, MP3D the rest
-(171 / 231). `scaled`: the paper's environment shares (42/774 for val and for test, at least 1 each) scaled to this
-build, per source in proportion, sample counts free, train the rest. Or a JSON/YAML file:
+targets: `paper` = the paper's 5,814 / 354 / 413 samples in 690 / 42 / 42 environments (published); val and test
+each hold 40 HM3D scenes in 9 galleries (groups) of 2-6 scenes plus 2 MP3D scans, as the lab's code (RelaX-Former)
+has them. Per-source sample counts are not published; assumed: HM3D 183 (val) / 182 (test) from the lab's group
+sizes, MP3D the rest (171 / 231). `scaled`: the paper's environment shares (42/774 for val and for test, at least 1
+each) scaled to this build, per source in proportion, HM3D in groups of 2-6 as in the lab's code, sample counts
+free, train the rest. Or a JSON/YAML file:
   {"train": {"samples": N, "environments": K},            (optional: without it train takes every env left)
-   "val":   {"samples": N, "environments": K, "sources": {"hm3d": {"samples": N, "environments": K, "groups": G},
-                                                         ...}},
+   "val":   {"samples": N, "environments": K,
+             "sources": {"hm3d": {"samples": N, "environments": K, "groups": G, "group_size": [MIN, MAX]}, ...}},
    "test":  {...}}
-a missing or null count is not constrained. groups: a number G (the source's environments of that split in G
-galleries of near-equal image counts, seeded), or the groups themselves: a list of lists of env ids or lab
-environment ids (e.g. the HM3D scene hash), or of lab group ids such as "TEEsavR23oF-W7k2QWzBrFY"; listed
-environments go to that split as given. Without groups each environment is its own gallery. split.json records the
-groups (gallery_id = lab group id). Environments that fit no split (only with a train target) are
-written with split null and listed as unused."""
+a missing or null count is not constrained; sources are hm3d, mp3d, generic, robot. Priorities: (a) the split
+totals (samples, environments; the sources' sums when a split gives only sources) exact whenever reachable; (b) the
+structure (environments per source, groups and their sizes) whenever reachable with (a); (c) the per-source sample
+counts, a preference: as close as (a) and (b) allow. The report says which held and by how much each missed;
+`exact` = (a) and (b) held. groups: a number G (the source's environments of that split in G galleries of
+near-equal image counts, seeded; group_size [MIN, MAX] environments each, MAX may be null, default no bounds), or
+the groups themselves: a list of lists of env ids or lab environment ids (e.g. the HM3D scene hash), or of lab group
+ids such as "TEEsavR23oF-W7k2QWzBrFY"; listed environments go to that split as given. Without groups each
+environment is its own gallery. split.json records the groups (gallery_id = lab group id). Environments that fit no
+split (only with a train target) are written with split null and listed as unused."""
 
 
 DESCRIPTION = ("Join accepted annotations with their pairs into samples, then assign whole environments to train / "
-               "val / test so that sample and environment counts (per split and per source in val/test) hit the "
-               "targets exactly when reachable, else as close as possible (the report shows the difference). No "
-               "environment is in two splits. Seeded and deterministic. Writes BUILD/samples.jsonl (every sample with "
-               "its split) and BUILD/split.json (environments per split and source, targets, report).")
+               "val / test so that the sample and environment counts of each split hit the targets exactly when "
+               "reachable, then the per-source structure (environments, galleries), then the per-source sample "
+               "counts as close as those allow (the report shows each difference). No environment is in two "
+               "splits. Seeded and deterministic. Writes BUILD/samples.jsonl (every sample with its split) and "
+               "BUILD/split.json (environments per split and source, groups, targets, report).")
 
 
 def register(sub) -> None:

@@ -3,29 +3,43 @@
 No environment is ever in two splits: the unit of assignment is the environment, and :func:`assign` asserts it.
 
 Targets give, per split, a number of samples and a number of environments, and optionally a per-source breakdown
-(e.g. the HM3D-FC and MP3D-FC test subsets). Each (split, source) target is a two-dimensional subset-sum problem:
-choose k environments of that source holding exactly n samples. It is solved exactly by dynamic programming over
-the environments, one bitset of reachable sample sums per environment count (Python integers as bitsets: a row
-update is one shift and one or), then a seeded walk back through the stored tables picks one of the exact
-solutions: environments are visited in a seeded order and, where both keeping and leaving an environment still
-reach the target, it is kept with the probability (environments still to pick) / (environments still to visit),
-so every environment has the same chance to land in the small splits. The most constrained targets are solved
-first (per-source val/test, then whole val/test, then train) on the environments still free; when a later one
-misses, the whole sequence is retried with other seeded tie-breaks (a few attempts) and the closest is kept.
+(e.g. the HM3D-FC and MP3D-FC test subsets) with galleries (``groups``). They rank in three tiers:
 
-When the counts are not reachable, the closest reachable (k, n) is chosen, by the sum of relative differences
-|dn|/n + |dk|/k (then the absolute ones), within a window of up to about twice the target; the report gives the
-difference. A large target (train) is solved through its complement (the few environments it leaves out).
-A split without a target (train, by default) takes every environment left; with a train target, environments that
-fit no split are reported and written as unused (split null).
+(a) the split totals (samples and environments of train, val, test): hard, exact whenever reachable;
+(b) the structure: environments per source and the groups (their number, and their sizes within ``group_size``):
+    met whenever reachable together with (a);
+(c) the per-source sample counts: a preference, as close as (a) and (b) allow.
+
+A split is solved as one problem. First the totals: dynamic programming over the free environments, one bitset
+of reachable sample sums per environment count (Python integers as bitsets: a row update is one shift and one or),
+gives the reachable (environments, samples) nearest the split's totals (exact when reachable; else the closest by
+the sum of relative differences |dn|/n + |dk|/k, then the absolute ones, within a window of up to about twice the
+target). Then the same tables per source (one per source that has a target, one for all other sources) give every
+(environments, samples) each source can hold; a min-plus combination over the sources picks the shares that sum to
+those totals at the least cost, structure misses first (distance of a source's environment count from its target
+and from the range its groups allow), then the preference (|samples - wanted| per source). Last a seeded walk back
+through each source's tables picks one of the exact subsets: environments are visited in a seeded order and, where
+both keeping and leaving an environment still reach the share, it is kept with the probability (environments still
+to pick) / (environments still to visit), so every environment has the same chance to land in the small splits.
+A large target (train) is solved through its complement (the few environments it leaves out).
+
+The splits are solved in turn, test and val first, then train, on the environments still free; when the result
+misses a hard tier the sequence is retried with other seeded tie-breaks (a few attempts) and the best kept, by
+(a), then (b), then (c). When (a) or (b) is still missed and few environments are free (``SEARCH_MAX_FREE``), a
+backtracking search over every assignment (bounded) decides whether the totals are reachable at all, and takes the
+best assignment that meets them (by (b), then (c)); the report's ``search`` says what it found. A split without a
+target (train, by default) takes every environment left; with a train target, environments that fit no split are
+reported and written as unused (split null).
 
 Galleries (groups): the gallery of a query is the images of its group of environments. A per-source target may ask
-for ``groups``: a number (the source's environments of that split are partitioned into that many groups of
-near-equal gallery size, counted in images: seeded, largest first, each into the lightest group) or the groups
-themselves (a list of groups, each a list of env ids or lab environment ids, or a lab group id, lab ids joined by
-``-``); listed environments are put in that split and source as given. Without ``groups`` every environment is its
-own group. split.json records every split's groups with their ``gallery_id`` (the lab's group id: its members' lab
-environment ids joined by ``-``, see :mod:`ltrrie.dataset.lab_ids`).
+for ``groups``: a number (the source's environments of that split are partitioned into that many groups, each of
+``group_size: [min, max]`` environments when given, of near-equal gallery size counted in images: seeded, largest
+first into the lightest group that keeps the sizes reachable, then moves and swaps between groups while they make
+the sizes more even) or the groups themselves (a list of groups, each a list of env ids or lab environment ids, or
+a lab group id, lab ids joined by ``-``); listed environments are put in that split and source as given. Without
+``groups`` every environment is its own gallery. split.json records every split's groups with their
+``gallery_id`` (the lab's group id: its members' lab environment ids joined by ``-``, see
+:mod:`ltrrie.dataset.lab_ids`); the report gives, per tier, whether it held and by how much it missed.
 """
 from __future__ import annotations
 
@@ -34,16 +48,22 @@ import random
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Optional
+from typing import Optional, get_args
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from ltrrie.core.errors import InputError
+from ltrrie.core.records import Source
 from ltrrie.core.seeds import derive_seed
 
 SPLITS = ("train", "val", "test")
+SOURCES = tuple(sorted(get_args(Source)))
 SPLIT_JSON = "split.json"
 MAX_ATTEMPTS = 8
+SEARCH_MAX_FREE = 16  # the exhaustive fallback runs on at most this many free environments ...
+SEARCH_BUDGET = 100_000  # ... and visits at most this many partial assignments,
+LEAF_VISITS = 20  # a complete one counting as this many (make_report judges it)
 
 
 class SplitOptions(BaseModel):
@@ -53,16 +73,20 @@ class SplitOptions(BaseModel):
     targets: str = Field("paper", description="`paper`, `scaled` or a JSON/YAML targets file (see below)")
     seed: int = Field(0, description="seed of the assignment (ties, and the galleries' grouping)")
 
-# The paper's split (DM2RM, LTRRIE-FC): 5,814 / 354 / 413 samples in 690 / 42 / 42 environments. The lab's code
-# (RelaX-Former) holds val and test each as 40 HM3D scenes in 9 groups (one gallery each) plus 2 MP3D scans. The
-# per-source sample counts are not published; these are assumed: HM3D val 183 / test 182 from the group sizes in the
-# lab's merge_env.py (366 and 364 records, two per instruction), MP3D the rest of the paper's totals.
+# The paper's split (DM2RM, LTRRIE-FC): 5,814 / 354 / 413 samples in 690 / 42 / 42 environments (published). The
+# lab's code (RelaX-Former) holds val and test each as 40 HM3D scenes in 9 groups of 2-6 scenes (one gallery each)
+# plus 2 MP3D scans. The per-source sample counts are not published; these are assumed (a preference, tier (c)):
+# HM3D val 183 / test 182 from the group sizes in the lab's merge_env.py (366 and 364 records, two per
+# instruction), MP3D the rest of the paper's totals.
+LAB_GROUP_SIZE = [2, 6]
 PAPER_TARGETS = {
     "train": {"samples": 5814, "environments": 690},
     "val": {"samples": 354, "environments": 42, "sources": {
-        "hm3d": {"samples": 183, "environments": 40, "groups": 9}, "mp3d": {"samples": 171, "environments": 2}}},
+        "hm3d": {"samples": 183, "environments": 40, "groups": 9, "group_size": LAB_GROUP_SIZE},
+        "mp3d": {"samples": 171, "environments": 2}}},
     "test": {"samples": 413, "environments": 42, "sources": {
-        "hm3d": {"samples": 182, "environments": 40, "groups": 9}, "mp3d": {"samples": 231, "environments": 2}}},
+        "hm3d": {"samples": 182, "environments": 40, "groups": 9, "group_size": LAB_GROUP_SIZE},
+        "mp3d": {"samples": 231, "environments": 2}}},
 }
 
 
@@ -76,13 +100,15 @@ class Env:
 
 @dataclass(frozen=True)
 class Target:
-    """One subproblem: ``split`` (and ``source``, None = any) wants ``samples`` in ``environments``; None = free.
-    ``groups``: None (each environment its own gallery), a number of groups, or the groups as tuples of ids."""
+    """One split's (``source`` None) or one source's target: ``samples`` in ``environments``; None = free.
+    ``groups``: None (each environment its own gallery), a number of groups, or the groups as tuples of ids;
+    ``group_size``: (min, max or None) environments per group, or None (no bounds)."""
     split: str
     source: Optional[str]
     samples: Optional[int]
     environments: Optional[int]
     groups: "int | tuple[tuple[str, ...], ...] | None" = None
+    group_size: "tuple[int, Optional[int]] | None" = None
 
     @property
     def pinned(self) -> list[str]:
@@ -97,8 +123,12 @@ class Targets:
     totals: dict[str, Target] = field(default_factory=dict)
     by_source: dict[str, dict[str, Target]] = field(default_factory=dict)
 
+    def order(self) -> list[str]:
+        """The splits with a target, in solving order: test, val, train."""
+        return [s for s in ("test", "val", "train") if s in self.totals]
+
     def subproblems(self) -> list[Target]:
-        """In solving order: per-source val/test, then whole-split targets, then train."""
+        """Per-source val/test targets, then whole-split targets, then train (the order a greedy fill uses)."""
         order = {"test": 0, "val": 1, "train": 2}
         out = []
         for split in sorted(self.totals, key=order.get):
@@ -119,6 +149,8 @@ class Targets:
                     if st.groups is not None:
                         d["sources"][s]["groups"] = st.groups if isinstance(st.groups, int) else \
                             [list(g) for g in st.groups]
+                    if st.group_size is not None:
+                        d["sources"][s]["group_size"] = list(st.group_size)
             out[split] = d
         return out
 
@@ -147,20 +179,27 @@ def parse_targets(obj, where="targets") -> Targets:
         if bad:
             raise InputError(where, f"{split}: unknown key(s) {sorted(bad)}")
         total = Target(split, None, count(d, "samples", split), count(d, "environments", split))
+        sources = d.get("sources") or {}
+        if not isinstance(sources, dict):
+            raise InputError(where, f"{split}.sources must be an object {{source: {{samples, environments}}}}")
         srcs = {}
-        for src, sd in (d.get("sources") or {}).items():
-            if not isinstance(sd, dict) or set(sd) - {"samples", "environments", "groups"}:
+        for src, sd in sources.items():
+            if src not in SOURCES:
+                raise InputError(where, f"{split}.sources: unknown source {src!r}; known: {list(SOURCES)}")
+            keys = {"samples", "environments", "groups", "group_size"}
+            if not isinstance(sd, dict) or set(sd) - keys:
                 raise InputError(where, f"{split}.sources.{src} must be an object with samples / environments "
-                                 "(and optionally groups)")
+                                 "(and optionally groups, group_size)")
             ctx = f"{split}.{src}"
             groups = _parse_groups(sd.get("groups"), where, ctx)
+            size = _parse_group_size(sd.get("group_size"), groups, where, ctx)
             envs = count(sd, "environments", ctx)
             if isinstance(groups, tuple):
                 n = sum(len(g) for g in groups)
                 if envs is not None and envs != n:
                     raise InputError(where, f"{ctx}: {n} environments in its groups but environments is {envs}")
                 envs = n
-            srcs[src] = Target(split, src, count(sd, "samples", ctx), envs, groups)
+            srcs[src] = Target(split, src, count(sd, "samples", ctx), envs, groups, size)
         for key in ("samples", "environments"):
             given = [getattr(s, key) for s in srcs.values()]
             if srcs and None not in given and getattr(total, key) is not None and sum(given) != getattr(total, key):
@@ -195,6 +234,20 @@ def _parse_groups(v, where, ctx):
             seen.add(x)
         out.append(tuple(ids))
     return tuple(out)
+
+
+def _parse_group_size(v, groups, where, ctx):
+    """None, or [min, max] environments per group (max may be null: no upper bound); only beside groups."""
+    if v is None:
+        return None
+    if groups is None:
+        raise InputError(where, f"{ctx}.group_size needs groups (a number of groups or the groups themselves)")
+    ok = isinstance(v, list) and len(v) == 2 and all(isinstance(x, int) and not isinstance(x, bool) for x in v[:1]) \
+        and (v[1] is None or (isinstance(v[1], int) and not isinstance(v[1], bool)))
+    if not ok or v[0] < 1 or (v[1] is not None and v[1] < v[0]):
+        raise InputError(where, f"{ctx}.group_size must be [min, max] environments per group with "
+                         f"1 <= min <= max (max may be null), got {v!r}")
+    return (v[0], v[1])
 
 
 def resolve_groups(targets: Targets, envs: list[Env], lab_env: dict[str, str], where="targets") -> Targets:
@@ -232,7 +285,8 @@ def scaled_targets(envs: list[Env]) -> Targets:
     """The paper's environment shares (42 of 774 for val and for test) scaled to this build, at least one
     environment each when there are three or more; each split's environments shared among the sources in
     proportion to their environment counts (largest remainder); sample counts free; train takes the rest. HM3D
-    environments are grouped into galleries as in the paper (9 groups per 40 scenes, at least 1)."""
+    environments are grouped into galleries as in the lab's code (9 groups per 40 scenes, at least 1, of 2-6
+    scenes each)."""
     n = len(envs)
     per_source: dict[str, int] = {}
     for e in envs:
@@ -247,8 +301,9 @@ def scaled_targets(envs: list[Env]) -> Targets:
         obj[split] = {"environments": k,
                       "sources": {s: {"environments": v} for s, v in sorted(alloc.items())}}
         hm = PAPER_TARGETS[split]["sources"]["hm3d"]
-        if alloc.get("hm3d", 0) >= 2:  # the paper's HM3D galleries: 40 scenes in 9 groups
+        if alloc.get("hm3d", 0) >= hm["group_size"][0]:  # the lab's HM3D galleries: 40 scenes in 9 groups
             obj[split]["sources"]["hm3d"]["groups"] = max(1, round(alloc["hm3d"] * hm["groups"] / hm["environments"]))
+            obj[split]["sources"]["hm3d"]["group_size"] = hm["group_size"]
     return parse_targets(obj, "scaled")
 
 
@@ -263,7 +318,7 @@ def load_targets(spec: Optional[str], envs: Optional[list[Env]] = None) -> Targe
         return scaled_targets(envs)
     path = Path(spec)
     if not path.exists():
-        raise InputError(path, "targets file not found (or use --targets paper)")
+        raise InputError(path, "targets file not found (or use --targets paper or --targets scaled)")
     text = path.read_text(encoding="utf-8")
     try:
         if path.suffix in (".yaml", ".yml"):
@@ -280,30 +335,14 @@ def load_targets(spec: Optional[str], envs: Optional[list[Env]] = None) -> Targe
 # ---------------------------------------------------------------------------------------------------------------
 # the exact solver
 
+BIG = 10 ** 7  # one structure miss outweighs any preference miss
+INF = 1 << 60
+
 
 def _loss(n, k, n_t, k_t):
     dn = abs(n - n_t) if n_t is not None else 0
     dk = abs(k - k_t) if k_t is not None else 0
     return (dn / max(n_t or 0, 1) + dk / max(k_t or 0, 1), dn + dk, n, k)
-
-
-def choose_subset(items: list[tuple[str, int]], n_target: Optional[int], k_target: Optional[int],
-                  rng: random.Random) -> list[str]:
-    """Ids of a subset of ``items`` ((id, weight), in the order given) with exactly ``k_target`` items of total weight
-    ``n_target`` when one exists, else the closest (see module docstring). None for a target = not constrained."""
-    m = len(items)
-    total = sum(w for _, w in items)
-    if m == 0 or (n_target is None and k_target is None):
-        return [i for i, _ in items] if (n_target is None and k_target is None) else []
-    # a large target is the complement of a small one: solve the smaller side
-    small_k = k_target is not None and k_target > m - k_target
-    small_n = k_target is None and n_target is not None and n_target > total - n_target
-    if small_k or small_n:
-        comp_n = None if n_target is None else max(total - n_target, 0)
-        comp_k = None if k_target is None else max(m - k_target, 0)
-        left_out = set(_choose(items, comp_n, comp_k, rng, total))
-        return [i for i, _ in items if i not in left_out]
-    return _choose(items, n_target, k_target, rng, total)
 
 
 def _tables(weights: list[int], ncap: int, kcap: int, track_k: bool) -> tuple[list, list]:
@@ -325,8 +364,8 @@ def _tables(weights: list[int], ncap: int, kcap: int, track_k: bool) -> tuple[li
     return table, tables
 
 
-def _closest(table: list, n_t, k_t, track_n: bool) -> tuple[int, int]:
-    """The best reachable (n, k): per environment count, the reachable sums nearest the target, by :func:`_loss`."""
+def _closest(table: list, n_t: int, loss, track_n: bool) -> tuple[int, int]:
+    """The best reachable (n, k) by ``loss(n, k)``: per environment count, the reachable sums nearest ``n_t``."""
     best = None
     for k, row in enumerate(table):
         if not row:
@@ -338,43 +377,31 @@ def _closest(table: list, n_t, k_t, track_n: bool) -> tuple[int, int]:
             cands = ([below.bit_length() - 1] if below else []) + \
                     ([n_t + (above & -above).bit_length() - 1] if above else [])
         for n in cands:
-            key = _loss(n, k, n_t, k_t)
+            key = loss(n, k)
             if best is None or key < best[0]:
                 best = (key, n, k)
     return best[1], best[2]
 
 
-def _choose(items, n_t, k_t, rng, total) -> list[str]:
-    m = len(items)
-    track_n = n_t is not None
-    track_k = k_t is not None
-    weights = [w if track_n else 0 for _, w in items]
-    # the exact window first (the smallest tables); a wider one for the closest only when the target is unreachable
-    exact_n, exact_k = (n_t if track_n else 0), (min(m, k_t) if track_k else 0)
-    table, tables = _tables(weights, exact_n, exact_k, track_k)
-    if (not track_k or k_t <= m) and (table[exact_k] >> exact_n) & 1:
-        n, k = exact_n, exact_k
-    else:
-        max_w = max(weights) if weights else 0
-        ncap = min(total, 2 * n_t + 2 * max_w) if track_n else 0
-        kcap = min(m, 2 * k_t + 2) if track_k else 0
-        if (ncap, kcap) != (exact_n, exact_k):
-            table, tables = _tables(weights, ncap, kcap, track_k)
-        n, k = _closest(table, n_t, k_t, track_n)
-    # walk back: keep item i when needed, or with the probability that spreads picks evenly
+def _bits(row: int, cap: int) -> np.ndarray:
+    """The set bits of ``row`` (< 2**(cap+1)) as an array of ints."""
+    raw = np.frombuffer(row.to_bytes(cap // 8 + 1, "little"), np.uint8)
+    return np.flatnonzero(np.unpackbits(raw, bitorder="little"))
+
+
+def _walk(items: list[tuple[str, int]], tables: list, n: int, k: int, track_k: bool, rng: random.Random) -> list[str]:
+    """A seeded walk back through ``tables`` from the reachable (n, k): keep item i when needed, or with the
+    probability that spreads picks evenly."""
     chosen = []
-    w_left = sum(weights)
-    for i in range(m - 1, -1, -1):
-        w = weights[i]
+    w_left = sum(w for _, w in items)
+    for i in range(len(items) - 1, -1, -1):
+        w = items[i][1]
         prev = tables[i]
         kk = k - 1 if track_k else k
         take_ok = kk >= 0 and n >= w and (prev[kk] >> (n - w)) & 1
         skip_ok = (prev[k] >> n) & 1
         if take_ok and skip_ok:
-            if track_k:
-                p = k / (i + 1)
-            else:
-                p = n / w_left if w_left else 0.0
+            p = k / (i + 1) if track_k else (n / w_left if w_left else 0.0)
             take = rng.random() < p
         else:
             take = bool(take_ok)
@@ -383,8 +410,165 @@ def _choose(items, n_t, k_t, rng, total) -> list[str]:
             n -= w
             k = kk
         w_left -= w
-    assert n == 0 and (k == 0), "walk-back did not reach the empty state"
+    assert n == 0 and k == 0, "walk-back did not reach the empty state"
     return chosen[::-1]
+
+
+@dataclass
+class _Share:
+    """What one split wants of one source (or, source None, of every source without a target), for the solver:
+    ``k_ranges`` its environment count should lie in (the structure: the miss is the distance), ``n_pref`` the
+    samples it should hold (the preference)."""
+    k_ranges: tuple = ()
+    n_pref: Optional[int] = None
+
+
+@dataclass
+class _Bucket:
+    share: _Share
+    items: list  # (env_id, samples) in the seeded order
+    comp: bool  # solved through the complement: (k, n) here are what the split leaves out
+    track_k: bool = False
+    track_n: bool = False
+    tables: list = field(default_factory=list)
+    cost: Optional[np.ndarray] = None  # [kc, nc] -> least cost of a share at that coordinate
+    at: Optional[np.ndarray] = None  # [kc, nc, 2] -> the bucket's (k, n) there
+
+    def costs(self, k: int, ns: np.ndarray) -> np.ndarray:
+        """Cost of holding k environments of ``ns`` samples (in the solved space): structure * BIG + preference."""
+        m, t = len(self.items), sum(w for _, w in self.items)
+        if self.comp:
+            k, ns = m - k, t - ns
+        b = sum(max(lo - k, 0, k - hi) for lo, hi in self.share.k_ranges)
+        c = np.abs(ns - self.share.n_pref) if self.share.n_pref is not None else np.zeros_like(ns)
+        return b * BIG + c
+
+
+def _solve_split(pool: list[Env], n_target: Optional[int], k_target: Optional[int], shares: dict[str, _Share],
+                 rng: random.Random) -> list[str]:
+    """Ids of the environments of ``pool`` (in its order) that one split takes (see the module docstring):
+    totals (n_target samples in k_target environments) exact when reachable, else the closest; then the shares of
+    the sources with a ``_Share`` (others share one bucket), least structure miss first, then preference."""
+    m, total = len(pool), sum(e.samples for e in pool)
+    if m == 0:
+        return []
+    comp = (k_target is not None and k_target > m - k_target) or \
+        (k_target is None and n_target is not None and n_target > total - n_target)
+    n_s = None if n_target is None else (total - n_target if comp else n_target)
+    k_s = None if k_target is None else (m - k_target if comp else k_target)
+    track_n, track_k = n_s is not None, k_s is not None
+
+    def loss(n, k):  # in the solved space, judged in the split's
+        return _loss(total - n, m - k, n_target, k_target) if comp else _loss(n, k, n_target, k_target)
+
+    # (a) the totals: the reachable (k, n) nearest the target, over every free environment
+    weights = [e.samples if track_n else 0 for e in pool]
+    if track_n or track_k:
+        exact_n, exact_k = (n_s if track_n else 0), (k_s if track_k else 0)
+        table = None
+        if exact_n >= 0 and 0 <= exact_k <= m:
+            table, _ = _tables(weights, exact_n, exact_k, track_k)
+        if table is not None and (table[exact_k] >> exact_n) & 1:
+            n_star, k_star = exact_n, exact_k
+        else:
+            ncap = min(total, 2 * max(n_s, 0) + 2 * max(weights)) if track_n else 0
+            kcap = min(m, 2 * max(k_s, 0) + 2) if track_k else 0
+            table, _ = _tables(weights, ncap, kcap, track_k)
+            n_star, k_star = _closest(table, min(max(n_s or 0, 0), ncap), loss, track_n)
+    else:
+        n_star = k_star = 0
+    kc_max, nc_max = (k_star if track_k else 0), (n_star if track_n else 0)
+
+    # (b), (c): the sources' shares of those totals
+    groups: dict[Optional[str], list[Env]] = {}
+    for e in pool:
+        groups.setdefault(e.source if e.source in shares else None, []).append(e)
+    buckets = []
+    for key, envs in groups.items():
+        b = _Bucket(shares.get(key, _Share()), [(e.env_id, e.samples) for e in envs], comp)
+        bm, bt = len(b.items), sum(w for _, w in b.items)
+        pref = b.share.n_pref
+        pref_s = None if pref is None else (bt - pref if comp else pref)
+        b.track_k = track_k or bool(b.share.k_ranges)
+        b.track_n = track_n or pref is not None
+        kcap = min(bm, k_star) if track_k else (bm if b.track_k else 0)
+        ws = [w if b.track_n else 0 for _, w in b.items]
+        ncap = min(bt, n_star) if track_n else (min(bt, 2 * max(pref_s, 0) + 2 * max(ws)) if b.track_n else 0)
+        table, b.tables = _tables(ws, ncap, kcap, b.track_k)
+        b.cost = np.full((kc_max + 1, nc_max + 1), INF, dtype=np.int64)
+        b.at = np.zeros((kc_max + 1, nc_max + 1, 2), dtype=np.int64)
+        for k, row in enumerate(table):
+            if not row:
+                continue
+            ns = _bits(row, ncap)
+            cs = b.costs(k, ns)
+            kc = k if track_k else 0
+            if track_n:
+                better = cs < b.cost[kc, ns]
+                b.cost[kc, ns[better]] = cs[better]
+                b.at[kc, ns[better]] = np.stack([np.full(better.sum(), k), ns[better]], axis=1)
+            else:
+                j = int(np.argmin(cs))
+                if cs[j] < b.cost[kc, 0]:
+                    b.cost[kc, 0], b.at[kc, 0] = cs[j], (k, ns[j])
+        buckets.append(b)
+    # the largest first, the second largest last (evaluated only at the totals), the others combined between
+    buckets.sort(key=lambda b: -int((b.cost < INF).sum()))
+    order = [buckets[0], *buckets[2:], *buckets[1:2]]
+    prefix = [order[0].cost]
+    for b in order[1:-1]:
+        prefix.append(_minplus(prefix[-1], b.cost))
+    picks: list[tuple[int, int]] = []  # per bucket in ``order``: its (kc, nc)
+    kc, nc = kc_max, nc_max
+    if len(order) > 1:
+        last = order[-1].cost
+        q = prefix[-1][::-1, ::-1] + last  # q[a, b] = prefix[kc_max - a, nc_max - b] + last[a, b]
+        best = int(q.min())
+        assert best < INF, "the totals' point is not reachable by the sources"
+        cells = np.argwhere(q == best)
+        a, bb = (int(x) for x in cells[rng.randrange(len(cells))])
+        picks.append((a, bb))
+        kc, nc = kc - a, nc - bb
+        for i in range(len(order) - 2, 0, -1):  # back through the combined buckets
+            a, bb = _minplus_arg(prefix[i - 1], order[i].cost, kc, nc, prefix[i][kc, nc])
+            picks.append((a, bb))
+            kc, nc = kc - a, nc - bb
+    picks.append((kc, nc))
+    picks.reverse()
+    chosen: set[str] = set()
+    for b, (a, bb) in zip(order, picks):
+        assert b.cost[a, bb] < INF
+        k, n = (int(x) for x in b.at[a, bb])
+        chosen.update(_walk(b.items if b.track_n else [(i, 0) for i, _ in b.items], b.tables, n, k, b.track_k, rng))
+    ids = [e.env_id for e in pool]
+    return [i for i in ids if (i in chosen) != comp]
+
+
+def _minplus(p: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """out[k, n] = min over (a, b) of p[k - a, n - b] + c[a, b] (same shape, cells past it dropped)."""
+    out = np.full_like(p, INF)
+    K, N = p.shape
+    for a, b in np.argwhere(c < INF):
+        view = out[a:, b:]
+        np.minimum(view, p[:K - a, :N - b] + c[a, b], out=view)
+    return np.minimum(out, INF)
+
+
+def _minplus_arg(p: np.ndarray, c: np.ndarray, k: int, n: int, value: int) -> tuple[int, int]:
+    """A cell (a, b) of ``c`` with p[k - a, n - b] + c[a, b] == value."""
+    sub = c[:k + 1, :n + 1] + p[:k + 1, :n + 1][::-1, ::-1]
+    cells = np.argwhere(sub == value)
+    assert len(cells), "min-plus walk back found no cell"
+    return int(cells[0][0]), int(cells[0][1])
+
+
+def choose_subset(items: list[tuple[str, int]], n_target: Optional[int], k_target: Optional[int],
+                  rng: random.Random) -> list[str]:
+    """Ids of a subset of ``items`` ((id, weight), in the order given) with exactly ``k_target`` items of total weight
+    ``n_target`` when one exists, else the closest (see module docstring). None for a target = not constrained."""
+    if n_target is None and k_target is None:
+        return [i for i, _ in items]
+    return _solve_split([Env(i, "", w) for i, w in items], n_target, k_target, {}, rng)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -404,71 +588,137 @@ def _count(envs: list[Env], split_of, split, source=None):
     return sum(e.samples for e in sel), len(sel)
 
 
-def make_report(envs: list[Env], split_of: dict, targets: Targets) -> tuple[dict, bool, tuple]:
-    report: dict = {}
-    exact = True
-    loss_rel = 0.0
-    loss_abs = 0
-    sources = sorted({e.source for e in envs})
-
-    def entry(n, k, t: Optional[Target]):
-        nonlocal exact, loss_rel, loss_abs
-        d = {"samples": n, "environments": k}
-        if t is not None:
-            for key, got in (("samples", n), ("environments", k)):
-                want = getattr(t, key)
-                if want is not None:
-                    d[f"{key}_target"] = want
-                    d[f"{key}_diff"] = got - want
-                    if got != want:
-                        exact = False
-                        loss_rel += abs(got - want) / max(want, 1)
-                        loss_abs += abs(got - want)
-        return d
-
-    for split in SPLITS:
-        n, k = _count(envs, split_of, split)
-        d = entry(n, k, targets.totals.get(split))
-        per = {}
-        for src in sorted(set(sources) | set(targets.by_source.get(split, {}))):
-            sn, sk = _count(envs, split_of, split, src)
-            per[src] = entry(sn, sk, targets.by_source.get(split, {}).get(src))
-        d["sources"] = per
-        report[split] = d
-    unused = [e for e in envs if split_of.get(e.env_id) is None]
-    report["unused"] = {"samples": sum(e.samples for e in unused), "environments": len(unused)}
-    report["exact"] = exact
-    return report, exact, (round(loss_rel, 12), loss_abs)
+def _group_range(t: Target) -> Optional[tuple[int, float]]:
+    """The environment counts a number of groups allows: g * min .. g * max (at least one environment a group)."""
+    if not isinstance(t.groups, int):
+        return None
+    lo, hi = t.group_size or (1, None)
+    return t.groups * lo, (float("inf") if hi is None else t.groups * hi)
 
 
-def check_disjoint(split_of: dict[str, Optional[str]], envs: list[Env]) -> None:
-    ids = [e.env_id for e in envs]
-    assert len(ids) == len(set(ids)), "an environment id appears twice"
-    assert set(split_of) == set(ids), "every environment gets exactly one split (or unused)"
-    assert all(v in (None, *SPLITS) for v in split_of.values())
+def _shares(targets: Targets, split: str, envs: list[Env], split_of: dict) -> tuple:
+    """One split's remaining totals and per-source shares, less what its explicit groups already put there."""
+    t = targets.totals[split]
+    pn, pk = _count(envs, split_of, split)
+    n = None if t.samples is None else max(t.samples - pn, 0)
+    k = None if t.environments is None else max(t.environments - pk, 0)
+    shares = {}
+    for src, st in targets.by_source.get(split, {}).items():
+        sn, sk = _count(envs, split_of, split, src)
+        ranges = []
+        if st.environments is not None:
+            ranges.append((max(st.environments - sk, 0),) * 2)
+        r = _group_range(st)
+        if r is not None:
+            ranges.append(r)
+        pref = None if st.samples is None else max(st.samples - sn, 0)
+        if ranges or pref is not None:
+            shares[src] = _Share(tuple(ranges), pref)
+    return n, k, shares
 
 
-def _solve_once(envs: list[Env], targets: Targets, seed: int, attempt: int) -> dict[str, Optional[str]]:
+def _pin(envs: list[Env], targets: Targets) -> dict[str, Optional[str]]:
     split_of: dict[str, Optional[str]] = {e.env_id: None for e in envs}
-    subproblems = targets.subproblems()
-    for t in subproblems:  # environments of explicit groups first: they are given, not chosen
+    for t in targets.subproblems():  # environments of explicit groups first: they are given, not chosen
         for env_id in t.pinned:
             assert split_of[env_id] is None, f"environment {env_id} would be in two splits"
             split_of[env_id] = t.split
-    for t in subproblems:
-        if t.pinned:
-            continue
-        pool = [e for e in envs if split_of[e.env_id] is None and (t.source is None or e.source == t.source)]
-        rng = random.Random(derive_seed(seed, "split", t.split, t.source or "*", str(attempt)))
-        rng.shuffle(pool)
-        for env_id in choose_subset([(e.env_id, e.samples) for e in pool], t.samples, t.environments, rng):
-            assert split_of[env_id] is None, f"environment {env_id} would be in two splits"
-            split_of[env_id] = t.split
+    return split_of
+
+
+def _fill_train(targets: Targets, split_of: dict) -> dict:
     if "train" not in targets.totals:
         for env_id, s in split_of.items():
             if s is None:
                 split_of[env_id] = "train"
     return split_of
+
+
+def _solve_once(envs: list[Env], targets: Targets, seed: int, attempt: int) -> dict[str, Optional[str]]:
+    split_of = _pin(envs, targets)
+    for split in targets.order():
+        n, k, shares = _shares(targets, split, envs, split_of)
+        pool = [e for e in envs if split_of[e.env_id] is None]
+        rng = random.Random(derive_seed(seed, "split", split, str(attempt)))
+        rng.shuffle(pool)
+        for env_id in _solve_split(pool, n, k, shares, rng):
+            assert split_of[env_id] is None, f"environment {env_id} would be in two splits"
+            split_of[env_id] = split
+    return _fill_train(targets, split_of)
+
+
+def _search(envs: list[Env], targets: Targets, seed: int, budget: int = SEARCH_BUDGET):
+    """Backtracking over every assignment of the free environments (each to a split with a target, or left: to
+    train when it has none, else unused) that meets every split's totals, within ``budget`` visited states: the
+    best by :func:`make_report`'s loss, and whether the search was complete. None when no such assignment
+    exists (complete) or none was found in the budget."""
+    split_of = _pin(envs, targets)
+    free = sorted((e for e in envs if split_of[e.env_id] is None), key=lambda e: (-e.samples, e.env_id))
+    splits = targets.order()
+    need = []
+    for s in splits:
+        n, k, _ = _shares(targets, s, envs, split_of)
+        need.append((n, k))
+    suffix = [0] * (len(free) + 1)
+    for i in range(len(free) - 1, -1, -1):
+        suffix[i] = suffix[i + 1] + free[i].samples
+    failed: set = set()
+    visits = 0
+    best: list = []
+    state = [[0, 0] for _ in splits]
+    rest = "train" if "train" not in targets.totals else None
+
+    def met() -> bool:
+        return all((n is None or st[0] == n) and (k is None or st[1] == k) for (n, k), st in zip(need, state))
+
+    def dfs(i: int) -> bool:
+        nonlocal visits
+        visits += 1
+        if visits > budget:
+            raise TimeoutError
+        if i == len(free):
+            if not met():
+                return False
+            visits += LEAF_VISITS
+            a = dict(split_of)
+            _, _, loss = make_report(envs, a, targets, seed)
+            if not best or loss < best[0]:
+                best[:] = [loss, a]
+            if loss == (0, 0, 0, 0):
+                raise StopIteration  # nothing better exists
+            return True
+        left_n, left_k = suffix[i], len(free) - i
+        if sum((n or 0) - st[0] for (n, _), st in zip(need, state) if n is not None) > left_n or \
+                sum(k - st[1] for (_, k), st in zip(need, state) if k is not None) > left_k:
+            return False
+        key = (i, tuple(map(tuple, state)))
+        if key in failed:
+            return False
+        e, found = free[i], False
+        for j, (n, k) in enumerate(need):
+            st = state[j]
+            if (n is None or st[0] + e.samples <= n) and (k is None or st[1] + 1 <= k):
+                st[0] += e.samples
+                st[1] += 1
+                split_of[e.env_id] = splits[j]
+                found |= dfs(i + 1)
+                st[0] -= e.samples
+                st[1] -= 1
+        split_of[e.env_id] = rest
+        found |= dfs(i + 1)
+        split_of[e.env_id] = None
+        if not found:
+            failed.add(key)
+        return found
+
+    try:
+        dfs(0)
+        complete = True
+    except StopIteration:
+        complete = True
+    except TimeoutError:
+        complete = False
+    return (best[1] if best else None), complete
 
 
 def _sorted_envs(envs: list[Env]) -> list[Env]:
@@ -488,13 +738,25 @@ def assign(envs: list[Env], targets: Targets, seed: int = 0, attempts: int = MAX
     best = None
     for attempt in range(attempts):
         split_of = _solve_once(envs, targets, seed, attempt)
-        report, exact, loss = make_report(envs, split_of, targets)
+        report, exact, loss = make_report(envs, split_of, targets, seed)
         if best is None or loss < best.loss:
             best = Assignment(split_of, report, exact, loss)
         if exact:
             break
+    search = None
+    n_free = sum(1 for v in _pin(envs, targets).values() if v is None)
+    if not best.exact and n_free <= SEARCH_MAX_FREE:
+        found, complete = _search(envs, targets, seed)
+        search = {"environments": n_free, "complete": complete, "totals_reachable": found is not None or
+                  (None if not complete else False)}
+        if found is not None:
+            report, exact, loss = make_report(envs, found, targets, seed)
+            if loss < best.loss:
+                best = Assignment(found, report, exact, loss)
     check_disjoint(best.split_of, envs)
     best.report["attempts"] = attempt + 1
+    if search is not None:
+        best.report["search"] = search
     return best
 
 
@@ -505,10 +767,7 @@ def naive_assign(envs: list[Env], targets: Targets, seed: int = 0) -> Assignment
     rng = random.Random(derive_seed(seed, "naive-split"))
     order = envs[:]
     rng.shuffle(order)
-    split_of: dict[str, Optional[str]] = {e.env_id: None for e in envs}
-    for t in targets.subproblems():
-        for env_id in t.pinned:
-            split_of[env_id] = t.split
+    split_of = _pin(envs, targets)
     for t in targets.subproblems():
         if t.pinned:
             continue
@@ -521,12 +780,79 @@ def naive_assign(envs: list[Env], targets: Targets, seed: int = 0) -> Assignment
                 split_of[e.env_id] = t.split
                 n += e.samples
                 k += 1
-    if "train" not in targets.totals:
-        for env_id, s in split_of.items():
-            if s is None:
-                split_of[env_id] = "train"
-    report, exact, loss = make_report(envs, split_of, targets)
+    _fill_train(targets, split_of)
+    report, exact, loss = make_report(envs, split_of, targets, seed)
     return Assignment(split_of, report, exact, loss)
+
+
+def check_disjoint(split_of: dict[str, Optional[str]], envs: list[Env]) -> None:
+    ids = [e.env_id for e in envs]
+    assert len(ids) == len(set(ids)), "an environment id appears twice"
+    assert set(split_of) == set(ids), "every environment gets exactly one split (or unused)"
+    assert all(v in (None, *SPLITS) for v in split_of.values())
+
+
+def make_report(envs: list[Env], split_of: dict, targets: Targets, seed: int = 0) -> tuple[dict, bool, tuple]:
+    """The counts reached beside the targets, per split and source, the groups made, and per tier (totals,
+    structure, source_samples) whether it held and by how much it missed. Returns (report, exact, loss): exact =
+    the hard tiers (totals and structure) held; loss orders assignments by tier."""
+    report: dict = {}
+    miss = {"totals": [0.0, 0, 0], "structure": [0, 0, 0], "source_samples": [0]}  # see below
+    sources = sorted({e.source for e in envs})
+    groups = make_groups(envs, split_of, targets, seed)
+
+    def entry(n, k, t: Optional[Target], tier_n, tier_k):
+        d = {"samples": n, "environments": k}
+        if t is not None:
+            for key, got, tier in (("samples", n, tier_n), ("environments", k, tier_k)):
+                want = getattr(t, key)
+                if want is not None:
+                    d[f"{key}_target"] = want
+                    d[f"{key}_diff"] = got - want
+                    if tier == "totals":
+                        miss["totals"][0] += abs(got - want) / max(want, 1)
+                        miss["totals"][1 if key == "samples" else 2] += abs(got - want)
+                    elif tier == "structure":
+                        miss["structure"][0] += abs(got - want)
+                    else:
+                        miss["source_samples"][0] += abs(got - want)
+        return d
+
+    for split in SPLITS:
+        n, k = _count(envs, split_of, split)
+        d = entry(n, k, targets.totals.get(split), "totals", "totals")
+        per = {}
+        for src in sorted(set(sources) | set(targets.by_source.get(split, {}))):
+            sn, sk = _count(envs, split_of, split, src)
+            st = targets.by_source.get(split, {}).get(src)
+            per[src] = entry(sn, sk, st, "source_samples", "structure")
+            if st is not None and st.groups is not None:
+                mine = [g for g in groups[split] if g[0].source == src]
+                sizes = [len(g) for g in mine]
+                want = st.groups if isinstance(st.groups, int) else len(st.groups)
+                lo, hi = st.group_size or (1, None)
+                bad = sum(1 for s in sizes if s < lo or (hi is not None and s > hi))
+                per[src].update({"groups": len(mine), "groups_target": want, "groups_diff": len(mine) - want,
+                                 "group_sizes": sizes, "group_images": [sum(e.images for e in g) for g in mine],
+                                 "group_samples": [sum(e.samples for e in g) for g in mine]})
+                if st.group_size is not None:
+                    per[src].update({"group_size_target": [lo, hi], "groups_out_of_size": bad})
+                miss["structure"][1] += abs(len(mine) - want)
+                miss["structure"][2] += bad
+        d["sources"] = per
+        report[split] = d
+    unused = [e for e in envs if split_of.get(e.env_id) is None]
+    report["unused"] = {"samples": sum(e.samples for e in unused), "environments": len(unused)}
+    (rel, dn, dk), (denv, dgroups, dsize), (dsamp,) = miss["totals"], miss["structure"], miss["source_samples"]
+    report["priorities"] = {
+        "totals": {"held": dn == dk == 0, "samples_missed": dn, "environments_missed": dk},
+        "structure": {"held": denv == dgroups == dsize == 0, "environments_missed": denv, "groups_missed": dgroups,
+                      "groups_out_of_size": dsize},
+        "source_samples": {"held": dsamp == 0, "samples_missed": dsamp},
+    }
+    exact = dn == dk == denv == dgroups == dsize == 0
+    report["exact"] = exact
+    return report, exact, (round(rel, 12), dn + dk, denv + dgroups + dsize, dsamp)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -544,19 +870,75 @@ def environments_of(samples) -> list[Env]:
     return [Env(env_id, src, n, len(views)) for env_id, (src, n, views) in sorted(counts.items())]
 
 
-def partition(envs: list[Env], n_groups: int, rng: random.Random) -> list[list[Env]]:
-    """``n_groups`` groups of near-equal gallery size: largest environment first (ties in a seeded order), each into
-    the group with the fewest images so far (then the fewest environments). Weight = images, else samples."""
+def partition(envs: list[Env], n_groups: int, rng: random.Random,
+              size: "tuple[int, Optional[int]] | None" = None) -> list[list[Env]]:
+    """``n_groups`` groups of ``size`` = (min, max) environments each (None: at least one) with near-equal gallery
+    sizes (weight = images, else samples): largest environment first (ties in a seeded order), each into the
+    lightest group that still has room and leaves enough environments for the groups under their minimum; then
+    moves and swaps between two groups while one makes the weights more even (sum of squares). When the count
+    cannot be met (fewer than n_groups * min or more than n_groups * max environments), the nearest count of
+    groups that can is made (one group when there are fewer than min)."""
+    k = len(envs)
+    if k == 0:
+        return []
+    lo, hi = size or (1, None)
+    g = n_groups
+    if k < g * lo:
+        g = max(1, k // lo)
+    elif hi is not None and k > g * hi:
+        g = -(-k // hi)
+    g = min(g, k)
+    lo_eff = min(lo, k // g)
+    hi_eff = k if hi is None else max(hi, -(-k // g))
+
+    def weight(e):
+        return e.images or e.samples
+
     order = envs[:]
     rng.shuffle(order)
-    order.sort(key=lambda e: -(e.images or e.samples))
-    groups: list[list[Env]] = [[] for _ in range(min(n_groups, len(envs)))]
-    totals = [0] * len(groups)
-    for e in order:
-        i = min(range(len(groups)), key=lambda j: (totals[j], len(groups[j]), j))
-        groups[i].append(e)
-        totals[i] += e.images or e.samples
-    return [sorted(g, key=lambda e: e.env_id) for g in groups]
+    order.sort(key=lambda e: -weight(e))
+    groups: list[list[Env]] = [[] for _ in range(g)]
+    totals = [0] * g
+    for i, e in enumerate(order):
+        left = k - i - 1
+        deficit = sum(max(lo_eff - len(x), 0) for x in groups)
+        ok = [j for j in range(g) if len(groups[j]) < hi_eff and
+              deficit - (1 if len(groups[j]) < lo_eff else 0) <= left]
+        j = min(ok, key=lambda j: (totals[j], len(groups[j]), j))
+        groups[j].append(e)
+        totals[j] += weight(e)
+    for _ in range(10 * k):  # local improvement: the best move or swap between two groups, while there is one
+        best = None
+        for a in range(g):
+            for b in range(g):
+                gap = totals[a] - totals[b]
+                if gap <= 0:
+                    continue
+                for x in groups[a]:
+                    d = weight(x)
+                    if len(groups[a]) > lo_eff and len(groups[b]) < hi_eff and 0 < d < gap:
+                        gain = 2 * d * (gap - d)
+                        if best is None or gain > best[0]:
+                            best = (gain, a, b, x, None)
+                    for y in groups[b]:
+                        d2 = d - weight(y)
+                        if 0 < d2 < gap:
+                            gain = 2 * d2 * (gap - d2)
+                            if best is None or gain > best[0]:
+                                best = (gain, a, b, x, y)
+        if best is None:
+            break
+        _, a, b, x, y = best
+        groups[a].remove(x)
+        groups[b].append(x)
+        totals[a] -= weight(x)
+        totals[b] += weight(x)
+        if y is not None:
+            groups[b].remove(y)
+            groups[a].append(y)
+            totals[b] -= weight(y)
+            totals[a] += weight(y)
+    return [sorted(x, key=lambda e: e.env_id) for x in groups]
 
 
 def make_groups(envs: list[Env], split_of: dict, targets: Targets, seed: int) -> dict[str, list[list[Env]]]:
@@ -567,15 +949,15 @@ def make_groups(envs: list[Env], split_of: dict, targets: Targets, seed: int) ->
         members = sorted((e for e in envs if split_of.get(e.env_id) == split), key=lambda e: e.env_id)
         for src in sorted({e.source for e in members}):
             mine = [e for e in members if e.source == src]
-            spec = targets.by_source.get(split, {}).get(src)
-            spec = spec.groups if spec is not None else None
+            st = targets.by_source.get(split, {}).get(src)
+            spec = st.groups if st is not None else None
             if isinstance(spec, tuple):
                 by_id = {e.env_id: e for e in mine}
                 listed = [[by_id[x] for x in g if x in by_id] for g in spec]
                 rest = [e for e in mine if e.env_id not in {x for g in spec for x in g}]
                 groups += [g for g in listed if g] + [[e] for e in rest]
             elif isinstance(spec, int):
-                groups += partition(mine, spec, random.Random(derive_seed(seed, "groups", split, src)))
+                groups += partition(mine, spec, random.Random(derive_seed(seed, "groups", split, src)), st.group_size)
             else:
                 groups += [[e] for e in mine]
         out[split] = groups
@@ -665,7 +1047,7 @@ def read_split(build) -> dict:
 
 
 def format_report(report: dict) -> str:
-    """A small table of the counts reached beside the targets."""
+    """A small table of the counts reached beside the targets, the groups made, and which tiers held."""
     lines = [f"{'split':<8}{'source':<10}{'samples':>9}{'target':>8}{'diff':>6}{'envs':>7}{'target':>8}{'diff':>6}"]
 
     def row(split, src, d):
@@ -676,15 +1058,45 @@ def format_report(report: dict) -> str:
         et, ed = cell("environments")
         lines.append(f"{split:<8}{src:<10}{d['samples']:>9}{st:>8}{sd:>6}{d['environments']:>7}{et:>8}{ed:>6}")
 
+    groups = []
     for split in SPLITS:
         d = report[split]
         row(split, "all", d)
         for src, sd in d["sources"].items():
             if sd["samples"] or "samples_target" in sd or "environments_target" in sd:
                 row("", src, sd)
+            if "groups_target" in sd:
+                size = sd.get("group_size_target")
+                rule = "" if size is None else \
+                    f", {size[0]}-{'' if size[1] is None else size[1]} environments each"
+                weight = "images" if any(sd["group_images"]) else "samples"
+                groups.append(f"groups  {split} {src}: {sd['groups']} (target {sd['groups_target']}{rule}); "
+                              f"environments {sd['group_sizes']}, {weight} {sd['group_' + weight]}")
     u = report["unused"]
     lines.append(f"{'unused':<8}{'':<10}{u['samples']:>9}{'':>8}{'':>6}{u['environments']:>7}")
-    lines.append("all targets hit exactly" if report["exact"] else
-                 "targets not all reachable: see the diff columns (for a build smaller than the paper's, "
-                 "--targets scaled keeps the paper's environment shares)")
+    lines += groups
+    pr = report.get("priorities")
+    if pr is not None:
+        t, s, c = pr["totals"], pr["structure"], pr["source_samples"]
+        lines.append("(a) split totals: " + ("exact" if t["held"] else
+                     f"missed by {t['samples_missed']} samples, {t['environments_missed']} environments"))
+        lines.append("(b) structure (environments per source, groups and their sizes): " + (
+            "held" if s["held"] else f"missed by {s['environments_missed']} environments, {s['groups_missed']} "
+            f"groups, {s['groups_out_of_size']} groups out of their size"))
+        lines.append("(c) per-source samples (a preference): " + (
+            "held" if c["held"] else f"missed by {c['samples_missed']} samples"))
+        search = report.get("search")
+        if search is not None and not t["held"]:
+            lines.append({True: "the totals are reachable but were not reached",
+                          False: f"an exhaustive search over the {search['environments']} free environments found "
+                                 "no split that meets the totals",
+                          None: "an exhaustive search ran out of its budget"}[search["totals_reachable"]])
+    if pr is None or all(x["held"] for x in pr.values()):
+        lines.append("all targets hit exactly" if report["exact"] else
+                     "targets not all reachable: see the diff columns")
+    elif not report["exact"]:
+        lines.append("targets not all reachable: see the diff columns (for a build smaller than the paper's, "
+                     "--targets scaled keeps the paper's environment shares)")
+    else:
+        lines.append("totals and structure hit exactly; the per-source sample counts are as close as they allow")
     return "\n".join(lines)

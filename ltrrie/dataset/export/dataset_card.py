@@ -21,6 +21,17 @@ from ltrrie.dataset.export.dataset import DatasetRecords
 CARD = "README.md"
 
 
+def _split_held(split_doc: dict) -> str:
+    """How the split met its targets, by split.json's ``exact`` and its report's tiers (a preference missed is said)."""
+    if not split_doc.get("exact"):
+        return "not all reachable (see split.json report)"
+    pref = split_doc.get("report", {}).get("priorities", {}).get("source_samples", {"held": True})
+    if pref["held"]:
+        return "hit exactly"
+    return (f"hit exactly for the split totals and structure; the per-source sample counts (a preference) missed by "
+            f"{pref['samples_missed']} samples")
+
+
 def _jsonl(path: Path):
     return list(iter_jsonl(path)) if path.exists() else []
 
@@ -153,8 +164,8 @@ def write(data: DatasetRecords, out: Path, formats: list[str]) -> list[str]:
               f"{ds['reselected_boxes']}.",
               f"- QC flags on accepted annotations: {_kv(ds['qc_flags'], 'none')}.", "",
               "### Split", "",
-              f"- Whole environments per split, seed {data.split_doc.get('seed')}; targets "
-              f"{'hit exactly' if data.split_doc.get('exact') else 'not all reachable (see split.json report)'}; "
+              f"- Whole environments per split, seed {data.split_doc.get('seed')}; "
+              f"targets {_split_held(data.split_doc)}; "
               f"unused environments: {rep.get('unused', {}).get('environments', 0)}.", ""]
     atomic_write_text(out / CARD, "\n".join(lines))
     data.info["datasheet"] = ds
