@@ -12,7 +12,7 @@ Between two blocks the test does what a shell cannot, standing in for the crowd 
 - to get annotations fast for the rest of the path, one worker submits a session's tasks (10) through the site's
   JSON API, and two SoSci respondents (30 items each, one more interview unfinished) come back in a data download
   written here as SoSci writes it (UTF-16, tab-separated, CRLF) from the kit's pool;
-- the admin accepts every annotator through the admin JSON API (what /admin's "accept all" does).
+- the admin accepts each annotator's work through the admin JSON API (what /admin's per-annotator review does).
 
 Each step's exit status is asserted (readme_blocks.run_block) and its output read back by its consumer: the export's
 Parquet shards with ``datasets.load_dataset``, the tar shards with ``webdataset``, croissant.json with
@@ -39,6 +39,7 @@ import httpx
 import pytest
 
 import readme_blocks as rb
+from ltrrie.core.io import read_jsonl as _read_jsonl
 
 TESTS = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(TESTS))  # the lab checks of test_export_lab.py, run here on the README path's dataset
@@ -51,10 +52,6 @@ STUDY = "demo"
 CHROMIUM = "/usr/bin/chromium"
 BROWSER_TEXT = "Please carry the object in the red box over to the furniture in the green box on the right"
 SPLITS = ("train", "val", "test")
-
-
-def _read_jsonl(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
 
 
 @dataclass
