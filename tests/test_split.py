@@ -508,3 +508,17 @@ def test_groups_that_cannot_be_made_are_reported_not_hit(tmp_path, capsys):
     assert "groups  val hm3d: 1 (target 1, 2-6 environments each); environments [1]" in out
     doc = json.loads((fb.build / "split.json").read_text())
     assert doc["report"]["val"]["sources"]["hm3d"]["groups_out_of_size"] == 1 and doc["exact"] is False
+
+
+def test_paper_targets_on_a_build_smaller_than_the_papers_fall_back_to_its_shares():
+    from ltrrie.dataset.split import Env, load_targets, paper_fallback, parse_targets
+
+    paper = load_targets("paper")
+    small = [Env(f"hm3d-{i:05d}-x", "hm3d", 8, 10) for i in range(780)]  # 780 environments, 6,240 samples
+    t, fb = paper_fallback(paper, small)
+    assert fb is not None and fb["used"] == "scaled" and fb["samples"] == 6240 and fb["paper_samples"] == 6581
+    assert t.totals["val"].environments == t.totals["test"].environments == 42 and t.totals["val"].samples is None
+    big = [Env(f"hm3d-{i:05d}-x", "hm3d", 9, 10) for i in range(780)]  # 7,020 samples: the paper's own targets
+    assert paper_fallback(paper, big) == (paper, None)
+    other = parse_targets({"val": {"samples": 1000, "environments": 5}, "test": {"samples": 10, "environments": 1}})
+    assert paper_fallback(other, small) == (other, None)  # a targets file is taken as given

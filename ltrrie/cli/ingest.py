@@ -1,11 +1,14 @@
-"""``ltrrie ingest mcap|photos|colmap``: environments from real captures, each with its ingester's options model
-(:mod:`ltrrie.sources.robot.options`) as its flags."""
+"""``ltrrie ingest mcap|rosbag|photos|colmap``: environments from real captures, each with its ingester's options
+model (:mod:`ltrrie.sources.robot.options`) as its flags."""
 from __future__ import annotations
 
 # subcommand -> (help, positional inputs, options model): the ingesters of ltrrie.sources.robot.INGESTERS
 SUBCOMMANDS = {
     "mcap": ("ROS 2 / Foxglove MCAP log: images, camera info and tf -> posed views",
              (("log", "the .mcap file"),), "McapIngestOptions"),
+    "rosbag": ("ROS 1 bag (split files together) or ROS 2 bag folder: images, camera info and tf -> posed views",
+               (("bag", "the .bag file(s) of one recording, or the ROS 2 bag folder or its metadata.yaml", "+"),),
+               "McapIngestOptions"),
     "photos": ("a folder of overlapping photos, posed with pycolmap on the CPU",
                (("dir", "photo folder (jpg, png, ...; searched recursively)"),), "PhotosOptions"),
     "colmap": ("an existing COLMAP reconstruction and its images",
@@ -19,16 +22,17 @@ def register(sub) -> None:
     from ltrrie.core.options import add_flags
     from ltrrie.sources.robot import options
 
-    p = sub.add_parser("ingest", help="make an environment from a robot log (MCAP), a photo folder or a COLMAP model")
+    p = sub.add_parser("ingest", help="make an environment from a robot log (MCAP, ROS bag), a photo folder or a "
+                       "COLMAP model")
     isub = p.add_subparsers(dest="source", metavar="SOURCE")
     for name, (help_text, inputs, model_name) in SUBCOMMANDS.items():
         s = command(isub, name, run, help_text, *inputs, description="Each option flag is a key of the build config's "
                     f"`robot[].options` for kind {name}.")
         _common(s)
         add_flags(s, getattr(options, model_name))
-        if name == "mcap":
+        if name in ("mcap", "rosbag"):
             s.add_argument("--no-depth", action="store_true", help="write no depth images (depth_topic '')")
-        s.set_defaults(inputs=[arg for arg, _ in inputs], options_model=model_name)
+        s.set_defaults(inputs=[arg for arg, *_ in inputs], options_model=model_name)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 

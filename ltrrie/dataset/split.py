@@ -1008,6 +1008,26 @@ def gallery_of(split_doc: dict, lab_env: Optional[dict[str, str]] = None) -> dic
     return out
 
 
+def paper_fallback(targets: Targets, envs: list[Env]) -> tuple[Targets, Optional[dict]]:
+    """The paper's split on a build smaller than it (fewer samples or environments than its three splits hold) has
+    no assignment near its totals: every one misses by most of the paper's dataset, and the "closest" is a build
+    with an empty train or val split. There the paper's shares are the closest meaningful split: the scaled targets
+    (:func:`scaled_targets`), said in the report's ``fallback``. Other targets are returned as given."""
+    paper = parse_targets(PAPER_TARGETS, "paper")
+    if targets.to_dict() != paper.to_dict():
+        return targets, None
+    need_n = sum(t.samples for t in paper.totals.values())
+    need_k = sum(t.environments for t in paper.totals.values())
+    have_n, have_k = sum(e.samples for e in envs), len(envs)
+    if have_n >= need_n and have_k >= need_k:
+        return targets, None
+    return scaled_targets(envs), {
+        "requested": "paper", "used": "scaled", "samples": have_n, "environments": have_k,
+        "paper_samples": need_n, "paper_environments": need_k,
+        "reason": f"the build has {have_k} environments and {have_n} samples, the paper's split {need_k} and "
+                  f"{need_n}: its totals are out of reach, so the split keeps the paper's shares (--targets scaled)"}
+
+
 def run_split(build, annotations, targets: "Targets | str", seed: int = 0) -> dict:
     """Build samples, assign environments, write BUILD/samples.jsonl and BUILD/split.json; returns split.json.
     ``targets``: parsed targets, or a spec for :func:`load_targets` (paper, scaled or a file)."""
@@ -1027,8 +1047,11 @@ def run_split(build, annotations, targets: "Targets | str", seed: int = 0) -> di
     from ltrrie.dataset.lab_ids import environment_ids
 
     lab_env = environment_ids(build, [e.env_id for e in envs])
+    targets, fallback = paper_fallback(targets, envs)
     targets = resolve_groups(targets, envs, lab_env, where)
     a = assign(envs, targets, seed)
+    if fallback:
+        a.report["fallback"] = fallback
     doc = split_document(envs, a, targets, seed, lab_env)
     out = [s.model_copy(update={"split": a.split_of[s.env_id]}) for s in samples]
     write_jsonl(Path(build) / SAMPLES, out)
@@ -1049,6 +1072,8 @@ def read_split(build) -> dict:
 def format_report(report: dict) -> str:
     """A small table of the counts reached beside the targets, the groups made, and which tiers held."""
     lines = [f"{'split':<8}{'source':<10}{'samples':>9}{'target':>8}{'diff':>6}{'envs':>7}{'target':>8}{'diff':>6}"]
+    if report.get("fallback"):
+        lines.insert(0, "--targets paper: " + report["fallback"]["reason"])
 
     def row(split, src, d):
         def cell(key):

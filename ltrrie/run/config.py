@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import Any, Literal, Optional, Union
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -61,14 +61,16 @@ class SceneRoot(Strict):
 class RobotSource(Strict):
     """A real environment captured by a robot or a camera, ingested into BUILD/scenes/<env>/ (instead of scanned
     and rendered), then detected, filtered and paired like the others."""
-    kind: str = Field(description="the ingester: mcap (a ROS 2 / Foxglove MCAP log), photos (a photo folder, poses "
-                      "by pycolmap), colmap (a COLMAP model), or a plug-in of the ltrrie.ingesters entry points")
-    path: str = Field(description="the .mcap file, the photo folder, or the COLMAP model folder")
+    kind: str = Field(description="the ingester: mcap (a ROS 2 / Foxglove MCAP log), rosbag (a ROS 1 bag or a ROS 2 "
+                      "bag folder), photos (a photo folder, poses by pycolmap), colmap (a COLMAP model), or a plug-in "
+                      "of the ltrrie.ingesters entry points")
+    path: Union[str, list[str]] = Field(description="the .mcap file, the .bag file (a list: the split files of one "
+                                        "recording) or ROS 2 bag folder, the photo folder, or the COLMAP model folder")
     env: str = Field(description="environment name (its folder name)")
     images: Optional[str] = Field(None, description="colmap: the images the model names")
     options: dict[str, Any] = Field(default_factory=dict, description="the ingester's own options, as `ltrrie ingest "
-                                    "KIND`'s flags (mcap: min_translation, stops, ...; photos: scale, matcher, ...; "
-                                    "colmap: scale)")
+                                    "KIND`'s flags (mcap, rosbag: min_translation, stops, ...; photos: scale, matcher, "
+                                    "...; colmap: scale)")
 
     @field_validator("kind")
     @classmethod
@@ -91,6 +93,9 @@ class RobotSource(Strict):
             INGESTERS.validate(self.kind, self.options, prefix="options")
         except LtrrieError as e:
             raise ValueError(str(e)) from None
+        if not isinstance(self.path, str) and self.kind != "rosbag":
+            raise ValueError(f"path: a list of files is for kind rosbag (the split files of one recording), not "
+                             f"{self.kind}")
         return self
 
 

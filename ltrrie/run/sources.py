@@ -89,12 +89,19 @@ def robot_ref(r) -> dict | str:
         check_env_name(r.env)
     except InputError as e:
         return str(e)
-    path = Path(r.path)
-    if not path.exists():
-        return f"{path}: {r.kind} source not found"
-    files = {"input": str(path)}
-    if path.is_dir():  # a photo folder or a model: every file in it counts
-        files = {f"input/{p.relative_to(path)}": str(p) for p in sorted(path.rglob("*")) if p.is_file()}
+    paths = [Path(p) for p in ([r.path] if isinstance(r.path, str) else r.path)]  # a list: split bag files
+    if not paths:
+        return f"{r.env}: {r.kind} source: path is an empty list"
+    files = {}
+    for i, path in enumerate(paths):
+        if not path.exists():
+            return f"{path}: {r.kind} source not found"
+        role = "input" if len(paths) == 1 else f"input{i}"
+        files[role] = str(path)
+        if path.is_dir():  # a photo folder, a model, a ROS 2 bag: every file in it counts
+            del files[role]
+            files.update({f"{role}/{p.relative_to(path)}": str(p) for p in sorted(path.rglob("*")) if p.is_file()})
+    path = paths[0]
     if r.images:
         files.update({f"images/{p.relative_to(r.images)}": str(p) for p in sorted(Path(r.images).rglob("*"))
                       if p.is_file()})

@@ -290,21 +290,20 @@ def test_sosci_kit_has_a_picture_per_pair(walk):
 
 
 # -- split ----------------------------------------------------------------------------------------------------------
-def test_paper_targets_are_out_of_reach_on_a_demo_build_and_the_report_says_so(walk):
+def test_paper_targets_on_a_build_smaller_than_the_papers_take_its_shares_and_say_so(walk):
+    """The demo build is far smaller than the paper's split: `--targets paper` keeps the paper's shares (the scaled
+    targets) instead of a "closest" split with an empty train or val, and the report says so."""
     doc = walk.split_paper
-    assert doc["exact"] is False
-    def diffs(d):  # every `..._diff` of the report, at any depth (splits, sources)
-        for k, v in d.items():
-            if isinstance(v, dict):
-                yield from diffs(v)
-            elif k.endswith("_diff") and isinstance(v, int):
-                yield v
-
-    assert any(diffs(doc["report"]))  # by how much each target was missed
+    fb = doc["report"]["fallback"]
+    assert fb["requested"] == "paper" and fb["used"] == "scaled" and fb["paper_samples"] == 6581
+    assert fb["environments"] == len(doc["lab_environments"]) < fb["paper_environments"] == 774
     printed = walk.out("split-paper")
-    assert "all targets hit exactly" not in printed and "5814" in printed
+    assert printed.splitlines()[0].startswith("--targets paper: the build has")
+    for s in SPLITS:  # no empty split, as the closest miss of the paper's totals would give
+        assert doc["splits"][s]["environments"], s
     envs = [e for s in SPLITS for e in doc["splits"][s]["environments"]]
     assert len(envs) == len(set(envs))  # never one environment in two splits
+    assert doc["targets"]["val"]["environments"] == doc["targets"]["test"]["environments"] == 1  # scaled
 
 
 def test_scaled_targets_hold_and_samples_follow_the_split(walk):

@@ -6,14 +6,13 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
 
 import cv2
 import numpy as np
 
 from ltrrie.core.errors import InputError
 from ltrrie.sources.robot.options import McapIngestOptions
-
 
 
 def sharpness(image: np.ndarray, max_side: int = 640) -> float:
@@ -54,7 +53,7 @@ class FrameInfo:
     index: int
     t_ns: int
     camera_to_world: Optional[np.ndarray]  # None: the frame has no pose (then ``dropped`` says why)
-    sharpness: float = float("inf")
+    sharpness: Optional[float] = float("inf")  # None: not measured yet (measured when it matters)
     dropped: Optional[str] = None
 
 
@@ -79,98 +78,124 @@ def select(frames: list[FrameInfo], opt: Optional[McapIngestOptions] = None,
            stops: Optional[list[Stop]] = None) -> tuple[list[Keyframe], dict[int, str]]:
     """Returns the kept frames (in time order) and a reason for every other frame (index -> reason). ``opt``: the
     thresholds (``blur_threshold``, ``min_translation``, ``min_rotation``, ``stop_radius``, ``stop_yaw_tolerance``
-    of the ingester's options); ``stops``: keep only the frames at these stop points (``read_stops(opt.stops)``)."""
-    opt = opt or McapIngestOptions()
-    reasons: dict[int, str] = {}
-    usable = []
-    for f in frames:
-        if f.dropped:
-            reasons[f.index] = f.dropped
-        elif opt.blur_threshold > 0 and f.sharpness < opt.blur_threshold:
-            reasons[f.index] = f"blurred (variance of Laplacian {f.sharpness:.1f} < {opt.blur_threshold:g})"
-        else:
-            usable.append(f)
-    usable.sort(key=lambda f: (f.t_ns, f.index))
-    if stops:
-        kept = _select_at_stops(usable, opt, stops, reasons)
-    else:
-        kept = _select_by_motion(usable, opt, reasons)
+    of the ingester's options); ``stops``: keep only the frames at these stop points (``read_stops(opt.stops)``).
+    The same decisions as a :class:`Selector` fed the frames in time order."""
+    sel = Selector(opt, stops)
+    kept: list[Keyframe] = []
+    for f in sorted(frames, key=lambda f: (f.t_ns, f.index)):
+        kept += sel.offer(f)
+    kept += sel.finish()
     kept.sort(key=lambda k: k.index)
-    return kept, reasons
+    return kept, sel.reasons
+
+
+class Selector:
+    """Keyframe selection one frame at a time, in time order, as a streaming reader sees them.
+
+    :meth:`offer` takes a frame with its pose and returns the frames that are kept for good now; with stops that
+    list headings, the sharpest frame per heading is known only at the end (:meth:`finish`), and :attr:`pending` says
+    which frames may still be kept (their images must be held until then). A frame's sharpness may be unmeasured
+    (``FrameInfo.sharpness`` None): it is measured with ``measure()`` only when the frame would otherwise be kept,
+    so the images of frames the motion thresholds or the stops drop are never decoded. The kept frames are the same
+    either way: a blurred frame never becomes the last kept one."""
+
+    def __init__(self, opt: Optional[McapIngestOptions] = None, stops: Optional[list[Stop]] = None):
+        self.opt = opt or McapIngestOptions()
+        self.stops = stops or []
+        self.reasons: dict[int, str] = {}
+        self.pending: set[int] = set()
+        self._last: dict = {}  # None (motion) or stop -> last kept FrameInfo
+        self._first_heading: dict = {}  # stop -> heading of its first kept frame
+        self._chosen: dict = {}  # (stop index, heading index) -> ((sharpness, -error), FrameInfo)
+
+    def _blurred(self, f: FrameInfo, measure) -> bool:
+        if f.sharpness is None:
+            f.sharpness = float(measure()) if measure is not None else float("inf")
+        thr = self.opt.blur_threshold
+        if thr > 0 and f.sharpness < thr:
+            self.reasons[f.index] = f"blurred (variance of Laplacian {f.sharpness:.1f} < {thr:g})"
+            return True
+        return False
+
+    def _too_close(self, last: Optional[FrameInfo], f: FrameInfo) -> bool:
+        if last is None or _far_enough(last.camera_to_world, f.camera_to_world, self.opt):
+            return False
+        d = float(np.linalg.norm(f.camera_to_world[:3, 3] - last.camera_to_world[:3, 3]))
+        a = rotation_angle_deg(last.camera_to_world, f.camera_to_world)
+        self.reasons[f.index] = (f"too close to the last kept frame ({d:.3f} m < {self.opt.min_translation:g} m and "
+                                 f"{a:.1f} deg < {self.opt.min_rotation:g} deg)")
+        return True
+
+    def offer(self, f: FrameInfo, measure: Optional[Callable[[], float]] = None) -> list[Keyframe]:
+        if f.dropped:
+            self.reasons[f.index] = f.dropped
+            return []
+        if f.sharpness is not None and self._blurred(f, None):  # measured already: blur is the first reason
+            return []
+        if not self.stops:
+            if self._too_close(self._last.get(None), f) or self._blurred(f, measure):
+                return []
+            self._last[None] = f
+            return [Keyframe(f.index)]
+        s = self._stop_of(f)
+        if s is None:
+            self.reasons[f.index] = f"not within {self.opt.stop_radius:g} m of a stop point"
+            return []
+        if not s.yaws_deg:
+            if self._too_close(self._last.get(id(s)), f) or self._blurred(f, measure):
+                return []
+            self._last[id(s)] = f
+            h = heading_deg(f.camera_to_world)
+            first = self._first_heading.setdefault(id(s), h)
+            return [Keyframe(f.index, viewpoint=s.stop_id, yaw_offset_deg=round(_wrap_deg(h - first), 3))]
+        h = heading_deg(f.camera_to_world)
+        errs = [abs(_wrap_deg(h - y)) for y in s.yaws_deg]
+        k = int(np.argmin(errs))
+        if errs[k] > self.opt.stop_yaw_tolerance:
+            self.reasons[f.index] = (f"heading not near a stop's yaw (stop {s.stop_id}: {h:.1f} deg, not within "
+                                     f"{self.opt.stop_yaw_tolerance:g} deg of {s.yaws_deg})")
+            return []
+        if self._blurred(f, measure):
+            return []
+        slot = (self.stops.index(s), k)
+        key = (f.sharpness, -errs[k])
+        old = self._chosen.get(slot)
+        if old is not None and not key > old[0]:
+            self.reasons[f.index] = _sharper(s, k)
+            return []
+        if old is not None:
+            self.reasons[old[1].index] = _sharper(s, k)
+            self.pending.discard(old[1].index)
+        self._chosen[slot] = (key, f)
+        self.pending.add(f.index)
+        return []
+
+    def _stop_of(self, f: FrameInfo) -> Optional[Stop]:
+        p = f.camera_to_world[:3, 3]
+        t_s = f.t_ns / 1e9
+        best = None
+        for s in self.stops:
+            if s.t_start_s is not None and t_s < s.t_start_s or s.t_end_s is not None and t_s > s.t_end_s:
+                continue
+            d = math.hypot(p[0] - s.x, p[1] - s.y)
+            if d <= self.opt.stop_radius and (best is None or d < best[0]):
+                best = (d, s)
+        return None if best is None else best[1]
+
+    def finish(self) -> list[Keyframe]:
+        """The sharpest frame per stop heading (the frames still :attr:`pending`), in time order."""
+        out = []
+        for (si, k), (_, f) in self._chosen.items():
+            s = self.stops[si]
+            out.append((f, Keyframe(f.index, viewpoint=s.stop_id,
+                                    yaw_offset_deg=round(_wrap_deg(s.yaws_deg[k] - s.yaws_deg[0]), 3))))
+        self.pending.clear()
+        return [k for _, k in sorted(out, key=lambda fk: (fk[0].t_ns, fk[0].index))]
 
 
 def _far_enough(T_last, T, opt: McapIngestOptions) -> bool:
     d = float(np.linalg.norm(np.asarray(T)[:3, 3] - np.asarray(T_last)[:3, 3]))
     return d >= opt.min_translation or rotation_angle_deg(T_last, T) >= opt.min_rotation
-
-
-def _select_by_motion(usable, opt, reasons) -> list[Keyframe]:
-    kept, last = [], None
-    for f in usable:
-        if last is None or _far_enough(last.camera_to_world, f.camera_to_world, opt):
-            kept.append(Keyframe(f.index))
-            last = f
-        else:
-            d = float(np.linalg.norm(f.camera_to_world[:3, 3] - last.camera_to_world[:3, 3]))
-            a = rotation_angle_deg(last.camera_to_world, f.camera_to_world)
-            reasons[f.index] = (
-                f"too close to the last kept frame ({d:.3f} m < {opt.min_translation:g} m and "
-                f"{a:.1f} deg < {opt.min_rotation:g} deg)"
-            )
-    return kept
-
-
-def _select_at_stops(usable, opt, stops, reasons) -> list[Keyframe]:
-    at_stop: dict[int, Stop] = {}
-    for f in usable:
-        p = f.camera_to_world[:3, 3]
-        t_s = f.t_ns / 1e9
-        best = None
-        for s in stops:
-            if s.t_start_s is not None and t_s < s.t_start_s or s.t_end_s is not None and t_s > s.t_end_s:
-                continue
-            d = math.hypot(p[0] - s.x, p[1] - s.y)
-            if d <= opt.stop_radius and (best is None or d < best[0]):
-                best = (d, s)
-        if best is None:
-            reasons[f.index] = f"not within {opt.stop_radius:g} m of a stop point"
-        else:
-            at_stop[f.index] = best[1]
-    kept: list[Keyframe] = []
-    for s in stops:
-        members = [f for f in usable if at_stop.get(f.index) is s]
-        if s.yaws_deg:
-            chosen: dict[int, tuple] = {}
-            for f in members:
-                h = heading_deg(f.camera_to_world)
-                errs = [abs(_wrap_deg(h - y)) for y in s.yaws_deg]
-                k = int(np.argmin(errs))
-                if errs[k] > opt.stop_yaw_tolerance:
-                    reasons[f.index] = (
-                        f"heading not near a stop's yaw (stop {s.stop_id}: {h:.1f} deg, not within "
-                        f"{opt.stop_yaw_tolerance:g} deg of {s.yaws_deg})"
-                    )
-                    continue
-                key = (f.sharpness, -errs[k])
-                if k not in chosen or key > chosen[k][0]:
-                    if k in chosen:
-                        reasons[chosen[k][1].index] = _sharper(s, k)
-                    chosen[k] = (key, f)
-                else:
-                    reasons[f.index] = _sharper(s, k)
-            for k, (_, f) in chosen.items():
-                kept.append(Keyframe(f.index, viewpoint=s.stop_id,
-                                     yaw_offset_deg=round(_wrap_deg(s.yaws_deg[k] - s.yaws_deg[0]), 3)))
-        else:
-            first = None
-            for k in _select_by_motion(members, opt, reasons):
-                f = next(m for m in members if m.index == k.index)
-                if first is None:
-                    first = heading_deg(f.camera_to_world)
-                k.viewpoint = s.stop_id
-                k.yaw_offset_deg = round(_wrap_deg(heading_deg(f.camera_to_world) - first), 3)
-                kept.append(k)
-    return kept
 
 
 def _sharper(stop: Stop, k: int) -> str:

@@ -1,5 +1,6 @@
-"""Message normalisation for ROS 2 (``sensor_msgs``, ``tf2_msgs``; decoded by mcap-ros2-support) and the Foxglove
-JSON schemas that ``ltrrie export-mcap`` writes: images to numpy arrays, camera info to one pinhole model, tf to
+"""Message normalisation for ROS 1 and ROS 2 (``sensor_msgs``, ``tf2_msgs``; deserialised by rosbags for bags and by
+mcap-ros2-support for MCAP files) and the Foxglove JSON schemas that ``ltrrie export-mcap`` writes: images to numpy
+arrays, camera info to one pinhole model, tf to
 (parent, child, time, translation, quaternion) tuples.
 
 Pixel convention: ROS and Foxglove intrinsics (K, P) put pixel centres at integer coordinates (OpenCV); ltrrie and
@@ -75,7 +76,11 @@ def payload(msg) -> bytes:
 def _bytes(data) -> bytes:
     if isinstance(data, str):  # JSON: base64
         return base64.b64decode(data)
-    if isinstance(data, (bytes, bytearray, memoryview)):
+    if isinstance(data, bytes):
+        return data
+    if isinstance(data, np.ndarray):  # rosbags: uint8[] fields are numpy arrays
+        return data.tobytes()
+    if isinstance(data, (bytearray, memoryview)):
         return bytes(data)
     return bytes(bytearray(data))
 
@@ -219,11 +224,16 @@ class CameraModel:
                 self.distortion_model)
 
 
+def _floats(v) -> np.ndarray:
+    return np.zeros(0) if v is None else np.asarray(v, dtype=float).ravel()
+
+
 def camera_model(msg) -> CameraModel:
     w, h = int(field(msg, "width", default=0)), int(field(msg, "height", default=0))
-    K = np.asarray(list(field(msg, "k", "K", default=[])), dtype=float)
-    D = np.asarray(list(field(msg, "d", "D", default=[]) or []), dtype=float)
-    P = np.asarray(list(field(msg, "p", "P", default=[]) or [0.0] * 12), dtype=float)
+    K = _floats(field(msg, "k", "K"))  # ROS 2 k, d, p; ROS 1 K, D, P (lists, or numpy arrays from rosbags)
+    D = _floats(field(msg, "d", "D"))
+    P = _floats(field(msg, "p", "P"))
+    P = P if P.size else np.zeros(12)
     if w <= 0 or h <= 0:
         raise MessageError(f"camera info has no image size ({w}x{h})")
     if K.size != 9 or K[0] <= 0 or K[4] <= 0:

@@ -15,14 +15,16 @@ class IngesterOptions(BaseModel):
 
 
 class McapIngestOptions(IngesterOptions):
-    """A ROS 2 / Foxglove MCAP log: topics, frames, and which frames are kept (keyframes)."""
+    """A robot log (MCAP; ROS 1 bag, ROS 2 bag): topics, frames, and which frames are kept (keyframes)."""
 
-    image_topic: Optional[str] = Field(None, description="colour image topic; unset: the one Image/CompressedImage "
-                                       "topic")
-    camera_info_topic: Optional[str] = Field(None, description="CameraInfo topic; unset: found by type, preferring "
-                                             "the image's namespace")
+    image_topic: Optional[str] = Field(None, description="colour image topic; unset: the one camera's Image or "
+                                       "CompressedImage topic (raw before /compressed; among several, HSR's head "
+                                       "camera)")
+    camera_info_topic: Optional[str] = Field(None, description="CameraInfo topic; unset: camera_info beside the "
+                                             "image topic, else found by type in its namespace")
     depth_topic: Optional[str] = Field(None, description="registered depth image topic (16UC1 mm or 32FC1 m); unset: "
-                                       "the one image topic with 'depth' in its name, if any; '' (--no-depth): none")
+                                       "the depth image topic of the colour camera's sensor (registered, raw first), "
+                                       "if any; '' (--no-depth): none")
     frame: Optional[str] = Field(None, description="world frame of the poses; unset: map, else odom, else the tf "
                                  "tree's root")
     camera_frame: Optional[str] = Field(None, description="camera (optical) frame, when the image headers name the "

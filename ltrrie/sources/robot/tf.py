@@ -4,15 +4,20 @@ A transform ``T_parent_child`` (4x4) maps points in the child frame to the paren
 ``geometry_msgs/TransformStamped`` (``header.frame_id`` = parent, ``child_frame_id`` = child). Static edges
 (``/tf_static``) hold at every time; dynamic edges are interpolated between the two samples around the query time
 (slerp for the rotation, lerp for the translation), never extrapolated beyond ``tolerance_ns``.
+
+Samples are kept compactly (one int64 and seven float64 per sample), and a streaming reader can drop the ones it
+will not ask about again (:meth:`TfBuffer.prune`), so a long log's tf costs bounded memory.
 """
 from __future__ import annotations
 
 import bisect
+import math
+from array import array
 from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 
 class TfError(Exception):
@@ -27,9 +32,20 @@ class TfExtrapolation(TfError):
     """The frames are connected, but an edge has no samples around the time asked for."""
 
 
+def quat_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """3x3 rotation of a unit quaternion (x, y, z, w)."""
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
 def pose_matrix(translation, quat_xyzw) -> np.ndarray:
+    q = np.asarray(quat_xyzw, dtype=float)
+    q = q / np.linalg.norm(q)
     T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(np.asarray(quat_xyzw, dtype=float)).as_matrix()
+    T[:3, :3] = quat_matrix(*q)
     T[:3, 3] = np.asarray(translation, dtype=float)
     return T
 
@@ -40,19 +56,45 @@ def matrix_to_pose(T) -> tuple[np.ndarray, np.ndarray]:
     return T[:3, 3].copy(), Rotation.from_matrix(T[:3, :3]).as_quat()
 
 
+def _slerp(q0, q1, a: float) -> tuple:
+    """Shortest-arc spherical interpolation of unit quaternions (as scipy's Slerp)."""
+    d = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3]
+    if d < 0:
+        q1, d = [-c for c in q1], -d
+    if d > 0.9999995:  # nearly equal: normalised lerp is exact to rounding
+        q = [(1 - a) * c0 + a * c1 for c0, c1 in zip(q0, q1)]
+    else:
+        th = math.acos(d)
+        s = math.sin(th)
+        w0, w1 = math.sin((1 - a) * th) / s, math.sin(a * th) / s
+        q = [w0 * c0 + w1 * c1 for c0, c1 in zip(q0, q1)]
+    n = math.sqrt(sum(c * c for c in q))
+    return tuple(c / n for c in q)
+
+
 @dataclass
 class _Edge:
     parent: str
     static: bool = False
-    times: list = field(default_factory=list)  # sorted ns
-    translations: list = field(default_factory=list)
-    quats: list = field(default_factory=list)
+    times: array = field(default_factory=lambda: array("q"))  # ns, sorted once _sort has run
+    values: array = field(default_factory=lambda: array("d"))  # 7 per sample: tx ty tz qx qy qz qw
+
+    def sample(self, i: int) -> tuple:
+        return tuple(self.values[7 * i: 7 * i + 7])
+
+    def matrix(self, i: int) -> np.ndarray:
+        v = self.sample(i)
+        T = np.eye(4)
+        T[:3, :3] = quat_matrix(*v[3:])
+        T[:3, 3] = v[:3]
+        return T
 
 
 class TfBuffer:
     def __init__(self, tolerance_ns: int = 0):
         self.tolerance_ns = int(tolerance_ns)
         self._edges: dict[str, _Edge] = {}  # child -> edge (tf trees give every frame one parent)
+        self._frames: set[str] = set()
         self._sorted = True
 
     # -- filling ---------------------------------------------------------------------------------------------
@@ -62,18 +104,19 @@ class TfBuffer:
         if edge is None or (static and not edge.static) or edge.parent != parent:
             # a re-parented frame: the latest declaration wins, as in tf2
             edge = self._edges[child] = _Edge(parent=parent, static=static)
-        q = np.asarray(quat_xyzw, dtype=float)
-        n = np.linalg.norm(q)
-        if not np.isfinite(n) or n < 1e-9:
+            self._frames = set(self._edges) | {e.parent for e in self._edges.values()}
+        qx, qy, qz, qw = (float(c) for c in quat_xyzw)
+        n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        if not math.isfinite(n) or n < 1e-9:
             raise TfError(f"transform {parent} -> {child} at t={t_ns / 1e9:.6f}s has a zero or invalid quaternion")
+        row = [float(translation[0]), float(translation[1]), float(translation[2]), qx / n, qy / n, qz / n, qw / n]
         if edge.static:
-            edge.times, edge.translations, edge.quats = [0], [np.asarray(translation, dtype=float)], [q / n]
+            edge.times, edge.values = array("q", [0]), array("d", row)
             return
         if edge.times and t_ns < edge.times[-1]:
             self._sorted = False
         edge.times.append(int(t_ns))
-        edge.translations.append(np.asarray(translation, dtype=float))
-        edge.quats.append(q / n)
+        edge.values.extend(row)
 
     def _sort(self) -> None:
         if self._sorted:
@@ -81,18 +124,31 @@ class TfBuffer:
         for e in self._edges.values():
             if e.static or len(e.times) < 2:
                 continue
-            order = np.argsort(e.times, kind="stable")
-            e.times = [e.times[i] for i in order]
-            e.translations = [e.translations[i] for i in order]
-            e.quats = [e.quats[i] for i in order]
+            order = np.argsort(np.asarray(e.times), kind="stable")
+            vals = np.asarray(e.values).reshape(-1, 7)[order]
+            e.times = array("q", np.asarray(e.times)[order].tolist())
+            e.values = array("d", vals.ravel().tolist())
         self._sorted = True
+
+    def prune(self, before_ns: int) -> None:
+        """Forget the samples no lookup at or after ``before_ns`` needs (each edge keeps its last sample before
+        that time, for interpolation)."""
+        self._sort()
+        for e in self._edges.values():
+            if e.static:
+                continue
+            i = bisect.bisect_right(e.times, before_ns) - 1
+            if i > 0:
+                del e.times[:i]
+                del e.values[: 7 * i]
+
+    def samples(self) -> int:
+        return sum(len(e.times) for e in self._edges.values())
 
     # -- questions -------------------------------------------------------------------------------------------
     @property
     def frames(self) -> set[str]:
-        out = set(self._edges)
-        out.update(e.parent for e in self._edges.values())
-        return out
+        return self._frames
 
     def roots(self) -> list[str]:
         return sorted(f for f in self.frames if f not in self._edges)
@@ -112,30 +168,44 @@ class TfBuffer:
             seen.add(p)
         return out
 
+    def covers(self, frame: str, t_ns: int) -> bool:
+        """Whether every edge from ``frame`` up to its root has a sample at or after ``t_ns`` (or is static): a
+        streaming reader waits for this before it asks for a pose at ``t_ns``."""
+        f = frame.lstrip("/")
+        if f not in self._frames:
+            return False
+        for _ in range(len(self._edges) + 1):
+            e = self._edges.get(f)
+            if e is None:
+                return True
+            if not e.static and (not e.times or e.times[-1] < t_ns):
+                return False
+            f = e.parent
+        return False  # a cycle
+
     def _edge_at(self, child: str, t_ns: int) -> np.ndarray:
         e = self._edges[child]
-        if e.static or len(e.times) == 1 and abs(t_ns - e.times[0]) <= self.tolerance_ns:
-            return pose_matrix(e.translations[0], e.quats[0])
         times = e.times
+        if e.static or len(times) == 1 and abs(t_ns - times[0]) <= self.tolerance_ns:
+            return e.matrix(0)
         if t_ns < times[0] - self.tolerance_ns or t_ns > times[-1] + self.tolerance_ns:
             raise TfExtrapolation(
                 f"no transform {e.parent} -> {child} at t={t_ns / 1e9:.6f}s: /tf has it only from "
                 f"{times[0] / 1e9:.6f}s to {times[-1] / 1e9:.6f}s"
             )
         if t_ns <= times[0]:
-            return pose_matrix(e.translations[0], e.quats[0])
+            return e.matrix(0)
         if t_ns >= times[-1]:
-            return pose_matrix(e.translations[-1], e.quats[-1])
+            return e.matrix(len(times) - 1)
         i = bisect.bisect_right(times, t_ns)  # times[i-1] <= t < times[i]
         t0, t1 = times[i - 1], times[i]
         if t0 == t_ns:
-            return pose_matrix(e.translations[i - 1], e.quats[i - 1])
+            return e.matrix(i - 1)
         a = (t_ns - t0) / (t1 - t0)
-        tr = (1 - a) * e.translations[i - 1] + a * e.translations[i]
-        rot = Slerp([0.0, 1.0], Rotation.from_quat([e.quats[i - 1], e.quats[i]]))([a])[0]
+        v0, v1 = e.sample(i - 1), e.sample(i)
         T = np.eye(4)
-        T[:3, :3] = rot.as_matrix()
-        T[:3, 3] = tr
+        T[:3, :3] = quat_matrix(*_slerp(v0[3:], v1[3:], a))
+        T[:3, 3] = [(1 - a) * v0[k] + a * v1[k] for k in range(3)]
         return T
 
     def lookup(self, target: str, source: str, t_ns: int) -> np.ndarray:
@@ -158,6 +228,8 @@ class TfBuffer:
         T_common_source = np.eye(4)
         for child in up_s[: up_s.index(common)]:  # source, ..., just below common
             T_common_source = self._edge_at(child, t_ns) @ T_common_source
+        if common == target:
+            return T_common_source
         T_common_target = np.eye(4)
         for child in up_t[: up_t.index(common)]:
             T_common_target = self._edge_at(child, t_ns) @ T_common_target
