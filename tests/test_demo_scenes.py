@@ -289,6 +289,49 @@ def test_semantic_ply(homes):
         assert len(o3d.io.read_triangle_mesh(str(h.files["semantic_ply"])).triangles) == h.triangle_count
 
 
+def test_mp3d_original_v1_layout(tmp_path, homes):
+    """mp3d_layout v1 (``--mp3d-layout v1``): the same homes in the original release's ``v1/scans/<scan>/``: the
+    OBJ (read by trimesh) has the habitat glb's triangles and textures (a raycast view of both matches), the
+    segmentation PLY's face_segment names, through the .house E lines, the object of the semantic PLY's face."""
+    from ltrrie.sources.mp3d import discover
+    from ltrrie.stages.render.raycast import RaycastBackend
+    from ltrrie.core.frames import intrinsics_from_hfov
+
+    v1 = generate(tmp_path / "o", hm3d=0, mp3d=2, seed=7, mp3d_layout="v1")
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["mp3d"]
+    for h, g in zip(mp3d_homes(homes), v1):
+        scan = h.scene_id
+        assert g.scene_id == scan and g.folder == tmp_path / "o" / "mp3d" / "v1" / "scans" / scan
+        assert sorted(p.name for p in g.folder.iterdir()) == ["house_segmentations", "matterport_mesh"]
+        (mesh_dir,) = (g.folder / "matterport_mesh").iterdir()
+        mid = mesh_dir.name
+        assert re.fullmatch(r"[0-9a-f]{32}", mid)
+        names = {p.name for p in mesh_dir.iterdir()}
+        jpgs = names - {f"{mid}.mtl", f"{mid}.obj"}
+        assert len(jpgs) == len(names) - 2 and all(re.fullmatch(rf"{mid}_\d{{3}}\.jpg", n) for n in jpgs)
+        assert sorted(p.name for p in (g.folder / "house_segmentations").iterdir()) == [f"{scan}.house", f"{scan}.ply"]
+        assert (g.folder / "house_segmentations" / f"{scan}.house").read_bytes() == h.files["house"].read_bytes()
+        obj = trimesh.load(str(mesh_dir / f"{mid}.obj"), process=False)
+        assert sum(len(m.faces) for m in obj.geometry.values()) == h.triangle_count
+        header, v, f = read_ply(h.files["semantic_ply"])
+        data = (g.folder / "house_segmentations" / f"{scan}.ply").read_bytes()
+        end = data.index(b"end_header\n") + len(b"end_header\n")
+        assert data[:end].decode("ascii").splitlines()[-4:] == [
+            "property int face_material", "property int face_segment", "property int face_category", "end_header"]
+        fdt = np.dtype([("n", "u1"), ("i", "<i4", 3), ("material", "<i4"), ("segment", "<i4"), ("category", "<i4")])
+        sf = np.frombuffer(data, fdt, len(f), len(data) - len(f) * fdt.itemsize)
+        np.testing.assert_array_equal(sf["i"], f["i"])
+        e_lines = {int(x[1]): int(x[2]) for x in house_lines(h.files["house"]) if x[0] == "E"}  # segment -> object
+        assert [e_lines.get(int(k), -1) for k in sf["segment"]] == f["obj"].tolist()
+        # the same pictures from both layouts (the OBJ's v runs up, glTF's down)
+        (hab,), (orig,) = ([r for r in discover(root) if r.env_id == h.env_id] for root in (h.folder.parent, g.folder))
+        K = intrinsics_from_hfov(160, 120, 60.0)
+        T = np.array([[0, 0, 1, 0], [-1, 0, 0, 0], [0, -1, 0, 0], [0, 0, 0, 1]], float)
+        T[:3, 3] = np.mean(h.bounds, axis=0)[:2].tolist() + [h.floor_heights[0] + 1.0]
+        a, b = (RaycastBackend(r.loader(r)).render(K, T).rgb.astype(int) for r in (hab, orig))
+        assert np.abs(a - b).mean() < 2 and a.std() > 10
+
+
 # --- homes -----------------------------------------------------------------------------------------------------
 def walkable_levels(pos: np.ndarray, faces: np.ndarray, min_area: float = 8.0) -> list[float]:
     """Heights with at least ``min_area`` m^2 of upward-facing triangles (bins of 5 cm)."""

@@ -1,9 +1,12 @@
-"""Procedural demo homes written in the real on-disk formats of HM3D v0.2 and Matterport3D (habitat layout).
+"""Procedural demo homes written in the real on-disk formats of HM3D v0.2 and Matterport3D (habitat or original
+layout).
 
 ``generate(out, hm3d=N, mp3d=M, seed=S, size="small"|"large") -> list[DemoHome]`` writes
 
     OUT/hm3d/<split>/NNNNN-<hash>/<hash>.glb, <hash>.semantic.glb, <hash>.semantic.txt
     OUT/mp3d/<scan>/<scan>.glb, <scan>.house, <scan>_semantic.ply
+    (mp3d_layout="v1": OUT/mp3d/v1/scans/<scan>/matterport_mesh/<id>/<id>.obj + .mtl + JPEGs,
+     house_segmentations/<scan>.house and <scan>.ply, as the original release)
 
 and nothing else into those folders (the real layout only). The ground truth a test needs (number of floors,
 floor heights, every object's id, raw name and box, what stands on or in what) is returned as
@@ -119,13 +122,17 @@ def _floors_for(source: str, k: int, rng: np.random.Generator) -> int:
 
 
 def generate(out, hm3d: int = 2, mp3d: int = 1, seed: int = 0, size: str = "small", mp3d_panoramas: bool = False,
-             skybox_size: int = 1024, panoramas_per_floor: int = 6) -> list[DemoHome]:
+             skybox_size: int = 1024, panoramas_per_floor: int = 6, mp3d_layout: str = "habitat") -> list[DemoHome]:
     """Write ``hm3d`` HM3D-layout and ``mp3d`` MP3D-layout homes under ``out``; returns their ground truth.
+    ``mp3d_layout``: ``habitat`` (``OUT/mp3d/<scan>/``) or ``v1``, the original release's ``OUT/mp3d/v1/scans/<scan>/``
+    (``matterport_mesh/<id>/<id>.obj``, ``house_segmentations/``).
     ``mp3d_panoramas``: the MP3D homes in the Matterport3DSimulator's layout instead of habitat's
     (``OUT/mp3d/v1/scans/<scan>/`` with skybox faces of ``skybox_size`` px, ``panoramas_per_floor`` panoramas per
     storey, ``OUT/mp3d/connectivity/``; see :mod:`ltrrie.synth.panoramas`)."""
     if size not in SIZES:
         raise ValueError(f"size must be one of {sorted(SIZES)}, not {size!r}")
+    if mp3d_layout not in ("habitat", "v1"):
+        raise ValueError(f"mp3d_layout must be habitat or v1, not {mp3d_layout!r}")
     out = Path(out)
     homes = []
     textures = Textures(SIZES[size]["texture"], derive_seed(seed, "demo-textures"))  # shared by the homes
@@ -146,9 +153,12 @@ def generate(out, hm3d: int = 2, mp3d: int = 1, seed: int = 0, size: str = "smal
                 folder = out / "hm3d" / split / f"{number:05d}-{scene_id}"
                 env_id = f"hm3d-{number:05d}-{scene_id}"
             else:
-                split, folder, env_id = None, out / "mp3d" / scene_id, f"mp3d-{scene_id}"
+                v1 = mp3d_layout == "v1" and not mp3d_panoramas
+                folder = out / "mp3d" / ("v1/scans" if v1 else "") / scene_id
+                split, env_id = None, f"mp3d-{scene_id}"
             floors = _floors_for(source, k, id_rng)
-            home = build_home(source, scene_id, env_id, split, folder, home_seed, size, floors, textures)
+            home = build_home(source, scene_id, env_id, split, folder, home_seed, size, floors, textures,
+                              mp3d_layout="v1" if source == "mp3d" and v1 else "habitat")
             if source == "mp3d" and mp3d_panoramas:
                 from ltrrie.synth.panoramas import panorama_home
 
@@ -158,8 +168,9 @@ def generate(out, hm3d: int = 2, mp3d: int = 1, seed: int = 0, size: str = "smal
 
 
 def build_home(source: str, scene_id: str, env_id: str, split, folder: Path, seed: int, size: str,
-               num_floors: int, textures: Optional["Textures"] = None) -> DemoHome:
-    """Generate and write one home; ``textures`` default to a set drawn from ``seed``."""
+               num_floors: int, textures: Optional["Textures"] = None, mp3d_layout: str = "habitat") -> DemoHome:
+    """Generate and write one home; ``textures`` default to a set drawn from ``seed``; ``mp3d_layout``: habitat
+    or v1 (an MP3D home's files, in ``folder``)."""
     cfg = SIZES[size]
     rng = np.random.default_rng(seed)
     hb = HomeBuilder(rng, source, size, num_floors)
@@ -182,8 +193,11 @@ def build_home(source: str, scene_id: str, env_id: str, split, folder: Path, see
             color=_hex(colors[inst.id]) if colors is not None else None, triangles=int(tris[inst.id])))
     allpos = np.concatenate([m.positions for m in meshes.values()])
     bounds = [allpos.min(0).astype(float).tolist(), allpos.max(0).astype(float).tolist()]
-    files = _write_hm3d(folder, scene_id, plan, meshes, textures, colors) if source == "hm3d" else \
-        _write_mp3d(folder, scene_id, plan, meshes, textures, objects, area, bounds)
+    if source == "hm3d":
+        files = _write_hm3d(folder, scene_id, plan, meshes, textures, colors)
+    else:
+        write = _write_mp3d_v1 if mp3d_layout == "v1" else _write_mp3d
+        files = write(folder, scene_id, plan, meshes, textures, objects, area, bounds)
     return DemoHome(
         source=source, scene_id=scene_id, env_id=env_id, split=split, folder=folder, files=files,
         num_floors=plan.num_floors, floor_heights=plan.floor_heights, storey_height=plan.storey_height,
@@ -284,7 +298,50 @@ def _write_mp3d(folder: Path, scan: str, plan: Plan, meshes, textures, objects: 
     files = {"glb": folder / f"{scan}.glb", "house": folder / f"{scan}.house",
              "semantic_ply": folder / f"{scan}_semantic.ply"}
     wr.write_bytes(files["glb"], _colour_glb(meshes, textures))
-    # _semantic.ply: the same triangles; vertex colours sampled from the textures; object_id = O index or -1
+    ply = wr.semantic_ply(*_coloured_triangles(meshes, textures))
+    wr.write_bytes(files["semantic_ply"], ply)
+    wr.write_bytes(files["house"], house_text(scan, plan, objects, area, bounds).encode("ascii"))
+    return files
+
+
+def _write_mp3d_v1(folder: Path, scan: str, plan: Plan, meshes, textures, objects: list[DemoObject], area,
+                   bounds) -> dict[str, Path]:
+    """The original release's ``v1/scans/<scan>/``: ``matterport_mesh/<id>/<id>.obj`` (+ ``.mtl``, one JPEG per
+    material), ``house_segmentations/<scan>.house`` and ``<scan>.ply`` (face_segment = the E line, which names the
+    object)."""
+    from ltrrie.sources.formats.house import parse_house
+    from ltrrie.synth.panoramas import object_categories, segmentation_ply
+
+    mesh_id = "".join("0123456789abcdef"[i] for i in np.random.default_rng(
+        derive_seed(0, "matterport_mesh", scan)).integers(16, size=32))
+    mesh_dir, seg = folder / "matterport_mesh" / mesh_id, folder / "house_segmentations"
+    mesh_dir.mkdir(parents=True, exist_ok=True)
+    seg.mkdir(parents=True, exist_ok=True)
+    files = {"obj": mesh_dir / f"{mesh_id}.obj", "house": seg / f"{scan}.house", "segmentation_ply": seg / f"{scan}.ply"}
+    obj, mtl, base = [f"mtllib {mesh_id}.mtl"], [], 1
+    for k, (name, m) in enumerate(meshes.items()):
+        tex = f"{mesh_id}_{k:03d}.jpg"
+        wr.write_bytes(mesh_dir / tex, textures.jpeg(name))
+        mtl += [f"newmtl {name}", "Ka 1 1 1", "Kd 1 1 1", f"map_Kd {tex}", ""]
+        n = len(m.positions)
+        obj += [f"usemtl {name}"] + [f"v {x:.6g} {y:.6g} {z:.6g}" for x, y, z in m.positions]
+        obj += [f"vt {u:.6g} {1.0 - v:.6g}" for u, v in m.uv]  # OBJ's v points up, glTF's down
+        obj += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in m.faces.astype(np.int64) + base]
+        base += n
+    files["obj"].write_text("\n".join(obj) + "\n", encoding="ascii")
+    (mesh_dir / f"{mesh_id}.mtl").write_text("\n".join(mtl), encoding="ascii")
+    wr.write_bytes(files["house"], house_text(scan, plan, objects, area, bounds).encode("ascii"))
+    pos, col, faces, obj_index = _coloured_triangles(meshes, textures)
+    cats = object_categories(parse_house(files["house"]))
+    category = np.full(len(obj_index), -1, np.int64)  # the C index of the face's object (-1: none)
+    category[obj_index >= 0] = cats[obj_index[obj_index >= 0]]
+    wr.write_bytes(files["segmentation_ply"], segmentation_ply(pos, col, faces, obj_index, category))
+    return files
+
+
+def _coloured_triangles(meshes, textures):
+    """(positions, vertex colours, faces, O index per face or -1) of all meshes together: the MP3D semantic and
+    segmentation PLYs' triangles (vertex colours sampled from the textures)."""
     pos, col, faces, obj = [], [], [], []
     base = 0
     for name, m in meshes.items():
@@ -297,10 +354,7 @@ def _write_mp3d(folder: Path, scan: str, plan: Plan, meshes, textures, objects: 
         faces.append(m.faces.astype(np.int64) + base)
         obj.append(np.where(m.instance > 0, m.instance - 1, -1))
         base += len(m.positions)
-    ply = wr.semantic_ply(np.concatenate(pos), np.concatenate(col), np.concatenate(faces), np.concatenate(obj))
-    wr.write_bytes(files["semantic_ply"], ply)
-    wr.write_bytes(files["house"], house_text(scan, plan, objects, area, bounds).encode("ascii"))
-    return files
+    return np.concatenate(pos), np.concatenate(col), np.concatenate(faces), np.concatenate(obj)
 
 
 def house_text(scan: str, plan: Plan, objects: list[DemoObject], area, bounds) -> str:

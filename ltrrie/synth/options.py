@@ -28,3 +28,14 @@ class DemoPanoramas(BaseModel):
     skybox_size: int = Field(1024, ge=8, description="--mp3d-panoramas: skybox face size in pixels (the release's)")
     panoramas_per_floor: int = Field(6, ge=1, description="--mp3d-panoramas: panoramas per storey, at least 2 m "
                                      "apart (one more per home is an excluded duplicate)")
+
+
+class DemoLayout(BaseModel):
+    """Which of Matterport3D's two mesh layouts the MP3D homes are written in."""
+
+    model_config = ConfigDict(extra="forbid")
+    mp3d_layout: Literal["habitat", "v1"] = Field(
+        "habitat", description="habitat: OUT/mp3d/<scan>/ (<scan>.glb, .house, _semantic.ply); v1: the original "
+        "release's OUT/mp3d/v1/scans/<scan>/ (matterport_mesh/<id>/<id>.obj with .mtl and JPEG textures, "
+        "house_segmentations/<scan>.house and .ply); --mp3d-panoramas writes v1/scans/<scan>/ with skybox images "
+        "instead of the mesh")

@@ -180,7 +180,7 @@ def write_panorama_scan(loaded, scan: str, root, seed: int, face_size: int = FAC
     shutil.copyfile(src["house"], seg / f"{scan}.house")
     sem = loaded.semantic
     ids = np.asarray(sem.face_instance, np.int64)
-    cat = _object_categories(loaded.extras.get("house"))
+    cat = object_categories(loaded.extras.get("house"))
     segment = np.where(ids > 0, ids - 1, -1)
     category = np.full(len(ids), -1, np.int64)  # the C index of the face's object (-1: none)
     if len(cat):
@@ -200,7 +200,7 @@ def write_panorama_scan(loaded, scan: str, root, seed: int, face_size: int = FAC
     return files, truth
 
 
-def _object_categories(house) -> np.ndarray:
+def object_categories(house) -> np.ndarray:
     """The C index of every O line (by object index)."""
     if house is None:
         return np.zeros(0, np.int64)

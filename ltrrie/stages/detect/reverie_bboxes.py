@@ -106,7 +106,15 @@ class ReverieBBoxesDetector(Detector):
     def setup(self) -> None:
         self._boxes: Optional[dict] = None
         self.unmapped: collections.Counter = collections.Counter()  # names without a class -> boxes skipped
-        self.not_rendered = 0  # boxes of views this build did not render
+        # boxes per (viewpoint, view index) of views not in a chunk, and the views seen: the stage hands the views
+        # over in chunks, which may split a panorama's views
+        self._absent: collections.Counter = collections.Counter()
+        self._rendered: set = set()
+
+    @property
+    def not_rendered(self) -> int:
+        """Boxes of views this build did not render (in no chunk so far)."""
+        return sum(n for key, n in self._absent.items() if key not in self._rendered)
 
     @property
     def note(self) -> Optional[str]:
@@ -142,12 +150,13 @@ class ReverieBBoxesDetector(Detector):
                     raise InputError(v.env_dir / "views.jsonl", f"view {v.view_id} has no view_index: REVERIE's "
                                      f"boxes are for the simulator's 36 views (ltrrie render --backend skybox)")
                 by_index[v.record.view_index] = (v, _scale(v))
+                self._rendered.add((vp, v.record.view_index))
             for obj_id, (name, boxes) in sorted(entries.items()):
                 obj = objects.get(obj_id + 1)
                 cls, role = (obj.class_, obj.role) if obj is not None and obj.class_ else vocab.lookup(name or "")
                 for k, (x, y, w, h) in boxes:
                     if k not in by_index:
-                        self.not_rendered += 1
+                        self._absent[(vp, k)] += 1
                         continue
                     if cls is None or role is None:
                         self.unmapped[(obj.raw_category if obj is not None else name) or f"objId {obj_id}"] += 1
