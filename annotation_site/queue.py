@@ -21,7 +21,7 @@ from annotation_site import qc
 from annotation_site.db import Database
 from annotation_site.models import Annotation, Annotator, Invite, Lease, Pair, Study, Task, WorkSession
 from annotation_site.security import Keys, is_annotator_hash, is_id, new_id, sha256_hex
-from annotation_site.studies import merged_config
+from annotation_site.studies import lease_max_seconds, merged_config
 
 PLATFORMS = ("prolific", "mturk", "invite", "sosci", "api")
 
@@ -156,7 +156,7 @@ _TASK_OF_LEASE = select(Task.id, Task.state, Task.lease_id).where(
     Task.id == select(Lease.task_id).where(Lease.id == _P("lease")).scalar_subquery()).with_for_update()
 _TASK = select(Task.id, Task.state, Task.lease_id).where(Task.id == _P("task"))
 _LEASE_PAIR = select(Lease.id, Lease.study_id, Lease.task_id, Lease.annotator_id, Lease.session_id, Lease.state,
-                     Lease.created_at, Pair.id.label("pair_pk"), Pair.pub, Pair.data, Pair.is_gold, Pair.gold) \
+                     Lease.created_at, Lease.expires_at, Pair.id.label("pair_pk"), Pair.pub, Pair.data, Pair.is_gold, Pair.gold) \
     .join(Pair, Pair.id == Lease.pair_id).where(Lease.id == _P("lease"))
 _LEASE_PAIRS = {False: _LEASE_PAIR, True: _LEASE_PAIR.with_for_update(of=Lease)}
 _OWN = select(Annotation.id, Annotation.lease_id, Annotation.submission_key, Annotation.instruction,
@@ -297,6 +297,12 @@ def get_lease(db: Database, lease_id: str, annotator_id: int) -> tuple[Lease, Pa
         return lease, s.get(Pair, lease.pair_id)
 
 
+def stored_instruction(db: Database, lease_id: str) -> Optional[str]:
+    """The text stored for a task (a lease), None when there is none."""
+    with db.read() as s:
+        return s.scalar(select(Annotation.instruction).where(Annotation.lease_id == lease_id))
+
+
 # -- submitting ------------------------------------------------------------------------------------------------
 def _box_ok(box, w: int, h: int) -> bool:
     return (isinstance(box, (list, tuple)) and len(box) == 4
@@ -386,14 +392,10 @@ def _submit_tx(s, db, study, annotator_id, lease_id, sub: Submission, now, cfg) 
     if existing is not None:
         if existing.lease_id != lease_id:
             raise QueueError(409, "key_reused", "this submission key was already used for another task")
+        if existing.instruction != sub.instruction:  # the page's key from another tab, with another text
+            raise _already_submitted(existing)
         return s.get(Annotation, existing.id), False
-    if lease.state == "submitted":
-        done = next((a.id for a in own if a.lease_id == lease_id), None)
-        raise QueueError(409, "already_submitted", "this task was already submitted", annotation_id=done)
-    if task is not None:
-        if not (task.state == "leased" and task.lease_id == lease.id):
-            raise QueueError(409, "lease_lost", "the time for this task ran out and it was given to someone "
-                                                "else; please take the next task")
+    _check_held(lease, task, own)
     pair = lease
     target = choose_box(pair.data["target"], "target", sub.target_candidate, sub.target_bbox)
     receptacle = choose_box(pair.data["receptacle"], "receptacle", sub.receptacle_candidate, sub.receptacle_bbox)
@@ -426,6 +428,67 @@ def _submit_tx(s, db, study, annotator_id, lease_id, sub: Submission, now, cfg) 
     if task is not None:
         s.execute(_FILL_TASK, {"task": task.id})
     return Annotation(**values), True
+
+
+def _already_submitted(stored) -> QueueError:
+    """409: the task's annotation is stored already (from another tab or window of the worker): its text comes
+    with the answer, so the page can show what was saved beside what was not."""
+    return QueueError(409, "already_submitted", "this task was already saved from another tab or window",
+                      annotation_id=stored.id, instruction=stored.instruction)
+
+
+def _check_held(lease, task, own) -> None:
+    """The lease still holds its task: else 409 already_submitted (with the stored text) or lease_lost."""
+    if lease.state == "submitted":
+        stored = next((a for a in own if a.lease_id == lease.id), None)
+        if stored is not None:
+            raise _already_submitted(stored)
+        raise QueueError(409, "already_submitted", "this task was already saved")
+    if lease.state != "active" or (task is not None and not (task.state == "leased" and task.lease_id == lease.id)):
+        raise QueueError(409, "lease_lost", "the time for this task ran out and it was given to someone else; "
+                                            "please take the next task")
+
+
+# -- renewing (the page's heartbeat while the worker types) ---------------------------------------------------
+_RENEW_LEASE = update(Lease).where(Lease.id == _P("lease")).values(expires_at=_P("until"))
+_RENEW_TASK = update(Task).where(Task.id == _P("task"), Task.lease_id == _P("lease")).values(
+    lease_expires_at=_P("until"))
+
+
+def renew(db: Database, study: Study, annotator_id: int, lease_id: str, now: Optional[float] = None) -> dict:
+    """Renew a task's reservation while its annotator works on it: its end moves to ``lease_seconds`` from now,
+    never past ``lease_max_seconds`` after the claim (so a worker can't hold a task for good). A lease that ran
+    out is renewed as long as nobody took its task; one whose task went to someone else is 409 lease_lost, a
+    saved one 409 already_submitted. ``renewed`` says whether the end moved."""
+    if not is_id(lease_id):
+        raise QueueError(404, "no_such_task", "no such task")
+    cfg = merged_config(study.config)
+    lease_s, max_s = float(cfg["lease_seconds"]), lease_max_seconds(cfg)
+
+    def tx(s) -> dict:
+        t = time.time() if now is None else now
+        pg = not db.is_sqlite
+        task = s.execute(_TASK_OF_LEASE, {"lease": lease_id}).first() if pg else None
+        lease = s.execute(_LEASE_PAIRS[pg], {"lease": lease_id}).first()
+        if lease is None or lease.study_id != study.id:
+            raise QueueError(404, "no_such_task", "no such task")
+        if lease.annotator_id != annotator_id:
+            raise QueueError(403, "not_your_task", "this task belongs to another annotator")
+        if not pg and lease.task_id is not None:
+            task = s.execute(_TASK, {"task": lease.task_id}).first()
+        own = s.execute(_OWN, {"annotator": annotator_id}).all() if lease.state == "submitted" else []
+        _check_held(lease, task, own)
+        bound = lease.created_at + max_s
+        until = min(t + lease_s, bound)
+        renewed = until > lease.expires_at
+        if renewed:
+            s.execute(_RENEW_LEASE, {"lease": lease.id, "until": until})
+            if task is not None:
+                s.execute(_RENEW_TASK, {"task": task.id, "lease": lease.id, "until": until})
+        return {"task_id": lease.id, "expires_at": max(until, lease.expires_at), "renewed": renewed,
+                "max_expires_at": bound, "now": t}
+
+    return db.run(tx)
 
 
 # -- reviewing -------------------------------------------------------------------------------------------------

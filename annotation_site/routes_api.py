@@ -60,6 +60,8 @@ class TaskOut(BaseModel):
     position: int = Field(description="1-based number of this task in the session")
     quota: int
     expires_at: float = Field(description="UNIX time the reservation ends")
+    max_expires_at: float = Field(description="the latest it can be renewed to (POST .../heartbeat)")
+    lease_seconds: float = Field(description="how long a claim or a renewal reserves the task")
     target: SideOut
     receptacle: SideOut
 
@@ -90,6 +92,23 @@ class SubmitOut(BaseModel):
     annotation_id: str
     created: bool = Field(description="false when this submission key was already stored (a retry)")
     next: str = Field(description="claim the next task here")
+
+
+class SubmitConflictOut(BaseModel):
+    error: str = Field(description="already_submitted: saved before (from another tab or window); lease_lost: the "
+                                   "time ran out and the task went to someone else; key_reused")
+    detail: str
+    annotation_id: Optional[str] = Field(None, description="already_submitted: the stored annotation")
+    instruction: Optional[str] = Field(None, description="already_submitted: the text stored for the task")
+
+
+class HeartbeatOut(BaseModel):
+    task_id: str
+    expires_at: float = Field(description="UNIX time the reservation ends now")
+    max_expires_at: float = Field(description="the latest a renewal can move it to (lease_max_seconds after the "
+                                              "claim)")
+    renewed: bool = Field(description="whether this call moved the end")
+    now: float = Field(description="the server's UNIX time")
 
 
 class MeOut(BaseModel):
@@ -175,8 +194,20 @@ def get_task(task_id: str, request: Request):
     return task_view(w.study, lease, pair, completed if lease.state == "active" else completed - 1, quota)
 
 
+@router.post("/api/v1/tasks/{task_id}/heartbeat", response_model=HeartbeatOut, responses=ERRORS, tags=["annotator"],
+             summary="Renew the reservation of a task while its annotator works on it (bounded by the study's "
+                     "lease_max_seconds)")
+def heartbeat(task_id: str, request: Request):
+    w = worker_for_change(request)
+    return queue.renew(request.app.state.site.db, w.study, w.annotator_id, task_id)
+
+
 @router.post("/api/v1/tasks/{task_id}/submit", response_model=SubmitOut, status_code=201,
-             responses={**ERRORS, 200: {"model": SubmitOut, "description": "already stored under this key"}},
+             responses={**ERRORS, 200: {"model": SubmitOut, "description": "already stored under this key, with "
+                                                                          "this text (a retry)"},
+                        409: {"model": SubmitConflictOut, "description": "saved before with another text or "
+                                                                         "key (the stored text comes with it), "
+                                                                         "or the task was lost"}},
              tags=["annotator"], summary="Store the instruction (and any re-selected box) of a task, once")
 def submit(task_id: str, body: SubmitIn, request: Request, response: Response):
     w = worker_for_change(request)

@@ -2,7 +2,7 @@
 when JavaScript is off), the completion page."""
 from __future__ import annotations
 
-import json
+import time
 
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
@@ -120,12 +120,21 @@ def task_page(task_id: str, request: Request):
     lease, pair = queue.get_lease(site.db, task_id, w.annotator_id)
     csrf = site.keys().csrf(w.csrf_scope)
     if lease.state != "active":
-        return render(request, "task_state.html", state=lease.state, csrf=csrf, study=w.study)
+        return _state_page(request, w, lease.id, lease.state)
     completed, quota, _ = queue.progress(site.db, w.study, w.session_id)
     view = task_view(w.study, lease, pair, completed, quota)
     cfg = merged_config(w.study.config)
-    return render(request, "task.html", task=view, task_json=json.dumps(view), csrf=csrf, study=w.study, cfg=cfg,
-                  fallback_key=new_id())
+    return render(request, "task.html", task=view, csrf=csrf, study=w.study, cfg=cfg, fallback_key=new_id(),
+                  server_now=round(time.time(), 3))
+
+
+def _state_page(request: Request, w, task_id: str, state: str, yours: str = "", status_code: int = 200):
+    """A task that takes no text: saved already (its stored text shown) or lost; ``yours``: the text the worker
+    sent that could not be stored (kept on the page to copy)."""
+    stored = queue.stored_instruction(request.app.state.site.db, task_id) if state == "submitted" else None
+    return render(request, "task_state.html", status_code=status_code, state=state, task_id=task_id, stored=stored,
+                  yours=yours if yours != stored else "", csrf=request.app.state.site.keys().csrf(w.csrf_scope),
+                  study=w.study)
 
 
 def _form_submit(request: Request, w, task_id: str, form: dict):
@@ -138,8 +147,11 @@ def _form_submit(request: Request, w, task_id: str, form: dict):
     try:
         queue.submit(request.app.state.site.db, w.study, w.session_id, w.annotator_id, task_id, sub)
     except QueueError as e:
-        if e.code != "already_submitted":
+        if e.code not in ("already_submitted", "lease_lost"):
             raise
+        if e.extra.get("instruction") != text:  # saved before with another text, or lost: keep this one to copy
+            return _state_page(request, w, task_id, "submitted" if e.code == "already_submitted" else "expired",
+                               text, 409)
     return _next_redirect(request, w)
 
 

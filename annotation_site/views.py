@@ -7,7 +7,7 @@ from urllib.parse import quote
 
 from annotation_site.images import image_urls
 from annotation_site.models import Lease, Pair, Study
-from annotation_site.studies import merged_config
+from annotation_site.studies import lease_max_seconds, merged_config
 
 
 def side_view(pair: Pair, side: str) -> dict:
@@ -22,8 +22,10 @@ def side_view(pair: Pair, side: str) -> dict:
 
 
 def task_view(study: Study, lease: Lease, pair: Pair, completed: int, quota: int) -> dict:
+    cfg = merged_config(study.config)
     return {"task_id": lease.id, "study": study.name, "position": completed + 1, "quota": quota,
-            "expires_at": lease.expires_at, "target": side_view(pair, "target"),
+            "expires_at": lease.expires_at, "max_expires_at": lease.created_at + lease_max_seconds(cfg),
+            "lease_seconds": float(cfg["lease_seconds"]), "target": side_view(pair, "target"),
             "receptacle": side_view(pair, "receptacle")}
 
 

@@ -1,12 +1,84 @@
 // The task page: box re-selection (click a candidate, or drag to draw), the text kept in localStorage until the
-// server has confirmed it, an idempotent submit (one client-made key per task, sent again on every retry).
+// server has confirmed it, an idempotent submit (one client-made key per task, sent again on every retry), the
+// time left with a warning near the end, the reservation renewed while the worker types (bounded by the study),
+// and a text the task could not take (saved from another tab, or lost when its time ran out) kept with a copy
+// button. On the page of a task that takes no text (task_state.html) it shows the text kept in this browser.
 (function () {
   "use strict";
+  function storeKeyOf(id) { return "ltrrie:task:" + id; }
+  function loadStored(id) {
+    try { return JSON.parse(localStorage.getItem(storeKeyOf(id))); } catch (e) { return null; }
+  }
+  function forgetStored(id) {
+    try { localStorage.removeItem(storeKeyOf(id)); } catch (e) { /* ignore */ }
+  }
+  (function prune() {  // texts of tasks left weeks ago (a closed tab) do not pile up in the browser
+    try {
+      for (var i = localStorage.length - 1; i >= 0; i--) {
+        var k = localStorage.key(i);
+        if (k && k.indexOf("ltrrie:task:") === 0) {
+          var v = JSON.parse(localStorage.getItem(k));
+          if (v && typeof v.at !== "number") { v.at = Date.now(); localStorage.setItem(k, JSON.stringify(v)); }
+          else if (!v || v.at < Date.now() - 14 * 86400000) localStorage.removeItem(k);
+        }
+      }
+    } catch (e) { /* storage off: nothing kept */ }
+  })();
+
+  // ---- the kept text: shown with a copy button ------------------------------------------------------------
+  var kept = document.getElementById("kept");
+  function copyText(text, done) {
+    function fallback() {
+      var ta = document.getElementById("kept-text");
+      ta.focus(); ta.select();
+      var ok = false;
+      try { ok = document.execCommand("copy"); } catch (e) { ok = false; }
+      done(ok);
+    }
+    if (navigator.clipboard && navigator.clipboard.writeText) {
+      navigator.clipboard.writeText(text).then(function () { done(true); }, fallback);
+    } else {
+      fallback();
+    }
+  }
+  function showKept(title, detail, stored, yours) {
+    if (!kept) return;
+    if (title != null) document.getElementById("kept-title").textContent = title;
+    if (detail != null) document.getElementById("kept-detail").textContent = detail;
+    var box = document.getElementById("kept-stored-box");
+    box.hidden = stored == null;
+    if (stored != null) document.getElementById("kept-stored").textContent = stored;
+    document.getElementById("kept-text").value = yours;
+    kept.hidden = false;
+  }
+  if (kept) {
+    var copyButton = document.getElementById("kept-copy");
+    copyButton.hidden = false;
+    copyButton.addEventListener("click", function () {
+      copyText(document.getElementById("kept-text").value, function (ok) {
+        document.getElementById("kept-copied").textContent = ok ? "Copied." : "Select the text and copy it (Ctrl+C).";
+      });
+    });
+  }
+
   var form = document.getElementById("task-form");
-  if (!form) return;
+  if (!form) {  // a task that takes no text: show what this browser kept for it
+    if (!kept) return;
+    var id = kept.dataset.taskId, mine = loadStored(id);
+    var storedEl = document.getElementById("stored-text");
+    var saved = storedEl ? storedEl.textContent.trim() : null;
+    if (mine && typeof mine.text === "string" && mine.text.trim() && mine.text.trim() !== saved) {
+      showKept(null, null, null, mine.text);
+    } else if (kept.hidden) {
+      forgetStored(id);  // nothing of it is lost
+    }
+    var next = document.getElementById("next-form");
+    if (next) next.addEventListener("submit", function () { forgetStored(id); });
+    return;
+  }
   var taskId = form.dataset.taskId;
   var csrf = form.dataset.csrf;
-  var storeKey = "ltrrie:task:" + taskId;
+  var storeKey = storeKeyOf(taskId);
   var textarea = document.getElementById("instruction");
   var statusEl = document.getElementById("status");
   var button = document.getElementById("submit");
@@ -18,15 +90,12 @@
     crypto.getRandomValues(a);
     return Array.prototype.map.call(a, function (b) { return ("0" + b.toString(16)).slice(-2); }).join("");
   }
-  function load() {
-    try { return JSON.parse(localStorage.getItem(storeKey)); } catch (e) { return null; }
-  }
+  function load() { return loadStored(taskId); }
   function save() {
+    state.at = Date.now();
     try { localStorage.setItem(storeKey, JSON.stringify(state)); } catch (e) { /* private mode: keep in memory */ }
   }
-  function forget() {
-    try { localStorage.removeItem(storeKey); } catch (e) { /* ignore */ }
-  }
+  function forget() { forgetStored(taskId); }
   function show(msg, isError) {
     statusEl.textContent = msg;
     statusEl.classList.toggle("error", !!isError);
@@ -142,12 +211,98 @@
   // ---- text ----------------------------------------------------------------------------------------------
   textarea.value = state.text || "";
   textarea.addEventListener("input", function () { state.text = textarea.value; save(); });
-  textarea.addEventListener("keydown", function (e) {
+  form.addEventListener("keydown", function (e) {  // anywhere in the form: the text box or a focused box
     if (e.key === "Enter" && (e.ctrlKey || e.metaKey)) {
       e.preventDefault();
+      e.stopPropagation();
       if (form.requestSubmit) form.requestSubmit(); else form.dispatchEvent(new Event("submit", { cancelable: true }));
     }
+  }, true);
+
+  // ---- a task that can't take this text any more ---------------------------------------------------------
+  var closed = false;
+  function refused(data) {
+    closed = true;
+    var mine = textarea.value;
+    if (data.error === "already_submitted" && typeof data.instruction === "string"
+        && data.instruction.trim() === mine.trim()) {
+      forget(); show("Saved."); return goNext();  // the other tab saved this same text
+    }
+    state.text = mine; save();  // kept in this browser too, until the worker moves on
+    form.classList.add("closed");
+    textarea.disabled = true; button.disabled = true;
+    timeEl.hidden = true;
+    if (data.error === "already_submitted") {
+      showKept("Already saved from another tab",
+               "This task was already saved from another tab or window, with the text below. The text of this " +
+               "tab was not saved: copy it if you want to keep it.",
+               typeof data.instruction === "string" ? data.instruction : null, mine);
+    } else {
+      showKept("Time ran out",
+               "The time for this task ran out and it was given to someone else, so your text was not saved. " +
+               "Copy it if you want to keep it.", null, mine);
+    }
+    show("");
+    document.getElementById("kept-copy").focus();
+  }
+  document.getElementById("kept-next").addEventListener("click", function () {
+    forget(); goNext();
   });
+
+  // ---- time left, and the reservation renewed while the worker is active ----------------------------------
+  var timeEl = document.getElementById("time-left");
+  var skew = Number(form.dataset.serverNow) * 1000 - Date.now();  // server clock - this clock
+  var expiresAt = Number(form.dataset.expiresAt) * 1000;
+  var maxExpiresAt = Number(form.dataset.maxExpiresAt) * 1000;
+  var leaseMs = Number(form.dataset.leaseSeconds) * 1000;
+  var warnMs = Math.min(120000, leaseMs / 2);  // warn in the last 2 minutes (half the lease when it is short)
+  var lastActivity = 0, lastRenewal = Date.now(), lastTry = 0, renewing = false, warned = "";
+  ["input", "keydown", "pointerdown"].forEach(function (ev) {
+    form.addEventListener(ev, function () { lastActivity = Date.now(); }, true);
+  });
+  function clock(ms) {
+    var s = Math.max(0, Math.ceil(ms / 1000)), m = Math.floor(s / 60);
+    s -= m * 60;
+    return m + ":" + (s < 10 ? "0" : "") + s;
+  }
+  async function renew() {
+    renewing = true; lastTry = Date.now();
+    try {
+      var r = await fetch(form.dataset.heartbeatUrl, { method: "POST", credentials: "same-origin",
+                                                       headers: { "X-CSRF-Token": csrf } });
+      var d = await readJSON(r);
+      if (r.ok) {
+        lastRenewal = Date.now();
+        skew = d.now * 1000 - Date.now();
+        expiresAt = d.expires_at * 1000; maxExpiresAt = d.max_expires_at * 1000;
+        if (d.renewed && warned) { warned = ""; show(""); }
+      } else if (r.status === 409 && !busy && !closed) {
+        refused(d);
+      }
+    } catch (err) { /* network: try again on a later tick */ }
+    renewing = false;
+  }
+  function tick() {
+    if (closed) return;
+    var left = expiresAt - (Date.now() + skew);
+    var canRenew = maxExpiresAt - expiresAt > 1000;
+    timeEl.hidden = false;
+    timeEl.textContent = left > 0 ? clock(left) + " left" : "Time is up";
+    timeEl.classList.toggle("warn", left < warnMs);
+    if (!busy && !renewing && canRenew && left < leaseMs / 2 && lastActivity > lastRenewal
+        && Date.now() - lastTry > 3000) {
+      renew();
+    }
+    var kind = left <= 0 ? "up" : left < warnMs ? "soon" : "";
+    if (kind && kind !== warned && !busy && !(canRenew && lastActivity > lastRenewal)) {
+      warned = kind;
+      show(kind === "soon" ? "Less than " + clock(warnMs) + " left for this task: please submit soon." +
+                             (canRenew ? " Working on it keeps it reserved." : "")
+                           : "The time for this task is up: submit now, before it is given to someone else.", true);
+    }
+  }
+  tick();
+  setInterval(tick, 1000);
 
   // ---- submit --------------------------------------------------------------------------------------------
   var busy = false;
@@ -172,7 +327,7 @@
 
   form.addEventListener("submit", async function (e) {
     e.preventDefault();
-    if (busy) return;
+    if (busy || closed) return;
     if (!textarea.value.trim()) { show("Please write an instruction first.", true); textarea.focus(); return; }
     busy = true; button.disabled = true;
     state.text = textarea.value; save();
@@ -192,11 +347,10 @@
           body: JSON.stringify(body)
         });
       } catch (err) { resp = null; }
-      if (resp && resp.ok) { forget(); show("Saved."); return goNext(); }
+      if (resp && resp.ok) { closed = true; forget(); show("Saved."); return goNext(); }
       if (resp && resp.status >= 400 && resp.status < 500 && resp.status !== 408 && resp.status !== 429) {
         var data = await readJSON(resp);
-        if (data.error === "already_submitted") { forget(); show("Saved."); return goNext(); }
-        if (data.error === "lease_lost") { forget(); show(data.detail, true); await sleep(2500); return goNext(); }
+        if (data.error === "already_submitted" || data.error === "lease_lost") return refused(data);
         show((data.detail || "The server refused this") + " (" + resp.status + ")", true);
         busy = false; button.disabled = false;
         return;

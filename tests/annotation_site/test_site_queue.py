@@ -215,3 +215,65 @@ def test_box_choices(site):
     ann, _ = queue.submit(site, st, e.session_id, e.annotator_id, r2.lease.id,
                           Submission("same-as-shown", TEXT, target_bbox=[v + 0.3 for v in r2.pair.data["target"]["bbox"]]))
     assert ann.target_choice == "original"
+
+
+def test_a_second_tabs_other_text_is_a_conflict_not_saved(site):
+    """Issue 25.1: two tabs of one worker share the page's submission key; the same key with another text used to
+    answer 200 created=false (the page said "Saved.") while only the first text was stored. Now it is a 409
+    already_submitted carrying the stored text; the same text again is still a retry (200)."""
+    keys, st = setup(site)
+    a = enter(site, keys, st, "two-tabs")
+    r = queue.claim(site, st, a.session_id, a.annotator_id)
+    first, created = queue.submit(site, st, a.session_id, a.annotator_id, r.lease.id, Submission("tab-key-1", TEXT))
+    assert created
+    for key in ("tab-key-1", "tab-key-2"):  # the other tab's key, or a key of its own
+        with pytest.raises(QueueError) as e:
+            queue.submit(site, st, a.session_id, a.annotator_id, r.lease.id, Submission(key, TEXT + " (tab B)"))
+        assert e.value.status == 409 and e.value.code == "already_submitted"
+        assert "another tab" in e.value.detail and e.value.extra == {"annotation_id": first.id, "instruction": TEXT}
+    again, created = queue.submit(site, st, a.session_id, a.annotator_id, r.lease.id, Submission("tab-key-1", TEXT))
+    assert not created and again.id == first.id
+    with site.read() as s:
+        assert [x.instruction for x in s.scalars(select(Annotation)).all()] == [TEXT]
+
+
+def test_heartbeat_renews_the_lease_within_its_bound(db_url, build):
+    """Issue 25.2: a worker who keeps typing keeps the task. A renewal moves the end of the reservation to
+    lease_seconds from now, never past lease_max_seconds after the claim; a task already given to someone else
+    is lost (409 lease_lost), a saved one is already_submitted."""
+    db = make_site(db_url, build, per_pair=1, tasks_per_session=100, lease_seconds=60, lease_max_seconds=150)
+    keys, st = setup(db)
+    a, b = enter(db, keys, st, "a"), enter(db, keys, st, "b")
+    now = time.time()
+    r = queue.claim(db, st, a.session_id, a.annotator_id, now=now)
+    assert r.lease.expires_at == pytest.approx(now + 60)
+    got = queue.renew(db, st, a.annotator_id, r.lease.id, now=now + 40)
+    assert got == {"task_id": r.lease.id, "expires_at": pytest.approx(now + 100), "renewed": True,
+                   "max_expires_at": pytest.approx(now + 150), "now": pytest.approx(now + 40)}
+    # past the first 60 s nobody may take it: b takes every other task, then finds none
+    for _ in range(11):
+        rb = queue.claim(db, st, b.session_id, b.annotator_id, now=now + 90)
+        assert rb.pair.id != r.pair.id
+        queue.submit(db, st, b.session_id, b.annotator_id, rb.lease.id, Submission(f"b-{rb.lease.id}"[:40], TEXT),
+                     now=now + 90)
+    assert queue.claim(db, st, b.session_id, b.annotator_id, now=now + 95).done
+    # expired (at +100) but still held: a renewal brings it back, up to the bound
+    assert queue.renew(db, st, a.annotator_id, r.lease.id, now=now + 120)["expires_at"] == pytest.approx(now + 150)
+    last = queue.renew(db, st, a.annotator_id, r.lease.id, now=now + 140)
+    assert not last["renewed"] and last["expires_at"] == pytest.approx(now + 150)
+    rb = queue.claim(db, st, b.session_id, b.annotator_id, now=now + 151)
+    assert rb.pair.id == r.pair.id  # the bound reached and a's time out: the task goes to b
+    for call in (lambda: queue.renew(db, st, a.annotator_id, r.lease.id, now=now + 152),
+                 lambda: queue.submit(db, st, a.session_id, a.annotator_id, r.lease.id, Submission("a-late-1", TEXT),
+                                      now=now + 152)):
+        with pytest.raises(QueueError) as e:
+            call()
+        assert e.value.status == 409 and e.value.code == "lease_lost"
+    with pytest.raises(QueueError) as e:  # not b's task to renew
+        queue.renew(db, st, b.annotator_id, r.lease.id, now=now + 152)
+    assert e.value.status == 403
+    queue.submit(db, st, b.session_id, b.annotator_id, rb.lease.id, Submission("b-last-1", TEXT), now=now + 153)
+    with pytest.raises(QueueError) as e:
+        queue.renew(db, st, b.annotator_id, rb.lease.id, now=now + 154)
+    assert e.value.code == "already_submitted" and e.value.extra["instruction"] == TEXT
+    db.dispose()

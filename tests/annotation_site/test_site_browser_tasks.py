@@ -1,0 +1,139 @@
+"""Chromium (Playwright, Debian's build): what could lose a worker's text (issue 25).
+
+One page session per database: two tabs of one worker on one task (the second text is not thrown away under a
+"Saved."), Ctrl+Enter with a candidate box focused, then a study with 3-second leases: the time left is shown,
+the page renews the reservation while the worker types (never past lease_max_seconds), and when the task is
+lost the text stays on the page and in the browser with a copy button, across a reload."""
+from __future__ import annotations
+
+import re
+import time
+
+import httpx
+from sqlalchemy import select
+
+from annotation_site import studies
+from annotation_site.db import Database
+from annotation_site.models import Annotation, Lease
+from ltrrie.synth.site_builds import make_build
+
+TASK_URL = re.compile(r".*/task/[0-9a-f]{32}$")
+KEPT = "Object.keys(localStorage).filter(k => k.startsWith('ltrrie:task:'))"
+
+
+def _start(page, base, study, worker):
+    page.goto(f"{base}/s/{study}?PROLIFIC_PID={worker}&STUDY_ID=st&SESSION_ID=se")
+    page.locator("button.primary").click()
+    page.wait_for_url(TASK_URL)
+    page.wait_for_load_state("networkidle")
+
+
+def test_two_tabs_lease_time_and_lost_text(live, browser, tmp_path, artifacts_dir):
+    srv, url, _ = live
+    base = srv.url
+    lease_s, max_s = 3.0, 6.0
+    studies.init_study(db := Database(url), "short", make_build(tmp_path / "b2", n_pairs=3), per_pair=1,
+                       settings={"lease_seconds": lease_s, "lease_max_seconds": max_s, "qc.min_seconds": 0})
+    ctx = browser.new_context(viewport={"width": 1280, "height": 800})
+    ctx.grant_permissions(["clipboard-read", "clipboard-write"], origin=base)
+    errors = []
+    tab1 = ctx.new_page()
+    tab1.on("pageerror", lambda e: errors.append(str(e)))
+
+    # -- 25.1: two tabs of one worker on one task ----------------------------------------------------------------
+    _start(tab1, base, "s1", "two-tabs")
+    tab2 = ctx.new_page()
+    tab2.on("pageerror", lambda e: errors.append(str(e)))
+    tab2.goto(f"{base}/s/s1?PROLIFIC_PID=two-tabs&STUDY_ID=st&SESSION_ID=se")
+    assert "Continue my task" in tab2.locator("button.primary").inner_text()
+    tab2.locator("button.primary").click()
+    tab2.wait_for_url(tab1.url)
+    text_a = "Carry the small object on the left to the big furniture in the corner please"
+    text_b = "Bring the thing next to the wall over to the wooden table on the right side"
+    tab2.locator("#instruction").fill(text_a)
+    tab2.locator("#submit").click()
+    tab2.wait_for_url(lambda u: u != tab1.url and "/task/" in u)
+    task1 = tab1.url
+    tab1.locator("#instruction").fill(text_b)
+    tab1.locator("#submit").click()
+    tab1.locator("#kept").wait_for(state="visible", timeout=10000)
+    assert "another tab" in tab1.locator("#kept-title").inner_text()
+    assert tab1.locator("#kept-stored").inner_text().strip() == text_a
+    assert tab1.locator("#kept-text").input_value() == text_b
+    assert "Saved" not in tab1.locator("#status").inner_text() and tab1.url == task1
+    tab1.locator("#kept-copy").click()
+    tab1.locator("#kept-copied", has_text="Copied").wait_for()
+    assert tab1.evaluate("navigator.clipboard.readText()") == text_b
+    with db.read() as s:
+        texts = s.scalars(select(Annotation.instruction).where(Annotation.instruction.in_([text_a, text_b]))).all()
+    assert texts == [text_a]
+    tab1.screenshot(path=str(artifacts_dir / "task_saved_from_another_tab.png"))
+    tab1.reload()  # the task page is now "Already saved" with the stored text, and this tab's text to copy
+    assert tab1.locator("#stored-text").inner_text().strip() == text_a
+    assert tab1.locator("#kept-text").input_value() == text_b and tab1.locator("#kept-copy").is_visible()
+    tab1.close()
+
+    # -- 25.6: Ctrl+Enter submits while a candidate box has the focus ---------------------------------------------
+    task2 = tab2.url
+    tab2.locator("#instruction").fill("Please take the object in the red box to the shelf by the window now")
+    tab2.locator("figure[data-side=target] rect.cand").first.focus()
+    tab2.keyboard.press("Control+Enter")
+    tab2.wait_for_url(lambda u: u != task2)
+
+    # -- 25.2: a 3 s lease, renewed while typing up to 6 s; then lost, the text kept ------------------------------
+    page = tab2
+    _start(page, base, "short", "lease-worker")
+    task_id = page.url.rsplit("/", 1)[1]
+    assert re.fullmatch(r"0:0[1-3] left", page.locator("#time-left").inner_text()), page.locator("#time-left").inner_text()
+    typed = "Carry the red object to the green furniture"
+    page.locator("#instruction").press_sequentially(typed, delay=100)  # about 4.5 s of typing
+    with db.read() as s:
+        lease = s.get(Lease, task_id)
+        created, expires = lease.created_at, lease.expires_at
+    assert expires > created + lease_s + 0.5, "the page did not renew the lease while the worker typed"
+    assert expires <= created + max_s + 1e-6
+    time.sleep(max(0.0, created + max_s + 0.5 - time.time()))  # past the bound: no renewal can keep it
+    page.locator("#time-left.warn", has_text="Time is up").wait_for(timeout=5000)
+    assert "up" in page.locator("#status").inner_text()
+    other = httpx.Client(base_url=base)  # another worker asks for a task and gets this one (its time is out)
+    token = other.post("/api/v1/sessions", json={"study": "short", "platform": "api", "worker_id": "taker"}).json()["token"]
+    got = other.post("/api/v1/tasks/claim", headers={"Authorization": "Bearer " + token}).json()
+    with db.read() as s:
+        assert s.get(Lease, task_id).state == "expired" and got["task"] is not None
+    page.locator("#submit").click()
+    page.locator("#kept").wait_for(state="visible", timeout=10000)
+    assert "Time ran out" in page.locator("#kept-title").inner_text()
+    assert page.locator("#kept-text").input_value() == typed and page.url.endswith(task_id)
+    assert f"ltrrie:task:{task_id}" in page.evaluate(KEPT)  # still in the browser
+    page.screenshot(path=str(artifacts_dir / "task_lost_text_kept.png"))
+    page.reload()  # the "Time ran out" page shows it from the browser's storage
+    assert "Time ran out" in page.locator("h1").inner_text()
+    assert page.locator("#kept-text").input_value() == typed
+    page.locator("#kept-copy").click()
+    assert page.evaluate("navigator.clipboard.readText()") == typed
+    page.locator("#next-form button").click()
+    page.wait_for_url(TASK_URL)
+    assert f"ltrrie:task:{task_id}" not in page.evaluate(KEPT)  # the worker moved on: forgotten
+    assert not errors, errors
+    ctx.close()
+    db.dispose()
+
+
+def test_form_without_script_keeps_a_text_the_task_cannot_take(live):
+    """The plain form (JavaScript off): a task saved from another tab with another text, or lost, answers 409 with
+    a page that shows the saved text and keeps the one sent (it used to go on to the next task silently)."""
+    srv, url, _ = live
+    c = httpx.Client(base_url=srv.url, follow_redirects=True, timeout=20)
+    r = c.get("/s/s1?PROLIFIC_PID=no-script&STUDY_ID=st&SESSION_ID=se")
+    csrf = re.search(r'name="csrf_token" value="([^"]+)"', r.text).group(1)
+    page = c.post("/next", data={"csrf_token": csrf})
+    task = str(page.url)
+    keys = [re.search(r'name="submission_key" value="([^"]+)"', c.get(task).text).group(1) for _ in range(2)]
+    saved = "Carry the cup from the left photo to the table in the right photo please"
+    assert "/task/" in str(c.post(task, data={"csrf_token": csrf, "instruction": saved, "submission_key": keys[0]}).url)
+    other = "Take the <b>bottle</b> by the sink to the white cabinet near the door"
+    r = c.post(task, data={"csrf_token": csrf, "instruction": other, "submission_key": keys[1]})
+    assert r.status_code == 409 and "Already saved" in r.text
+    assert saved in r.text and "Take the &lt;b&gt;bottle&lt;/b&gt;" in r.text and 'id="kept"' in r.text
+    r = c.post(task, data={"csrf_token": csrf, "instruction": saved, "submission_key": keys[1]})  # the same text
+    assert r.status_code == 200 and "/task/" in str(r.url) and str(r.url) != task
