@@ -224,3 +224,16 @@ def test_tf_buffer_prunes_and_says_when_it_covers_a_time():
     b.prune(500)
     assert b.samples() == 1 + 50  # the static edge, and the odom samples from t=500 on
     np.testing.assert_allclose(b.lookup("map", "base", 505)[:3, 3], [50.5, 0, 0])
+
+
+def test_bench_ingest_prints_both_rates_and_peak_memory():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "ltrrie", "bench", "ingest", "--frames", "60", "--width", "80",
+                          "--height", "60", "--distinct", "4", "--json"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r = json.loads(out.stdout)
+    assert r["ingest_frames_read"] == 60 and r["rosbags_messages"] > 60 * 5 and r["ingest_kept"] >= 1
+    assert r["ingest_frames_per_s"] > 0 and r["rosbags_frames_per_s"] > 0 and 0 < r["ingest_peak_rss_mb"] < 1024
+    assert r["ingest_vs_rosbags"] == pytest.approx(r["ingest_frames_per_s"] / r["rosbags_frames_per_s"], rel=0.01)

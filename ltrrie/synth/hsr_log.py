@@ -18,6 +18,7 @@ is known (:func:`write_hsr_log` returns it).
 """
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -224,8 +225,19 @@ def write_hsr_log(out, render: Callable, motion: Motion, *, storage: str = "ros1
     step = max(1, n_frames // distinct) if distinct else 1
     hand_intr = {"width": 160, "height": 120, "fx": 100.0, "fy": 100.0, "cx": 80.0, "cy": 60.0}
     hand_img = np.full((120, 160, 3), 90, np.uint8)
+    later: list = []  # (t_ns, seq, topic, msg) written once the log reaches their time: the file in time order
+    seq = 0
+
+    def write_later(t_ns, topic, msg):
+        nonlocal seq
+        heapq.heappush(later, (t_ns, seq, topic, msg))
+        seq += 1
+
     try:
         for t, _, kind, k in events:
+            while later and later[0][0] <= t:
+                t_l, _, topic, msg = heapq.heappop(later)
+                bag.write(t_l, topic, msg)
             s = (t - T0_NS) / 1e9
             if kind == "static":
                 bag.write(t, "/tf_static", m.tf(t, STATIC))
@@ -254,10 +266,13 @@ def write_hsr_log(out, render: Callable, motion: Motion, *, storage: str = "ros1
                 bag.write(t, HEAD_INFO, m.camera_info(t, CAMERA_FRAME, intrinsics))
                 if depth:
                     mm = np.round(dep * 1000).astype(np.uint16)
-                    bag.write(t + 1_000_000, HEAD_DEPTH, m.image(t + 1_000_000, CAMERA_FRAME, mm, "16UC1"))
+                    write_later(t + 1_000_000, HEAD_DEPTH, m.image(t + 1_000_000, CAMERA_FRAME, mm, "16UC1"))
                 if hand_camera:
-                    bag.write(t + 2_000_000, HAND_RGB, m.image(t + 2_000_000, "hand_camera_frame", hand_img, "rgb8"))
-                    bag.write(t + 2_000_000, HAND_INFO, m.camera_info(t + 2_000_000, "hand_camera_frame", hand_intr))
+                    write_later(t + 2_000_000, HAND_RGB, m.image(t + 2_000_000, "hand_camera_frame", hand_img, "rgb8"))
+                    write_later(t + 2_000_000, HAND_INFO, m.camera_info(t + 2_000_000, "hand_camera_frame", hand_intr))
+        while later:
+            t_l, _, topic, msg = heapq.heappop(later)
+            bag.write(t_l, topic, msg)
     finally:
         bag.close()
     return bag.files, truth
