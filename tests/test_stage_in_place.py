@@ -10,6 +10,7 @@ import shutil
 import textwrap
 
 import pytest
+from plugin_fixtures import install_plugin
 
 from ltrrie.cli import main
 
@@ -58,14 +59,9 @@ class FailingBackend(RaycastBackend):
 
 
 def _failing_renderer(work, monkeypatch):
-    """A renderer plug-in of the ltrrie.renderers entry points (a dist-info on sys.path) that fails mid-way."""
-    plugin = work.parent / "plugin"  # outside the compared tree
-    info = plugin / "ltrrie_failing-0.dist-info"
-    info.mkdir(parents=True)
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: ltrrie-failing\nVersion: 0\n")
-    (info / "entry_points.txt").write_text("[ltrrie.renderers]\nfailing = ltrrie_failing:FailingBackend\n")
-    (plugin / "ltrrie_failing.py").write_text(FAILING_RENDERER)
-    monkeypatch.syspath_prepend(str(plugin))
+    """A renderer plug-in of the ltrrie.renderers entry points that fails mid-way (outside the compared tree)."""
+    install_plugin(work.parent / "plugin", "ltrrie.renderers", "failing", "ltrrie_failing", "FailingBackend",
+                   FAILING_RENDERER, monkeypatch)
 
 
 def _corrupt(work, name):
@@ -118,7 +114,7 @@ def test_a_refused_or_failed_stage_leaves_the_outputs_as_they_were(work, monkeyp
     got = main([command, *target, *extra, "--quiet"])
     err = "".join(capsys.readouterr())
     assert (got != 0) if rc is None else (got == rc), (got, err)
-    assert text in err
+    assert text in err and ".work" not in err  # the files named where they are, not in the private copy
     after = _files(work)
     if command == "scan":  # the report says what this scan found; the scene's folder is as it was
         before.pop("build/scan_report.jsonl"), after.pop("build/scan_report.jsonl", None)
@@ -156,6 +152,7 @@ def test_a_stage_run_again_makes_the_later_outputs_stale_and_the_next_stage_refu
     assert marker["counts"]["viewpoints"] == 6 and marker["counts"]["pairs"] == len(list((build / "pairs.jsonl").open()))
     for command in ("detect", "filter", "pair", "preview"):
         assert main([command, str(build), "--quiet"]) == 0, command
+    assert not any(b"/.work/" in data for data in _files(work).values())  # no path of the private copies kept
     # a stage run again with the same options on the same input: nothing after it is stale
     capsys.readouterr()
     assert main(["pair", str(build), "--quiet"]) == 0 and "older" not in capsys.readouterr().err

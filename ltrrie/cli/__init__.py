@@ -1,7 +1,8 @@
 """The ``ltrrie`` command. Sub-commands are the other modules of this package, one each, found automatically:
 a module defines ``register(subparsers)`` that adds its parser(s) with ``func`` (``_command.command``; the stage
 commands over a build's environments: ``_per_env.stage_command``); ``func(args)`` returns an exit code (0 ok, 1
-something failed, 2 bad usage or input). Modules named ``_*`` are the commands' shared helpers."""
+something failed or an extra is missing, 2 bad usage or input: an LtrrieError, or a path that is not there or not
+a folder, printed as one line). Modules named ``_*`` are the commands' shared helpers."""
 from __future__ import annotations
 
 import argparse
@@ -10,7 +11,7 @@ import pkgutil
 import sys
 
 from ltrrie import __version__
-from ltrrie.core.errors import LtrrieError
+from ltrrie.core.errors import LtrrieError, MissingExtra, path_error
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,7 +40,11 @@ def main(argv=None) -> int:
         rc = args.func(args)
     except LtrrieError as e:
         print(f"ltrrie {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        return 1 if isinstance(e, MissingExtra) else 2  # a missing extra is not the input's fault
+    except OSError as e:  # a path given that is not there, a file where a folder is wanted, ...: no traceback
+        text, bad_input = path_error(e)
+        print(f"ltrrie {args.command}: error: {text}", file=sys.stderr)
+        return 2 if bad_input else 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -1,5 +1,6 @@
 """What every command module's parser starts and ends with: the sub-parser, its positional inputs and its
-``func``; and the ``--json`` flag the commands that print results share."""
+``func``; the ``--json`` flag the commands that print results share; and the one form of every ``KEY=VALUE``
+flag (``--set``, ``--options``)."""
 from __future__ import annotations
 
 from typing import Callable
@@ -21,3 +22,10 @@ def command(sub, name: str, run: Callable, help: str, *inputs: tuple, **parser_k
 def add_json_flag(p, what: str) -> None:
     """``--json``: print ``what`` (e.g. "the manifest as JSON") instead of the lines for a reader."""
     p.add_argument("--json", action="store_true", help=f"print {what}")
+
+
+def add_assignments(p, flag: str, help: str, metavar: str = "KEY=VALUE", dest=None) -> None:
+    """``--set KEY=VALUE ...`` (or ``--options``): one or more items after the flag, and the flag repeatable
+    (``--set a=1 b=2`` is ``--set a=1 --set b=2``); the items in the order given, a later key winning."""
+    p.add_argument(flag, nargs="+", action="extend", default=[], metavar=metavar, dest=dest,
+                   help=f"{help} (several after one flag, or the flag repeated)")

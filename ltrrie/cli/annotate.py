@@ -10,6 +10,7 @@ from ltrrie.core.errors import InputError, require
 
 def register(sub) -> None:
     from annotation_site.limits import DEFAULT_LIMIT, DEFAULT_WINDOW_S  # plain Python: no 'web' extra needed
+    from ltrrie.cli._command import add_assignments
 
     p = sub.add_parser("annotate", help="the annotation site: crowd instructions for the image pairs of a build",
                        description="Collect carry instructions for BUILD/pairs.jsonl from crowd workers (Prolific, "
@@ -29,8 +30,7 @@ def register(sub) -> None:
     q.add_argument("--completion-code", help="code shown after the last task (default: a random one)")
     q.add_argument("--completion-url", help="redirect after the last task, e.g. "
                    "https://app.prolific.com/submissions/complete?cc={code}")
-    q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="any study setting, e.g. qc.min_seconds=8, entry=invite, gold_every=5 (repeatable)")
+    add_assignments(q, "--set", "any study setting, e.g. qc.min_seconds=8 entry=invite gold_every=5")
     q.add_argument("--images-root", metavar="DIR",
                    help="also allow image files (links resolved) under DIR; by default they must lie inside the "
                         "pairs file's folder")

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from ltrrie.cli._command import add_json_flag
+    from ltrrie.cli._command import add_assignments, add_json_flag
     from ltrrie.cli._per_env import stage_command
     from ltrrie.core.options import add_flags
     from ltrrie.stages.detect import DetectOptions
@@ -10,8 +10,7 @@ def register(sub) -> None:
     p = stage_command(sub, "detect", run, "run a detector over the views: writes scenes/<env>/detections.jsonl",
                       build_optional=True)  # not with --list
     add_flags(p, DetectOptions, ["detector"])
-    p.add_argument("--options", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="the detector's own options (detect.options), e.g. visibility=aabb")
+    add_assignments(p, "--options", "the detector's own options (detect.options), e.g. visibility=aabb")
     p.add_argument("--list", action="store_true", help="list the known detectors and exit")
     add_json_flag(p, "the summaries as JSON lines")
 
@@ -39,6 +38,6 @@ def run(args) -> int:
     opts = from_args(args, DetectOptions, {"options": parse_assignments(args.options, "--options", model)})
     results = run_stage(args, "detect", "ltrrie.stages.detect:detect_env", lambda env_id: (args.build, env_id, opts))
     done = report(results, args.json, _summary)
-    if not args.json:
+    if done and not args.json:
         print(f"detections: {sum(s['detections'] for s in done)}")
     return exit_code(results)

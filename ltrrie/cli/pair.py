@@ -33,12 +33,19 @@ def run(args) -> int:
     targets, receptacles = collections.Counter(), collections.Counter()
     results = run_stage(args, "pair", "ltrrie.stages.pairing:pair_env",
                         lambda env_id: (args.build, env_id, opts, derive_seed(seed, env_id)))
-    for r in report(results, args.json, lambda r: f"{r['env_id']}: {r['pairs']} pairs"):
+    done = report(results, args.json, lambda r: f"{r['env_id']}: {r['pairs']} pairs")
+    for r in done:
         targets.update(r["target_classes"])
         receptacles.update(r["receptacle_classes"])
-    n = merge_pairs(Path(args.build), layout.env_ids(args.build))
+    if not done:  # nothing was paired: BUILD/pairs.jsonl stays as it was
+        return exit_code(results)
+    all_envs = layout.env_ids(args.build)
+    n = merge_pairs(Path(args.build), all_envs)
     if not args.json:
-        print(f"{layout.PAIRS}: {n} pairs from all environments")
+        made = sum(r["pairs"] for r in done)
+        these = "" if len(done) == len(all_envs) else f"; {layout.PAIRS} has {n} from all {len(all_envs)} environments"
+        print(f"pairs: {made} from {len(done)} environment(s){these}" if these else
+              f"{layout.PAIRS}: {n} pairs from all {len(all_envs)} environment(s)")
         for name, counter in (("target", targets), ("receptacle", receptacles)):
             total = sum(counter.values())
             top = ", ".join(f"{c} {100.0 * k / total:.0f}%" for c, k in counter.most_common(5)) if total else "-"

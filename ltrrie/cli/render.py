@@ -5,6 +5,7 @@ import sys
 
 def register(sub) -> None:
     from ltrrie.cli._camera import add_camera_flags
+    from ltrrie.cli._command import add_assignments
     from ltrrie.cli._per_env import stage_command
     from ltrrie.core.options import add_flags
     from ltrrie.stages.render.stage import RenderOptions
@@ -13,8 +14,7 @@ def register(sub) -> None:
                       "scenes/<env>/views.jsonl, images/, depth/, instances/)", "BUILD folder (after `ltrrie "
                       "viewpoints`)", section="render")
     add_flags(p, RenderOptions)
-    p.add_argument("--options", nargs="+", default=[], metavar="KEY=VALUE",
-                   help="the renderer's own options (render.options), e.g. texture_filter=bilinear")
+    add_assignments(p, "--options", "the renderer's own options (render.options), e.g. texture_filter=bilinear")
     add_camera_flags(p, "unset: the one the viewpoints were aimed with (scenes/<env>/camera.json); one that "
                      "differs from that is an error")
 

@@ -29,6 +29,23 @@ class MissingExtra(LtrrieError):
         super().__init__(msg)
 
 
+# what a path error means to whoever typed the path (OSError.strerror is the C library's wording)
+_PATH_ERRORS = {FileNotFoundError: "no such file or folder", NotADirectoryError: "not a folder (it, or a folder "
+                "above it, is a file)", IsADirectoryError: "is a folder, not a file", FileExistsError: "exists "
+                "already (a file where a folder is wanted?)", PermissionError: "permission denied"}
+
+
+def path_error(e: OSError) -> tuple[str, bool]:
+    """(one line naming the path and what is wrong with it, whether it is the input's fault: a path that is not
+    there, a file where a folder is wanted, ... as against a full disk)."""
+    why = next((text for kind, text in _PATH_ERRORS.items() if isinstance(e, kind)), None)
+    where = e.filename if e.filename is not None else ""
+    if e.filename2 is not None:
+        where = f"{where} -> {e.filename2}"
+    text = why or e.strerror or str(e)
+    return (f"{where}: {text}" if where else text), why is not None
+
+
 def require(module: str, extra: str, what: str = ""):
     """Import an optional module or raise MissingExtra naming the extra."""
     import importlib

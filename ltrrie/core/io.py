@@ -105,6 +105,32 @@ def write_jsonl(path, records: Iterable) -> int:
     return len(lines)
 
 
+def json_error(e: json.JSONDecodeError, what: str = "file") -> str:
+    """``not valid JSON (Expecting value at column 7)``: the parser's message with where on the line it stopped
+    (``what``: "line" for a line of a JSONL file)."""
+    if e.pos >= len(e.doc.rstrip()):
+        return f"not valid JSON ({e.msg} at the end of the {what}: cut off?)"
+    return f"not valid JSON ({e.msg} at column {e.colno})"
+
+
+def read_yaml(path, what: str = "file"):
+    """The YAML (or JSON) document of ``path``; a missing file or a syntax error is an InputError naming the file
+    (and the line)."""
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, f"{what} not found" if not path.exists() else f"{what} is a folder, not a file")
+    try:
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise InputError(path, f"not valid YAML ({problem})", None if mark is None else mark.line + 1) from None
+    except UnicodeDecodeError:
+        raise InputError(path, "not UTF-8 text") from None
+
+
 def iter_jsonl_numbered(path, model: Optional[type[T]] = None) -> Iterator[tuple[int, object]]:
     """Yield (line number, record) of a JSONL file (blank lines skipped, numbers still counted); a bad line raises
     InputError naming file and line."""
@@ -118,7 +144,7 @@ def iter_jsonl_numbered(path, model: Optional[type[T]] = None) -> Iterator[tuple
             try:
                 obj = json.loads(line)
             except json.JSONDecodeError as e:
-                raise InputError(path, f"not valid JSON ({e.msg})", lineno) from None
+                raise InputError(path, json_error(e, "line"), lineno) from None
             if model is not None:
                 try:
                     obj = model.model_validate(obj)
@@ -145,7 +171,7 @@ def read_json(path, model: Optional[type[T]] = None):
     try:
         obj = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as e:
-        raise InputError(path, f"not valid JSON ({e.msg})", e.lineno) from None
+        raise InputError(path, json_error(e), e.lineno) from None
     if model is not None:
         try:
             obj = model.model_validate(obj)

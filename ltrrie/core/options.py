@@ -144,7 +144,10 @@ def error_keys(e: ValidationError, prefix: str = "") -> list[tuple[str, str]]:
     for err in e.errors():
         loc = ".".join(str(x) for x in err["loc"])
         key = ".".join(p for p in (prefix, loc) if p)
-        out.append((key, err["msg"]))
+        msg = err["msg"]
+        for noise in ("Value error, ", "Assertion failed, "):  # pydantic's wording around a validator's own message
+            msg = msg[len(noise):] if msg.startswith(noise) else msg
+        out.append((key, msg))
     return out
 
 

@@ -11,11 +11,11 @@ import json
 from pathlib import Path
 from typing import Any, Literal, Optional, Union
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ltrrie.core.camera import Camera
 from ltrrie.core.errors import InputError
+from ltrrie.core.io import read_yaml
 from ltrrie.core.options import apply_overrides, validate
 from ltrrie.synth.options import DemoHomes
 
@@ -127,13 +127,7 @@ class BuildConfig(Strict):
 
 def load_config(path, overrides: list[str] | None = None) -> BuildConfig:
     path = Path(path)
-    if not path.exists():
-        raise InputError(path, "config file not found")
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as e:
-        line = getattr(getattr(e, "problem_mark", None), "line", None)
-        raise InputError(path, f"not valid YAML: {e}", None if line is None else line + 1) from None
+    data = read_yaml(path, "config file") or {}
     if not isinstance(data, dict):
         raise InputError(path, "the config must be a mapping of keys")
     data = apply_overrides(data, overrides or [], model=BuildConfig)

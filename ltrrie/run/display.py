@@ -88,8 +88,13 @@ def summary_table(rr) -> Table:
                   str(sum((c.get("dropped") or {}).values())) if c else "", str(c.get("pairs", "")),
                   str(r.get("seconds", "")), str(r.get("peak_rss_mb", "")))
     for p in rr.problems:
-        t.add_row(str(p.get("env_id")), f"[red]{p.get('error')}[/red]", *[""] * 8)
+        t.add_row(label(p), f"[red]{p.get('error')}[/red]", *[""] * 8)
     return t
+
+
+def label(result: dict) -> str:
+    """An environment's id, or for a problem of the config itself (a scene root not found) its entry."""
+    return result.get("env_id") or f"config {result.get('entry') or result.get('stage') or '?'}"
 
 
 def print_summary(rr, stream=None) -> None:

@@ -200,7 +200,10 @@ def run_in_place(stage: str, func: str, args_of: Callable[[str], tuple], env_ids
         if p is None:  # refused: nothing was made
             return result
         try:
-            if result.get("status") == "ok":
+            if result.get("status") != "ok":  # name the files where they are, not in the private copy
+                result = {**result, **{k: result[k].replace(str(p["tmp"]), str(p["final"]))
+                                       for k in ("error", "traceback") if isinstance(result.get(k), str)}}
+            else:
                 out = result["counts"]
                 result = {**result, "counts": out["counts"], "after": out["after"]}
                 if worked is None or worked(result["counts"]):

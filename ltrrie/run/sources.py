@@ -42,12 +42,13 @@ def discover(cfg: BuildConfig, build: Path, log=print) -> tuple[list[dict], list
     """All scene references of the build (sorted by env id) and the roots/scenes that could not be read."""
     from ltrrie.sources import discover as discover_root
 
-    roots: list[tuple[str, str, list[str], int | None, dict]] = []
+    roots: list[tuple[str, str, str, list[str], int | None, dict, bool]] = []  # (config entry, root, ...)
     demo_root = ensure_demo(cfg, build, log)
     if demo_root is not None:
-        roots.append((str(demo_root), "auto", [], None, {}, True))
-    for s in cfg.scenes:
-        roots.append((s.root, s.source, s.only, s.limit, {"connectivity": s.connectivity}, s.semantics))
+        roots.append(("demo", str(demo_root), "auto", [], None, {}, True))
+    for i, s in enumerate(cfg.scenes):
+        roots.append((f"scenes.{i}", s.root, s.source, s.only, s.limit, {"connectivity": s.connectivity},
+                      s.semantics))
     refs: dict[str, dict] = {}
     problems: list[dict] = []
     for r in cfg.robot:
@@ -59,11 +60,15 @@ def discover(cfg: BuildConfig, build: Path, log=print) -> tuple[list[dict], list
                              "error": f"{r.path}: environment name {r.env!r} is used twice"})
         else:
             refs[ref["env_id"]] = ref
-    for root, source, only, limit, options, semantics in roots:
-        if not Path(root).exists():
-            problems.append({"env_id": None, "status": "error", "stage": "discover", "error": f"{root}: scene root not found"})
+    for entry, root, source, only, limit, options, semantics in roots:
+        if not Path(root).exists():  # a problem of the config's entry, not of an environment
+            problems.append({"env_id": None, "entry": entry, "status": "error", "stage": "discover",
+                             "error": f"{root}: scene root not found"})
             continue
         found = sorted((ref_to_dict(r) for r in discover_root(Path(root), source=source, **options)), key=lambda r: r["env_id"])
+        if not found:
+            problems.append({"env_id": None, "entry": entry, "status": "error", "stage": "discover",
+                             "error": f"{root}: no scenes found (source {source})"})
         if only:
             found = [r for r in found if r["env_id"] in set(only)]
         if limit:

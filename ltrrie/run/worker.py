@@ -167,7 +167,7 @@ def run_call_task(task: dict) -> dict:
     ``bad_input`` says it was the input's fault (an LtrrieError, which names the file)."""
     import importlib
 
-    from ltrrie.core.errors import LtrrieError
+    from ltrrie.core.errors import LtrrieError, MissingExtra
 
     t_start = time.time()
     try:
@@ -179,10 +179,10 @@ def run_call_task(task: dict) -> dict:
     except BaseException as e:  # one bad environment never stops the others: report it
         if isinstance(e, KeyboardInterrupt):
             raise
-        bad = isinstance(e, LtrrieError)
+        bad = isinstance(e, LtrrieError) and not isinstance(e, MissingExtra)  # a missing extra: exit code 1
         kind = "out of memory" if isinstance(e, MemoryError) else type(e).__name__
         return {"env_id": task["env_id"], "status": "error", "stage": task.get("stage", "?"),
-                "error": str(e) if bad else f"{kind}: {e}", "bad_input": bad,
+                "error": str(e) if isinstance(e, LtrrieError) else f"{kind}: {e}", "bad_input": bad,
                 "traceback": traceback.format_exc(limit=6), "seconds": round(time.time() - t_start, 3),
                 "peak_rss_mb": peak_rss_mb()}
 

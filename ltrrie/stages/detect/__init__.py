@@ -93,12 +93,20 @@ def run_detector(detector, views: list[ViewData], scene: Scene) -> list[Detectio
 def detect_env(build, env_id: str, opts: Optional[DetectOptions] = None, seed: int = 0,
                detector: Optional[Detector] = None) -> dict:
     """Run the detector over one environment's views and write ``detections.jsonl``; returns a summary."""
+    from ltrrie.core.errors import LtrrieError
+
     opts = opts or DetectOptions()
     scene, views, env = load_env_views(build, env_id)
     name, options = opts.for_scene(resolve_detector_name(opts.detector, scene, views, opts.unlabeled))
-    if detector is None or getattr(detector, "name", None) != name:
-        detector = DETECTORS.create(name, options)
-    detections = run_detector(detector, views, scene)
+    why = _why_not_semantic(scene, views) if opts.detector == "auto" and name != "semantic" else None
+    try:
+        if detector is None or getattr(detector, "name", None) != name:
+            detector = DETECTORS.create(name, options)
+        detections = run_detector(detector, views, scene)
+    except LtrrieError as e:  # e.g. owlv2's extra or weights missing: say why auto took it
+        if why:
+            e.args = (f"{e}; {why}",)
+        raise
     for d in detections:
         d.env_id = d.env_id or env_id
     write_jsonl(env / layout.DETECTIONS, detections)
@@ -107,7 +115,18 @@ def detect_env(build, env_id: str, opts: Optional[DetectOptions] = None, seed: i
         "by_role": dict(sorted(collections.Counter(d.role for d in detections).items())),
         "visible_method": dict(sorted(collections.Counter(d.visible_method or "unknown" for d in detections).items())),
     }
-    note = getattr(detector, "note", None)
+    note = "; ".join(n for n in (why, getattr(detector, "note", None)) if n)
     if note:
         summary["note"] = note
     return summary
+
+
+def _why_not_semantic(scene: Scene, views: list[ViewData]) -> Optional[str]:
+    """Why ``auto`` took the unlabelled detector for a scene with labels: views without instance images."""
+    if not any(o.role for o in scene.objects):
+        return None
+    without = [v.record for v in views if not v.record.instances]
+    renderers = ", ".join(sorted({v.renderer or "?" for v in without}))
+    return (f"detector auto took it although the scene has labels: semantic needs instance images, and "
+            f"{len(without)} of {len(views)} views have none (rendered by {renderers}; the raycast renderer "
+            f"writes them)")

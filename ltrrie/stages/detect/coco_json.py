@@ -8,19 +8,20 @@ Inputs:
              path relative to the BUILD folder (``scenes/<env>/images/x.jpg``) or to the environment folder
              (``images/x.jpg``), then by its base name, then by its stem being a view id.
 A result's category name goes through the vocabulary aliases (``ltrrie.vocab.lookup``); names with no class are
-skipped and counted in the stage summary, as are results whose image matches none of the views.
+skipped and counted in the stage summary's note, as are the result images that match no view of the environment
+and its views without a result; when none matches, the note says how names are matched.
 """
 from __future__ import annotations
 
 import collections
-import json
-from pathlib import Path, PurePosixPath
+from pathlib import PurePosixPath
 from typing import Optional
 
 from pydantic import Field
 
 from ltrrie.core import layout
 from ltrrie.core.errors import InputError
+from ltrrie.core.io import read_json
 from ltrrie.core.records import Detection, Scene
 from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData
 
@@ -32,14 +33,9 @@ class CocoJsonOptions(DetectorOptions):
     min_score: float = Field(0.0, ge=0, le=1)
 
 
-def _load(path: str):
-    p = Path(path)
-    if not p.exists():
-        raise InputError(p, "file not found")
-    try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise InputError(p, f"not valid JSON ({e.msg})", e.lineno) from None
+MATCHING = ("a result image's file name matches a view by its path under BUILD (scenes/<env>/images/<view>.jpg) "
+            "or under the environment folder (images/<view>.jpg), then by its base name, then by its stem being a "
+            "view id; or give mapping=FILE (JSON: file name -> view id)")
 
 
 class CocoJsonDetector(Detector):
@@ -49,24 +45,39 @@ class CocoJsonDetector(Detector):
     def setup(self) -> None:
         self._by_file: Optional[dict] = None
         self.unmapped: collections.Counter = collections.Counter()  # category name -> results skipped, so far
+        self.matched: Optional[str] = None  # what the last environment's views matched, for the note
 
     @property
     def note(self) -> Optional[str]:
-        if not self.unmapped:
-            return None
-        return "categories with no vocabulary class skipped: " + ", ".join(
-            f"{c} ({n})" for c, n in sorted(self.unmapped.items()))
+        parts = [self.matched] if self.matched else []
+        if self.unmapped:
+            parts.append("categories with no vocabulary class skipped: " + ", ".join(
+                f"{c} ({n})" for c, n in sorted(self.unmapped.items())))
+        return "; ".join(parts) or None
+
+    def _matching(self, matched: dict, views: list[ViewData]) -> str:
+        """How many result images matched this environment's views, and how many views got no result."""
+        by_file, results = self._by_file or {}, self.options.results
+        if not matched:
+            first_file = next(iter(sorted(by_file)), None)
+            first_view = views[0].record.image if views else None
+            return (f"no result image of {results} matches a view of this environment ({len(by_file)} images, e.g. "
+                    f"{first_file!r}; {len(views)} views, e.g. {first_view!r}): {MATCHING}")
+        seen = {v.view_id for v in matched.values()}
+        return (f"{len(matched)} of the {len(by_file)} result images of {results} matched views "
+                f"({len(by_file) - len(matched)} did not: another environment's or none), {len(views) - len(seen)} "
+                f"of {len(views)} views without a result image")
 
     def _index(self) -> dict:
         """file name -> list of (category name, bbox xywh, score); read once."""
         if self._by_file is not None:
             return self._by_file
         o = self.options
-        data = _load(o.results)
+        data = read_json(o.results)
         meta = data if isinstance(data, dict) else {}
         results = data.get("annotations", []) if isinstance(data, dict) else data
         if o.images:
-            meta = {**_load(o.images), **{k: v for k, v in meta.items() if k in ("images", "categories") and v}}
+            meta = {**read_json(o.images), **{k: v for k, v in meta.items() if k in ("images", "categories") and v}}
         if not meta.get("images") or not meta.get("categories"):
             raise InputError(o.images or o.results, "need 'images' and 'categories' (pass images=COCO_FILE)")
         files = {im["id"]: im["file_name"] for im in meta["images"]}
@@ -80,7 +91,7 @@ class CocoJsonDetector(Detector):
             except (KeyError, TypeError, ValueError) as e:
                 raise InputError(o.results, f"result {k}: bad or unknown field ({e})") from None
         self._by_file = dict(by_file)
-        self._mapping = {str(k): v for k, v in _load(o.mapping).items()} if o.mapping else None
+        self._mapping = {str(k): v for k, v in read_json(o.mapping).items()} if o.mapping else None
         return self._by_file
 
     def _match(self, views: list[ViewData], env_id: str) -> dict[str, ViewData]:
@@ -108,7 +119,9 @@ class CocoJsonDetector(Detector):
 
         out: list[Detection] = []
         by_file = self._index()
-        for fname, view in sorted(self._match(views, scene.env_id).items(), key=lambda x: x[1].view_id):
+        matched = self._match(views, scene.env_id)
+        self.matched = self._matching(matched, views)
+        for fname, view in sorted(matched.items(), key=lambda x: x[1].view_id):
             W, H = view.size
             for cat, (x, y, w, h), score in by_file[fname]:
                 if score < self.options.min_score:
