@@ -26,7 +26,7 @@ def stage_command(sub, name: str, run: Callable, help: str, build_help: str = "t
     add_env_flags(p)
     from ltrrie.run.markers import ORDER
 
-    if name in ORDER:
+    if name in ORDER[:-1]:  # a stage with stages after it
         add_rerun_flag(p)
     return p
 
