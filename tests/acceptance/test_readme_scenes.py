@@ -8,7 +8,9 @@ export-colmap of the demo home, then ``ingest mcap``, ``ingest colmap``, ``inges
 ``ltrrie build`` with pipelines/robot.yaml), run as written with readme_blocks.run_block (each command's exit status
 as the README says). Each step's output is read back by its consumer: records by the pydantic models of
 ``ltrrie.core.records``, images with PIL, COLMAP models with pycolmap, the robot log with the mcap reader,
-export-coco with pycocotools. And every flag of the README's synopsis lines exists in ``ltrrie CMD --help``.
+export-coco with pycocotools. And every flag of the README's synopsis lines exists in ``ltrrie CMD --help``, and
+the scene path's bad inputs of issue 24 (a refused render, a missing or malformed --config, an --out that is a file,
+an unknown source or environment) are one-line errors with exit 2 that leave the outputs as they were.
 
 Between two blocks the test stands in for what comes from elsewhere: a boxes-only detector's COCO results
 (``detic.json``, ``boxes.json``: the ground-truth boxes of the same views, as Detic would give them) and REVERIE's
@@ -424,6 +426,48 @@ def test_robot_logs_colmap_models_and_photos(scenes):
         "home-colmap", "home-photos", "home-run"], report
     assert _pairs(b, "home-colmap") == _pairs(robot, "home-colmap")  # same views, same boxes: same pairs
     assert _pairs(b, "home-run")  # the config's keyframe thresholds keep fewer frames
+
+
+# -- bad input on the scene path (issue 24): a one-line error, exit 2, earlier outputs as they were ------------------
+
+
+def _digest(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_bad_input_on_the_scene_path(scenes, tmp_path, capsys):
+    from ltrrie.cli import main
+
+    work, _ = scenes
+    build = tmp_path / "build"
+    shutil.copytree(work / "build", build, ignore=shutil.ignore_patterns("preview", "coco.json"))
+    before = _digest(build / "scenes")
+    afile = tmp_path / "a-file"
+    afile.write_text("x")
+    (tmp_path / "bad.yaml").write_text("a: [\n")
+    cases = [
+        (["render", str(build), "--backend", "skybox"], "the skybox renderer needs a scan of the mp3d-panoramas"),
+        (["render", str(build), "--hfov-deg", "90"], "camera.json: the camera asked for differs"),
+        (["filter", str(build), "--config", str(tmp_path / "missing.yaml")], "missing.yaml: --config file not found"),
+        (["filter", str(build), "--config", str(tmp_path / "bad.yaml")], "bad.yaml:2: not valid YAML"),
+        (["preview", str(build), "--out", str(afile)], f"{afile}: --out: exists and is not a folder"),
+        (["demo-scenes", str(afile), "--hm3d", "1", "--mp3d", "0"], "is a file"),
+        (["scan", str(work / "demo"), "--out", str(tmp_path / "b2"), "--source", "bogus"],
+         "unknown scene source 'bogus'; known scene sources: generic, hm3d, mp3d, mp3d-panoramas"),
+        (["viewpoints", str(build), "--env", "nope"], "unknown environment(s) ['nope']"),
+        (["export-mcap", str(build), "nope", "--out", str(tmp_path / "x.mcap")], "scenes/nope/views.jsonl: no views"),
+        (["ingest", "photos", str(tmp_path / "none"), "--out", str(tmp_path / "r"), "--env", "e"],
+         "photo folder not found"),
+    ]
+    for argv, words in cases:
+        rc = main(argv + ["--quiet"] if argv[0] in ("render", "viewpoints", "filter", "preview", "scan") else argv)
+        err = capsys.readouterr().err
+        assert rc == 2 and words in err and "Traceback" not in err and "Value error" not in err, (argv, rc, err)
+    assert _digest(build / "scenes") == before  # nothing refused touched the outputs
+    assert main(["pair", str(build), "--env", HM3D]) == 0  # one environment's count, not all of them
+    out = capsys.readouterr().out
+    n = len(_pairs(build, HM3D))
+    assert f"\npairs: {n} from 1 environment(s)" in out, out
 
 
 # -- the README itself -----------------------------------------------------------------------------------------
