@@ -317,7 +317,8 @@ def _write_mp3d_v1(folder: Path, scan: str, plan: Plan, meshes, textures, object
     mesh_dir, seg = folder / "matterport_mesh" / mesh_id, folder / "house_segmentations"
     mesh_dir.mkdir(parents=True, exist_ok=True)
     seg.mkdir(parents=True, exist_ok=True)
-    files = {"obj": mesh_dir / f"{mesh_id}.obj", "house": seg / f"{scan}.house", "segmentation_ply": seg / f"{scan}.ply"}
+    files = {"obj": mesh_dir / f"{mesh_id}.obj", "house": seg / f"{scan}.house",
+             "segmentation_ply": seg / f"{scan}.ply"}
     obj, mtl, base = [f"mtllib {mesh_id}.mtl"], [], 1
     for k, (name, m) in enumerate(meshes.items()):
         tex = f"{mesh_id}_{k:03d}.jpg"

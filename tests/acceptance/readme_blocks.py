@@ -179,16 +179,35 @@ def start_command(command: Command, cwd: Path, env: dict | None = None) -> subpr
 
 def synopses(readme: Path = README) -> list[tuple[int, str]]:
     """(README line, synopsis) of every `ltrrie ...` line in the unmarked blocks (continuation lines that start
-    with spaces and a `[` or `--` are joined to the line above)."""
+    with spaces and a `[` or `--` are joined to the line above). A block's `each also: [...]` line is added to each
+    synopsis above it (`; detect and filter also [...]` after it: to those commands), and a `NAME: [...]` line
+    (`CAMERA FLAGS: [--width W] ...`) to those that write `[NAME]`."""
     out: list[tuple[int, str]] = []
     for line, info, body, before in _fences(readme.read_text(encoding="utf-8")):
         if MARK.match(before.strip()) or info not in ("",):
             continue
+        first = len(out)
+        named: list[tuple[str, str]] = []  # ("[NAME]", its flags)
         for k, raw in enumerate(body):
             s = raw.strip()
+            m = re.match(r"^([A-Z][A-Z ]+):\s*(\[.*)$", s)
             if s.startswith("ltrrie "):
                 out.append((line + 1 + k, s.split("  #")[0].strip()))
-            elif out and out[-1][0] < line + 1 + k and raw.startswith(" ") and s[:1] in ("[", "-") \
-                    and out[-1][0] >= line:
+            elif s.startswith("each also:"):
+                each, *rest = s.removeprefix("each also:").split(";")
+                for i in range(first, len(out)):
+                    out[i] = (out[i][0], f"{out[i][1]} {each.strip()}")
+                for part in rest:  # "detect and filter also [--flag]"
+                    w = re.match(r"^\s*([\w-]+(?:(?:,| and) [\w-]+)*) also (\[.*)$", part)
+                    cmds = re.split(r",\s*|\s+and\s+", w[1]) if w else []
+                    for i in range(first, len(out)):
+                        if out[i][1].split()[1] in cmds:
+                            out[i] = (out[i][0], f"{out[i][1]} {w[2]}")
+            elif m:
+                named.append((f"[{m[1]}]", m[2]))
+            elif len(out) > first and raw.startswith(" ") and s[:1] in ("[", "-"):
                 out[-1] = (out[-1][0], out[-1][1] + " " + s)
+        for i in range(first, len(out)):
+            extra = [flags for which, flags in named if which in out[i][1]]
+            out[i] = (out[i][0], " ".join([out[i][1], *extra]))
     return out
