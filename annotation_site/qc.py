@@ -13,6 +13,9 @@ Annotation flags
   near_duplicate_study  near-duplicate of another annotator's annotation
   gold_failed           a gold task whose expected boxes or words were not given
   beyond_k              imported (SoSci) when its pair had no free slot left
+  bidi_control          contains a right-to-left / left-to-right control character (U+202A..U+202E,
+                        U+2066..U+2069, U+200E, U+200F, U+061C), which can make the text display in another
+                        order than it was typed (the admin page isolates each text, so it can't reorder the page)
 Annotator flags (with at least ``qc.annotator_min_annotations`` annotations, except gold_failed)
   repeats               ``qc.annotator_repeat_fraction`` of their annotations are own (near-)duplicates
   too_fast              ``qc.annotator_fast_fraction`` of their annotations are too fast
@@ -33,7 +36,7 @@ from typing import Iterable, Optional
 import numpy as np
 
 ANNOTATION_FLAGS = ("too_fast", "too_short", "not_english", "duplicate_own", "near_duplicate_own",
-                    "duplicate_study", "near_duplicate_study", "gold_failed", "beyond_k")
+                    "duplicate_study", "near_duplicate_study", "gold_failed", "beyond_k", "bidi_control")
 STICKY_FLAGS = ("gold_failed", "beyond_k")  # decided when the annotation was stored, kept by recomputation
 
 ENGLISH_FUNCTION_WORDS = frozenset("""
@@ -85,6 +88,9 @@ def jaccard(a: set, b: set) -> float:
     return len(a & b) / len(a | b)
 
 
+BIDI_CONTROLS = re.compile("[\u202a-\u202e\u2066-\u2069\u200e\u200f\u061c]")
+
+
 def local_flags(text: str, seconds: Optional[float], qc: dict) -> list[str]:
     """The flags that need only the annotation itself."""
     flags = []
@@ -94,6 +100,8 @@ def local_flags(text: str, seconds: Optional[float], qc: dict) -> list[str]:
         flags.append("too_short")
     if english_score(text) < float(qc["english_min_score"]):
         flags.append("not_english")
+    if BIDI_CONTROLS.search(text):
+        flags.append("bidi_control")
     return flags
 
 

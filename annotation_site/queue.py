@@ -34,6 +34,12 @@ class QueueError(Exception):
         self.status, self.code, self.detail, self.extra = status, code, detail, extra
 
 
+def _rejected() -> QueueError:
+    return QueueError(403, "annotator_rejected", "Your work in this study was reviewed and not accepted, so there "
+                                                 "are no more tasks for you here. Please return the study on the "
+                                                 "platform you came from.")
+
+
 @dataclass
 class Entry:
     session_id: str
@@ -95,6 +101,8 @@ def enter(db: Database, keys: Keys, study: Study, platform: str, platform_id: st
         h = keys.annotator_hash(platform, pid)
         ann = s.scalar(select(Annotator).where(Annotator.study_id == study.id, Annotator.hash == h))
         created = False
+        if ann is not None and ann.review == "rejected":
+            raise _rejected()
         if ann is None:
             ann = Annotator(study_id=study.id, hash=h, platform=platform, platform_id=pid, created_at=now)
             s.add(ann)
@@ -137,8 +145,9 @@ _P = bindparam
 _LOCK_ANNOTATOR = select(Annotator.id).where(Annotator.id == _P("annotator")).with_for_update()
 _COMPLETED = select(func.count()).select_from(Annotation).where(Annotation.session_id == _P("session")) \
     .scalar_subquery()
-_SESSION_START = select(_COMPLETED.label("completed"), Lease.id).select_from(select(1).subquery()) \
-    .outerjoin(Lease, (Lease.session_id == _P("session")) & (Lease.state == "active"))
+_REVIEW = select(Annotator.review).where(Annotator.id == _P("annotator")).scalar_subquery()
+_SESSION_START = select(_COMPLETED.label("completed"), _REVIEW.label("review"), Lease.id) \
+    .select_from(select(1).subquery()).outerjoin(Lease, (Lease.session_id == _P("session")) & (Lease.state == "active"))
 _NOT_SEEN = ~exists().where(Lease.pair_id == Task.pair_id, Lease.annotator_id == _P("annotator"))
 _PICK = select(Task.id, Task.pair_id, Task.lease_id, Pair.id.label("pair_pk"), Pair.pair_id.label("pair_name"),
                Pair.study_id.label("pair_study"), Pair.pub, Pair.data, Pair.is_gold).join(Pair, Pair.id == Task.pair_id)
@@ -156,8 +165,10 @@ _TASK_OF_LEASE = select(Task.id, Task.state, Task.lease_id).where(
     Task.id == select(Lease.task_id).where(Lease.id == _P("lease")).scalar_subquery()).with_for_update()
 _TASK = select(Task.id, Task.state, Task.lease_id).where(Task.id == _P("task"))
 _LEASE_PAIR = select(Lease.id, Lease.study_id, Lease.task_id, Lease.annotator_id, Lease.session_id, Lease.state,
-                     Lease.created_at, Lease.expires_at, Pair.id.label("pair_pk"), Pair.pub, Pair.data, Pair.is_gold, Pair.gold) \
-    .join(Pair, Pair.id == Lease.pair_id).where(Lease.id == _P("lease"))
+                     Lease.created_at, Lease.expires_at, Pair.id.label("pair_pk"), Pair.pub, Pair.data, Pair.is_gold, Pair.gold,
+                     Annotator.review) \
+    .join(Pair, Pair.id == Lease.pair_id).join(Annotator, Annotator.id == Lease.annotator_id) \
+    .where(Lease.id == _P("lease"))
 _LEASE_PAIRS = {False: _LEASE_PAIR, True: _LEASE_PAIR.with_for_update(of=Lease)}
 _OWN = select(Annotation.id, Annotation.lease_id, Annotation.submission_key, Annotation.instruction,
               Annotation.norm_hash).where(Annotation.annotator_id == _P("annotator"))
@@ -180,7 +191,9 @@ def _claim_tx(s, db, study, session_id, annotator_id, now, lease_s, quota, cfg, 
     now = time.time() if now is None else now
     if pg:
         s.execute(_LOCK_ANNOTATOR, {"annotator": annotator_id})
-    first = s.execute(_SESSION_START, {"session": session_id}).all()
+    first = s.execute(_SESSION_START, {"session": session_id, "annotator": annotator_id}).all()
+    if first[0].review == "rejected":
+        raise _rejected()
     completed = int(first[0].completed or 0)
     if any(r.id is not None for r in first):
         resumed = _resume(s, db, session_id, now, lease_s, quota, completed)
@@ -385,6 +398,8 @@ def _submit_tx(s, db, study, annotator_id, lease_id, sub: Submission, now, cfg) 
         raise QueueError(404, "no_such_task", "no such task")
     if lease.annotator_id != annotator_id:
         raise QueueError(403, "not_your_task", "this task belongs to another annotator")
+    if lease.review == "rejected":
+        raise _rejected()
     if not pg and lease.task_id is not None:
         task = s.execute(_TASK, {"task": lease.task_id}).first()
     own = s.execute(_OWN, {"annotator": annotator_id}).all()
@@ -474,6 +489,8 @@ def renew(db: Database, study: Study, annotator_id: int, lease_id: str, now: Opt
             raise QueueError(404, "no_such_task", "no such task")
         if lease.annotator_id != annotator_id:
             raise QueueError(403, "not_your_task", "this task belongs to another annotator")
+        if lease.review == "rejected":
+            raise _rejected()
         if not pg and lease.task_id is not None:
             task = s.execute(_TASK, {"task": lease.task_id}).first()
         own = s.execute(_OWN, {"annotator": annotator_id}).all() if lease.state == "submitted" else []
@@ -529,6 +546,18 @@ def review_annotation(db: Database, study_id: int, annotation_id: str, status: s
     return db.run(tx)
 
 
+def _release_leases(s, db: Database, annotator_id: int) -> int:
+    """End a (rejected) annotator's active leases; the tasks they held go back to the queue. Returns how many."""
+    n = 0
+    for lease in s.scalars(select(Lease).where(Lease.annotator_id == annotator_id, Lease.state == "active")).all():
+        task = s.get(Task, lease.task_id, **_locking(db)) if lease.task_id is not None else None
+        if task is not None and task.state == "leased" and task.lease_id == lease.id:
+            task.state, task.lease_id, task.lease_expires_at = "open", None, None
+        lease.state = "expired"
+        n += 1
+    return n
+
+
 def review_annotator(db: Database, study_id: int, annotator_hash: str, status: str) -> dict:
     """Apply a decision to all of an annotator's annotations; those that can't change (a rejected one whose slot
     was re-filled) are counted and left."""
@@ -539,19 +568,24 @@ def review_annotator(db: Database, study_id: int, annotator_hash: str, status: s
         raise QueueError(404, "no_such_annotator", "no such annotator")
 
     def tx(s) -> dict:
-        ann = s.scalar(select(Annotator).where(Annotator.study_id == study_id, Annotator.hash == annotator_hash))
+        q = select(Annotator).where(Annotator.study_id == study_id, Annotator.hash == annotator_hash)
+        ann = s.scalar(q if db.is_sqlite else q.with_for_update())  # PostgreSQL: the annotator first, as claims do
         if ann is None:
             raise QueueError(404, "no_such_annotator", "no such annotator")
-        changed, kept = 0, []
+        changed, changed_accepted, kept = 0, 0, []
         for a in s.scalars(select(Annotation).where(Annotation.annotator_id == ann.id)
                            .order_by(Annotation.created_at)).all():
             try:
                 if a.status != status:
+                    was = a.status
                     _set_status(s, db, a, status, now)
                     changed += 1
+                    changed_accepted += was == "accepted"
             except QueueError:
                 kept.append(a.id)
         ann.review = status
-        return {"annotator": annotator_hash, "status": status, "changed": changed, "kept": kept}
+        released = _release_leases(s, db, ann.id) if status == "rejected" else 0
+        return {"annotator": annotator_hash, "status": status, "changed": changed,
+                "changed_accepted": changed_accepted, "kept": kept, "released": released}
 
     return db.run(tx)

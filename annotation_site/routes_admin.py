@@ -8,7 +8,7 @@ from urllib.parse import quote
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from annotation_site import queue, review, security
@@ -55,8 +55,11 @@ class ReviewOut(BaseModel):
 class AnnotatorReviewOut(BaseModel):
     annotator: str
     status: str
-    changed: int
-    kept: list[str]
+    changed: int = Field(description="annotations whose status changed")
+    changed_accepted: int = Field(description="of them, accepted ones (now rejected or pending)")
+    kept: list[str] = Field(description="rejected annotations that stay so: their tasks were handed out again")
+    released: int = Field(description="tasks the annotator held that went back to the queue (a rejection: a "
+                                      "rejected annotator gets no more tasks)")
 
 
 @router.get("/api/v1/admin/studies", responses=ERRORS, tags=["admin"], summary="Progress of every study")
@@ -184,17 +187,30 @@ async def admin_review_annotation(study: str, annotation_id: str, request: Reque
 
 @router.post("/admin/studies/{study}/annotators/{annotator}/review", include_in_schema=False)
 async def admin_review_annotator(study: str, annotator: str, request: Request):
-    return await _review_form(request, study, queue.review_annotator, annotator)
+    return await _review_form(request, study, queue.review_annotator, annotator, confirm_accepted=True)
 
 
-async def _review_form(request: Request, study: str, review_fn, subject: str):
+async def _review_form(request: Request, study: str, review_fn, subject: str, confirm_accepted: bool = False):
     """The admin page's accept / reject form: ``review_fn(db, study id, subject, status)``, then back to the page
-    (and the filter and page it was on)."""
+    (and the filter and page it was on). ``confirm_accepted``: rejecting an annotator who has accepted annotations
+    asks first (a page saying how many it changes), until the form comes back with ``confirm=yes``."""
     form = await read_form(request)
-    admin_for_change(request, form.get("csrf_token"))
+    a = admin_for_change(request, form.get("csrf_token"))
     st = _study(request, study)
+    if confirm_accepted and form.get("status") == "rejected" and form.get("confirm") != "yes":
+        who = await in_thread(_annotator_row, request, st, subject)
+        if who is not None and who["accepted"]:
+            return render(request, "admin_confirm.html", study=st, who=who, back=_back(study, form),
+                          action=str(request.url.path), back_status=form.get("back_status", ""),
+                          back_page=form.get("back_page", ""), csrf=request.app.state.site.keys().csrf(a.csrf_scope))
     await in_thread(review_fn, request.app.state.site.db, st.id, subject, form.get("status", ""))
     return RedirectResponse(_back(study, form), status_code=303)
+
+
+def _annotator_row(request: Request, st: Study, annotator: str) -> Optional[dict]:
+    """The admin page's row of one annotator (by hash), None when there is none."""
+    with request.app.state.site.db.read() as s:
+        return next((r for r in review.annotators(s, st) if r["annotator"] == annotator), None)
 
 
 def _back(study: str, form: dict) -> str:

@@ -121,3 +121,11 @@ def test_gold_check():
     assert not qc.gold_failed(expect, "Put the mug on the table", 4, 9)
     assert qc.gold_failed(expect, "Put the mug on the shelf", 4, 9)
     assert qc.gold_failed(expect, "Put the mug on the table", 5, 9)
+
+
+def test_bidi_controls_are_flagged():
+    """Issue 25.9: a right-to-left override (U+202E) and its kin are flagged; plain right-to-left text is not."""
+    base = "Please carry the red mug on the desk to the kitchen table"
+    for c in ("\u202e", "\u202b", "\u2067", "\u200f", "\u061c"):
+        assert "bidi_control" in qc.local_flags(base + c + " now", 30, Q), hex(ord(c))
+    assert "bidi_control" not in qc.local_flags(base + " שולחן", 30, Q)

@@ -277,3 +277,33 @@ def test_heartbeat_renews_the_lease_within_its_bound(db_url, build):
         queue.renew(db, st, b.annotator_id, rb.lease.id, now=now + 154)
     assert e.value.code == "already_submitted" and e.value.extra["instruction"] == TEXT
     db.dispose()
+
+
+def test_a_rejected_annotator_gets_no_more_tasks(site):
+    """Issue 25.4: after "Reject" on a whole annotator, the same worker in a new session got tasks and submitted.
+    Now entering, claiming, renewing and submitting are 403 annotator_rejected; the task they held goes back to the
+    queue; the answer says how many accepted annotations the rejection changed. Accepting them again lifts it."""
+    keys, st = setup(site)
+    a = enter(site, keys, st, "bad")
+    ids = []
+    for i in range(3):
+        r = queue.claim(site, st, a.session_id, a.annotator_id)
+        ids.append(queue.submit(site, st, a.session_id, a.annotator_id, r.lease.id,
+                                Submission(f"bad-key-{i}", f"{TEXT} {i}"))[0].id)
+    queue.review_annotation(site, st.id, ids[0], "accepted")
+    held = queue.claim(site, st, a.session_id, a.annotator_id)
+    out = queue.review_annotator(site, st.id, a.annotator_hash, "rejected")
+    assert out["changed"] == 3 and out["changed_accepted"] == 1 and out["released"] == 1
+    with site.read() as s:
+        assert s.get(Task, held.lease.task_id).state == "open"
+    for call in (lambda: enter(site, keys, st, "bad", session="new"),
+                 lambda: queue.claim(site, st, a.session_id, a.annotator_id),
+                 lambda: queue.renew(site, st, a.annotator_id, held.lease.id),
+                 lambda: queue.submit(site, st, a.session_id, a.annotator_id, held.lease.id,
+                                      Submission("bad-key-9", TEXT))):
+        with pytest.raises(QueueError) as e:
+            call()
+        assert e.value.status == 403 and e.value.code == "annotator_rejected"
+    queue.review_annotator(site, st.id, a.annotator_hash, "accepted")
+    again = enter(site, keys, st, "bad", session="new")
+    assert not queue.claim(site, st, again.session_id, again.annotator_id).done

@@ -1,9 +1,10 @@
-"""Chromium (Playwright, Debian's build): what could lose a worker's text (issue 25).
+"""What a walk through the site as crowd workers and organisers found (issue 25), on one live server per database.
 
-One page session per database: two tabs of one worker on one task (the second text is not thrown away under a
-"Saved."), Ctrl+Enter with a candidate box focused, then a study with 3-second leases: the time left is shown,
-the page renews the reservation while the worker types (never past lease_max_seconds), and when the task is
-lost the text stays on the page and in the browser with a copy button, across a reload."""
+Chromium (Playwright, Debian's build), one page session per database: two tabs of one worker on one task (the
+second text is not thrown away under a "Saved."), Ctrl+Enter with a candidate box focused, then a study with
+3-second leases: the time left is shown, the page renews the reservation while the worker types (never past
+lease_max_seconds), and when the task is lost the text stays on the page and in the browser with a copy button,
+across a reload. Over HTTP: the plain form's answer to the same, a rejected annotator's refusal."""
 from __future__ import annotations
 
 import re
@@ -114,6 +115,26 @@ def test_two_tabs_lease_time_and_lost_text(live, browser, tmp_path, artifacts_di
     page.locator("#next-form button").click()
     page.wait_for_url(TASK_URL)
     assert f"ltrrie:task:{task_id}" not in page.evaluate(KEPT)  # the worker moved on: forgotten
+
+    # -- 25.5, 25.9 on /admin: a 950-character word wraps; a right-to-left override stays inside its text --------
+    api = httpx.Client(base_url=base)
+    who = api.post("/api/v1/sessions", json={"study": "s1", "platform": "api", "worker_id": "odd\u202eid"}).json()
+    auth = {"Authorization": "Bearer " + who["token"]}
+    odd = {"long": "Carry " + "x" * 950 + " to the table", "rtl": "Carry the \u202ecup on the left\u202c to the table"}
+    for i, text in enumerate(odd.values()):
+        t = api.post("/api/v1/tasks/claim", headers=auth).json()["task"]
+        assert api.post(f"/api/v1/tasks/{t['task_id']}/submit", headers=auth,
+                        json={"submission_key": f"odd-key-{i}", "instruction": text}).status_code == 201
+    admin = ctx.new_page()
+    admin.goto(base + "/admin")
+    admin.fill("#token", live[2])
+    admin.locator("button[type=submit]").click()
+    admin.goto(base + "/admin/studies/s1")
+    assert admin.evaluate("document.documentElement.scrollWidth") <= 1280
+    rtl = admin.locator("article.annotation", has_text="to the table").filter(has=admin.locator(".flag", has_text="bidi_control"))
+    assert rtl.count() == 1
+    assert rtl.locator(".instruction bdi").evaluate("e => getComputedStyle(e).unicodeBidi") == "isolate"
+    assert admin.locator("#annotators bdi", has_text="odd").evaluate("e => getComputedStyle(e).unicodeBidi") == "isolate"
     assert not errors, errors
     ctx.close()
     db.dispose()
@@ -137,3 +158,49 @@ def test_form_without_script_keeps_a_text_the_task_cannot_take(live):
     assert saved in r.text and "Take the &lt;b&gt;bottle&lt;/b&gt;" in r.text and 'id="kept"' in r.text
     r = c.post(task, data={"csrf_token": csrf, "instruction": saved, "submission_key": keys[1]})  # the same text
     assert r.status_code == 200 and "/task/" in str(r.url) and str(r.url) != task
+
+
+def _admin(base, token):
+    a = httpx.Client(base_url=base, timeout=20)
+    assert a.post("/admin/login", data={"token": token}).status_code == 303
+    return a, re.search(r'name="csrf_token" value="([^"]+)"', a.get("/admin").text).group(1)
+
+
+def test_a_rejected_annotator_is_asked_about_and_then_refused(live):
+    """Issue 25.4 on the admin page: rejecting an annotator with accepted work asks first, saying how many accepted
+    annotations it changes; afterwards the worker's entry link (a new session) is a 403 page saying so, and the
+    API refuses a claim; the row's Reject button works again while anything of theirs is pending."""
+    srv, url, token = live
+    w = httpx.Client(base_url=srv.url, timeout=20)
+    r = w.post("/api/v1/sessions", json={"study": "s1", "platform": "prolific", "worker_id": "to-reject",
+                                         "session": "one"})
+    worker = {"Authorization": "Bearer " + r.json()["token"]}
+    hash_ = r.json()["annotator"]
+    made = []
+    for i in range(2):
+        task = w.post("/api/v1/tasks/claim", headers=worker).json()["task"]
+        made.append(w.post(f"/api/v1/tasks/{task['task_id']}/submit", headers=worker,
+                           json={"submission_key": f"rej-key-{i}", "instruction": f"Carry the cup to the table {i}"}
+                           ).json()["annotation_id"])
+    admin, csrf = _admin(srv.url, token)
+    bearer = {"Authorization": "Bearer " + token}
+    assert admin.post(f"/api/v1/admin/studies/s1/annotations/{made[0]}/review", headers=bearer,
+                      json={"status": "accepted"}).status_code == 200
+    action = f"/admin/studies/s1/annotators/{hash_}/review"
+    r = admin.post(action, data={"csrf_token": csrf, "status": "rejected"})
+    assert r.status_code == 200 and "Reject this annotator?" in r.text and "<b>1</b> accepted annotation" in r.text
+    assert "1 pending" in r.text
+    with Database(url).read() as s:  # nothing changed yet
+        assert s.get(Annotation, made[0]).status == "accepted"
+    r = admin.post(action, data={"csrf_token": csrf, "status": "rejected", "confirm": "yes"})
+    assert r.status_code == 303
+    r = w.get("/s/s1?PROLIFIC_PID=to-reject&STUDY_ID=st&SESSION_ID=two", follow_redirects=True)
+    assert r.status_code == 403 and "not accepted" in r.text and "no more tasks" in r.text
+    r = w.post("/api/v1/tasks/claim", headers=worker)
+    assert r.status_code == 403 and r.json()["error"] == "annotator_rejected"
+    row = lambda: re.search(rf"<tr[^>]*>(?:(?!</tr>).)*{hash_}(?:(?!</tr>).)*</tr>",  # noqa: E731
+                            admin.get("/admin/studies/s1").text, re.S).group(0)
+    assert re.search(r'value="rejected" class="reject" disabled', row())
+    assert admin.post(f"/api/v1/admin/studies/s1/annotations/{made[1]}/review", headers=bearer,
+                      json={"status": "pending"}).status_code == 200
+    assert not re.search(r'value="rejected" class="reject" disabled', row())
