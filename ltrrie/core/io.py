@@ -51,12 +51,36 @@ def atomic_write_bytes(path, data: bytes) -> None:
         raise
 
 
+RENAME_EXCHANGE = 2  # linux/fs.h
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths in one step (Linux renameat2 RENAME_EXCHANGE); False where the system or the filesystem
+    cannot (then the caller renames twice)."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd = -100
+    return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), RENAME_EXCHANGE) == 0
+
+
 def replace_dir(tmp, final, park=None) -> Path:
-    """Put the finished folder ``tmp`` at ``final``: an existing ``final`` is renamed aside (into ``park``, default
-    beside it) first, then ``tmp`` is renamed in and the old one removed. A reader sees the old complete folder, then
-    (for an instant, if killed there: nothing) the new complete one, never a half-written one."""
+    """Put the finished folder ``tmp`` at ``final``. An existing ``final`` is swapped with ``tmp`` in one step where
+    the system can (Linux), so a reader (or a process killed at any instant) sees the old complete folder or the new
+    complete one, never none and never a half-written one; the old one is then removed. Elsewhere the old folder is
+    renamed aside first (into ``park``, default beside it) and :func:`restore_parked` puts it back if a kill came
+    between the two renames."""
     tmp, final = Path(tmp), Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
+    if final.exists() and _exchange(tmp, final):
+        shutil.rmtree(tmp, ignore_errors=True)
+        return final
     old = None
     if final.exists():
         old = Path(park or final.parent) / f".{final.name}.old-{uuid.uuid4().hex[:8]}"
@@ -65,6 +89,20 @@ def replace_dir(tmp, final, park=None) -> Path:
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+def restore_parked(final, park=None) -> bool:
+    """Where ``final`` is missing but a folder :func:`replace_dir` parked for it is there (a kill between its two
+    renames), rename it back; True if one was restored. Other parked copies of ``final`` are removed."""
+    final = Path(final)
+    parked = sorted(Path(park or final.parent).glob(f".{final.name}.old-*"), key=lambda p: p.stat().st_mtime)
+    restored = False
+    if parked and not final.exists():
+        os.replace(parked.pop(), final)
+        restored = True
+    for p in parked:
+        shutil.rmtree(p, ignore_errors=True)
+    return restored
 
 
 def link_tree(src, dst, skip=frozenset()) -> None:

@@ -146,7 +146,7 @@ def run_in_place(stage: str, func: str, args_of: Callable[[str], tuple], env_ids
     a stage that writes a folder of its own instead of the environment's (preview, no marker): it gets a fresh
     one beside that folder, as the argument equal to ``folder_of(env_id)``."""
     from ltrrie.core import layout
-    from ltrrie.core.io import replace_dir, write_json
+    from ltrrie.core.io import replace_dir, restore_parked, write_json
     from ltrrie.run import markers
 
     build = Path(build)
@@ -155,6 +155,8 @@ def run_in_place(stage: str, func: str, args_of: Callable[[str], tuple], env_ids
     prepared: dict[str, dict] = {}  # env -> its private copy (_prepare) and marker
     for env_id in env_ids:
         env = layout.env_dir(build, env_id)
+        final = env if folder_of is None else Path(folder_of(env_id))
+        restore_parked(final, park=(build if folder_of is None else final.parent) / layout.WORK_DIR)
         marker = (markers.read(env) or markers.adopt(env)) if env.is_dir() else None
         args = tuple(args_of(env_id))
         if marker is not None:
