@@ -26,6 +26,8 @@ from annotation_site.limits import FailureLimiter
 from annotation_site.middleware import BodyLimit, CatchAll, SecurityHeaders
 from annotation_site.queue import QueueError
 from annotation_site.site import Site
+from annotation_site.studies import lease_max_seconds
+from annotation_site.views import duration
 from annotation_site.web import error_response, wants_json
 
 HERE = Path(__file__).resolve().parent
@@ -63,6 +65,8 @@ def create_app(db: str | Database, limiter: Optional[FailureLimiter] = None) -> 
     app.state.site.keys()
     templates = Jinja2Templates(directory=str(HERE / "templates"))
     templates.env.globals["static_v"] = static_version()
+    templates.env.globals["lease_max_seconds"] = lease_max_seconds
+    templates.env.filters["duration"] = duration
     app.state.templates = templates
 
     def answer(request: Request, status: int, code: str, detail: str, extra: Optional[dict] = None,

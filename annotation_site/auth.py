@@ -49,7 +49,7 @@ def guard(request: Request, kind: str) -> None:
     """429 with Retry-After when this address has had too many failed ``kind`` credentials lately."""
     wait = site_of(request).limiter.retry_after(kind, client_address(request))
     if wait is not None:
-        raise AuthError(429, "too_many_failures", f"too many failed attempts from your address; try again in "
+        raise AuthError(429, "too_many_failures", f"There were too many failed attempts from your address; please try again in "
                                                   f"{wait} s", headers={"Retry-After": str(wait)})
 
 
@@ -84,7 +84,7 @@ def check_csrf(request: Request, scope: str, form_token: Optional[str] = None) -
     want = site_of(request).keys().csrf(scope)
     if not (isinstance(sent, str) and sent.isascii() and hmac.compare_digest(sent.encode(), want.encode())
             and same_origin(request)):
-        raise QueueError(403, "csrf", "this request did not come from the site's own page (missing or wrong CSRF "
+        raise QueueError(403, "csrf", "This request did not come from the site's own page (a missing or wrong CSRF "
                                       "token); reload the page and try again")
 
 
@@ -115,8 +115,8 @@ def current_worker(request: Request) -> Worker:
         if owner is not None:
             return Worker(sid, owner[0], site.study(owner[1]), via_cookie)
         failed(request, "worker")
-    raise AuthError(401, "bad_session", "no valid session: the token is missing, forged or expired; open your "
-                                        "study link again", clear_cookie=SESSION_COOKIE if via_cookie and token else None)
+    raise AuthError(401, "bad_session", "Your session has ended or this link is not complete. Please open "
+                                        "your study link again.", clear_cookie=SESSION_COOKIE if via_cookie and token else None)
 
 
 def worker_for_change(request: Request, form_token: Optional[str] = None) -> Worker:

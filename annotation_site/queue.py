@@ -76,17 +76,17 @@ def enter(db: Database, keys: Keys, study: Study, platform: str, platform_id: st
         raise QueueError(400, "bad_platform", f"unknown platform {platform!r}")
     if platform == "invite":
         if not invite_token:
-            raise QueueError(400, "missing_invite", "this entry link needs an invite token")
+            raise QueueError(400, "missing_invite", "This entry link needs an invite token.")
     elif cfg["entry"] == "invite":
-        raise QueueError(403, "invite_only", "this study is open by invite link only")
+        raise QueueError(403, "invite_only", "This study is open by invite link only. Please use the invite link you were sent.")
     for name, value in (("worker id", platform_id), ("session id", platform_session), ("invite", invite_token or "")):
         if not _printable(value):
-            raise QueueError(400, "bad_id", f"{name} must be at most 200 printable characters")
+            raise QueueError(400, "bad_id", f"The {name} in this link must be at most 200 printable characters.")
     for key, value in (params or {}).items():
         if not (_printable(key) and _printable(value)):
-            raise QueueError(400, "bad_param", "entry parameters must be at most 200 printable characters each")
+            raise QueueError(400, "bad_param", "The parameters of this link must be at most 200 printable characters each.")
     if platform != "invite" and not platform_id.strip():
-        raise QueueError(400, "missing_id", "the entry link carries no worker id")
+        raise QueueError(400, "missing_id", "This link is missing your participant id. Please open the study from the platform you came from.")
     now = time.time()
 
     def tx(s) -> Entry:
@@ -94,7 +94,7 @@ def enter(db: Database, keys: Keys, study: Study, platform: str, platform_id: st
             inv = s.scalar(select(Invite).where(Invite.token_hash == sha256_hex(invite_token),
                                                 Invite.study_id == study.id))
             if inv is None:
-                raise QueueError(403, "bad_invite", "this invite link is not valid for this study")
+                raise QueueError(403, "bad_invite", "This invite link is not valid for this study.")
             pid = f"invite-{inv.id}"
         else:
             pid = platform_id
@@ -304,9 +304,9 @@ def get_lease(db: Database, lease_id: str, annotator_id: int) -> tuple[Lease, Pa
     with db.read() as s:
         lease = s.get(Lease, lease_id) if is_id(lease_id) else None
         if lease is None:
-            raise QueueError(404, "no_such_task", "no such task")
+            raise QueueError(404, "no_such_task", "There is no such task.")
         if lease.annotator_id != annotator_id:
-            raise QueueError(403, "not_your_task", "this task belongs to another annotator")
+            raise QueueError(403, "not_your_task", "This task belongs to another participant.")
         return lease, s.get(Pair, lease.pair_id)
 
 
@@ -370,7 +370,7 @@ def submit(db: Database, study: Study, session_id: str, annotator_id: int, lease
     """Store the annotation of a task once. The same submission key again returns the stored annotation
     (``created`` False): a double click or a retry never makes a second one."""
     if not is_id(lease_id):
-        raise QueueError(404, "no_such_task", "no such task")
+        raise QueueError(404, "no_such_task", "There is no such task.")
     try:
         return _submit(db, study, session_id, annotator_id, lease_id, sub, now)
     except IntegrityError:  # the same key raced in twice at once (PostgreSQL): the other one is stored
@@ -388,16 +388,16 @@ def _submit_tx(s, db, study, annotator_id, lease_id, sub: Submission, now, cfg) 
     comparisons in one read), the study-wide duplicate check, then the insert and two updates."""
     now = time.time() if now is None else now
     if not (isinstance(lease_id, str) and len(lease_id) <= 64):
-        raise QueueError(404, "no_such_task", "no such task")
+        raise QueueError(404, "no_such_task", "There is no such task.")
     pg = not db.is_sqlite
     task = None
     if pg:  # the slot first (if the lease has one), then the lease
         task = s.execute(_TASK_OF_LEASE, {"lease": lease_id}).first()
     lease = s.execute(_LEASE_PAIRS[pg], {"lease": lease_id}).first()
     if lease is None or lease.study_id != study.id:
-        raise QueueError(404, "no_such_task", "no such task")
+        raise QueueError(404, "no_such_task", "There is no such task.")
     if lease.annotator_id != annotator_id:
-        raise QueueError(403, "not_your_task", "this task belongs to another annotator")
+        raise QueueError(403, "not_your_task", "This task belongs to another participant.")
     if lease.review == "rejected":
         raise _rejected()
     if not pg and lease.task_id is not None:
@@ -448,7 +448,7 @@ def _submit_tx(s, db, study, annotator_id, lease_id, sub: Submission, now, cfg) 
 def _already_submitted(stored) -> QueueError:
     """409: the task's annotation is stored already (from another tab or window of the worker): its text comes
     with the answer, so the page can show what was saved beside what was not."""
-    return QueueError(409, "already_submitted", "this task was already saved from another tab or window",
+    return QueueError(409, "already_submitted", "This task was already saved from another tab or window.",
                       annotation_id=stored.id, instruction=stored.instruction)
 
 
@@ -458,10 +458,10 @@ def _check_held(lease, task, own) -> None:
         stored = next((a for a in own if a.lease_id == lease.id), None)
         if stored is not None:
             raise _already_submitted(stored)
-        raise QueueError(409, "already_submitted", "this task was already saved")
+        raise QueueError(409, "already_submitted", "This task was already saved.")
     if lease.state != "active" or (task is not None and not (task.state == "leased" and task.lease_id == lease.id)):
-        raise QueueError(409, "lease_lost", "the time for this task ran out and it was given to someone else; "
-                                            "please take the next task")
+        raise QueueError(409, "lease_lost", "The time for this task ran out and it was given to someone else. "
+                                            "Please take the next task.")
 
 
 # -- renewing (the page's heartbeat while the worker types) ---------------------------------------------------
@@ -476,7 +476,7 @@ def renew(db: Database, study: Study, annotator_id: int, lease_id: str, now: Opt
     out is renewed as long as nobody took its task; one whose task went to someone else is 409 lease_lost, a
     saved one 409 already_submitted. ``renewed`` says whether the end moved."""
     if not is_id(lease_id):
-        raise QueueError(404, "no_such_task", "no such task")
+        raise QueueError(404, "no_such_task", "There is no such task.")
     cfg = merged_config(study.config)
     lease_s, max_s = float(cfg["lease_seconds"]), lease_max_seconds(cfg)
 
@@ -486,9 +486,9 @@ def renew(db: Database, study: Study, annotator_id: int, lease_id: str, now: Opt
         task = s.execute(_TASK_OF_LEASE, {"lease": lease_id}).first() if pg else None
         lease = s.execute(_LEASE_PAIRS[pg], {"lease": lease_id}).first()
         if lease is None or lease.study_id != study.id:
-            raise QueueError(404, "no_such_task", "no such task")
+            raise QueueError(404, "no_such_task", "There is no such task.")
         if lease.annotator_id != annotator_id:
-            raise QueueError(403, "not_your_task", "this task belongs to another annotator")
+            raise QueueError(403, "not_your_task", "This task belongs to another participant.")
         if lease.review == "rejected":
             raise _rejected()
         if not pg and lease.task_id is not None:

@@ -11,7 +11,7 @@ from sqlalchemy import func, select
 from annotation_site import qc
 from annotation_site.images import image_urls
 from annotation_site.models import Annotation, Annotator, Pair, Study, Task, WorkSession
-from annotation_site.studies import merged_config, study_counts
+from annotation_site.studies import lease_max_seconds, merged_config, study_counts
 
 _cache: dict[int, tuple[tuple, qc.StudyQC]] = {}
 _cache_lock = threading.Lock()
@@ -56,8 +56,9 @@ def overview(s, study: Study, now: Optional[float] = None) -> dict:
         "sessions_completed": s.scalar(select(func.count()).select_from(WorkSession).where(
             WorkSession.study_id == study.id, WorkSession.completed_at.is_not(None))) or 0,
         "progress": (counts["tasks"]["done"] / total_slots) if total_slots else 0.0,
-        "settings": {k: cfg[k] for k in ("lease_seconds", "tasks_per_session", "entry", "gold_every", "completion_code",
-                                         "completion_url")},
+        "settings": {**{k: cfg[k] for k in ("lease_seconds", "tasks_per_session", "entry", "gold_every",
+                                            "completion_code", "completion_url")},
+                     "lease_max_seconds": lease_max_seconds(cfg)},
         "qc_settings": cfg["qc"],
     }
 

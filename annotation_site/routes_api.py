@@ -171,7 +171,7 @@ def me(request: Request):
     w = current_worker(request)
     st = queue.session_state(request.app.state.site.db, w.study, w.session_id)
     if st is None:
-        raise QueueError(401, "bad_session", "no valid session: open your study link again")
+        raise QueueError(401, "bad_session", "Your session has ended. Please open your study link again.")
     done = st.completed_at is not None
     code, url = completion(w.study, st.params, st.completed, done)
     return {"annotator": st.annotator_hash, "study": w.study.name, "completed": st.completed, "quota": st.quota,

@@ -94,7 +94,7 @@ def instructions(study_name: str, request: Request):
 def _state(request: Request, w) -> queue.SessionState:
     st = queue.session_state(request.app.state.site.db, w.study, w.session_id)
     if st is None:  # the session row is gone (current_worker found it moments ago)
-        raise QueueError(401, "bad_session", "no valid session: open your study link again")
+        raise QueueError(401, "bad_session", "Your session has ended. Please open your study link again.")
     return st
 
 
@@ -140,7 +140,7 @@ def _state_page(request: Request, w, task_id: str, state: str, yours: str = "", 
 def _form_submit(request: Request, w, task_id: str, form: dict):
     key = form.get("submission_key", "")
     if not (8 <= len(key) <= 128) or not key.isascii() or not all(c.isalnum() or c in "_.:-" for c in key):
-        raise QueueError(422, "bad_key", "missing submission key; reload the page")
+        raise QueueError(422, "bad_key", "This form is missing its submission key. Please reload the page.")
     text = clean_instruction(form.get("instruction", ""), w.study)
     sub = Submission(key, text, form_index(form, "target_candidate"), form_box(form, "target_bbox"),
                      form_index(form, "receptacle_candidate"), form_box(form, "receptacle_bbox"))

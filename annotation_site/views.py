@@ -29,6 +29,17 @@ def task_view(study: Study, lease: Lease, pair: Pair, completed: int, quota: int
             "receptacle": side_view(pair, "receptacle")}
 
 
+def duration(seconds) -> str:
+    """A time span as the pages say it: "45 seconds", "1 minute", "15 minutes", "1.5 minutes"."""
+    s = float(seconds)
+    if s < 60:
+        n = round(s)
+        return f"{n} second{'' if n == 1 else 's'}"
+    m = round(s / 60, 1)
+    text = f"{m:g}"
+    return f"{text} minute{'' if text == '1' else 's'}"
+
+
 _PARAM = re.compile(r"\{(\w+)\}")
 
 

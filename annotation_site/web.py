@@ -92,22 +92,22 @@ CONTROL_OK = {"\n", "\t"}
 def clean_instruction(text, study: Study) -> str:
     """The instruction as stored: NFC, newlines normalised, trimmed; a clear 422 for what can't be stored."""
     if not isinstance(text, str):
-        raise QueueError(422, "bad_instruction", "the instruction must be text")
+        raise QueueError(422, "bad_instruction", "The instruction must be text.")
     try:
         text.encode("utf-8")
     except UnicodeEncodeError:
-        raise QueueError(422, "bad_instruction", "the instruction is not valid Unicode text") from None
+        raise QueueError(422, "bad_instruction", "The instruction is not valid Unicode text.") from None
     text = unicodedata.normalize("NFC", text.replace("\r\n", "\n").replace("\r", "\n")).strip()
     bad = next((c for c in text if unicodedata.category(c) == "Cc" and c not in CONTROL_OK), None)
     if bad is not None:
-        raise QueueError(422, "bad_instruction", f"the instruction contains a control character (U+{ord(bad):04X})")
+        raise QueueError(422, "bad_instruction", f"The instruction contains a control character (U+{ord(bad):04X}); please remove it.")
     cfg = merged_config(study.config)
     if len(text) < max(1, int(cfg["min_chars"])):
         raise QueueError(422, "empty_instruction" if not text else "short_instruction",
-                         "please write an instruction" if not text else
-                         f"the instruction must have at least {cfg['min_chars']} characters")
+                         "Please write an instruction." if not text else
+                         f"The instruction must have at least {cfg['min_chars']} characters.")
     if len(text) > int(cfg["max_chars"]):
-        raise QueueError(422, "long_instruction", f"the instruction is {len(text)} characters long; at most "
-                                                  f"{cfg['max_chars']} are accepted")
+        raise QueueError(422, "long_instruction", f"The instruction is {len(text)} characters long; at most "
+                                                  f"{cfg['max_chars']} are accepted.")
     return text
 

@@ -154,18 +154,32 @@
     function span(a, b) {
       return [Math.min(a[0], b[0]), Math.min(a[1], b[1]), Math.max(a[0], b[0]), Math.max(a[1], b[1])];
     }
-    var start = null, startClient = null, startCand = null, dragging = false;
+    // a mouse or pen drags a box at once; a finger only taps (a swipe scrolls the page) until "Draw a box"
+    var drawButton = fig.querySelector(".draw");
+    var drawMode = false;
+    function setDrawMode(on) {
+      drawMode = on;
+      fig.classList.toggle("draw-mode", on);
+      drawButton.setAttribute("aria-pressed", on ? "true" : "false");
+      drawButton.textContent = on ? "Cancel drawing" : "Draw a box";
+    }
+    drawButton.addEventListener("click", function () { setDrawMode(!drawMode); });
+    var start = null, startClient = null, startCand = null, dragging = false, tapOnly = false;
     svg.addEventListener("pointerdown", function (e) {
       if (e.button !== 0) return;
       start = toImage(e); startClient = [e.clientX, e.clientY];
       startCand = e.target.closest ? e.target.closest(".cand") : null;
       dragging = false;
+      tapOnly = e.pointerType === "touch" && !drawMode;
+      if (tapOnly) return;  // the browser may take it for a scroll (then pointercancel)
       try { svg.setPointerCapture(e.pointerId); } catch (err) { /* old browsers */ }
       e.preventDefault();
     });
     svg.addEventListener("pointermove", function (e) {
       if (!start) return;
-      if (!dragging && Math.hypot(e.clientX - startClient[0], e.clientY - startClient[1]) > 5) dragging = true;
+      var moved = Math.hypot(e.clientX - startClient[0], e.clientY - startClient[1]);
+      if (tapOnly) { if (moved > 10) start = null; return; }
+      if (!dragging && moved > 5) dragging = true;
       if (dragging) { setRect(drawing, span(start, toImage(e))); drawing.setAttribute("visibility", "visible"); }
     });
     function finish(e) {
@@ -173,7 +187,7 @@
       drawing.setAttribute("visibility", "hidden");
       if (dragging) {
         var b = span(start, toImage(e)).map(function (v) { return Math.round(v * 10) / 10; });
-        if (b[2] - b[0] >= 4 && b[3] - b[1] >= 4) apply({ bbox: b });
+        if (b[2] - b[0] >= 4 && b[3] - b[1] >= 4) { apply({ bbox: b }); setDrawMode(false); }
       } else if (startCand) {
         apply({ candidate: Number(startCand.dataset.index) });
       }
@@ -351,7 +365,7 @@
       if (resp && resp.status >= 400 && resp.status < 500 && resp.status !== 408 && resp.status !== 429) {
         var data = await readJSON(resp);
         if (data.error === "already_submitted" || data.error === "lease_lost") return refused(data);
-        show((data.detail || "The server refused this") + " (" + resp.status + ")", true);
+        show((data.detail || "The server refused this.") + " (error " + resp.status + ")", true);
         busy = false; button.disabled = false;
         return;
       }

@@ -22,6 +22,16 @@ TASK_URL = re.compile(r".*/task/[0-9a-f]{32}$")
 KEPT = "Object.keys(localStorage).filter(k => k.startsWith('ltrrie:task:'))"
 
 
+def _contrast(fg: str, bg: str) -> float:
+    """WCAG contrast ratio of two CSS rgb() colours."""
+    def lum(css):
+        r, g, b = (int(v) / 255 for v in re.findall(r"[\d.]+", css)[:3])
+        lin = [c / 12.92 if c <= 0.03928 else ((c + 0.055) / 1.055) ** 2.4 for c in (r, g, b)]
+        return 0.2126 * lin[0] + 0.7152 * lin[1] + 0.0722 * lin[2]
+    hi, lo = sorted((lum(fg), lum(bg)), reverse=True)
+    return (hi + 0.05) / (lo + 0.05)
+
+
 def _start(page, base, study, worker):
     page.goto(f"{base}/s/{study}?PROLIFIC_PID={worker}&STUDY_ID=st&SESSION_ID=se")
     page.locator("button.primary").click()
@@ -43,6 +53,10 @@ def test_two_tabs_lease_time_and_lost_text(live, browser, tmp_path, artifacts_di
 
     # -- 25.1: two tabs of one worker on one task ----------------------------------------------------------------
     _start(tab1, base, "s1", "two-tabs")
+    hint = tab1.locator("#submit .kbd-hint")  # 25.11: the hint is readable on the button (it was 1.24:1)
+    fg, bg = hint.evaluate("e => getComputedStyle(e).color"), tab1.locator("#submit").evaluate(
+        "e => getComputedStyle(e).backgroundColor")
+    assert hint.is_visible() and _contrast(fg, bg) >= 4.5, (fg, bg)
     tab2 = ctx.new_page()
     tab2.on("pageerror", lambda e: errors.append(str(e)))
     tab2.goto(f"{base}/s/s1?PROLIFIC_PID=two-tabs&STUDY_ID=st&SESSION_ID=se")
@@ -204,3 +218,82 @@ def test_a_rejected_annotator_is_asked_about_and_then_refused(live):
     assert admin.post(f"/api/v1/admin/studies/s1/annotations/{made[1]}/review", headers=bearer,
                       json={"status": "pending"}).status_code == 200
     assert not re.search(r'value="rejected" class="reject" disabled', row())
+
+
+def _swipe(page, x, y, dy, dx=0.0, steps=8):
+    """A finger swipe (Chrome DevTools touch events, as a phone sends them): from (x, y) by (dx, dy) pixels."""
+    cdp = page.context.new_cdp_session(page)
+    cdp.send("Input.dispatchTouchEvent", {"type": "touchStart", "touchPoints": [{"x": x, "y": y}]})
+    for i in range(1, steps + 1):
+        cdp.send("Input.dispatchTouchEvent", {"type": "touchMove",
+                                              "touchPoints": [{"x": x + dx * i / steps, "y": y + dy * i / steps}]})
+        page.wait_for_timeout(16)
+    cdp.send("Input.dispatchTouchEvent", {"type": "touchEnd", "touchPoints": []})
+    page.wait_for_timeout(150)
+    cdp.detach()
+
+
+def test_phone_swipe_scrolls_drawing_is_deliberate_words_follow_layout(live, browser):
+    """Issue 25.3 (and the phone half of 25.11) at 390x844 with touch: a swipe over a photo scrolls the page and
+    draws nothing; "Draw a box" then a drag draws one; a tap picks a candidate; the words say upper / lower photo
+    and tap, not left / right and hover; no Ctrl+Enter hint. The page only: one database is enough."""
+    srv, url, _ = live
+    if url.startswith("postgresql"):
+        import pytest
+
+        pytest.skip("the phone layout does not depend on the database: the SQLite run checks it")
+    ctx = browser.new_context(viewport={"width": 390, "height": 844}, has_touch=True, is_mobile=True,
+                              device_scale_factor=2)
+    page = ctx.new_page()
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(f"{srv.url}/s/s1?PROLIFIC_PID=phone&STUDY_ID=st&SESSION_ID=se")
+    words = page.locator("main").inner_text()
+    assert "in the upper one an object" in words and "on the left an object" not in words
+    assert "tap one of the dashed boxes" in words and "hover over the photo" not in words
+    page.locator("button.primary").tap()
+    page.wait_for_url(TASK_URL)
+    page.wait_for_load_state("networkidle")
+    lead = page.locator(".lead").inner_text()
+    assert "(upper photo)" in lead and "(left)" not in lead and "Hover" not in lead and "Tap" in lead
+    assert not page.locator("#submit .kbd-hint").is_visible()
+    target = page.locator("figure[data-side=target]")
+    box = target.locator("svg").bounding_box()
+    assert page.evaluate("document.documentElement.scrollHeight") > 844 + 60, "the page must be able to scroll"
+    _swipe(page, box["x"] + box["width"] / 2, box["y"] + box["height"] * 0.8, -250)
+    assert page.evaluate("window.scrollY") > 50, "a swipe over the photo did not scroll the page"
+    assert "reselected" not in (target.get_attribute("class") or "")
+    # a tap on a candidate box picks it
+    cand = target.locator("rect.cand").last
+    cand.scroll_into_view_if_needed()
+    c = cand.bounding_box()
+    page.touchscreen.tap(c["x"] + c["width"] / 2, c["y"] + c["height"] / 2)
+    assert "(your choice)" in target.locator(".choice").inner_text()
+    # drawing: deliberate ("Draw a box"), then a drag draws and the page stays where it is
+    receptacle = page.locator("figure[data-side=receptacle]")
+    receptacle.locator("button.draw").tap()
+    assert receptacle.locator("button.draw").get_attribute("aria-pressed") == "true"
+    r = receptacle.locator("svg").bounding_box()
+    before = page.evaluate("window.scrollY")
+    _swipe(page, r["x"] + r["width"] * 0.2, r["y"] + r["height"] * 0.2, r["height"] * 0.5, r["width"] * 0.4)
+    assert receptacle.locator(".choice").inner_text() == "your own box"
+    assert abs(page.evaluate("window.scrollY") - before) < 2
+    assert receptacle.locator("button.draw").get_attribute("aria-pressed") == "false"  # one box, then back
+    assert not errors, errors
+    ctx.close()
+
+
+def test_words_a_worker_reads(live, tmp_path):
+    """Issue 25.11: "reserved for you for 1 minute" (not "1 minutes"), and errors in plain sentences."""
+    srv, url, _ = live
+    db = Database(url)
+    studies.init_study(db, "oneminute", make_build(tmp_path / "b3", n_pairs=1), per_pair=1,
+                       settings={"lease_seconds": 60, "tasks_per_session": 1})
+    db.dispose()
+    c = httpx.Client(base_url=srv.url, follow_redirects=True, timeout=20)
+    page = c.get("/s/oneminute?PROLIFIC_PID=reader&STUDY_ID=st&SESSION_ID=se").text
+    assert "reserved for you for 1 minute, and for" in page and "up to 4 minutes" in page and "1 minutes" not in page
+    assert "up to 1 task;" in page
+    r = httpx.get(srv.url + "/s/s1/start")  # no session cookie
+    assert r.status_code == 401 and "Your session has ended or this link is not complete." in r.text
+    assert "forged" not in r.text
