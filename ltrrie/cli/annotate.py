@@ -205,7 +205,13 @@ def _invite(args) -> int:
         print(f"{base}/i/{t}")
     if args.platform_links:
         with db.read() as s:
-            name = studies.get_study(s, args.study).name
+            study = studies.get_study(s, args.study)
+            name, entry = study.name, studies.merged_config(study.config)["entry"]
+        if entry == "invite":
+            print(f"study {name!r} is invite-only: its Prolific and MTurk links would be refused (403), so none "
+                  f"are printed; open it to them with `ltrrie annotate init DB --study {name} --set entry=open`",
+                  file=sys.stderr)
+            return 0
         print(f"Prolific: {base}/s/{name}?PROLIFIC_PID={{{{%PROLIFIC_PID%}}}}&STUDY_ID={{{{%STUDY_ID%}}}}"
               f"&SESSION_ID={{{{%SESSION_ID%}}}}", file=sys.stderr)
         print(f"MTurk (ExternalQuestion): {base}/s/{name}", file=sys.stderr)

@@ -210,3 +210,20 @@ def test_export_counts_the_pending_of_its_study_without_gold(db_url, build, tmp_
     assert "4 annotations are still pending review" in capsys.readouterr().err
     assert main(["annotate", "export", db_url, "--out", out, "--include-gold", "--study", "s1"]) == 0
     assert "3 annotations are still pending review" in capsys.readouterr().err
+
+
+def test_invite_prints_no_platform_links_for_an_invite_only_study(tmp_path, build, capsys):
+    """Issue 25.8: an invite-only study's Prolific / MTurk links answer 403, so --platform-links prints none, and
+    says why; an open study's are printed."""
+    db = str(tmp_path / "i.db")
+    assert main(["annotate", "init", db, "--pairs", str(build), "--study", "closed", "--set", "entry=invite"]) == 0
+    assert main(["annotate", "init", db, "--pairs", str(build), "--study", "open"]) == 0
+    capsys.readouterr()
+    assert main(["annotate", "invite", db, "--study", "closed", "--platform-links"]) == 0
+    out, err = capsys.readouterr()
+    assert len(out.split()) == 1 and "/i/" in out
+    assert "Prolific: http" not in err and "MTurk (ExternalQuestion)" not in err
+    assert "invite-only" in err and "entry=open" in err
+    assert main(["annotate", "invite", db, "--study", "open", "--platform-links"]) == 0
+    err = capsys.readouterr().err
+    assert "Prolific: http" in err and "MTurk (ExternalQuestion): http" in err

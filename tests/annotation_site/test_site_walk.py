@@ -297,3 +297,18 @@ def test_words_a_worker_reads(live, tmp_path):
     r = httpx.get(srv.url + "/s/s1/start")  # no session cookie
     assert r.status_code == 401 and "Your session has ended or this link is not complete." in r.text
     assert "forged" not in r.text
+
+
+def test_admin_study_page_says_how_workers_enter_and_finish(live, tmp_path):
+    """Issue 25.12: the study page shows the completion URL (and code) and whether the study is invite-only."""
+    srv, url, token = live
+    db = Database(url)
+    studies.init_study(db, "closed", make_build(tmp_path / "b4", n_pairs=1), per_pair=1,
+                       settings={"entry": "invite", "completion_code": "C0DE42",
+                                 "completion_url": "https://app.prolific.com/submissions/complete?cc={code}"})
+    db.dispose()
+    admin, _ = _admin(srv.url, token)
+    html = admin.get("/admin/studies/closed").text
+    assert "invite links only" in html and "https://app.prolific.com/submissions/complete?cc={code}" in html
+    assert "C0DE42" in html
+    assert "open: Prolific and MTurk links" in admin.get("/admin/studies/s1").text
