@@ -6,6 +6,8 @@
   raises an :class:`~ltrrie.core.errors.InputError` naming the file or flag.
 - Command-line flags: :func:`add_flags` makes one flag per model field (name, type, choices, default and help text
   from the field), :func:`given` reads back the flags that were given, so the model fills in its own defaults.
+- Paths: a field marked ``json_schema_extra=PATH`` (or ``PATH_OR_ID``: a folder or a model id) names a file or
+  folder; :func:`path_fields` lists them, so a build config makes each relative one absolute by one rule.
 
 Values typed on the command line: JSON when they are JSON (``3``, ``0.5``, ``true``, ``null``, ``[1, 2]``), else a
 YAML flow list or mapping (``[cup, book]``), else the text as it is; a field that takes only text (``str``) gets the
@@ -23,6 +25,20 @@ from typing import Any, Iterable, Optional
 from pydantic import BaseModel, ValidationError
 
 from ltrrie.core.errors import InputError
+
+PATH = {"path": "file"}  # json_schema_extra of an option that names a file or folder
+PATH_OR_ID = {"path": "or_id"}  # ... or a name that is not a path where no such file is (a model id)
+
+
+def path_fields(model) -> dict[str, str]:
+    """The options of ``model`` (None: none) that name a file or folder: field name -> ``file`` or ``or_id``."""
+    out = {}
+    for name, info in (model.model_fields.items() if model is not None else ()):
+        extra = info.json_schema_extra
+        if isinstance(extra, dict) and extra.get("path") in ("file", "or_id"):
+            out[name] = extra["path"]
+    return out
+
 
 # -- KEY=VALUE -----------------------------------------------------------------------------------------------------
 

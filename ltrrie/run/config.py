@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from ltrrie.core.camera import Camera
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import read_yaml
-from ltrrie.core.options import apply_overrides, validate
+from ltrrie.core.options import apply_overrides, parse_assignments, path_fields, validate
 from ltrrie.synth.options import DemoHomes
 
 __all__ = ["BuildConfig", "apply_overrides", "canonical_hash", "load_config"]
@@ -132,19 +132,53 @@ def load_config(path, overrides: list[str] | None = None) -> BuildConfig:
         raise InputError(path, "the config must be a mapping of keys")
     data = apply_overrides(data, overrides or [], model=BuildConfig)
     cfg = validate(BuildConfig, data, path)
-    # Resolve relative scene roots against the config file's folder.
-    for s in cfg.scenes:
-        for key in ("root", "connectivity"):
-            if getattr(s, key) is None:
-                continue
-            p = Path(getattr(s, key)).expanduser()
-            if not p.is_absolute():
-                p = (path.parent / p).resolve()
-            setattr(s, key, str(p))
     from ltrrie.run.stages import validate_stage_options
 
     validate_stage_options(cfg, path)
+    given = parse_assignments(overrides or [], model=BuildConfig)
+    resolve_paths(cfg, path.parent, list(given))
     return cfg
+
+
+def resolve_paths(cfg: BuildConfig, config_dir: Path, given: list[str]) -> None:
+    """Make every relative path of ``cfg`` absolute by one rule: a value given on the command line (its key, or a
+    key above it, in ``given``: the ``--set`` keys) is relative to the current folder, one written in the config file
+    to the file's folder. The paths: scene roots and connectivity, robot paths and images, and the options of
+    ingesters and detectors marked as paths (:func:`ltrrie.core.options.path_fields`: stop files, COCO results,
+    REVERIE boxes, model folders)."""
+    cwd = Path.cwd()
+
+    def absolute(key: str, value, kind: str = "file"):
+        if not isinstance(value, str) or not value:
+            return value
+        p = Path(value).expanduser()
+        if p.is_absolute():
+            return str(p)
+        base = cwd if any(key == k or key.startswith(k + ".") for k in given) else config_dir
+        q = (base / p).resolve()
+        return value if kind == "or_id" and not q.exists() else str(q)
+
+    def options(key: str, values: Optional[dict], model) -> None:
+        for name, kind in path_fields(model).items():
+            if values is not None and name in values:
+                values[name] = absolute(f"{key}.{name}", values[name], kind)
+
+    for i, s in enumerate(cfg.scenes):
+        s.root = absolute(f"scenes.{i}.root", s.root)
+        s.connectivity = absolute(f"scenes.{i}.connectivity", s.connectivity)
+    from ltrrie.sources.robot import INGESTERS
+    from ltrrie.stages.detect import DETECTORS
+
+    for i, r in enumerate(cfg.robot):
+        r.path = (absolute(f"robot.{i}.path", r.path) if isinstance(r.path, str) else
+                  [absolute(f"robot.{i}.path.{k}", p) for k, p in enumerate(r.path)])
+        r.images = absolute(f"robot.{i}.images", r.images)
+        options(f"robot.{i}.options", r.options, INGESTERS.options_model(r.kind))
+    detector, unlabeled = cfg.detect.get("detector", "auto"), cfg.detect.get("unlabeled", "owlv2")
+    # detector auto: `options` go to the semantic detector (no paths) and, without unlabeled_options, the unlabeled one
+    options("detect.options", cfg.detect.get("options"),
+            DETECTORS.options_model(unlabeled if detector == "auto" else detector))
+    options("detect.unlabeled_options", cfg.detect.get("unlabeled_options"), DETECTORS.options_model(unlabeled))
 
 
 def canonical_hash(obj) -> str:

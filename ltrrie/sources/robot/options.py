@@ -7,6 +7,8 @@ from typing import Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from ltrrie.core.options import PATH
+
 
 class IngesterOptions(BaseModel):
     """An ingester's own settings (none here); each ingester's ``Options`` subclasses it."""
@@ -35,7 +37,7 @@ class McapIngestOptions(IngesterOptions):
                                    "last kept one ...")
     min_rotation: float = Field(15.0, ge=0, description="... or turned this much (degrees). 0 and 0 keep every sharp "
                                 "frame")
-    stops: Optional[str] = Field(None, description="keep only frames at these stop points: a file of JSON [{id, x, "
+    stops: Optional[str] = Field(None, json_schema_extra=PATH, description="keep only frames at these stop points: a file of JSON [{id, x, "
                                  "y, yaw_deg: [..]}] or lines 'x y [yaw_deg ...]' in the world frame")
     stop_radius: float = Field(0.3, gt=0, description="metres from a stop point")
     stop_yaw_tolerance: float = Field(10.0, gt=0, description="degrees from a stop's yaw")

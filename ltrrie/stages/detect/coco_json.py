@@ -22,14 +22,15 @@ from pydantic import Field
 from ltrrie.core import layout
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import read_json
+from ltrrie.core.options import PATH
 from ltrrie.core.records import Detection, Scene
 from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData
 
 
 class CocoJsonOptions(DetectorOptions):
-    results: str = Field(description="COCO results file (list) or COCO dataset file (dict)")
-    images: Optional[str] = Field(None, description="COCO file with the images and categories of the results")
-    mapping: Optional[str] = Field(None, description="JSON object: image file name -> view id")
+    results: str = Field(json_schema_extra=PATH, description="COCO results file (list) or COCO dataset file (dict)")
+    images: Optional[str] = Field(None, json_schema_extra=PATH, description="COCO file with the images and categories of the results")
+    mapping: Optional[str] = Field(None, json_schema_extra=PATH, description="JSON object: image file name -> view id")
     min_score: float = Field(0.0, ge=0, le=1)
 
 

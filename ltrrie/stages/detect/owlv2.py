@@ -15,14 +15,15 @@ import numpy as np
 from pydantic import Field
 
 from ltrrie.core.errors import LtrrieError, require
+from ltrrie.core.options import PATH, PATH_OR_ID
 from ltrrie.core.records import Detection, Scene
 from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData
 
 
 class Owlv2Options(DetectorOptions):
-    model: str = Field("google/owlv2-base-patch16-ensemble",
+    model: str = Field("google/owlv2-base-patch16-ensemble", json_schema_extra=PATH_OR_ID,
                        description="a local folder (save_pretrained layout) or a model id in the local HF cache")
-    cache_dir: Optional[str] = Field(None, description="HF cache folder (default: the usual one)")
+    cache_dir: Optional[str] = Field(None, json_schema_extra=PATH, description="HF cache folder (default: the usual one)")
     classes: Optional[list[str]] = Field(None, description="names to prompt (each mapped to the vocabulary); "
                                          "default: every vocabulary class")
     prompt: str = Field("a photo of a {}", description="prompt template; {} is the class name")

@@ -21,13 +21,14 @@ from typing import Optional
 from pydantic import Field
 
 from ltrrie.core.errors import InputError
+from ltrrie.core.options import PATH
 from ltrrie.core.records import Detection, Scene
 from ltrrie.sources.formats import skybox as sb
 from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData
 
 
 class ReverieOptions(DetectorOptions):
-    file: str = Field(description="REVERIE's BBoxes.json, a v1 <scan>_<viewpoint>.json, or a folder of them")
+    file: str = Field(json_schema_extra=PATH, description="REVERIE's BBoxes.json, a v1 <scan>_<viewpoint>.json, or a folder of them")
 
 
 def _load_json(path: Path):
