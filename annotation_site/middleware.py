@@ -2,6 +2,8 @@
 
 - ``SecurityHeaders``: CSP, nosniff, Referrer-Policy on every response (errors, 413s and last-resort 500s
   included) and ``Cache-Control: no-store`` on pages and API answers; a route that sets its own header keeps it.
+  Only the worker's pages (``FRAMED``) may be framed, by MTurk's sites (an ExternalQuestion HIT); everything else
+  says ``frame-ancestors 'none'`` and ``X-Frame-Options: DENY``.
 - ``CatchAll``: an exception no handler took becomes the site's 500 answer (JSON on the API, the error page
   elsewhere), logged with its traceback, and the keep-alive connection stays usable (an exception that reaches
   the server would make it drop the connection).
@@ -15,12 +17,16 @@ import logging
 from annotation_site.web import error_response
 
 MAX_BODY_BYTES = 64 * 1024
-CSP = ("default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; object-src 'none'; "
-       "base-uri 'self'; frame-ancestors 'self' https://*.mturk.com https://*.amazon.com")
+CSP_BASE = ("default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; object-src 'none'; "
+            "base-uri 'self'; ")
+# MTurk shows an ExternalQuestion HIT in a frame on its own sites: the pages of the worker's way through a study
+# (entry link, instructions, tasks, completion) may be framed there, nothing else anywhere
+FRAMED = ("/s/", "/task", "/next", "/done")
+CSP_FRAMED = CSP_BASE + "frame-ancestors 'self' https://*.mturk.com"
+CSP = CSP_BASE + "frame-ancestors 'none'"
 SECURITY_HEADERS = {
     "X-Content-Type-Options": "nosniff",
     "Referrer-Policy": "same-origin",
-    "Content-Security-Policy": CSP,
 }
 NO_STORE = ("/api/", "/task", "/admin", "/done", "/s/", "/i/", "/next", "/openapi.json")
 
@@ -36,7 +42,12 @@ class SecurityHeaders:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         extra = list(self.headers)
-        if scope.get("path", "").startswith(NO_STORE):
+        path = scope.get("path", "")
+        if path.startswith(FRAMED):
+            extra.append((b"content-security-policy", CSP_FRAMED.encode()))
+        else:
+            extra += [(b"content-security-policy", CSP.encode()), (b"x-frame-options", b"DENY")]
+        if path.startswith(NO_STORE):
             extra.append((b"cache-control", b"no-store"))
 
         async def send_with_headers(message):

@@ -3,17 +3,20 @@ when JavaScript is off), the completion page."""
 from __future__ import annotations
 
 import time
+from typing import Optional
 
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
+from sqlalchemy import select
 
 from annotation_site import queue
 from annotation_site.auth import check_csrf, current_worker, invite_study, is_https
+from annotation_site.models import Pair
 from annotation_site.queue import QueueError, Submission
 from annotation_site.security import SESSION_TTL_S, new_id
 from annotation_site.site import SESSION_COOKIE
 from annotation_site.studies import merged_config
-from annotation_site.views import completion, task_view
+from annotation_site.views import MTURK_PREVIEW, completion, mturk_submit, preview_pair, task_view
 from annotation_site.web import clean_instruction, form_box, form_index, in_thread, read_form, render
 
 router = APIRouter(include_in_schema=False)
@@ -50,15 +53,15 @@ def enter_study(study_name: str, request: Request):
     if study is None:
         raise QueueError(404, "no_such_study", "There is no such study. Please check the link you were given.")
     q = request.query_params
+    if q.get("assignmentId") == MTURK_PREVIEW:  # an MTurk worker looking at the HIT before accepting it
+        return render(request, "instructions.html", study=study, cfg=merged_config(study.config), preview=True,
+                      csrf="", resume=None, sample=_sample(request, study))
     if q.get("PROLIFIC_PID"):
         platform, pid, psession = "prolific", q["PROLIFIC_PID"], q.get("SESSION_ID", "")
         params = {k: q[k] for k in PROLIFIC if k in q}
     elif q.get("workerId"):
         platform, pid, psession = "mturk", q["workerId"], q.get("assignmentId", "")
         params = {k: q[k] for k in MTURK if k in q}
-    elif q.get("assignmentId") == "ASSIGNMENT_ID_NOT_AVAILABLE":
-        return render(request, "instructions.html", study=study, cfg=merged_config(study.config), preview=True,
-                      csrf="", resume=None)
     else:
         raise QueueError(400, "missing_id", "This link is missing your participant id. Please open the study from "
                                             "Prolific or MTurk, or use the invite link you were sent.")
@@ -66,6 +69,14 @@ def enter_study(study_name: str, request: Request):
     response = RedirectResponse(f"/s/{study.name}/start", status_code=303)
     _set_session(request, response, entry.session_id, framed=platform == "mturk")
     return response
+
+
+def _sample(request: Request, study) -> Optional[dict]:
+    """The study's first pair, as the MTurk preview shows it (None for a study without pairs)."""
+    with request.app.state.site.db.read() as s:
+        pair = s.scalar(select(Pair).where(Pair.study_id == study.id, Pair.is_gold.is_(False))
+                        .order_by(Pair.seq).limit(1))
+    return preview_pair(pair) if pair is not None else None
 
 
 @router.get("/i/{token}", response_class=HTMLResponse)
@@ -172,8 +183,9 @@ def done(request: Request):
         return RedirectResponse(f"/task/{st.active_lease}", status_code=303)
     finished = st.completed_at is not None
     code, url = completion(w.study, st.params, st.completed, finished)
-    if url:
+    mturk = mturk_submit(st.params) if finished and st.completed else None
+    if url and mturk is None:
         return RedirectResponse(url, status_code=303)
     return render(request, "done.html", study=w.study, code=code, completed=st.completed, quota=st.quota,
-                  finished=finished, no_tasks=request.query_params.get("r") == "no_tasks",
+                  finished=finished, no_tasks=request.query_params.get("r") == "no_tasks", mturk=mturk,
                   csrf=site.keys().csrf(w.csrf_scope))

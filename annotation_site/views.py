@@ -54,3 +54,30 @@ def completion(study: Study, params: dict, completed: int, done: bool) -> tuple[
         values = {**{k: str(v) for k, v in (params or {}).items()}, "code": code or ""}
         url = _PARAM.sub(lambda m: quote(values.get(m.group(1), ""), safe=""), url)
     return code, url
+
+
+# where MTurk's ExternalQuestion HITs are answered (the turkSubmitTo it appends to the entry link): the worker site
+# and its sandbox; the completion page posts the assignment back to {turkSubmitTo}/mturk/externalSubmit
+MTURK_SUBMIT_TO = ("https://www.mturk.com", "https://workersandbox.mturk.com")
+MTURK_PREVIEW = "ASSIGNMENT_ID_NOT_AVAILABLE"
+
+
+def mturk_submit(params: dict) -> Optional[tuple[str, str]]:
+    """(form action, assignmentId) of a session entered from an MTurk HIT (``assignmentId`` and ``turkSubmitTo``
+    in its entry link, turkSubmitTo one of MTurk's own sites); None otherwise."""
+    assignment = str((params or {}).get("assignmentId") or "")
+    to = str((params or {}).get("turkSubmitTo") or "").rstrip("/")
+    if not assignment or assignment == MTURK_PREVIEW or to not in MTURK_SUBMIT_TO:
+        return None
+    return f"{to}/mturk/externalSubmit", assignment
+
+
+def preview_pair(pair: Pair) -> dict:
+    """What an MTurk preview shows of a task: both images with their boxes, nothing to type into."""
+    out = {}
+    for side in ("target", "receptacle"):
+        d = pair.data[side]
+        out[side] = {"url": image_urls(pair, side, 640)[0], "width": d["width"], "height": d["height"],
+                     "bbox": d["bbox"]}
+    return out
+

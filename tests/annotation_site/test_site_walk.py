@@ -312,3 +312,45 @@ def test_admin_study_page_says_how_workers_enter_and_finish(live, tmp_path):
     assert "invite links only" in html and "https://app.prolific.com/submissions/complete?cc={code}" in html
     assert "C0DE42" in html
     assert "open: Prolific and MTurk links" in admin.get("/admin/studies/s1").text
+
+
+def test_mturk_external_question(live, tmp_path):
+    """Issue 25.10: in an MTurk HIT (ExternalQuestion) the completion page posts the assignment back to
+    {turkSubmitTo}/mturk/externalSubmit (MTurk's own sites only); the preview (ASSIGNMENT_ID_NOT_AVAILABLE) shows a
+    task without taking input or starting a session; only the worker's pages may be framed, by MTurk."""
+    srv, url, _ = live
+    db = Database(url)
+    studies.init_study(db, "hit", make_build(tmp_path / "b5", n_pairs=3), per_pair=1,
+                       settings={"tasks_per_session": 1, "completion_code": "HITC0DE", "qc.min_seconds": 0,
+                                 "completion_url": "https://app.prolific.com/submissions/complete?cc={code}"})
+    db.dispose()
+
+    def finish(worker, submit_to):
+        c = httpx.Client(base_url=srv.url, follow_redirects=True, timeout=20)
+        r = c.get(f"/s/hit?workerId={worker}&assignmentId=ASG-{worker}&hitId=HIT1&turkSubmitTo={submit_to}")
+        assert "frame-ancestors 'self' https://*.mturk.com" in r.headers["content-security-policy"]
+        csrf = re.search(r'name="csrf_token" value="([^"]+)"', r.text).group(1)
+        task = c.post("/next", data={"csrf_token": csrf})
+        key = re.search(r'name="submission_key" value="([^"]+)"', task.text).group(1)
+        r = c.post(str(task.url), data={"csrf_token": csrf, "submission_key": key,
+                                         "instruction": "Carry the cup on the left to the table on the right"},
+                   follow_redirects=False)
+        assert r.status_code == 303 and r.headers["location"] == "/done"
+        return c.get("/done", follow_redirects=False)
+
+    done = finish("W1", "https://workersandbox.mturk.com/")
+    form = re.search(r'<form method="post" action="([^"]+)" id="mturk-form">(.*?)</form>', done.text, re.S)
+    assert form and form.group(1) == "https://workersandbox.mturk.com/mturk/externalSubmit"
+    assert 'name="assignmentId" value="ASG-W1"' in form.group(2) and 'value="HITC0DE"' in form.group(2)
+    other = finish("W2", "https://evil.example/")  # not MTurk: no form posting there, the usual redirect
+    assert other.status_code == 303 and "mturk-form" not in other.text
+    assert other.headers["location"] == "https://app.prolific.com/submissions/complete?cc=HITC0DE"
+
+    preview = httpx.get(srv.url + "/s/hit?assignmentId=ASSIGNMENT_ID_NOT_AVAILABLE&hitId=HIT1&workerId=W3")
+    assert preview.status_code == 200 and "This is a preview" in preview.text and 'id="preview-pair"' in preview.text
+    assert "set-cookie" not in preview.headers and "<textarea" not in preview.text and "/next" not in preview.text
+    img = re.search(r'<image href="(/img/[^"]+)"', preview.text).group(1)
+    assert httpx.get(srv.url + img).status_code == 200
+    admin = httpx.get(srv.url + "/admin")
+    assert "frame-ancestors 'none'" in admin.headers["content-security-policy"]
+    assert admin.headers["x-frame-options"] == "DENY"
