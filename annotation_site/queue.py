@@ -389,19 +389,7 @@ def _submit_tx(s, db, study, annotator_id, lease_id, sub: Submission, now, cfg) 
     now = time.time() if now is None else now
     if not (isinstance(lease_id, str) and len(lease_id) <= 64):
         raise QueueError(404, "no_such_task", "There is no such task.")
-    pg = not db.is_sqlite
-    task = None
-    if pg:  # the slot first (if the lease has one), then the lease
-        task = s.execute(_TASK_OF_LEASE, {"lease": lease_id}).first()
-    lease = s.execute(_LEASE_PAIRS[pg], {"lease": lease_id}).first()
-    if lease is None or lease.study_id != study.id:
-        raise QueueError(404, "no_such_task", "There is no such task.")
-    if lease.annotator_id != annotator_id:
-        raise QueueError(403, "not_your_task", "This task belongs to another participant.")
-    if lease.review == "rejected":
-        raise _rejected()
-    if not pg and lease.task_id is not None:
-        task = s.execute(_TASK, {"task": lease.task_id}).first()
+    lease, task = _lease_and_slot(s, db, study, annotator_id, lease_id)
     own = s.execute(_OWN, {"annotator": annotator_id}).all()
     existing = next((a for a in own if a.submission_key == sub.submission_key), None)
     if existing is not None:
@@ -445,6 +433,24 @@ def _submit_tx(s, db, study, annotator_id, lease_id, sub: Submission, now, cfg) 
     return Annotation(**values), True
 
 
+def _lease_and_slot(s, db: Database, study: Study, annotator_id: int, lease_id: str):
+    """(the lease with its pair, its slot or None) of this annotator's task, for a submit or a renewal: 404 when
+    there is no such task in the study, 403 when it is another's or the annotator was rejected. PostgreSQL: the
+    slot is locked first, then the lease (the one order every transaction here uses)."""
+    pg = not db.is_sqlite
+    task = s.execute(_TASK_OF_LEASE, {"lease": lease_id}).first() if pg else None
+    lease = s.execute(_LEASE_PAIRS[pg], {"lease": lease_id}).first()
+    if lease is None or lease.study_id != study.id:
+        raise QueueError(404, "no_such_task", "There is no such task.")
+    if lease.annotator_id != annotator_id:
+        raise QueueError(403, "not_your_task", "This task belongs to another participant.")
+    if lease.review == "rejected":
+        raise _rejected()
+    if not pg and lease.task_id is not None:
+        task = s.execute(_TASK, {"task": lease.task_id}).first()
+    return lease, task
+
+
 def _already_submitted(stored) -> QueueError:
     """409: the task's annotation is stored already (from another tab or window of the worker): its text comes
     with the answer, so the page can show what was saved beside what was not."""
@@ -482,17 +488,7 @@ def renew(db: Database, study: Study, annotator_id: int, lease_id: str, now: Opt
 
     def tx(s) -> dict:
         t = time.time() if now is None else now
-        pg = not db.is_sqlite
-        task = s.execute(_TASK_OF_LEASE, {"lease": lease_id}).first() if pg else None
-        lease = s.execute(_LEASE_PAIRS[pg], {"lease": lease_id}).first()
-        if lease is None or lease.study_id != study.id:
-            raise QueueError(404, "no_such_task", "There is no such task.")
-        if lease.annotator_id != annotator_id:
-            raise QueueError(403, "not_your_task", "This task belongs to another participant.")
-        if lease.review == "rejected":
-            raise _rejected()
-        if not pg and lease.task_id is not None:
-            task = s.execute(_TASK, {"task": lease.task_id}).first()
+        lease, task = _lease_and_slot(s, db, study, annotator_id, lease_id)
         own = s.execute(_OWN, {"annotator": annotator_id}).all() if lease.state == "submitted" else []
         _check_held(lease, task, own)
         bound = lease.created_at + max_s
