@@ -1,6 +1,7 @@
 """The build runner end to end on real demo homes: resume, partial reruns, worker-count independence, a bad scene.
-Nothing is mocked: demo homes in the real HM3D/MP3D formats, the real stages. (A real SIGKILL and Ray:
-test_build_resume.py, a file of its own so that the two run on two workers.)"""
+Nothing is mocked: demo homes in the real HM3D/MP3D formats, the real stages. (A real SIGKILL of the build:
+test_build_resume.py, a file of its own so that the two run on two workers; Ray: test_build_ray.py; a killed worker
+and a full disk: test_build_faults.py.)"""
 import json
 import shutil
 from pathlib import Path

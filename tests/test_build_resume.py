@@ -1,13 +1,12 @@
-"""The build runner against a clean run of the same demo homes: a real SIGKILL in the middle of a build, then a
-resume, and the Ray executor, give what the clean run gave. Nothing is mocked."""
-import os
+"""The build runner against a clean run of the same demo homes: a real SIGKILL of the whole build in the middle,
+then a resume, gives what the clean run gave. Nothing is mocked. (The Ray executor: test_build_ray.py; a killed
+worker and a full disk: test_build_faults.py.)"""
 import signal
 import subprocess
 import sys
 import time
 
 from test_build import FAST, ROOT, build, clean_build  # noqa: F401  (clean_build is a fixture)
-from ltrrie.cli import main
 
 
 def test_kill_and_resume_equals_clean_run(clean_build, tmp_path):
@@ -31,13 +30,3 @@ def test_kill_and_resume_equals_clean_run(clean_build, tmp_path):
         b_env = out / "scenes" / env.name
         b = sorted(p.relative_to(b_env).as_posix() for p in b_env.rglob("*") if p.is_file() and p.name != ".ltrrie-done.json")
         assert a == b
-
-
-def test_ray_executor_gives_the_same_pairs(clean_build, tmp_path):
-    import ray  # noqa: F401  (the ray extra is installed by `make test`)
-    out = tmp_path / "ray"
-    os.environ.setdefault("RAY_DISABLE_USAGE_STATS", "1")
-    args = ["--executor", "ray"]
-    assert main(["build", str(ROOT / "pipelines/demo.yaml"), "--out", str(out), "--quiet", "--workers", "2", *args,
-                 *sum((["--set", s] for s in FAST), [])]) == 0
-    assert (out / "pairs.jsonl").read_bytes() == (clean_build / "pairs.jsonl").read_bytes()

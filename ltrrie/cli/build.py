@@ -55,6 +55,8 @@ def run(args) -> int:
     out = Path(args.out)
     print(f"{sum(r.get('status') == 'ok' for r in rr.results)} environments ok, {len(rr.failed)} failed; "
           f"pairs: {out / 'pairs.jsonl'}; report: {out / 'report.html'}")
+    for note in rr.notes:  # a full disk: where, and how to resume
+        print(note, file=sys.stderr)
     if not rr.results and not rr.failed:
         print(f"{args.config}: no environments: the config has no `scenes:`, `robot:` or `demo:` entry (e.g. --set "
               f"scenes.0.root=DIR)" if not (cfg.scenes or cfg.robot or cfg.demo) else

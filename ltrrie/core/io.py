@@ -11,6 +11,7 @@ from typing import Iterable, Iterator, Optional, TypeVar
 
 from pydantic import BaseModel, ValidationError
 
+from ltrrie.core.disk import as_disk_full
 from ltrrie.core.errors import InputError
 from ltrrie.core.options import format_errors
 
@@ -32,7 +33,8 @@ def default_file_mode() -> int:
 
 
 def atomic_write_bytes(path, data: bytes) -> None:
-    """Write to a temporary file in the same folder, fsync, then rename over ``path``."""
+    """Write to a temporary file in the same folder, fsync, then rename over ``path``; a full disk is a
+    :class:`~ltrrie.core.disk.DiskFull` naming the folder and its free space."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -43,11 +45,14 @@ def atomic_write_bytes(path, data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        full = as_disk_full(e, path.parent)  # a write into an open file names no file: name the folder
+        if full is not None and full is not e:
+            raise full from e
         raise
 
 

@@ -38,6 +38,15 @@ class BuildDisplay:
         self._event("start", env_id=task["env_id"], first_stage=task["first_stage"])
         self._update()
 
+    def retried(self, task, info):
+        """A task's worker was lost; it runs again after ``info['delay_s']`` (the executor's Retry)."""
+        self.running.discard(task["env_id"])
+        self._event("retry", env_id=task["env_id"], **info)
+        if not self.quiet:
+            self.console.print(f"{task['env_id']}: worker lost ({info['lost']}); it runs again in "
+                               f"{info['delay_s']:g} s (run {info['attempt']} of {info['attempts']})")
+        self._update()
+
     def done(self, result):
         self.running.discard(result["env_id"])
         if result.get("skipped"):
@@ -83,7 +92,8 @@ def summary_table(rr) -> Table:
         c = r.get("counts") or {}
         status = "up to date" if r.get("skipped") else r.get("status")
         if r.get("status") == "error":
-            status = f"[red]error in {r.get('stage')}[/red]: {r.get('error', '')[:80]}"
+            error = r.get("error", "") if r.get("disk_full") else r.get("error", "")[:80]  # the folder, whole
+            status = f"[red]error in {r.get('stage')}[/red]: {error}"
         t.add_row(r["env_id"], status, *(str(c.get(k, "")) for k in ("floors", "viewpoints", "views", "detections")),
                   str(sum((c.get("dropped") or {}).values())) if c else "", str(c.get("pairs", "")),
                   str(r.get("seconds", "")), str(r.get("peak_rss_mb", "")))

@@ -16,6 +16,7 @@ import traceback
 from pathlib import Path
 
 from ltrrie.core import layout
+from ltrrie.core.disk import DiskFull, as_disk_full
 from ltrrie.core.io import iter_jsonl, link_tree, write_json
 from ltrrie.run.markers import MARKER
 from ltrrie.run.stages import clear_outputs, ingested, stages_for
@@ -143,8 +144,19 @@ def run_env_task(task: dict) -> dict:
             raise
         tb = traceback.format_exc(limit=6)
         kind = "out of memory" if isinstance(e, MemoryError) else type(e).__name__
+        full = disk_full_fields(e, tmp_env, tmp_build, build)
         return {"env_id": env_id, "status": "error", "stage": current, "error": f"{kind}: {e}", "traceback": tb,
-                "seconds": round(time.time() - t_start, 3), "peak_rss_mb": peak_rss_mb(), "tmp_env": str(tmp_env)}
+                "seconds": round(time.time() - t_start, 3), "peak_rss_mb": peak_rss_mb(), "tmp_env": str(tmp_env),
+                **full}
+
+
+def disk_full_fields(e: BaseException, folder: Path, tmp_build: Path, build: Path) -> dict:
+    """For an error a full disk caused: ``error`` (the folder, named where it will be, not in the private copy,
+    and its free space) and ``disk_full`` (``folder``, ``free_bytes``); else nothing."""
+    full = as_disk_full(e, folder)
+    if full is None:
+        return {}
+    return DiskFull(full.folder.replace(str(tmp_build), str(build), 1), full.free).fields()
 
 
 def _resolved(stages, name: str, options: dict):
