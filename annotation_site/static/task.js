@@ -304,7 +304,7 @@
     timeEl.textContent = left > 0 ? clock(left) + " left" : "Time is up";
     timeEl.classList.toggle("warn", left < warnMs);
     if (!busy && !renewing && canRenew && left < leaseMs / 2 && lastActivity > lastRenewal
-        && Date.now() - lastTry > 3000) {
+        && Date.now() - lastTry > Math.min(3000, leaseMs / 4)) {  // a failed try is retried, not hammered
       renew();
     }
     var kind = left <= 0 ? "up" : left < warnMs ? "soon" : "";

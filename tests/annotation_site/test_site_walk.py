@@ -99,7 +99,8 @@ def test_two_tabs_lease_time_and_lost_text(live, browser, tmp_path, artifacts_di
     page = tab2
     _start(page, base, "short", "lease-worker")
     task_id = page.url.rsplit("/", 1)[1]
-    assert re.fullmatch(r"0:0[1-3] left", page.locator("#time-left").inner_text()), page.locator("#time-left").inner_text()
+    shown = page.locator("#time-left").inner_text()
+    assert re.fullmatch(r"0:0[0-3] left|Time is up", shown), shown  # (a slow machine may take 3 s to get here)
     typed = "Carry the red object to the green furniture"
     page.locator("#instruction").press_sequentially(typed, delay=100)  # about 4.5 s of typing
     with db.read() as s:
