@@ -96,3 +96,58 @@ def test_jpeg_bytes_re_encodes_an_image_that_is_not_a_jpeg(tmp_path):
     out = codec.jpeg_bytes(tmp_path / "p.jpg")
     assert out[:2] == b"\xff\xd8"
     assert np.abs(cv2.imdecode(np.frombuffer(out, np.uint8), cv2.IMREAD_COLOR).astype(int) - img).max() < 8
+
+
+def test_arrays_just_written_are_read_from_memory_while_the_file_is_unchanged(tmp_path, monkeypatch):
+    """The writer's memory (views.MEMO): a reader gets the arrays the file holds without decoding it, a copy each
+    time; once the file changes (or for a file the writer did not write) it reads the file."""
+    monkeypatch.setattr(codec, "_memo", None)  # a fresh memory of the default size
+    rng = np.random.default_rng(1)
+    rgb = np.zeros((4, 6, 3), np.uint8)
+    depth = rng.uniform(0.5, 3, (4, 6))
+    for name, ids in (("small", rng.integers(0, 300, (4, 6))), ("big", rng.integers(65530, 65545, (4, 6)))):
+        fields = codec.write_view_files(tmp_path / name, "v0", rgb, depth, ids)
+        m = codec.memo()
+        hits = m.hits
+        depth_path, ids_path = tmp_path / name / fields["depth"], tmp_path / name / fields["instances"]
+        got_ids = codec.read_instances(ids_path, fields["instances_encoding"])
+        got_mm = codec.read_depth_mm(depth_path)
+        assert m.hits == hits + 2
+        # what the file decodes to, dtype included
+        codec.memo().clear()
+        assert got_ids.dtype == codec.read_instances(ids_path, fields["instances_encoding"]).dtype
+        assert (got_ids == codec.read_instances(ids_path, fields["instances_encoding"])).all()
+        assert got_mm.dtype == np.uint16 and (got_mm == codec.read_depth_mm(depth_path)).all()
+    # a copy: changing what was returned changes nothing for the next reader
+    fields = codec.write_view_files(tmp_path / "c", "v0", rgb, depth, np.full((4, 6), 5))
+    path = tmp_path / "c" / fields["instances"]
+    codec.read_instances(path)[:] = 9
+    assert (codec.read_instances(path) == 5).all()
+    # the file replaced by other bytes (another inode, size or mtime): read from the file
+    data, _ = codec.encode_instances(np.full((4, 6), 7))
+    tmp = path.with_name("other.png")
+    tmp.write_bytes(data)
+    tmp.replace(path)
+    hits = codec.memo().hits
+    assert (codec.read_instances(path) == 7).all() and codec.memo().hits == hits
+    # the wrong encoding is still the error the file gives
+    with pytest.raises(InputError, match="rgb24 needs an 8-bit 3-channel PNG"):
+        codec.read_instances(tmp_path / "small" / "instances" / "v0.png", "rgb24")
+
+
+def test_the_memory_is_bounded_in_bytes_and_can_be_turned_off(tmp_path, monkeypatch):
+    monkeypatch.setenv("LTRRIE_VIEW_MEMO_MB", str(3 * 4 * 6 * 2 / 2**20))  # three 4x6 uint16 arrays
+    monkeypatch.setattr(codec, "_memo", None)
+    rgb = np.zeros((4, 6, 3), np.uint8)
+    for i in range(4):
+        codec.write_view_files(tmp_path, f"v{i}", rgb, np.ones((4, 6)), np.full((4, 6), i))
+    m = codec.memo()
+    assert len(m) == 3 and m.nbytes <= m.max_bytes  # the oldest (v0's depth) went first
+    hits = m.hits
+    codec.read_depth_mm(tmp_path / "depth" / "v0.png")
+    assert m.hits == hits and (codec.read_instances(tmp_path / "instances" / "v3.png") == 3).all()
+    assert m.hits == hits + 1
+    monkeypatch.setenv("LTRRIE_VIEW_MEMO_MB", "0")
+    monkeypatch.setattr(codec, "_memo", None)
+    codec.write_view_files(tmp_path, "v9", rgb, np.ones((4, 6)), np.full((4, 6), 9))
+    assert len(codec.memo()) == 0 and (codec.read_instances(tmp_path / "instances" / "v9.png") == 9).all()

@@ -10,9 +10,16 @@ reader (detectors, filters, preview, the exporters) goes through it.
   without one is read as ``uint16``).
 
 A file that is missing, unreadable or of the wrong kind is an :class:`~ltrrie.core.errors.InputError` naming it.
+
+The writer keeps the depth and id arrays it has just written in a process-local memory (:data:`MEMO`, bounded in
+bytes: ``$LTRRIE_VIEW_MEMO_MB``, default 512, or a tenth of the process's address-space limit where one is set; 0
+turns it off), and the readers return a copy of them while the file still has the path, size, mtime and inode it
+was written with: when render, detect and filter run in one worker, the detector and the filters get the arrays
+without decoding the PNGs again. Any other file is read from disk as before; what is read is the same either way.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -23,6 +30,7 @@ from ltrrie.core import layout
 from ltrrie.core.errors import InputError
 from ltrrie.core.frames import DEPTH_SCALE_MM
 from ltrrie.core.io import atomic_write_bytes
+from ltrrie.core.memo import FileMemo
 from ltrrie.core.records import View
 
 UINT16 = "uint16"
@@ -81,17 +89,24 @@ def encode_depth(depth_m: np.ndarray) -> bytes:
 
 def encode_instances(ids: np.ndarray) -> tuple[bytes, str]:
     """(H, W) instance ids -> (PNG bytes, encoding): ``uint16`` while every id fits, else ``rgb24``."""
+    data, enc, _ = _encode_instances(ids)
+    return data, enc
+
+
+def _encode_instances(ids: np.ndarray) -> tuple[bytes, str, np.ndarray]:
+    """(PNG bytes, encoding, the array :func:`read_instances` gives back for them)."""
     ids = np.asarray(ids)
     top = int(ids.max()) if ids.size else 0
     if ids.size and int(ids.min()) < 0:
         raise ValueError(f"instance ids must not be negative (min {int(ids.min())})")
     if top <= 0xFFFF:
-        return _png(ids.astype(np.uint16)), UINT16
+        stored = ids.astype(np.uint16)
+        return _png(stored), UINT16, stored
     if top > MAX_INSTANCE_ID:
         raise ValueError(f"instance ids above {MAX_INSTANCE_ID} cannot be stored (max {top})")
     ids = ids.astype(np.uint32)
     bgr = np.stack([ids & 0xFF, (ids >> 8) & 0xFF, (ids >> 16) & 0xFF], axis=-1).astype(np.uint8)  # cv2 writes BGR
-    return _png(bgr), RGB24
+    return _png(bgr), RGB24, ids.astype(np.int32)
 
 
 def write_view_files(env_dir, view_id: str, rgb: Optional[np.ndarray] = None, depth: Optional[np.ndarray] = None,
@@ -108,13 +123,62 @@ def write_view_files(env_dir, view_id: str, rgb: Optional[np.ndarray] = None, de
     atomic_write_bytes(env_dir / out["image"], jpeg if jpeg is not None else encode_jpeg(rgb, jpeg_quality))
     if depth is not None:
         out["depth"] = depth_file(view_id)
-        atomic_write_bytes(env_dir / out["depth"], encode_depth(depth))
+        mm = depth_mm(depth)
+        atomic_write_bytes(env_dir / out["depth"], _png(mm))
+        _remember(("depth",), env_dir / out["depth"], mm)
     if instances is not None:
-        data, enc = encode_instances(instances)
+        data, enc, stored = _encode_instances(instances)
         out["instances"] = instances_file(view_id)
         out["instances_encoding"] = enc
         atomic_write_bytes(env_dir / out["instances"], data)
+        _remember(("instances", enc), env_dir / out["instances"], stored)
     return out
+
+
+# -- the memory of what was just written (module docstring) ------------------------------------------------------
+
+MEMO_MB_DEFAULT = 512
+_memo: Optional[FileMemo] = None
+
+
+def memo() -> FileMemo:
+    """The process's memory of written depth and id arrays (made on first use, sized then)."""
+    global _memo
+    if _memo is None:
+        _memo = FileMemo(max_bytes=_memo_bytes())
+    return _memo
+
+
+def _memo_bytes() -> int:
+    try:
+        mb = float(os.environ.get("LTRRIE_VIEW_MEMO_MB", MEMO_MB_DEFAULT))
+    except ValueError:
+        mb = MEMO_MB_DEFAULT
+    limit = mb * 1024 * 1024
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft != resource.RLIM_INFINITY:
+            limit = min(limit, soft / 10)
+    except (ImportError, OSError, ValueError):  # pragma: no cover - not Linux
+        pass
+    return max(0, int(limit))
+
+
+def _remember(kind: tuple, path: Path, arr: np.ndarray) -> None:
+    m = memo()
+    if m.max_bytes:
+        arr.setflags(write=False)
+        m.put(kind + (os.path.abspath(path),), [path], arr, arr.nbytes)
+
+
+def _recall(kind: tuple, path) -> Optional[np.ndarray]:
+    m = memo()
+    if not m.max_bytes:
+        return None
+    arr = m.get(kind + (os.path.abspath(path),), [path])
+    return None if arr is None else arr.copy()
 
 
 # -- decoding ------------------------------------------------------------------------------------------------------
@@ -151,6 +215,9 @@ def read_depth_mm(path) -> np.ndarray:
     """(H, W) uint16 millimetres as stored, 0 = no hit."""
     import cv2
 
+    kept = _recall(("depth",), path)
+    if kept is not None:
+        return kept
     d = _imread(path, cv2.IMREAD_UNCHANGED)
     if d.ndim != 2 or d.dtype != np.uint16:
         raise InputError(path, f"depth image must be a single-channel uint16 PNG (millimetres), got "
@@ -171,6 +238,9 @@ def read_instances(path, encoding: Optional[str] = UINT16) -> np.ndarray:
     enc = encoding or UINT16
     if enc not in ENCODINGS:
         raise InputError(path, f"unknown instances_encoding {enc!r} (known: {', '.join(ENCODINGS)})")
+    kept = _recall(("instances", enc), path)
+    if kept is not None:
+        return kept
     img = _imread(path, cv2.IMREAD_UNCHANGED)
     if enc == UINT16:
         if img.ndim != 2 or img.dtype not in (np.uint8, np.uint16):
