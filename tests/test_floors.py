@@ -95,3 +95,23 @@ def _match_home(homes, rec):
         if getattr(h, "env_id", None) == rec.env_id or str(getattr(h, "scene_id", "")) == rec.scene_id:
             return h
     raise AssertionError(f"no demo home for {rec.env_id}")
+
+
+def test_one_caster_per_mesh_while_it_lives():
+    """shared_caster: the floors, the navigable grid, the viewpoints and the renderer of one mesh cast against one
+    scene (built once); another mesh gets its own, and a mesh that is gone takes its caster with it."""
+    import gc
+
+    import trimesh
+
+    from ltrrie.geometry import raycast
+
+    a, b = trimesh.creation.box(), trimesh.creation.icosphere()
+    ca = raycast.shared_caster(a)
+    assert raycast.shared_caster(a) is ca and raycast.shared_caster(a, nthreads=1) is not ca
+    cb = raycast.shared_caster(b)
+    assert cb is not ca and raycast.shared_caster(b) is cb
+    assert cb.cast(np.array([[0.0, 0.0, 5.0]]), np.array([[0.0, 0.0, -1.0]])).hit.all()
+    del b, cb
+    gc.collect()
+    assert raycast._SHARED == []

@@ -70,6 +70,36 @@ def test_load_scene_reads_the_files_again(tmp_path):
     assert hm.semantic.id_textures[0].max() == 2
 
 
+def test_a_scanned_scene_is_read_once_while_its_files_are_unchanged(tmp_path, monkeypatch):
+    """The scan keeps the scene it loaded; load_scene (the viewpoints, render and detect stages in the same worker)
+    gets its meshes from memory, with records of its own, until a file changes; one scene is kept at a time."""
+    import os
+
+    from ltrrie.sources import hm3d
+
+    calls = []
+    real = hm3d.load
+    monkeypatch.setattr(hm3d, "load", lambda ref: calls.append(ref.env_id) or real(ref))
+    root, build = tmp_path / "raw", tmp_path / "build"
+    fx.write_hm3d_scene(root / "hm3d", "00800-TEEsavR23oF", split="val")
+    scan(root, build)
+    assert len(calls) == 1
+    p = build / "scenes" / "hm3d-00800-TEEsavR23oF" / "scene.json"
+    a, b = load_scene(p), load_scene(p)
+    assert len(calls) == 1 and a.color is b.color and a.semantic is b.semantic
+    assert a.record.to_dict() == json.loads(p.read_text())  # the scan's floors and classes: scene.json's record
+    a.record.objects.clear()
+    a.extras["warnings"] = ["mine"]
+    c = load_scene(p)
+    assert c.record.objects and c.extras.get("warnings") != ["mine"]
+    glb = root / "hm3d" / "val" / "00800-TEEsavR23oF" / "TEEsavR23oF.glb"
+    st = glb.stat()
+    os.utime(glb, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # the same bytes, touched: read again
+    d = load_scene(p)
+    assert len(calls) == 2 and d.color is not a.color
+    assert np.array_equal(d.color.vertices, a.color.vertices)
+
+
 def test_load_scene_missing_file(tmp_path):
     root, build = _mixed_root(tmp_path), tmp_path / "build"
     scan(root, build)

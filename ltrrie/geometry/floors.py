@@ -14,7 +14,7 @@ from typing import Optional
 import numpy as np
 
 from ltrrie.core.records import Floor
-from ltrrie.geometry.raycast import Caster, face_normals_areas
+from ltrrie.geometry.raycast import Caster, face_normals_areas, shared_caster
 
 FLOOR_BAND_BELOW = 0.3  # a storey's band starts this far below its floor surface (objects on the floor, uneven scans)
 
@@ -151,7 +151,7 @@ def detect_floors(scene, params: Optional[FloorParams] = None, caster: Optional[
         levels = house_levels(getattr(scene, "extras", {}) or {})
         if levels:
             return floors_from_levels(levels, mesh, bounds, p)
-    caster = caster or Caster(mesh)
+    caster = caster or shared_caster(mesh)
     accepted: list[tuple[float, FloorMap]] = []
     for h, _ in sorted(height_candidates(mesh.vertices, mesh.faces, p)):
         fm = floor_map(caster, bounds, h, p)

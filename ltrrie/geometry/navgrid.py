@@ -23,7 +23,7 @@ import numpy as np
 
 from ltrrie.core.records import Floor
 from ltrrie.geometry.floors import FloorParams, floor_map
-from ltrrie.geometry.raycast import Caster
+from ltrrie.geometry.raycast import Caster, shared_caster
 
 
 @dataclass
@@ -105,7 +105,7 @@ def navigable_grid(scene, floor: Floor, params: Optional[NavParams] = None, cast
 
     p = params or NavParams()
     mesh = scene.color
-    caster = caster or Caster(mesh)
+    caster = caster or shared_caster(mesh)
     bounds = np.stack([np.nanmin(mesh.vertices, axis=0), np.nanmax(mesh.vertices, axis=0)])
     bounds[0, :2] -= p.resolution
     bounds[1, :2] += p.resolution

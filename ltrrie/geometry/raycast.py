@@ -81,6 +81,34 @@ class Caster:
         )
 
 
+_SHARED: list = []  # [(weakref to the mesh, nthreads, Caster)]: the last mesh asked for
+
+
+def shared_caster(mesh, nthreads: Optional[int] = None) -> Caster:
+    """One :class:`Caster` of ``mesh`` alone for everyone who asks while that mesh object lives (the floors, the
+    navigable grid, the viewpoints and the renderer of an environment share its ray-casting scene, whose
+    acceleration structure is built once, at the first cast). Only the last mesh's caster is kept."""
+    import weakref
+
+    nthreads = default_threads() if nthreads is None else int(nthreads)
+    if _SHARED:
+        ref, n, caster = _SHARED[0]
+        if ref() is mesh and n == nthreads:
+            return caster
+    _SHARED.clear()  # the old one's memory goes before the new one is built
+    caster = Caster(mesh, nthreads=nthreads)
+    def _gone(r) -> None:
+        if _SHARED and _SHARED[0][0] is r:
+            _SHARED.clear()
+
+    try:
+        ref = weakref.ref(mesh, _gone)
+    except TypeError:  # not weak-referenceable: not shared
+        return caster
+    _SHARED.append((ref, nthreads, caster))
+    return caster
+
+
 def face_normals_areas(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals (from the winding, zero for degenerate faces) and areas of the faces, vectorised."""
     v = np.asarray(vertices, dtype=np.float64)

@@ -7,10 +7,12 @@ again from the files a ``scene.json`` names). ``SceneRef.load()`` returns a :cla
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
-from typing import Union
+from typing import Optional, Union
 
 from ltrrie.core.errors import InputError, LtrrieError
+from ltrrie.core.memo import FileMemo
 from ltrrie.core.plugins import Registry
 from ltrrie.core.records import Scene
 from ltrrie.sources.base import LoadedScene
@@ -79,6 +81,10 @@ def load_scene(scene: Union[Scene, dict, str, Path]) -> LoadedScene:
     ``scene`` is a Scene record, its dict, or the path of a ``scene.json``. The returned record is the one given
     (the authoritative scene.json, floors and object classes included) when it has objects or floors; otherwise
     the freshly loaded one.
+
+    The last scene loaded (here or by the scan, :func:`remember_loaded`) is kept in memory while its files are
+    unchanged (:class:`ltrrie.core.memo.FileMemo`): when the stages of an environment run in one worker, the scan's
+    meshes and textures are read once and shared (read-only) by the viewpoints, the renderer and the detector.
     """
     if isinstance(scene, (str, Path)):
         from ltrrie.core.io import read_json
@@ -97,8 +103,12 @@ def load_scene(scene: Union[Scene, dict, str, Path]) -> LoadedScene:
         from ltrrie.sources.unlabeled import without_semantic_files
 
         files = without_semantic_files(files)
-    ref = src.ref_from_files(scene.env_id, files, scene.split_hint)
-    loaded = ref.load()
+    key = _memo_key(scene.reader or scene.source, scene.env_id, files, scene.split_hint)
+    loaded = _recall(key, files)
+    if loaded is None:
+        _LOADED.clear()  # never two scenes in memory at once
+        loaded = src.ref_from_files(scene.env_id, files, scene.split_hint).load()
+        _LOADED.put(key, files.values(), _snapshot(loaded))
     if scene.semantics_hidden:
         from ltrrie.sources.unlabeled import hide_semantics
 
@@ -107,3 +117,38 @@ def load_scene(scene: Union[Scene, dict, str, Path]) -> LoadedScene:
         loaded.extras.setdefault("loaded_record", loaded.record)
         loaded.record = scene
     return loaded
+
+
+# -- the last scene loaded, kept while its files are unchanged (load_scene's docstring) ----------------------------
+
+_LOADED = FileMemo(max_entries=1)
+
+
+def _memo_key(source: str, env_id: str, files: dict, split_hint) -> tuple:
+    return (source, env_id, tuple(sorted((role, os.path.abspath(p)) for role, p in files.items())), split_hint)
+
+
+def _snapshot(loaded: LoadedScene) -> LoadedScene:
+    """What is kept: the meshes as they are (shared, never changed by their users); the record and extras copied,
+    which callers change."""
+    return LoadedScene(record=loaded.record.model_copy(deep=True), color=loaded.color, semantic=loaded.semantic,
+                       extras=dict(loaded.extras))
+
+
+def _recall(key: tuple, files: dict) -> Optional[LoadedScene]:
+    kept = _LOADED.get(key, files.values())
+    return None if kept is None else _snapshot(kept)
+
+
+def remember_loaded(loaded: LoadedScene) -> None:
+    """Keep a scene just loaded from the files its record names (the scan's) for :func:`load_scene`."""
+    rec = loaded.record
+    files = {role: str(p) for role, p in (rec.files or {}).items()}
+    if files:
+        _LOADED.put(_memo_key(rec.reader or rec.source, rec.env_id, files, rec.split_hint), files.values(),
+                    _snapshot(loaded))
+
+
+def forget_loaded() -> None:
+    """Drop the kept scene (before loading another: one scene in memory at a time)."""
+    _LOADED.clear()

@@ -15,7 +15,7 @@ from ltrrie.core import layout
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import write_json, write_jsonl
 from ltrrie.sources.base import LoadedScene, SceneRef
-from ltrrie.sources.registry import SOURCES, discover
+from ltrrie.sources.registry import SOURCES, discover, forget_loaded, remember_loaded
 
 FLOOR_TOLERANCE = 0.05  # an object's bottom may sit this far below its floor's surface
 
@@ -44,8 +44,10 @@ def assign_floors(record) -> None:
 
 def write_scene(ref: SceneRef, out, semantics: bool = True) -> tuple:
     """Load one scene, add floors (and objects' floor_index), write BUILD/scenes/<env>/scene.json atomically.
-    ``semantics`` False: as if it had no object labels (:mod:`ltrrie.sources.unlabeled`).
+    ``semantics`` False: as if it had no object labels (:mod:`ltrrie.sources.unlabeled`). The loaded scene is
+    kept for the stages after (:func:`ltrrie.sources.load_scene`).
     Returns (record, warnings); errors propagate (InputError names file, line and reason)."""
+    forget_loaded()  # one scene in memory at a time
     if not semantics:
         from ltrrie.sources.unlabeled import hide_semantics, without_semantic_files
 
@@ -53,6 +55,7 @@ def write_scene(ref: SceneRef, out, semantics: bool = True) -> tuple:
         loaded = hide_semantics(ref.load())
     else:
         loaded = ref.load()
+    remember_loaded(loaded)  # the later stages of this worker load it from memory (ltrrie.sources.load_scene)
     rec = loaded.record
     warnings = list(loaded.extras.get("warnings", []))
     rec.floors = _floors(loaded, warnings) or rec.floors  # no geometry to find floors in: the loader's own

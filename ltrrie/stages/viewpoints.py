@@ -36,7 +36,7 @@ from ltrrie.core import layout
 from ltrrie.core.camera import Camera, write_recorded
 from ltrrie.geometry.floors import detect_floors
 from ltrrie.geometry.navgrid import NavGrid, NavParams, navigable_grid, sample_points
-from ltrrie.geometry.raycast import Caster
+from ltrrie.geometry.raycast import Caster, shared_caster
 from ltrrie.core.records import Floor, Scene, Segment, Viewpoint
 from ltrrie.stages.aim_targets import AimSourceOption, floor_targets
 from ltrrie.core.seeds import derive_seed
@@ -188,7 +188,7 @@ def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Option
     """Viewpoints of a LoadedScene: ``(viewpoints, grids, counts)``; ``grids`` maps floor index to its NavGrid.
     ``segments``, when given, receives floor index -> the floor's Segment records (floors aimed by geometry)."""
     scene: Scene = loaded.record
-    caster = caster or Caster(loaded.color)
+    caster = caster or shared_caster(loaded.color)
     floors = list(scene.floors) or detect_floors(loaded, caster=caster)
     viewpoints: list[Viewpoint] = []
     grids: dict[int, NavGrid] = {}
@@ -246,7 +246,7 @@ def viewpoints_env(build, env_id: str, opts: Optional[ViewpointOptions] = None, 
         vps, counts, camera = panorama_viewpoints(loaded, opts, seed, segments, aim, _objects_on_floor)
         grids: dict = {}
     else:
-        vps, grids, counts = compute_viewpoints(loaded, opts, seed, Caster(loaded.color), segments)
+        vps, grids, counts = compute_viewpoints(loaded, opts, seed, shared_caster(loaded.color), segments)
     write_jsonl(env / layout.VIEWPOINTS, vps)
     write_recorded(env, camera)
     all_segments = [s for k in sorted(segments) for s in segments[k]]

@@ -20,7 +20,7 @@ import numpy as np
 from pydantic import Field
 
 from ltrrie.stages.render import kernels
-from ltrrie.geometry.raycast import Caster
+from ltrrie.geometry.raycast import Caster, shared_caster
 from ltrrie.stages.render.base import Backend, BackendOptions, RenderResult
 from ltrrie.stages.render.textures import TextureAtlas
 
@@ -39,7 +39,7 @@ class RaycastBackend(Backend):
     def setup(self) -> None:
         color = self.loaded.color
         self.mesh = color
-        self.caster = Caster(color)
+        self.caster = shared_caster(color)  # the one the floors and viewpoints cast against
         self.nthreads = self.caster.nthreads
         self.background = np.zeros(3, np.uint8)  # where nothing is hit
         self._rays = None
