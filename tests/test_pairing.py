@@ -38,6 +38,46 @@ def test_rests_on_or_in():
     assert not rests_on_or_in([[0.4, 0.4, 1.5], [0.5, 0.5, 1.6]], table, 0.05)  # above it (on a shelf above)
 
 
+def test_allowed_combinations_follow_the_rules_pair_by_pair():
+    """The vectorised hard rules give the combinations the rules give one (target, receptacle) at a time:
+    different images and instances, not on or in (the associated margin where either instance is associated),
+    boxes without an instance id or without a 3D box always allowed; the best few per instance pair."""
+    import numpy as np
+
+    from ltrrie.stages.pairing import _instance_key, _quality, allowed_combos
+
+    rng = np.random.default_rng(5)
+    lo = rng.uniform(0, 4, (30, 3))
+    boxes = {i + 1: [lo[i].tolist(), (lo[i] + rng.uniform(0.05, 1.5, 3)).tolist()] for i in range(30)}
+    associated = {26, 27, 28, 29, 30}
+    cands = [cand(f"v{rng.integers(6)}", "c", ["target", "receptacle"][k % 2],
+                  None if k % 11 == 0 else int(rng.integers(1, 33)),  # 31, 32: no 3D box
+                  (10, 10, 10 + int(rng.integers(20, 300)), 200)) for k in range(160)]
+    views = {f"v{k}": view(f"v{k}") for k in range(6)}
+    opts = PairOptions(rest_margin=0.2, rest_margin_associated=0.6, combos_per_instance_pair=2)
+    targets = [(n, c) for n, c in enumerate(cands) if c.role == "target"]
+    recs = [(n, c) for n, c in enumerate(cands) if c.role == "receptacle"]
+    keys = [_instance_key(c, n) for n, c in enumerate(cands)]
+    table = {k: n for n, k in enumerate(dict.fromkeys(keys))}
+    quality = np.array([_quality(c, views[c.view_id]) for c in cands])
+    i, j, q, pair = allowed_combos(targets, recs, np.array([table[k] for k in keys]), quality, views, boxes,
+                                   associated, opts, chunk=7)
+    best = collections.defaultdict(list)
+    for ti, t in targets:
+        for rj, r in recs:
+            if t.view_id == r.view_id or keys[ti] == keys[rj]:
+                continue
+            margin = opts.rest_margin_associated if {t.instance_id, r.instance_id} & associated else opts.rest_margin
+            if t.instance_id in boxes and r.instance_id in boxes and rests_on_or_in(
+                    boxes[t.instance_id], boxes[r.instance_id], margin):
+                continue
+            best[(keys[ti], keys[rj])].append((quality[ti] * quality[rj], ti, rj))
+    want = {(ti, rj, qq) for v in best.values() for qq, ti, rj in sorted(v, key=lambda x: (-x[0], x[1], x[2]))[:2]}
+    assert len(want) > 100 and any(len(v) > 2 for v in best.values())
+    assert set(zip(i.tolist(), j.tolist(), q.tolist())) == want and len(i) == len(want)
+    assert len(set(pair.tolist())) == len(best)
+
+
 def test_hard_rules():
     views = {v: view(v) for v in ("v0", "v1", "v2")}
     sc = scene([(1, "cup", "target", [[0.4, 0.4, 0.75], [0.5, 0.5, 0.85]]),

@@ -88,6 +88,63 @@ def _side(env_id: str, d: Detection, view: View, image_boxes: list[Detection]) -
                     instance_id=d.instance_id, score=d.score, width=view.width, height=view.height, candidates=others)
 
 
+def allowed_combos(targets: list, recs: list, key_code: np.ndarray, quality: np.ndarray, views: dict[str, View],
+                   aabb: dict, associated: set, opts: PairOptions, chunk: int = 512) -> tuple:
+    """The allowed (target ``cands[i]``, receptacle ``cands[j]``) combinations (the hard rules of the module
+    docstring), the ``combos_per_instance_pair`` best per instance pair: arrays ``(i, j, quality, pair)`` in the
+    order of the instance pairs' keys' ``repr``, each pair's best first (quality, then i, then j). ``key_code``,
+    ``quality``: per candidate, the code of its instance key (:func:`_instance_key`) and :func:`_quality`; ``pair``
+    = target code * number of codes + receptacle code. Vectorised over the receptacles (``chunk`` targets at a
+    time), with the floating-point operations of :func:`rests_on_or_in`, so the same combinations."""
+    empty = np.zeros(0, np.int64)
+    if not targets or not recs:
+        return empty, empty, np.zeros(0), empty
+
+    def side(items):
+        idx = np.array([k for k, _ in items], np.int64)
+        dets = [d for _, d in items]
+        has_id = np.array([d.instance_id is not None for d in dets])
+        iid = np.array([d.instance_id if d.instance_id is not None else 0 for d in dets], dtype=np.int64)
+        boxed = np.array([d.instance_id is not None and d.instance_id in aabb for d in dets])
+        box = np.full((len(dets), 2, 3), np.nan)
+        for n, d in enumerate(dets):
+            if boxed[n]:
+                box[n] = np.asarray(aabb[d.instance_id], float)
+        assoc = np.array([d.instance_id in associated for d in dets])
+        return idx, has_id, iid, boxed, box, assoc, [d.view_id for d in dets]
+
+    ti, t_has, t_iid, t_boxed, t_box, t_assoc, t_views = side(targets)
+    rj, r_has, r_iid, r_boxed, r_box, r_assoc, r_views = side(recs)
+    view_code: dict = {}
+    tv = np.array([view_code.setdefault(v, len(view_code)) for v in t_views])
+    rv = np.array([view_code.setdefault(v, len(view_code)) for v in r_views])
+    centre = (t_box[:, 0, :2] + t_box[:, 1, :2]) / 2.0  # the target's footprint centre
+    r_lo, r_hi = r_box[:, 0], r_box[:, 1]
+    parts = []
+    for s0 in range(0, len(ti), chunk):
+        t = slice(s0, s0 + chunk)
+        margin = np.where(t_assoc[t, None] | r_assoc[None, :], opts.rest_margin_associated, opts.rest_margin)
+        cx, cy, bottom = centre[t, 0, None], centre[t, 1, None], t_box[t, 0, 2, None]
+        rests = (t_boxed[t, None] & r_boxed[None, :]
+                 & (r_lo[None, :, 0] - margin <= cx) & (cx <= r_hi[None, :, 0] + margin)
+                 & (r_lo[None, :, 1] - margin <= cy) & (cy <= r_hi[None, :, 1] + margin)
+                 & (r_lo[None, :, 2] - margin <= bottom) & (bottom <= r_hi[None, :, 2] + margin))
+        same_instance = t_has[t, None] & r_has[None, :] & (t_iid[t, None] == r_iid[None, :])
+        a, b = np.nonzero(~((tv[t, None] == rv[None, :]) | same_instance | rests))
+        parts.append((ti[a + s0], rj[b]))
+    i, j = (np.concatenate([p[k] for p in parts]) for k in range(2))
+    q = quality[i] * quality[j]
+    n_keys = int(key_code.max()) + 1
+    pair = key_code[i] * n_keys + key_code[j]
+    order = np.lexsort((j, i, -q, pair))
+    i, j, q, pair = i[order], j[order], q[order], pair[order]
+    first = np.r_[True, pair[1:] != pair[:-1]] if len(pair) else np.zeros(0, bool)
+    start = np.maximum.accumulate(np.where(first, np.arange(len(pair)), 0)) if len(pair) else empty
+    keep = (np.arange(len(pair)) - start) < opts.combos_per_instance_pair
+    i, j, q, pair = i[keep], j[keep], q[keep], pair[keep]
+    return i, j, q, pair
+
+
 def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection], opts: PairOptions,
                seed: int, instance_boxes: Optional[dict] = None) -> list[Pair]:
     """Pick up to ``opts.per_env`` pairs of one environment (deterministic for the same inputs and seed);
@@ -107,51 +164,36 @@ def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection]
     for c in cands:
         by_view[c.view_id].append(c)
 
-    # allowed combinations, the best few per instance pair
-    best: dict = collections.defaultdict(list)
-    for i, t in targets:
-        tk = _instance_key(t, i)
-        qt = _quality(t, views[t.view_id])
-        for j, r in recs:
-            if t.view_id == r.view_id:
-                continue
-            rk = _instance_key(r, j)
-            if tk == rk:
-                continue
-            margin = opts.rest_margin_associated if {t.instance_id, r.instance_id} & associated else opts.rest_margin
-            if (t.instance_id in aabb and r.instance_id in aabb
-                    and rests_on_or_in(aabb[t.instance_id], aabb[r.instance_id], margin)):
-                continue
-            best[(tk, rk)].append((qt * _quality(r, views[r.view_id]), i, j))
-    combos = []
-    for key in sorted(best, key=repr):
-        for q, i, j in sorted(best[key], key=lambda x: (-x[0], x[1], x[2]))[: opts.combos_per_instance_pair]:
-            combos.append((key, q, i, j))
-    if not combos or opts.per_env == 0:
-        return []
-
-    rng = random.Random(derive_seed(seed, env_id, "pair"))
-    tie = np.array([rng.random() for _ in combos])
-    quality = np.array([c[1] for c in combos])
-    share = class_commonness() if opts.prefer_rare_classes else {}
-    t_det = [cands[c[2]] for c in combos]
-    r_det = [cands[c[3]] for c in combos]
-
     def codes(values):  # small integer codes, so the use counters are arrays
         table: dict = {}
-        return np.array([table.setdefault(v, len(table)) for v in values]), len(table)
+        return np.array([table.setdefault(v, len(table)) for v in values], np.int64), len(table)
 
-    commonness = np.array([share.get(t.class_, 0.0) + share.get(r.class_, 0.0) for t, r in zip(t_det, r_det)])
-    pair_code, _ = codes(c[0] for c in combos)
-    tc, n_tc = codes(d.class_ for d in t_det)
-    rc, n_rc = codes(d.class_ for d in r_det)
-    inst, n_inst = codes([c[0][0] for c in combos] + [c[0][1] for c in combos])
-    t_inst, r_inst = inst[: len(combos)], inst[len(combos):]
-    img, n_img = codes([d.view_id for d in t_det] + [d.view_id for d in r_det])
-    t_img, r_img = img[: len(combos)], img[len(combos):]
+    keys = [_instance_key(c, n) for n, c in enumerate(cands)]
+    key_code, _ = codes(keys)
+    quality_of = np.array([_quality(c, views[c.view_id]) for c in cands], dtype=np.float64)
+    i, j, quality, pair_code = allowed_combos(targets, recs, key_code, quality_of, views, aabb, associated, opts)
+    if not len(i) or opts.per_env == 0:
+        return []
+    # the instance pairs in the order of their keys' repr (each pair's best combinations first, as they come)
+    uniq, first = np.unique(pair_code, return_index=True)
+    names = {int(p): repr((keys[int(i[f])], keys[int(j[f])])) for p, f in zip(uniq, first)}
+    rank = {p: n for n, p in enumerate(sorted(names, key=names.get))}
+    order = np.argsort(np.array([rank[int(p)] for p in pair_code]), kind="stable")
+    i, j, quality, pair_code = i[order], j[order], quality[order], pair_code[order]
+
+    rng = random.Random(derive_seed(seed, env_id, "pair"))
+    tie = np.array([rng.random() for _ in range(len(i))])
+    share = class_commonness() if opts.prefer_rare_classes else {}
+    common_of = np.array([share.get(c.class_, 0.0) for c in cands], dtype=np.float64)
+    commonness = common_of[i] + common_of[j]
+    cls, n_cls = codes(c.class_ for c in cands)
+    tc, rc, n_tc, n_rc = cls[i], cls[j], n_cls, n_cls
+    t_inst, r_inst, n_inst = key_code[i], key_code[j], len(keys)
+    img, n_img = codes(c.view_id for c in cands)
+    t_img, r_img = img[i], img[j]
     tc_use, rc_use = np.zeros(n_tc, int), np.zeros(n_rc, int)
     inst_use, img_use = np.zeros(n_inst, int), np.zeros(n_img, int)
-    alive = np.ones(len(combos), dtype=bool)
+    alive = np.ones(len(i), dtype=bool)
     chosen: list[int] = []
     while len(chosen) < opts.per_env and alive.any():
         idx = np.nonzero(alive)[0]
@@ -169,7 +211,7 @@ def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection]
 
     pairs = []
     for k in chosen:
-        t, r = t_det[k], r_det[k]
+        t, r = cands[int(i[k])], cands[int(j[k])]
         pairs.append(Pair(pair_id=_pair_id(env_id, t, r), env_id=env_id, source=scene.source,
                           target=_side(env_id, t, views[t.view_id], by_view[t.view_id]),
                           receptacle=_side(env_id, r, views[r.view_id], by_view[r.view_id])))
