@@ -35,14 +35,33 @@ class Visibility:
     projection_px: Optional[float] = None
 
 
+_CORNER = np.array([[(i >> 2) & 1, (i >> 1) & 1, i & 1] for i in range(8)]) == 1
+
+
 def box_corners(aabb) -> np.ndarray:
     lo, hi = np.asarray(aabb, dtype=float)
-    idx = np.array([[(i >> 2) & 1, (i >> 1) & 1, i & 1] for i in range(8)])
-    return np.where(idx == 1, hi, lo)
+    return np.where(_CORNER, hi, lo)
+
+
+_LAST_POSE: list = []  # [(camera_to_world's bytes, its inverse)]: a view's boxes share one inversion
+
+
+def world_to_camera(camera_to_world) -> np.ndarray:
+    """The inverse of a camera-to-world 4x4 (the last one's is kept: a detector asks for it for every box of a
+    view)."""
+    T = np.asarray(camera_to_world, dtype=float)
+    key = T.tobytes()
+    last = _LAST_POSE[0] if _LAST_POSE else None
+    if last is not None and last[0] == key:
+        return last[1]
+    w2c = np.linalg.inv(T)
+    w2c.setflags(write=False)
+    _LAST_POSE[:] = [(key, w2c)]
+    return w2c
 
 
 def to_camera(points_world: np.ndarray, camera_to_world) -> np.ndarray:
-    w2c = np.linalg.inv(np.asarray(camera_to_world, dtype=float))
+    w2c = world_to_camera(camera_to_world)
     return np.asarray(points_world, dtype=float) @ w2c[:3, :3].T + w2c[:3, 3]
 
 
