@@ -136,3 +136,31 @@ def test_too_few_photos_is_a_clear_error(tmp_path, capsys):
     (tmp_path / "p").mkdir()
     assert main(["ingest", "photos", str(tmp_path / "p"), "--out", str(tmp_path / "b"), "--env", "e"]) == 2
     assert "at least 3" in capsys.readouterr().err
+
+
+def test_the_same_photos_give_the_same_views_at_their_own_size(tmp_path, home):
+    """9 photos 320x240 (three stops, three headings each, as the README's export-colmap folder): with several
+    threads, two ingests write the same bytes (were 3 to 9 photos registered run to run: extraction threads
+    numbered the photos in the order they finished, and each matching thread drew its own RANSAC samples), and the
+    undistorted views keep the photos' size (were 319x239 or smaller)."""
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    intr = intrinsics_from_hfov(320, 240, 60.0)
+    for k in range(3):
+        p = home.at(0.25 + 0.25 * k, 0.15, 1.2)
+        for yaw in (-60, 0, 60):
+            a = math.radians(90 + yaw + 10 * k)
+            rgb, _ = home.render(look_at(p, p + (4 * math.cos(a), 4 * math.sin(a), -0.3)), intr)
+            cv2.imwrite(str(folder / f"s{k}_{yaw + 60:03d}.jpg"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    outs = []
+    for run in range(2):
+        build = tmp_path / f"b{run}"
+        assert main(["ingest", "photos", str(folder), "--out", str(build), "--env", "p", "--quiet",
+                     "--max-features", "1024", "--threads", "4"]) == 0
+        env = env_dir(build, "p")
+        views = read_jsonl(env / "views.jsonl", View)
+        assert len(views) >= 3 and all((v.width, v.height) == (320, 240) for v in views)
+        for v in views:
+            assert cv2.imread(str(env / v.image)).shape[:2] == (240, 320)
+        outs.append([(env / f).read_bytes() for f in ["views.jsonl", *(v.image for v in views)]])
+    assert outs[0] == outs[1]

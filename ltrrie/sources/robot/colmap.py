@@ -84,10 +84,16 @@ def camera_intrinsics(cam) -> dict:
 
 
 def undistort(rec_dir: Path, images_dir: Path, work: Path):
-    """COLMAP's undistorter: returns (pinhole reconstruction, its images folder)."""
+    """COLMAP's undistorter: returns (pinhole reconstruction, its images folder). The undistorted images keep the
+    photos' size, focal length and principal point (COLMAP's own choice crops to the pixels every photo has: a
+    320x240 photo of a camera without distortion came out 319x239); a lens that bends the edges a lot loses them
+    or gets blank corners."""
     import pycolmap
 
-    pycolmap.undistort_images(output_path=work, input_path=rec_dir, image_path=images_dir, output_type="COLMAP")
+    same_size = pycolmap.UndistortCameraOptions()
+    same_size.min_scale = same_size.max_scale = 1.0
+    pycolmap.undistort_images(output_path=work, input_path=rec_dir, image_path=images_dir, output_type="COLMAP",
+                              undistort_options=same_size)
     return pycolmap.Reconstruction(work / "sparse"), work / "images"
 
 

@@ -53,7 +53,10 @@ class PhotosOptions(IngesterOptions):
     camera_model: str = Field("SIMPLE_RADIAL", description="COLMAP camera model to estimate (undistorted to PINHOLE "
                               "after)")
     upright: bool = Field(True, description="turn the mean camera up to +Z (--no-upright: keep COLMAP's orientation)")
-    threads: int = Field(-1, description="CPU threads (-1: all)")
+    threads: int = Field(-1, description="CPU threads of feature extraction and matching (-1: all; the result is the "
+                         "same with any number)")
+    mapping_threads: int = Field(1, description="CPU threads of COLMAP's mapping (-1: all): more are faster on large "
+                                 "folders, but then which photos register, and their poses, vary run to run")
     max_features: int = Field(8192, ge=1, description="SIFT features per photo")
     verbose: bool = Field(False, description="show COLMAP's own log")
 

@@ -59,9 +59,10 @@ def upright_rotation(rec) -> np.ndarray:
 
 
 def pose_photos(photo_dir: Path, names: list[str], work: Path, *, matcher: str = "auto",
-                camera_model: str = "SIMPLE_RADIAL", num_threads: int = -1, max_features: int = 8192,
-                max_image_size: int = 3200, seed: int = 0):
-    """Run COLMAP; returns (largest reconstruction, stats)."""
+                camera_model: str = "SIMPLE_RADIAL", num_threads: int = -1, mapping_threads: int = 1,
+                max_features: int = 8192, max_image_size: int = 3200, seed: int = 0):
+    """Run COLMAP; returns (largest reconstruction, stats). The same photos give the same model with any
+    ``num_threads`` (extraction, matching); COLMAP's mapping is reproducible with ``mapping_threads`` 1 only."""
     import pycolmap
 
     pycolmap.set_random_seed(seed)
@@ -74,27 +75,35 @@ def pose_photos(photo_dir: Path, names: list[str], work: Path, *, matcher: str =
         sizes.add(img.shape[:2])
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = camera_model
+    camera_mode = pycolmap.CameraMode.SINGLE if len(sizes) == 1 else pycolmap.CameraMode.AUTO
+    # The photos go into the database first, in name order: extraction threads would add them in the order they
+    # finish, and the image ids order matching and mapping (the same photos registered 3 or 8 run to run).
+    db.touch()
+    pycolmap.import_images(db, photo_dir, camera_mode=camera_mode, image_names=names, options=reader)
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.num_threads = num_threads
     extraction.use_gpu = False
     extraction.max_image_size = max_image_size
     extraction.sift.max_num_features = max_features
-    pycolmap.extract_features(db, photo_dir, image_names=names,
-                              camera_mode=pycolmap.CameraMode.SINGLE if len(sizes) == 1 else pycolmap.CameraMode.AUTO,
-                              reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
+    pycolmap.extract_features(db, photo_dir, image_names=names, camera_mode=camera_mode, reader_options=reader,
+                              extraction_options=extraction, device=pycolmap.Device.cpu)
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = num_threads
     matching.use_gpu = False
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.ransac.random_seed = seed  # seeded per pair: unseeded, each thread's generator depends on scheduling
     if matcher == "auto":
         matcher = "exhaustive" if len(names) <= EXHAUSTIVE_MAX else "sequential"
     if matcher == "exhaustive":
-        pycolmap.match_exhaustive(db, matching_options=matching, device=pycolmap.Device.cpu)
+        pycolmap.match_exhaustive(db, matching_options=matching, verification_options=verification,
+                                  device=pycolmap.Device.cpu)
     elif matcher == "sequential":
-        pycolmap.match_sequential(db, matching_options=matching, device=pycolmap.Device.cpu)
+        pycolmap.match_sequential(db, matching_options=matching, verification_options=verification,
+                                  device=pycolmap.Device.cpu)
     else:
         raise InputError("--matcher", f"unknown matcher {matcher!r} (auto, exhaustive, sequential)")
     opts = pycolmap.IncrementalPipelineOptions()
-    opts.num_threads = num_threads
+    opts.num_threads = mapping_threads  # several: pycolmap 4.2's mapping registers other photos run to run
     opts.random_seed = seed
     models = pycolmap.incremental_mapping(db, photo_dir, work / "sparse", options=opts)
     if not models:
@@ -108,7 +117,8 @@ def pose_photos(photo_dir: Path, names: list[str], work: Path, *, matcher: str =
 
 def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = None, matcher: str = "auto",
                   camera_model: str = "SIMPLE_RADIAL", upright: bool = True, num_threads: int = -1,
-                  max_features: int = 8192, verbose: bool = False, overwrite: bool = False) -> Path:
+                  mapping_threads: int = 1, max_features: int = 8192, verbose: bool = False,
+                  overwrite: bool = False) -> Path:
     import pycolmap
 
     photo_dir = Path(photo_dir)
@@ -119,7 +129,8 @@ def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = Non
           tempfile.TemporaryDirectory() as tmp, colmap_log(verbose)):
         work = Path(tmp)
         rec, stats = pose_photos(photo_dir, names, work, matcher=matcher, camera_model=camera_model,
-                                 num_threads=num_threads, max_features=max_features)
+                                 num_threads=num_threads, mapping_threads=mapping_threads,
+                                 max_features=max_features)
         R = upright_rotation(rec) if upright else np.eye(3)
         s = 1.0 if scale is None else float(scale)
         rec.transform(pycolmap.Sim3d(s, pycolmap.Rotation3d(R), np.zeros(3)))
@@ -161,5 +172,5 @@ class PhotosIngester(Ingester):
     def ingest(self, source, build, env_id: str, images=None, overwrite: bool = False, quiet: bool = True) -> Path:
         o = self.options
         return ingest_photos(source, build, env_id, scale=o.scale, matcher=o.matcher, camera_model=o.camera_model,
-                             upright=o.upright, num_threads=o.threads, max_features=o.max_features,
-                             verbose=o.verbose, overwrite=overwrite)
+                             upright=o.upright, num_threads=o.threads, mapping_threads=o.mapping_threads,
+                             max_features=o.max_features, verbose=o.verbose, overwrite=overwrite)
