@@ -74,6 +74,14 @@ def _corrupt_candidates(p):
     (p["B"] / "scenes" / "synth-b" / "candidates.jsonl").write_text("{cut\n")
 
 
+def _mesh_root(p):
+    """{T}/root: one mesh file (a generic scene)."""
+    import trimesh
+
+    (p["T"] / "root").mkdir()
+    trimesh.creation.box((4, 3, 2.5)).export(p["T"] / "root" / "room.obj")
+
+
 def _init_db(p):
     assert main(["annotate", "init", str(p["T"] / "db.sqlite"), "--pairs", str(p["B"] / "pairs.jsonl")]) == 0
 
@@ -93,6 +101,14 @@ CASES = [
     ("export-out-is-a-file", None, ["export", "{S}", "--out", "{F}"], 2, ["{F}: not a folder"], []),
     ("demo-scenes-out-is-a-file", None, ["demo-scenes", "{F}", "--hm3d", "1", "--mp3d", "0"], 2,
      ["{F}/hm3d", "not a folder (it, or a folder above it, is a file)"], []),
+    ("scan-out-is-a-file", _mesh_root, ["scan", "{T}/root", "--out", "{F}", "--quiet"], 2,
+     ["{F}: --out: exists and is not a folder"], ["NotADirectoryError", "generic-room"]),
+    ("scan-out-under-a-file", _mesh_root, ["scan", "{T}/root", "--out", "{F}/b", "--quiet"], 2,
+     ["{F}: --out: exists and is not a folder"], ["NotADirectoryError", "generic-room"]),
+    ("ingest-out-is-a-file", None, ["ingest", "photos", "{T}", "--out", "{F}", "--env", "e"], 2,
+     ["{F}: --out: exists and is not a folder"], []),
+    ("export-colmap-out-is-a-file", None, ["export-colmap", "{B}", "synth-a", "--out", "{F}"], 2,
+     ["{F}: --out: exists and is not a folder"], []),
     ("stats-png-under-a-file", None, ["stats", "{D}", "--png", "{F}/x.png"], 2, ["{F}: exists already"], []),
     ("eval-save-under-a-file", None, ["eval", "{D}", "--baseline", "random", "--save-predictions", "{F}/p.jsonl"], 2,
      ["{F}: exists already"], []),

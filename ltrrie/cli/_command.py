@@ -29,3 +29,19 @@ def add_assignments(p, flag: str, help: str, metavar: str = "KEY=VALUE", dest=No
     (``--set a=1 b=2`` is ``--set a=1 --set b=2``); the items in the order given, a later key winning."""
     p.add_argument(flag, nargs="+", action="extend", default=[], metavar=metavar, dest=dest,
                    help=f"{help} (several after one flag, or the flag repeated)")
+
+
+def out_folder(path, flag: str = "--out"):
+    """An output folder given on the command line, checked before any work starts: an InputError naming the file
+    when a file stands where the folder (or a folder above it) is to be; else the path."""
+    from pathlib import Path
+
+    from ltrrie.core.errors import InputError
+
+    path = Path(path)
+    for p in (path, *path.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise InputError(p, f"{flag}: exists and is not a folder")
+            break
+    return path

@@ -13,8 +13,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from ltrrie.cli._command import out_folder
     from ltrrie.interop.colmap import export_colmap
 
-    r = export_colmap(args.build, args.env, args.out, text=args.text, copy_images=not args.no_images)
+    r = export_colmap(args.build, args.env, out_folder(args.out), text=args.text, copy_images=not args.no_images)
     print(f"wrote {r['model']}: {r['images']} images, {r['cameras']} cameras")
     return 0

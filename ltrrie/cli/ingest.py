@@ -44,9 +44,11 @@ def _common(p) -> None:
 
 
 def run(args) -> int:
+    from ltrrie.cli._command import out_folder
     from ltrrie.core.options import from_args
     from ltrrie.sources.robot import INGESTERS, options
 
+    out_folder(args.out)
     model = getattr(options, args.options_model)
     base = {"depth_topic": ""} if getattr(args, "no_depth", False) else {}
     opts = from_args(args, model, base)

@@ -15,15 +15,13 @@ def register(sub) -> None:
 def run(args) -> int:
     from pathlib import Path
 
+    from ltrrie.cli._command import out_folder
     from ltrrie.cli._per_env import exit_code, run_stage
-    from ltrrie.core.errors import InputError
     from ltrrie.core.options import from_args
     from ltrrie.stages.preview import PreviewOptions, write_index
 
     opts = from_args(args, PreviewOptions)
-    out = Path(args.out) if args.out else Path(args.build) / "preview"
-    if out.exists() and not out.is_dir():
-        raise InputError(out, "--out: exists and is not a folder")
+    out = out_folder(args.out) if args.out else Path(args.build) / "preview"
     results = run_stage(args, "preview", "ltrrie.stages.preview:env_preview",
                         lambda env_id: (args.build, env_id, out / env_id, opts), folder_of=lambda env_id: out / env_id)
     done = [r["counts"] for r in results if r["status"] == "ok"]

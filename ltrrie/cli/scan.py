@@ -32,6 +32,7 @@ def _record(args: tuple) -> tuple:
 
 
 def run(args) -> int:
+    from ltrrie.cli._command import out_folder
     from ltrrie.cli._per_env import workers
     from ltrrie.core.options import from_args
     from ltrrie.run.config import SceneRoot
@@ -39,6 +40,7 @@ def run(args) -> int:
     from ltrrie.stages.scan import scan
 
     opts = from_args(args, SceneRoot, {"root": args.root})
+    out_folder(args.out)
     n = workers(args)
 
     def load(refs, out, semantics):  # each scene in a worker process, in place, as the other stage commands
