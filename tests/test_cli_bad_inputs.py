@@ -74,6 +74,17 @@ def _corrupt_candidates(p):
     (p["B"] / "scenes" / "synth-b" / "candidates.jsonl").write_text("{cut\n")
 
 
+def _port_in_use(p):
+    """A study database, and {P}: a port something listens on already."""
+    import socket
+
+    _init_db(p)
+    p["sock"] = socket.socket()
+    p["sock"].bind(("127.0.0.1", 0))
+    p["sock"].listen()
+    p["P"] = p["sock"].getsockname()[1]
+
+
 def _mesh_root(p):
     """{T}/root: one mesh file (a generic scene)."""
     import trimesh
@@ -112,6 +123,8 @@ CASES = [
     ("stats-png-under-a-file", None, ["stats", "{D}", "--png", "{F}/x.png"], 2, ["{F}: exists already"], []),
     ("eval-save-under-a-file", None, ["eval", "{D}", "--baseline", "random", "--save-predictions", "{F}/p.jsonl"], 2,
      ["{F}: exists already"], []),
+    ("annotate-serve-port-in-use", _port_in_use, ["annotate", "serve", "{T}/db.sqlite", "--port", "{P}"], 2,
+     ["--host 127.0.0.1 --port {P}: cannot listen there: Address already in use"], ["serving on", "uvicorn"]),
     # 7: coco-json says what matched
     ("coco-json-nothing-matches", _coco(["elsewhere/photo_1.jpg", "photo_2.jpg"]),
      ["detect", "{B}", "--detector", "coco-json", "--options", "results={T}/coco.json", "--env", "synth-a"], 0,

@@ -167,6 +167,7 @@ def _serve(args) -> int:
     db = _db(args)
     _check_stored_settings(db)
     db.dispose()
+    _check_can_listen(args.host, args.port)
     os.environ[DB_ENV] = args.db
     os.environ[LIMIT_ENV], os.environ[WINDOW_ENV] = str(args.auth_failures), repr(args.auth_window)
     print(f"serving on http://{args.host}:{args.port}/ (admin: /admin)", file=sys.stderr, flush=True)
@@ -174,6 +175,19 @@ def _serve(args) -> int:
                 workers=max(1, args.workers), log_level=args.log_level, access_log=False,
                 timeout_graceful_shutdown=5, backlog=2048)
     return 0
+
+
+def _check_can_listen(host: str, port: int) -> None:
+    """Bind ``host:port`` as uvicorn will (SO_REUSEADDR, IPv6 for a host with ':') and let go, so a port in use is
+    one line before 'serving on' (was uvicorn's log lines, exit 3)."""
+    import socket
+
+    try:
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind((host, port))
+    except OSError as e:
+        raise InputError(f"--host {host} --port {port}", f"cannot listen there: {e.strerror or e}") from None
 
 
 def _check_stored_settings(db) -> None:
