@@ -198,3 +198,38 @@ def test_build_over_a_folder_made_by_stage_commands(work, capsys):
     assert main(["build", str(config), "--out", str(build), "--quiet"]) == 0  # filter and pair again, as configured
     assert (build / "pairs.jsonl").read_bytes() == (work / "fresh" / "pairs.jsonl").read_bytes()
     assert _marker(build)["stage_hashes"] == _marker(work / "fresh")["stage_hashes"]
+
+
+def test_ingest_again_records_the_marker_like_render(work, capsys):
+    """`ltrrie ingest ... --overwrite` into an environment detected since: the ingest is recorded in the marker
+    (was: none), the detections stay as they were but are from older views, so `filter` refuses them with the
+    usual message and `detect` runs; the same ingest again changes nothing (the views are the same)."""
+    from ltrrie.core.io import read_jsonl
+    from ltrrie.run import markers
+
+    assert main(["export-colmap", str(work / "build"), ENV, "--out", str(work / "model")]) == 0
+    robot = work / "robot"
+    env = robot / "scenes" / "r"
+    ingest = ["ingest", "colmap", str(work / "model" / "sparse" / "0"), str(work / "model" / "images"), "--out",
+              str(robot), "--env", "r", "--quiet"]
+    assert main([*ingest, "--scale", "1"]) == 0
+    assert list(markers.read(env)["stage_hashes"]) == ["scan", "render"]
+    views = read_jsonl(env / "views.jsonl")
+    (work / "coco.json").write_text(json.dumps({
+        "images": [{"id": i + 1, "file_name": f"scenes/r/{v['image']}"} for i, v in enumerate(views)],
+        "categories": [{"id": 1, "name": "chair"}],
+        "annotations": [{"image_id": i + 1, "category_id": 1, "bbox": [5, 5, 30, 20], "score": 0.9}
+                        for i in range(len(views))]}))
+    detect = ["detect", str(robot), "--detector", "coco-json", "--options", f"results={work / 'coco.json'}", "--quiet"]
+    assert main(detect) == 0 and main(["filter", str(robot), "--quiet"]) == 0
+    assert main([*ingest, "--scale", "1", "--overwrite"]) == 0  # the same views: the detections still hold
+    assert main(["filter", str(robot), "--quiet"]) == 0
+    detections = (env / "detections.jsonl").read_bytes()
+    capsys.readouterr()
+    assert main([*ingest, "--scale", "2", "--overwrite"]) == 0
+    assert (env / "detections.jsonl").read_bytes() == detections
+    assert main(["filter", str(robot), "--quiet"]) == 2
+    assert (f"r: error: {env / 'detections.jsonl'}: detections are from an older views.jsonl: run `ltrrie detect` "
+            "again") in capsys.readouterr().err
+    assert main([*detect, "--rerun-after"]) == 0  # detect, then filter with the options it last ran with
+    assert markers.stale(markers.read(env)) is None and main(["pair", str(robot), "--quiet"]) == 0

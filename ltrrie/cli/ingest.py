@@ -46,7 +46,9 @@ def _common(p) -> None:
 def run(args) -> int:
     from ltrrie.cli._command import out_folder
     from ltrrie.core.options import from_args
+    from ltrrie.run.per_env import ingest_in_place
     from ltrrie.sources.robot import INGESTERS, options
+    from ltrrie.sources.robot.writer import check_target
 
     out_folder(args.out)
     model = getattr(options, args.options_model)
@@ -54,8 +56,9 @@ def run(args) -> int:
     opts = from_args(args, model, base)
     source, *images = [getattr(args, a) for a in args.inputs]
     ingester = INGESTERS.create(args.source, opts)
-    env = ingester.ingest(source, args.out, args.env, images=images[0] if images else None,
-                          overwrite=args.overwrite, quiet=args.quiet)
+    check_target(args.out, args.env, args.overwrite)
+    env = ingest_in_place(args.out, args.env, lambda into: ingester.ingest(
+        source, into, args.env, images=images[0] if images else None, overwrite=False, quiet=args.quiet))
     return _done(env, args.quiet)
 
 

@@ -7,8 +7,9 @@ it) and, per stage, how it was run (``stage_runs``: ``input``, the hash of the s
 ``options``, its options as JSON; ``seed``). A stage whose ``input`` is not the current hash of the stage before it
 was made from older inputs: :func:`stale` finds it, and the stage commands after it refuse to use it.
 
-A folder without a marker (stage commands of an older ltrrie, ``ltrrie ingest``) is :func:`adopt`-ed: its outputs
-are taken to be from one another, as they were before markers recorded it.
+A folder without a marker (stage commands or ``ltrrie ingest`` of an older ltrrie) is :func:`adopt`-ed: its outputs
+are taken to be from one another, as they were before markers recorded it. ``ltrrie ingest`` records the scene and
+the views it writes (:func:`ltrrie.run.per_env.ingest_in_place`).
 """
 from __future__ import annotations
 

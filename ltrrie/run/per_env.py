@@ -16,6 +16,7 @@ again, each with the options it last ran with, in the same copy.
 """
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 import time
@@ -234,6 +235,52 @@ def run_in_place(stage: str, func: str, args_of: Callable[[str], tuple], env_ids
 
         merge_pairs(build, layout.env_ids(build))
     return results
+
+
+INGESTS = ("scan", "render")  # what an ingest makes in the marker's terms: the scene and its views
+
+
+def ingest_in_place(build, env_id: str, ingest: Callable[[Path], Path]) -> Path:
+    """``ltrrie ingest`` as a stage command: ``ingest(private_build)`` writes the environment into
+    ``BUILD/.work/<env>.<nonce>/``; the later stages' outputs of the environment there now (detections, candidates,
+    pairs) are linked beside it, the marker records the ingest (the scene and the views, hashed by their bytes: the
+    same views again leave the detections valid, other views make them stale, so `filter` refuses them until
+    `detect` runs), and the folder is swapped in."""
+    import hashlib
+
+    from ltrrie.core import layout
+    from ltrrie.core.io import replace_dir, restore_parked, write_json
+    from ltrrie.run import markers
+    from ltrrie.run.worker import env_counts
+
+    build = Path(build)
+    env = layout.env_dir(build, env_id)
+    park = build / layout.WORK_DIR
+    restore_parked(env, park=park)
+    tmp_root = park / f"{env_id}.{uuid.uuid4().hex[:8]}"
+    try:
+        new = Path(ingest(tmp_root))
+        digest = hashlib.sha256()
+        for f in sorted(p for p in new.rglob("*") if p.is_file()):
+            digest.update(f"{f.relative_to(new).as_posix()}\0{f.stat().st_size}\0".encode() + f.read_bytes())
+        old = (markers.read(env) or markers.adopt(env)) if env.is_dir() else {}
+        later = markers.ORDER[markers.ORDER.index(INGESTS[-1]) + 1:]  # the stages after the views, as they ran
+        marker = {**{k: v for k, v in old.items() if k != "adopted"}, "env_id": env_id,
+                  "stage_hashes": {s: h for s, h in (old.get("stage_hashes") or {}).items() if s in later},
+                  "stage_runs": {s: r for s, r in markers.runs(old).items() if s in later}}
+        for stage in INGESTS:
+            marker = markers.record(marker, stage, {"ingested": digest.hexdigest()[:16]}, None)
+        for stage in later:
+            if stage in marker["stage_hashes"]:
+                for p in (p for pattern in markers.OUTPUTS[stage] for p in env.glob(pattern)):
+                    (new / p.relative_to(env)).parent.mkdir(parents=True, exist_ok=True)
+                    os.link(p, new / p.relative_to(env))
+        marker["counts"] = env_counts(new)
+        write_json(new / markers.MARKER, marker)
+        return replace_dir(new, env, park=park)
+    finally:
+        shutil.rmtree(tmp_root, ignore_errors=True)
+        _remove_if_empty(park)
 
 
 def _prepare(build: Path, env_id: str, env: Path, stage: str, args: tuple, then: list, folder_of) -> dict:
