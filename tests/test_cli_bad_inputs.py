@@ -85,6 +85,12 @@ def _port_in_use(p):
     p["P"] = p["sock"].getsockname()[1]
 
 
+def _mcap_and_stops(p):
+    """{T}/a.mcap: synth-a exported as a robot log; {T}/stops.json: a stop list cut off."""
+    assert main(["export-mcap", str(p["B"]), "synth-a", "--out", str(p["T"] / "a.mcap")]) == 0
+    (p["T"] / "stops.json").write_text('[{"x": 1, "y": 2}')
+
+
 def _mesh_root(p):
     """{T}/root: one mesh file (a generic scene)."""
     import trimesh
@@ -153,6 +159,13 @@ CASES = [
      2, ["{T}/p.jsonl:1: not valid JSON (Expecting ',' delimiter at column 22)"], []),
     ("eval-json-line-cut-off", _write("p.jsonl", '{"instruction_id": \n'), ["eval", "{D}", "{T}/p.jsonl"], 2,
      ["{T}/p.jsonl:1: not valid JSON (Expecting value at the end of the line: cut off?)"], []),
+    # JSON errors in the one wording (core.io.json_error): where on the line the parser stopped, or cut off
+    ("reverie-bboxes-json-error", _write("boxes.json", '{"a_b": {"1": {"name": "x",}}}'),
+     ["detect", "{B}", "--detector", "reverie-bboxes", "--options", "file={T}/boxes.json", "--env", "synth-a"], 2,
+     ["{T}/boxes.json:1: not valid JSON (Expecting property name enclosed in double quotes at column 28)"], []),
+    ("ingest-stops-json-cut-off", _mcap_and_stops, ["ingest", "mcap", "{T}/a.mcap", "--out", "{T}/r", "--env", "r",
+     "--stops", "{T}/stops.json", "--quiet"], 2,
+     ["{T}/stops.json:1: not valid JSON (Expecting ',' delimiter at the end of the file: cut off?)"], []),
     ("scan-unknown-source", None, ["scan", "{T}", "--out", "{T}/o", "--source", "bogus"], 2,
      ["--source: unknown scene source 'bogus'; known scene sources: "], ["Value error"]),
     ("build-without-scenes", _write("c.yaml", "seed: 1\n"), ["build", "{T}/c.yaml", "--out", "{T}/o", "--quiet"], 0,

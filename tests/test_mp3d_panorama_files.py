@@ -83,7 +83,10 @@ def test_whole_file_errors(tmp_path):
     p.write_text('[\n{"image_id": "x",\n "pose": [1, 2,,]}]')
     with pytest.raises(InputError) as e:
         read_connectivity(p)
-    assert e.value.line == 3 and "not valid JSON" in str(e.value) and str(p) in str(e.value)
+    assert e.value.line == 3 and f"{p}:3: not valid JSON (Expecting value at column 16)" in str(e.value)
+    p.write_text('[\n{"image_id": "x"')
+    with pytest.raises(InputError, match="not valid JSON .* at the end of the file: cut off"):
+        read_connectivity(p)
     _write(p, {"image_id": "x"})
     with pytest.raises(InputError, match="JSON array of panoramas"):
         read_connectivity(p)

@@ -20,6 +20,7 @@ from typing import Optional
 import numpy as np
 
 from ltrrie.core.errors import InputError
+from ltrrie.core.io import json_error
 
 ROTATION_TOLERANCE = 1e-3  # |R^T R - I| and |det R - 1|; the released poses are orthonormal to about 1e-6
 
@@ -136,7 +137,7 @@ def read_connectivity(path) -> Connectivity:
     except UnicodeDecodeError as e:
         raise InputError(path, f"not UTF-8 text (byte {e.start})") from None
     except json.JSONDecodeError as e:
-        raise InputError(path, f"not valid JSON ({e.msg})", e.lineno) from None
+        raise InputError(path, json_error(e), e.lineno) from None
     if not isinstance(data, list):
         raise InputError(path, f"a connectivity file is a JSON array of panoramas, this one is a {type(data).__name__}")
     panoramas, errors, seen = [], [], {}

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from ltrrie.core.errors import InputError
+from ltrrie.core.io import json_error
 from ltrrie.sources.robot.options import McapIngestOptions
 
 
@@ -215,7 +216,7 @@ def read_stops(path) -> list[Stop]:
         try:
             obj = json.loads(text)
         except json.JSONDecodeError as e:
-            raise InputError(path, f"not valid JSON ({e.msg})", e.lineno) from None
+            raise InputError(path, json_error(e), e.lineno) from None
         items = obj.get("stops") if isinstance(obj, dict) else obj
         if not isinstance(items, list):
             raise InputError(path, 'expected a list of stops or {"stops": [...]}')

@@ -21,6 +21,7 @@ from typing import Optional
 from pydantic import Field
 
 from ltrrie.core.errors import InputError
+from ltrrie.core.io import json_error
 from ltrrie.core.options import PATH
 from ltrrie.core.records import Detection, Scene
 from ltrrie.sources.formats import skybox as sb
@@ -37,7 +38,7 @@ def _load_json(path: Path):
     except UnicodeDecodeError as e:
         raise InputError(path, f"not UTF-8 text (byte {e.start})") from None
     except json.JSONDecodeError as e:
-        raise InputError(path, f"not valid JSON ({e.msg})", e.lineno) from None
+        raise InputError(path, json_error(e), e.lineno) from None
 
 
 def _boxes(path: Path, key: str, oid: str, e) -> list:
