@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from ltrrie.core.frames import camera_to_world_from_yaw, intrinsics_from_hfov, project
-from ltrrie.geometry.lift import AssociationParams, Item, LiftParams, associate, estimate_floor_z, lift_box
+from ltrrie.geometry.lift import (AssociationParams, Item, LiftParams, associate, estimate_floor_z, lift_box,
+                                  lift_points)
 from ltrrie.synth.boxes import SceneBuilder
 
 INTR = intrinsics_from_hfov(640, 480, 60.0)
@@ -104,6 +105,75 @@ def test_occluder_in_front_lowers_visible_fraction_and_no_depth_is_a_reason():
     assert not none.ok and "no depth" in none.reason
     outside = lift_box(r.depth, INTR, T, [700, 10, 720, 30], floor_z=0.0)
     assert not outside.ok and "outside" in outside.reason
+
+
+def _model_points(r, T, n, seed=0):
+    """What a structure-from-motion model of the view would hold: ``n`` random pixels (features) with their 3D
+    points (the rendered depth back-projected), and point ids."""
+    rng = np.random.default_rng(seed)
+    H, W = r.depth.shape
+    rows, cols = rng.integers(0, H, n), rng.integers(0, W, n)
+    d = r.depth[rows, cols].astype(float)
+    ok = d > 0
+    u, v, d = cols[ok] + 0.5, rows[ok] + 0.5, d[ok]
+    cam = np.stack([(u - INTR["cx"]) / INTR["fx"] * d, (v - INTR["cy"]) / INTR["fy"] * d, d], axis=1)
+    return np.stack([u, v], axis=1), cam @ np.asarray(T)[:3, :3].T + np.asarray(T)[:3, 3], np.arange(len(u)) + 100
+
+
+def test_lift_points_a_photo_without_depth_in_any_units():
+    """The model points of a photo in place of depth: the cup on the table loses the table top, the shelf behind a
+    screen is found behind it with a lower visible fraction, and a model 4 units to the metre gives the same
+    objects 4 times as far out (the metric tolerances scaled by LiftParams.in_units)."""
+    scene, _, table, cup = _chair_room()
+    r, T = _render(scene, (0.0, 1.25, 1.0), 0.0)
+    uv, xyz, ids = _model_points(r, T, 6000)
+    lo, hi = _aabb_of(scene, [cup])
+    x0, y0, x1, y1 = _box_of(r.instances, cup)
+    wide = [x0 - 3, y0 - 4, x1 + 3, y1]
+    got = lift_points(uv, xyz, ids, INTR, T, wide, floor_z=0.0, target=True)
+    assert got.ok and np.all(got.point >= lo - 0.03) and np.all(got.point <= hi + 0.03), (got.point, lo, hi)
+    assert got.lo[2] > 0.75 - 0.01  # the table top around it was dropped
+    inside = (uv[:, 0] >= wide[0]) & (uv[:, 0] < wide[2]) & (uv[:, 1] >= wide[1]) & (uv[:, 1] < wide[3])
+    assert set(got.point_ids) < set(ids[inside]) and len(got.point_ids) >= 3
+    tlo, thi = _aabb_of(scene, [table])
+    t = lift_points(uv, xyz, ids, INTR, T, _box_of(r.instances, table), floor_z=0.0)
+    assert np.all(t.point >= tlo - 0.05) and np.all(t.point <= thi + 0.05)
+    k = 4.0  # the same in a model of unknown scale, 4 units to the metre
+    Tk = np.asarray(T, float).copy()
+    Tk[:3, 3] *= k
+    again = lift_points(uv, xyz * k, ids, INTR, Tk, wide, floor_z=0.0, target=True, params=LiftParams().in_units(k))
+    np.testing.assert_allclose(again.point, k * got.point, atol=1e-9)
+    assert again.visible_fraction == got.visible_fraction and set(again.point_ids) == set(got.point_ids)
+
+    b = SceneBuilder()
+    b.box((-3, -3, -0.2), (6, 3, 0.0), "floor")
+    shelf = b.box((3.0, -0.5, 0.0), (3.4, 0.5, 1.6), "shelf", "shelf", "receptacle")
+    b.box((1.5, -0.6, 0.0), (1.7, -0.15, 1.7), "screen")
+    scene2 = b.build()
+    r2, T2 = _render(scene2, (0.0, 0.0, 1.0), 0.0)
+    slo, shi = _aabb_of(scene2, [shelf])
+    corners = np.array([[x, y, z] for x in (slo[0], shi[0]) for y in (slo[1], shi[1]) for z in (slo[2], shi[2])])
+    c_uv, _ = project(corners, T2, INTR)
+    full = [float(c_uv[:, 0].min()), float(c_uv[:, 1].min()), float(c_uv[:, 0].max()), float(c_uv[:, 1].max())]
+    uv2, xyz2, ids2 = _model_points(r2, T2, 6000, seed=1)
+    s2 = lift_points(uv2, xyz2, ids2, INTR, T2, full, floor_z=0.0)
+    assert s2.ok and 0.4 < s2.visible_fraction < 0.85
+    assert np.all(s2.point[:2] >= slo[:2] - 0.1) and np.all(s2.point[:2] <= shi[:2] + 0.1)
+    few = lift_points(uv2[:2], xyz2[:2], ids2[:2], INTR, T2, full, floor_z=0.0)
+    assert not few.ok and "too few model points" in few.reason
+
+
+def test_associate_by_shared_model_points():
+    """Boxes of two photos observing the same model points join even where their lifted points lie too far apart
+    for the distance rule (a model of unknown scale, a sparse part); two boxes of one photo never do."""
+    a = Item("a", "sofa", np.array([0.0, 0.0, 0.5]), 0.4, points=frozenset(range(10)))
+    b = Item("b", "sofa", np.array([1.5, 0.0, 0.5]), 0.4, points=frozenset(range(5, 30)))
+    c = Item("c", "sofa", np.array([1.6, 0.0, 0.5]), 0.4, points=frozenset(range(100, 110)))  # near b, other points
+    d = Item("a", "sofa", np.array([0.05, 0.0, 0.5]), 0.4, points=frozenset(range(5)))  # a's photo again
+    lab = associate([a, b, c, d], AssociationParams(tau_abs=0.1, tau_rel=0.5))
+    assert lab[0] == lab[1] and lab[2] != lab[0] and lab[3] != lab[0]
+    one = [a, Item("b", "sofa", b.point, 0.4, points=frozenset({9, 200, 201, 202, 203, 204}))]  # one point shared
+    assert len(set(associate(one))) == 2
 
 
 def test_estimate_floor_z():

@@ -32,9 +32,22 @@ Figures (per home, and ``overall``):
 ``views_per_s`` / ``views_per_s_labels``  views over the stage seconds (scan to pair) of U and of L
 ``lift_association_share``           lifting + association (+ the occlusion check against the instances' 3D
                                      boxes) seconds / U's stage seconds (target < 0.1)
+
+``--photos``: folders of photos instead of rendered views with depth. Each home's largest rooms are photographed
+on a walk (``--photos-per-room`` photos along the room's south side looking across it, panning +-25 degrees, as a
+person with a camera would), the photos' RGB only is posed by ``ingest photos`` as an unknown folder (no depth, no
+poses, no scale; one environment per room), and the same noisy detector's boxes go through detect ``coco-json``,
+filter (lifting with the COLMAP model's points and association) and pair. The labelled build is the same walk
+rendered with the labelled scene (the oracle: ``semantic`` boxes, filtered); each photo view is its oracle view by
+``ingest_report.json``'s ``image_to_view``, boxes scaled to the undistorted photo. Figures per room and overall:
+``association_pairwise_precision`` / ``_recall`` as above, ``placed_fraction`` (kept boxes that got an instance),
+``units_per_metre`` (estimated from the cameras' height) against ``units_per_metre_true`` (the similarity of the
+posed camera centres to the rendered ones), ``camera_error_m`` (their median distance after it), what COLMAP
+registered, and the pairs' ``already_on_violations`` / ``same_instance_violations`` (true boxes, as above).
 """
 from __future__ import annotations
 
+import collections
 import json
 import shutil
 import tempfile
@@ -61,6 +74,11 @@ def add_arguments(p) -> None:
     p.add_argument("--false-boxes", type=float, default=0.05, help="noise: false boxes per true box")
     p.add_argument("--score-jitter", type=float, default=0.1, help="noise: score = 1 - |N(0, this)|")
     p.add_argument("--out", help="keep the builds here (default: a temporary folder)")
+    p.add_argument("--photos", action="store_true", help="photo folders of the homes' rooms posed by `ingest "
+                   "photos` (no depth), instead of rendered views with depth")
+    p.add_argument("--rooms", type=int, default=2, help="--photos: the largest rooms photographed per home")
+    p.add_argument("--photos-per-room", type=int, default=24, help="--photos: photos of a room's walk")
+    p.add_argument("--width", type=int, default=640, help="--photos: photo width (pixels; height 3/4 of it)")
 
 
 @dataclass
@@ -433,6 +451,158 @@ def _relevant_f1(U: Path, T: Path, truths: dict, root: Path) -> dict:
             "relevant_images_recall": None if rec is None else round(rec, 4), "exported_records": len(records)}
 
 
+def room_walk(env_id: str, rect, floor_z: float, floor_index: int, n: int) -> list:
+    """Viewpoints of a walk along a room's south side: ``n`` photos from 0.2 to 0.8 of its width, 8 % of its depth
+    in, 1.2-1.3 m above its floor, looking north across it and panning 65-115 degrees, 5.7 degrees down (COLMAP
+    needs the overlap and the parallax: turning on the spot gives too little, facing bare walls too few features)."""
+    import math
+
+    from ltrrie.core.records import Viewpoint
+
+    x0, y0, x1, y1 = rect
+    out = []
+    for k in range(n):
+        f = 0.2 + 0.6 * k / max(1, n - 1)
+        pos = [x0 + f * (x1 - x0), y0 + 0.08 * (y1 - y0), floor_z + 1.2 + 0.05 * (k % 3)]
+        out.append(Viewpoint(viewpoint_id=f"walk{k:03d}", env_id=env_id, floor_index=floor_index, position=pos,
+                             floor_height=floor_z, yaw_deg=65 + 50 * ((k * 7) % n) / max(1, n - 1),
+                             pitch_deg=-math.degrees(math.atan2(0.4, 4.0))))
+    return out
+
+
+def photo_room(labelled: Path, work: Path, env_id: str, room_env: str, viewpoints: list, width: int,
+               noise: Noise, threads: int = -1) -> dict:
+    """One room of ``--photos`` (see the module doc): the oracle walk in ``work/oracle``, its photos ingested into
+    ``work/photos-build`` as ``room_env``, noisy boxes detected, filtered, paired; returns the room's figures and
+    the counts for the totals."""
+    from ltrrie.core import layout
+    from ltrrie.core.camera import Camera
+    from ltrrie.core.errors import InputError
+    from ltrrie.core.io import read_json, read_jsonl, write_jsonl
+    from ltrrie.core.records import Detection, Scene, View
+    from ltrrie.sources.robot.photos import ingest_photos
+    from ltrrie.stages.detect import DetectOptions, detect_env
+    from ltrrie.stages.filters import filter_env
+    from ltrrie.stages.pairing import pair_env, rests_on_or_in
+    from ltrrie.stages.render.stage import RenderOptions, render_env
+
+    oracle, photos, build = work / "oracle", work / "photos", work / "photos-build"
+    t_env = layout.env_dir(oracle, env_id)
+    t_env.mkdir(parents=True)
+    shutil.copy2(layout.env_dir(labelled, env_id) / layout.SCENE_JSON, t_env / layout.SCENE_JSON)
+    write_jsonl(t_env / layout.VIEWPOINTS, viewpoints)
+    render_env(oracle, env_id, RenderOptions(yaw_offsets_deg=[0.0], camera=Camera(width=width, height=width * 3 // 4)))
+    detect_env(oracle, env_id, DetectOptions(detector="semantic"), 0)
+    filter_env(oracle, env_id, None, 0)
+    tviews = {v.view_id: v for v in read_jsonl(t_env / layout.VIEWS, View)}
+    photos.mkdir()
+    for v in tviews.values():
+        shutil.copy2(t_env / v.image, photos / f"{v.view_id}.jpg")
+    t0 = time.perf_counter()
+    try:
+        ingest_photos(photos, build, room_env, num_threads=threads, max_features=4096)
+    except InputError as e:
+        return {"room": {"photos": len(tviews), "error": str(e)}, "counts": None}
+    ingest_s = time.perf_counter() - t0
+    p_env = layout.env_dir(build, room_env)
+    report = read_json(p_env / "ingest_report.json")
+    to_view = {Path(k).stem: v for k, v in report["image_to_view"].items()}
+    pviews = {v.view_id: v for v in read_jsonl(p_env / layout.VIEWS, View)}
+    truth_dets = []
+    for d in read_jsonl(t_env / layout.DETECTIONS, Detection):
+        pv = pviews.get(to_view.get(d.view_id, ""))
+        if pv is None:
+            continue
+        sx, sy = pv.width / tviews[d.view_id].width, pv.height / tviews[d.view_id].height
+        x0, y0, x1, y1 = d.bbox
+        truth_dets.append(d.model_copy(update={"view_id": pv.view_id, "bbox": [x0 * sx, y0 * sy, x1 * sx, y1 * sy]}))
+    results, truth = noisy_detections(truth_dets, pviews, room_env, noise)
+    if not results:
+        return {"room": {"photos": len(tviews), "registered": report["registered"],
+                         "error": "no labelled object in the registered photos"}, "counts": None}
+    coco = write_coco(results, work / "noisy.json")
+    detect_env(build, room_env, DetectOptions(detector="coco-json", options={"results": str(coco)}), 0)
+    t1 = time.perf_counter()
+    summary = filter_env(build, room_env, None, 0)
+    filter_s = time.perf_counter() - t1
+    pairs = pair_env(build, room_env, None, 0)
+    aabb = {o.instance_id: o.aabb for o in read_json(t_env / layout.SCENE_JSON, Scene).objects}
+    already = same = 0
+    for pr in read_jsonl(p_env / layout.PAIRS):
+        tt = truth.get(box_key(pr["target"]["view_id"], pr["target"]["bbox"]))
+        rt = truth.get(box_key(pr["receptacle"]["view_id"], pr["receptacle"]["bbox"]))
+        if tt is not None and rt is not None:
+            same += tt == rt
+            already += tt != rt and rests_on_or_in(aabb[tt], aabb[rt], 0.05)
+    cands = read_jsonl(p_env / layout.CANDIDATES, Detection)
+    with_inst = [(c.instance_id, truth.get(box_key(c.view_id, c.bbox))) for c in cands if c.instance_id is not None]
+    sa, st, both = pairwise([a for a, _ in with_inst], [t for _, t in with_inst]) if with_inst else (0, 0, 0)
+    est = np.array([np.asarray(pviews[v].camera_to_world)[:3, 3] for v in sorted(pviews)])
+    ref = np.array([np.asarray(tviews[k].camera_to_world)[:3, 3] for k in sorted(to_view, key=to_view.get)
+                    if to_view[k] in pviews])
+    s, err = _similarity(est, ref)
+    model = summary["instances"].get("model_points", {})
+    room = {"photos": len(tviews), "registered": report["registered"], "points3D": report["points3D"],
+            "camera_error_m": round(float(np.median(err)), 4),
+            "units_per_metre": model.get("units_per_metre"), "units_per_metre_true": round(1.0 / s, 4),
+            "kept": len(cands), "kept_with_instance": len(with_inst),
+            "placed_fraction": round(len(with_inst) / len(cands), 4) if cands else None,
+            "associated_instances": summary["instances"].get("associated_instances", 0),
+            "true_instances_kept": len({t for _, t in with_inst if t is not None}),
+            "association_pairwise_precision": round(both / sa, 4) if sa else None,
+            "association_pairwise_recall": round(both / st, 4) if st else None,
+            "pairs": pairs.get("pairs", 0), "already_on_violations": already, "same_instance_violations": same,
+            "ingest_s": round(ingest_s, 2), "filter_s": round(filter_s, 3)}
+    return {"room": room, "counts": {"same_a": sa, "same_t": st, "both": both, "kept": len(cands),
+                                     "placed": len(with_inst), "pairs": room["pairs"], "already_on": already,
+                                     "same_instance": same}}
+
+
+def _similarity(est: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
+    """Scale (ref units per est unit) of the least-squares similarity est -> ref (Umeyama), and each point's
+    distance after it."""
+    mu_e, mu_r = est.mean(0), ref.mean(0)
+    a, b = est - mu_e, ref - mu_r
+    U, S, Vt = np.linalg.svd(b.T @ a / len(est))
+    D = np.eye(3)
+    D[2, 2] = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
+    R = U @ D @ Vt
+    s = float(np.trace(np.diag(S) @ D) / (a ** 2).sum(1).mean())
+    return s, np.linalg.norm(s * a @ R.T + mu_r - ref, axis=1)
+
+
+def run_photo_homes(root: Path, hm3d: int, mp3d: int, size: str, rooms: int, per_room: int, width: int,
+                    noise: Noise) -> dict:
+    from ltrrie.synth import demo
+
+    raw = root / "raw"
+    homes = demo.generate(raw, hm3d=hm3d, mp3d=mp3d, seed=noise.seed, size=size)
+    L = root / "labelled"
+    _scan(raw, L, True)
+    per_room_out, tot = {}, collections.Counter()
+    for home in homes:
+        by_area = sorted(home.rooms, key=lambda r: (-(r["rect"][2] - r["rect"][0]) * (r["rect"][3] - r["rect"][1]),
+                                                    r["level"], r["rect"]))
+        for k, r in enumerate(by_area[:rooms]):
+            room_env = f"{home.env_id}-room{k}"
+            walk = room_walk(home.env_id, r["rect"], float(home.floor_heights[r["level"]]), int(r["level"]), per_room)
+            out = photo_room(L, root / room_env, home.env_id, room_env, walk, width, noise)
+            per_room_out[room_env] = {"kind": r.get("kind"), **out["room"]}
+            if out["counts"]:
+                tot.update(out["counts"])
+                tot["rooms_posed"] += 1
+    overall = {"rooms": len(per_room_out), "rooms_posed": tot["rooms_posed"],
+               "association_pairwise_precision": round(tot["both"] / tot["same_a"], 4) if tot["same_a"] else None,
+               "association_pairwise_recall": round(tot["both"] / tot["same_t"], 4) if tot["same_t"] else None,
+               "placed_fraction": round(tot["placed"] / tot["kept"], 4) if tot["kept"] else None,
+               "kept": tot["kept"], "pairs": tot["pairs"], "already_on_violations": tot["already_on"],
+               "same_instance_violations": tot["same_instance"]}
+    return {"overall": overall, "targets": {"association_pairwise_precision": ">= 0.9",
+                                            "association_pairwise_recall": ">= 0.8", "already_on_violations": "= 0"},
+            "per_room": per_room_out, "noise": asdict(noise), "size": size, "photos_per_room": per_room,
+            "width": width}
+
+
 def run(args) -> dict:
     noise = Noise(shift_px=args.shift_px, drop=args.drop, false_boxes=args.false_boxes,
                   score_jitter=args.score_jitter, seed=args.seed)
@@ -442,6 +612,10 @@ def run(args) -> dict:
             shutil.rmtree(root)
         root.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
-        result = run_homes(root, args.hm3d, args.mp3d, args.size, args.per_floor, noise)
+        if args.photos:
+            result = run_photo_homes(root, args.hm3d, args.mp3d, args.size, args.rooms, args.photos_per_room,
+                                     args.width, noise)
+        else:
+            result = run_homes(root, args.hm3d, args.mp3d, args.size, args.per_floor, noise)
         result["seconds_wall"] = round(time.perf_counter() - t0, 2)
     return result

@@ -11,6 +11,7 @@ BUILD/
     views.jsonl  images/<view_id>.jpg  depth/<view_id>.png  instances/<view_id>.png
     detections.jsonl  candidates.jsonl  dropped.jsonl  instances.jsonl  pairs.jsonl
                                     (instances.jsonl: detections joined across views in 3D, boxes-only detectors)
+    colmap/                         the COLMAP model of ingest photos / ingest colmap (images <view_id>.jpg)
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ DEPTH_DIR = "depth"
 INSTANCES_DIR = "instances"
 # beside a COLMAP model ltrrie wrote (export-colmap, ingest photos): env id, model and image folders, scale known
 COLMAP_MARKER = "ltrrie_export.json"
+COLMAP_MODEL_DIR = "colmap"  # scenes/<env>/colmap/: the model an ingest of photos or of a COLMAP model kept
 WORK_DIR = ".work"  # BUILD/.work/: private copies of environment folders being made (build and stage commands)
 
 

@@ -160,16 +160,18 @@ class Detection(Record):
     truncated: Optional[bool] = None
     detector: Optional[str] = None
     area_px: Optional[int] = None
-    visible_method: Optional[Literal["mesh", "aabb", "depth"]] = Field(
+    visible_method: Optional[Literal["mesh", "aabb", "depth", "points"]] = Field(
         None, description="how visible_fraction was measured: mesh = ray-cast projection of the instance's own "
         "triangles; aabb = estimate from the projected 3D box (an upper bound of the projection, so a lower bound); "
         "depth = the object's samples in the box against those in front of it (boxes-only detectors: it sees only "
-        "occluders inside the box, so an upper bound)")
+        "occluders inside the box, so an upper bound); points = the same with the model points a photo observes "
+        "(photo folders, COLMAP models)")
     instance_source: Optional[InstanceSource] = Field(
         None, description="where instance_id comes from: scene = the scene's labels (the detector's own id); "
         "associated = detections of the environment joined across views in 3D (instances.jsonl)")
-    position: Optional[Vec3] = Field(None, description="world point of the object (metres): lifted from the depth "
-                                     "inside the box, or the centre of the scene object's box")
+    position: Optional[Vec3] = Field(None, description="world point of the object (metres; a photo model's units "
+                                     "where its scale is unknown): lifted from the depth or the model points inside "
+                                     "the box, or the centre of the scene object's box")
     world_box: Optional[AABB] = Field(None, description="3D extent of the points lifted from the box (world frame)")
     instance_note: Optional[str] = Field(None, description="why a kept detection has no instance (no depth, ...)")
     not_checked: Optional[list[str]] = Field(None, description="filters that could not be applied to it, with why "

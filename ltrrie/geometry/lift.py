@@ -27,15 +27,27 @@ Lifting one box (:func:`lift_box`):
    (and the point), its size the larger of the box's metric width and height at the part's depth;
    ``visible_fraction`` = its samples / (its samples + samples in front of it).
 
+Lifting one box of a photo without depth (:func:`lift_points`): the same steps on the points of a structure-from-
+motion model (COLMAP) that the photo observes, instead of a grid of depth samples: the observations in the box and
+the ring around it, their depths along the optical axis from their 3D points; parts link the neighbours of a
+Delaunay triangulation of the observations' pixels unless their depths differ by more than ``jump_abs + jump_rel *
+depth + points_slope * lateral`` (``lateral``: their distance in pixels, at most twice the median neighbour
+distance, at that depth in world units: sparse neighbours are farther apart than a grid's, a surface seen at a slant
+changes depth with it, and across a region without features nothing is seen), and an object part needs
+``min_model_points`` points. The lifted box also lists its part's 3D point ids. A model of unknown scale
+is in its own units: the metric parameters are given in metres and scaled by the model's units per metre
+(:meth:`LiftParams.in_units`).
+
 Association (:func:`associate`): detections are joined when their classes are compatible (same class, or the
 same group), they come from different views, and their points are at most ``tau_abs + tau_rel * size`` apart (the
 larger size of the two); or, for two items of one class marked ``overlap`` (furniture: a bed, a desk, a counter seen
 from two sides, or one view showing only a part, whose visible fronts lie far apart), when the footprints of their
 extents overlap by ``min_overlap`` of the smaller; or when they have one class and lie in the same geometric
-segment (one standing thing, where the scene has segments). Candidate joins are taken closest first (relative to
-their limit); two groups merge only when no view holds a detection of both (one instance never takes two boxes of
-one view) and their mean points are within the limit, or they share a segment, or their extents overlap so, too (no
-chains). Instances are numbered by their first detection in input order.
+segment (one standing thing, where the scene has segments); or when they observe the same 3D points of a model
+(``min_shared_points`` of them and ``min_shared_share`` of the smaller item's: the same physical surface seen from two
+photos). Candidate joins are taken closest first (relative to their limit); two groups merge only when no view holds
+a detection of both (one instance never takes two boxes of one view) and their mean points are within the limit, or
+they share a segment or 3D points, or their extents overlap so, too (no chains). Instances are numbered by their first detection in input order.
 """
 from __future__ import annotations
 
@@ -67,6 +79,18 @@ class LiftParams:
     extent_percentiles: tuple[float, float] = (5.0, 95.0)
     thickness_share: float = 0.5  # the centre lies this share of the object's smaller visible size behind its front
     max_push: float = 0.3  # ... but at most this far (m): shelves and wardrobes are shallow
+    support_reach: float = 0.05  # metres: a support layer reaches at least this much farther back than the object
+    min_model_points: int = 3  # lift_points: a part with fewer model points is not an object
+    points_slope: float = 2.0  # lift_points: depth change per unit of lateral distance between linked neighbours
+
+    def in_units(self, unit: float) -> "LiftParams":
+        """These parameters for a world of ``unit`` model units per metre (1: metric)."""
+        import dataclasses
+
+        return dataclasses.replace(self, floor_tolerance=self.floor_tolerance * unit, jump_abs=self.jump_abs * unit,
+                                   support_tolerance=self.support_tolerance * unit,
+                                   front_margin=self.front_margin * unit, max_push=self.max_push * unit,
+                                   support_reach=self.support_reach * unit)
 
 
 @dataclass
@@ -81,6 +105,7 @@ class Lifted:
     visible_fraction: Optional[float] = None  # its samples / (its samples + samples in front of it)
     samples: int = 0
     area_px: Optional[float] = None  # pixels of the box showing the object (its samples times the stride squared)
+    point_ids: Optional[np.ndarray] = None  # lift_points: the model's 3D point ids of its part
     reason: Optional[str] = None
 
     @property
@@ -141,9 +166,14 @@ def _pick(labels: np.ndarray, count: int, d: np.ndarray, p: LiftParams) -> int:
     R, C = labels.shape
     flat = labels.ravel()
     ok = flat >= 0
-    lab = flat[ok]
-    rows = np.repeat(np.arange(R), C)[ok]
-    cols = np.tile(np.arange(C), R)[ok]
+    return _pick_cells(flat[ok], np.repeat(np.arange(R), C)[ok], np.tile(np.arange(C), R)[ok], R, C,
+                       d.ravel()[ok], count, p)
+
+
+def _pick_cells(lab: np.ndarray, rows: np.ndarray, cols: np.ndarray, R: int, C: int, dv: np.ndarray, count: int,
+                p: LiftParams) -> int:
+    """:func:`_pick` on the labelled samples of the box (``lab`` >= 0), each in its cell (``rows``, ``cols``) of an
+    R x C grid over the box, at depth ``dv``."""
     sizes = np.bincount(lab, minlength=count)
     big = sizes >= p.min_points
     if not big.any():
@@ -158,7 +188,6 @@ def _pick(labels: np.ndarray, count: int, d: np.ndarray, p: LiftParams) -> int:
     np.maximum.at(cmax, lab, cols)
     span = np.minimum((rmax - rmin + 1) / R, (cmax - cmin + 1) / C)
     depth = np.full(count, np.inf)
-    dv = d.ravel()[ok]
     for k in np.nonzero(big)[0]:
         depth[k] = np.median(dv[lab == k])
     spanning = big & (span >= max(p.min_span, float(span[big].max()) - p.span_slack))
@@ -209,7 +238,7 @@ def _support_layer(z: np.ndarray, depth: np.ndarray, p: LiftParams) -> Optional[
             if above.mean() < 0.2:
                 return None
             spread = lambda x: float(np.percentile(x, 90) - np.percentile(x, 10))  # noqa: E731
-            return h if spread(depth[layer]) >= max(0.05, 2.0 * spread(depth[above])) else None
+            return h if spread(depth[layer]) >= max(p.support_reach, 2.0 * spread(depth[above])) else None
     return None
 
 
@@ -264,39 +293,145 @@ def lift_box(depth: np.ndarray, intrinsics, camera_to_world, bbox: Sequence[floa
             labels2, k2 = choose(KEEP2)
             if k2 >= 0:
                 part = labels2 == k2
-    pts = world[part]
     R, C = d.shape
     rr, cc = np.nonzero(part)
-    central = (np.abs((rr + 0.5) / R - 0.5) <= 0.25) & (np.abs((cc + 0.5) / C - 0.5) <= 0.25)
-    sel = central if central.sum() >= p.min_points else np.ones(len(rr), bool)
+    return _place(world[part], d[part], (rr + 0.5) / R, (cc + 0.5) / C, d[valid & ~part], bbox, fx, fy, T, p,
+                  float(part.sum() * stride * stride))
+
+
+def _place(pts: np.ndarray, dp: np.ndarray, rel_r: np.ndarray, rel_c: np.ndarray, d_rest: np.ndarray, bbox,
+           fx: float, fy: float, T: np.ndarray, p: LiftParams, area_px: float) -> Lifted:
+    """Step 6 of the module doc: the part's world points ``pts`` at depths ``dp``, at relative positions
+    ``rel_r``, ``rel_c`` in the box (0..1), ``d_rest`` the depths of the box's other samples."""
+    central = (np.abs(rel_r - 0.5) <= 0.25) & (np.abs(rel_c - 0.5) <= 0.25)
+    sel = central if central.sum() >= p.min_points else np.ones(len(rel_r), bool)
     surface = np.median(pts[sel], axis=0)
-    dm = float(np.median(d[part]))
+    dm = float(np.median(dp))
     x0, y0, x1, y1 = (float(b) for b in bbox)
     w_m, h_m = (x1 - x0) * dm / fx, (y1 - y0) * dm / fy
     size = max(w_m, h_m)
     # the visible surface is the front of the object: its centre lies about half its thickness (guessed as its
     # smaller visible dimension) behind the nearest part of it, and never in front of the surface's median
-    ds = float(np.median(d[part][sel]))
-    front = float(np.percentile(d[part], 10))
+    ds = float(np.median(dp[sel]))
+    front = float(np.percentile(dp, 10))
     push = max(0.0, front + min(p.max_push, p.thickness_share * min(w_m, h_m)) - ds)
     ray = surface - T[:3, 3]
     point = surface + ray * (push / max(ds, 1e-6))  # moves the depth by `push` along the ray
     lo, hi = np.percentile(pts, p.extent_percentiles, axis=0)
     lo, hi = np.minimum(lo, point), np.maximum(hi, point)
-    ahead = valid & ~part & (d < dm - (p.front_margin + 0.03 * dm))
-    n_part, n_front = int(part.sum()), int(ahead.sum())
+    n_part, n_front = len(dp), int((d_rest < dm - (p.front_margin + 0.03 * dm)).sum())
     return Lifted(point=point, lo=lo, hi=hi, size=size, depth=dm, visible_fraction=n_part / (n_part + n_front),
-                  samples=n_part, area_px=float(n_part * stride * stride))
+                  samples=n_part, area_px=area_px)
+
+
+def _point_parts(uv: np.ndarray, d: np.ndarray, keep: np.ndarray, f: float, p: LiftParams) -> tuple[np.ndarray, int]:
+    """Labels (-1 = none) of the depth-continuous parts of scattered samples (pixels ``uv``, depths ``d``) where
+    ``keep``: neighbours of a Delaunay triangulation of their pixels, linked unless a depth edge lies between them."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    labels = np.full(len(d), -1, np.int64)
+    idx = np.nonzero(keep)[0]
+    if len(idx) == 0:
+        return labels, 0
+    edges = np.zeros((0, 2), np.int64)
+    if len(idx) >= 3:
+        from scipy.spatial import Delaunay, QhullError
+
+        try:
+            tri = Delaunay(uv[idx]).simplices
+            edges = np.unique(np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [0, 2]]]), axis=1), axis=0)
+        except (QhullError, ValueError):  # all on a line: link consecutive ones along it
+            order = np.lexsort((uv[idx, 1], uv[idx, 0]))
+            edges = np.stack([order[:-1], order[1:]], axis=1)
+    elif len(idx) == 2:
+        edges = np.array([[0, 1]])
+    a, b = idx[edges[:, 0]], idx[edges[:, 1]]
+    dmax = np.maximum(d[a], d[b])
+    r = np.linalg.norm(uv[a] - uv[b], axis=1)
+    # a long edge spans a region without features (no texture, or nothing: open sky); what lies between is not
+    # seen, so its slant allowance is that of two neighbours the usual distance apart
+    lateral = np.minimum(r, 2.0 * float(np.median(r)) if len(r) else 0.0) * dmax / f
+    linked = np.abs(d[a] - d[b]) <= p.jump_abs + p.jump_rel * dmax + p.points_slope * lateral
+    n = len(idx)
+    graph = coo_matrix((np.ones(int(linked.sum())), (edges[linked, 0], edges[linked, 1])), shape=(n, n))
+    count, lab = connected_components(graph, directed=False)
+    labels[idx] = lab
+    return labels, int(count)
+
+
+def lift_points(uv: np.ndarray, xyz: np.ndarray, point_ids: np.ndarray, intrinsics, camera_to_world,
+                bbox: Sequence[float], floor_z: Optional[float] = None, target: bool = False,
+                params: Optional[LiftParams] = None) -> Lifted:
+    """Lift one box with the model points its view observes (see the module doc). ``uv``: (N, 2) pixels of the
+    view's observations; ``xyz``: (N, 3) their 3D points (world); ``point_ids``: (N,) those points' ids;
+    ``params``: in the model's units (:meth:`LiftParams.in_units`)."""
+    p = params or LiftParams()
+    p_pick = LiftParams(**{**p.__dict__, "min_points": p.min_model_points})
+    get = (lambda k: intrinsics[k]) if isinstance(intrinsics, dict) else (lambda k: getattr(intrinsics, k))
+    fx, fy = float(get("fx")), float(get("fy"))
+    T = np.asarray(camera_to_world, dtype=np.float64)
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    d_all = (xyz - T[:3, 3]) @ T[:3, 2]  # along the optical axis
+    x0, y0, x1, y1 = (float(v) for v in bbox)
+    size_px = max(x1 - x0, y1 - y0)
+    gap = max(p.ring_gap_px, p.ring_gap * size_px)
+    far = gap + max(p.ring_width_px, p.ring_width * size_px)
+    u, v = uv[:, 0], uv[:, 1]
+    near = (d_all > 0) & (u >= x0 - far) & (u < x1 + far) & (v >= y0 - far) & (v < y1 + far)
+    u, v, d, world, ids = u[near], v[near], d_all[near], xyz[near], np.asarray(point_ids)[near]
+    inbox = (u >= x0) & (u < x1) & (v >= y0) & (v < y1)
+    ring = (u < x0 - gap) | (u >= x1 + gap) | (v < y0 - gap) | (v >= y1 + gap)
+    if inbox.sum() < p.min_model_points:
+        return Lifted(reason=f"too few model points in the box ({int(inbox.sum())} < {p.min_model_points})")
+    keep = np.ones(len(d), bool)
+    if floor_z is not None:
+        keep &= world[:, 2] > floor_z + p.floor_tolerance
+    w, h = max(x1 - x0, 1e-6), max(y1 - y0, 1e-6)
+    cell = math.sqrt(w * h / int(inbox.sum()))
+    R, C = max(1, math.ceil(h / cell)), max(1, math.ceil(w / cell))
+    rel_r, rel_c = (v - y0) / h, (u - x0) / w
+    rows = np.clip((rel_r * R).astype(np.int64), 0, R - 1)
+    cols = np.clip((rel_c * C).astype(np.int64), 0, C - 1)
+    f = math.sqrt(fx * fy)
+
+    def choose(keep_all):
+        labels, count = _point_parts(np.stack([u, v], axis=1), d, keep_all, f, p)
+        lb = labels[inbox]
+        ok = lb >= 0
+        k = _pick_cells(lb[ok], rows[inbox][ok], cols[inbox][ok], R, C, d[inbox][ok], count, p_pick) if count else -1
+        ring_valid = ring & (labels >= 0)
+        if k >= 0 and ring_valid.any():
+            leak = np.bincount(labels[ring_valid], minlength=count) / ring.sum()
+            if leak[k] >= p.max_leak:
+                k = _behind(labels[inbox], count, d[inbox], leak, k, p_pick, k)
+        return labels, k
+
+    labels, k = choose(keep)
+    if k < 0:
+        return Lifted(reason="no object-sized part among the model points in the box (all floor or too few)")
+    part = inbox & (labels == k)
+    if target:
+        hgt = _support_layer(world[part, 2], d[part], p_pick)
+        if hgt is not None:
+            labels2, k2 = choose(keep & ~(part & (world[:, 2] <= hgt)))
+            if k2 >= 0:
+                part = inbox & (labels2 == k2)
+    out = _place(world[part], d[part], rel_r[part], rel_c[part], d[inbox & ~part], bbox, fx, fy, T, p_pick,
+                 float(part.sum()) / int(inbox.sum()) * w * h)
+    out.point_ids = ids[part]
+    return out
 
 
 def estimate_floor_z(points_z: np.ndarray, camera_z: float, bin_size: float = 0.02,
-                     dense: float = 0.3) -> Optional[float]:
+                     dense: float = 0.3, below: float = 0.3) -> Optional[float]:
     """World height of the floor from the heights of points seen by cameras at about ``camera_z`` (one view's, or
-    an environment's): the lowest layer at least 0.3 m below the camera holding ``dense`` of the densest layer's
+    an environment's): the lowest layer at least ``below`` (0.3 m) under the camera holding ``dense`` of the densest layer's
     points (a table top seen up close may hold more points than the floor, but it is higher); None when no point is
     that low."""
     z = np.asarray(points_z, dtype=np.float64)
-    z = z[np.isfinite(z) & (z < camera_z - 0.3)]
+    z = z[np.isfinite(z) & (z < camera_z - below)]
     if len(z) < 10:
         return None
     lo = float(z.min())
@@ -311,6 +446,8 @@ class AssociationParams:
     tau_rel: float = 0.5  # times the larger object size
     min_overlap: float = 0.5  # items that may overlap also join when their extents' footprints overlap this much
     segment_rel: float = 0.5  # the rank of a join between two items of one segment (among the distance ones)
+    min_shared_points: int = 2  # items observing this many of the same model points ...
+    min_shared_share: float = 0.2  # ... and this share of the smaller one's points show one surface
 
 
 @dataclass
@@ -326,6 +463,7 @@ class Item:
     hi: Optional[np.ndarray] = None
     overlap: bool = False  # may join by footprint overlap (furniture: large, seen from different sides)
     segment: Optional[str] = None  # the standing thing (geometric segment) it lies in: items of one segment join
+    points: Optional[frozenset] = None  # ids of the model's 3D points it observes (lift_points)
 
 
 @dataclass
@@ -337,6 +475,7 @@ class _Cluster:
     lo: Optional[np.ndarray] = None
     hi: Optional[np.ndarray] = None
     segments: set = field(default_factory=set)  # (segment, class) of its members
+    points: set = field(default_factory=set)  # model point ids of its members
 
     @property
     def mean(self) -> np.ndarray:
@@ -354,6 +493,35 @@ def footprint_overlap(lo_a, hi_a, lo_b, hi_b) -> np.ndarray:
     area = lambda lo, hi: np.prod(np.clip(hi[..., :2] - lo[..., :2], 1e-4, None), axis=-1)  # noqa: E731
     zmeet = np.minimum(hi_a[..., 2], hi_b[..., 2]) >= np.maximum(lo_a[..., 2], lo_b[..., 2])
     return np.where(zmeet, np.prod(inter, axis=-1) / np.minimum(area(lo_a, hi_a), area(lo_b, hi_b)), 0.0)
+
+
+def shared_share(a, b, p: AssociationParams) -> float:
+    """The share of the smaller of two sets of model point ids that both hold, 0 below ``min_shared_points``."""
+    if not a or not b:
+        return 0.0
+    n = len(a & b)
+    return n / min(len(a), len(b)) if n >= p.min_shared_points else 0.0
+
+
+def _shared_points(items: Sequence[Item], p: AssociationParams) -> dict:
+    """(i, j) -> shared share (:func:`shared_share`, at least ``min_shared_share``) of the items observing the same
+    model points, from an index of point id -> items."""
+    by_point: dict = {}
+    for i, it in enumerate(items):
+        for pid in it.points or ():
+            by_point.setdefault(pid, []).append(i)
+    counts: dict = {}
+    for members in by_point.values():
+        for a in range(len(members)):
+            for b in range(a + 1, len(members)):
+                key = (members[a], members[b])
+                counts[key] = counts.get(key, 0) + 1
+    out = {}
+    for (i, j), n in counts.items():
+        share = n / min(len(items[i].points), len(items[j].points))
+        if n >= p.min_shared_points and share >= p.min_shared_share:
+            out[(i, j)] = share
+    return out
 
 
 def associate(items: Sequence[Item], params: Optional[AssociationParams] = None) -> np.ndarray:
@@ -378,6 +546,7 @@ def associate(items: Sequence[Item], params: Optional[AssociationParams] = None)
     skeys: dict = {}
     seg = np.array([-1 - i if it.segment is None else skeys.setdefault(it.segment, len(skeys))
                     for i, it in enumerate(items)])
+    shared = _shared_points(items, p)
     edges = []
     for i in range(n - 1):  # one row at a time: memory stays O(n)
         j = np.arange(i + 1, n)
@@ -394,13 +563,16 @@ def associate(items: Sequence[Item], params: Optional[AssociationParams] = None)
             ov[both] = footprint_overlap(LO[i], HI[i], LO[j[both]], HI[j[both]])
             rel = np.minimum(rel, np.where(ov >= p.min_overlap, 2.0 * (1.0 - ov), np.inf))
         rel = np.where((seg[j] == seg[i]) & (cls[j] == cls[i]), np.minimum(rel, p.segment_rel), rel)
+        if shared:  # one surface seen from both: ranked by how much of it they share
+            rel = np.minimum(rel, [p.segment_rel * (1.0 - shared.get((i, int(jj)), -1.0)) for jj in j])
         near = rel <= 1.0
         for jj, r in zip(j[near], rel[near]):
             edges.append((float(r), i, int(jj)))
     edges.sort()
     parent = list(range(n))
     clusters = {i: _Cluster([i], {int(view[i])}, P[i].copy(), float(S[i]), LO[i].copy(), HI[i].copy(),
-                            {(int(seg[i]), int(cls[i]))} if seg[i] >= 0 else set()) for i in range(n)}
+                            {(int(seg[i]), int(cls[i]))} if seg[i] >= 0 else set(), set(items[i].points or ()))
+                for i in range(n)}
 
     def find(x: int) -> int:
         while parent[x] != x:
@@ -418,7 +590,8 @@ def associate(items: Sequence[Item], params: Optional[AssociationParams] = None)
         lim = p.tau_abs + p.tau_rel * max(ca.size, cb.size)
         if np.linalg.norm(ca.mean - cb.mean) > lim and not (ca.segments & cb.segments) and not (
                 large[i] and large[j] and cls[i] == cls[j]
-                and footprint_overlap(ca.lo, ca.hi, cb.lo, cb.hi) >= p.min_overlap):
+                and footprint_overlap(ca.lo, ca.hi, cb.lo, cb.hi) >= p.min_overlap) and not (
+                shared_share(ca.points, cb.points, p) >= p.min_shared_share):
             continue
         if b < a:
             a, b, ca, cb = b, a, cb, ca
@@ -429,6 +602,7 @@ def associate(items: Sequence[Item], params: Optional[AssociationParams] = None)
         ca.size = max(ca.size, cb.size)
         ca.lo, ca.hi = np.minimum(ca.lo, cb.lo), np.maximum(ca.hi, cb.hi)
         ca.segments |= cb.segments
+        ca.points |= cb.points
         del clusters[b]
     roots = np.array([find(i) for i in range(n)])
     _, first = np.unique(roots, return_index=True)

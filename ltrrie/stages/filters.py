@@ -69,7 +69,8 @@ class OccludedFilter(_Opts):
     min_visible_fraction_aabb: float = Field(0.35, ge=0, le=1, description="threshold for visible_method=aabb")
     min_visible_fraction_depth: float = Field(0.5, ge=0, le=1, description="threshold for visible_method=depth "
                                               "(boxes-only detectors: the object's depth samples in the box against "
-                                              "those in front of it)")
+                                              "those in front of it; and for visible_method=points, the "
+                                              "model points of a photo)")
 
 
 class ArtifactFilter(_Opts):
@@ -130,7 +131,8 @@ def check_clipped(d: Detection, o: ClippedFilter, view: ViewData) -> Optional[st
 def check_occluded(d: Detection, o: OccludedFilter, view: ViewData) -> Optional[str]:
     if d.visible_fraction is None:
         return None
-    limit = {"aabb": o.min_visible_fraction_aabb, "depth": o.min_visible_fraction_depth}.get(
+    limit = {"aabb": o.min_visible_fraction_aabb, "depth": o.min_visible_fraction_depth,
+             "points": o.min_visible_fraction_depth}.get(
         d.visible_method, o.min_visible_fraction)
     if d.visible_fraction < limit:
         return f"visible fraction {d.visible_fraction:.3f} < {limit} ({d.visible_method or 'detector'})"

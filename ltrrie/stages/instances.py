@@ -6,8 +6,13 @@ filter stage therefore
 1. **lifts** every detection that has no ``visible_fraction`` and passes the score, tiny and clipped checks into
    the world with its view's depth and pose (:func:`ltrrie.geometry.lift.lift_box`): ``position`` (world point),
    ``world_box`` (extent of its points) and a depth ``visible_fraction`` (``visible_method: depth``: its samples
-   against those in front of it inside the box), which the ``occluded`` filter then checks. Without depth the
-   checks that need it are listed in ``not_checked`` (never skipped silently);
+   against those in front of it inside the box), which the ``occluded`` filter then checks. A view without depth
+   whose environment keeps a structure-from-motion model (``ingest photos``, ``ingest colmap``:
+   :mod:`ltrrie.stages.model_points`) is lifted with the model's 3D points it observes instead
+   (:func:`ltrrie.geometry.lift.lift_points`, ``visible_method: points``; in model units, scaled to metres by
+   ``--scale``); the detection then also knows which model points it shows, and boxes of different photos showing
+   the same points are strong evidence of one object. Without depth and model points the checks that need them are
+   listed in ``not_checked`` (never skipped silently);
 2. after the filters, gives every kept detection an instance: a detector's own id (the scene's labels) is
    ``instance_source: scene`` (its ``position`` the centre of the scene object's box); the others are **associated**
    across the views of the environment (:func:`ltrrie.geometry.lift.associate`: compatible classes, 3D distance
@@ -33,7 +38,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from ltrrie.core.records import Detection, Instance, Scene
-from ltrrie.geometry.lift import AssociationParams, Item, LiftParams, associate, estimate_floor_z, lift_box
+from ltrrie.geometry.lift import (AssociationParams, Item, LiftParams, associate, estimate_floor_z, lift_box,
+                                  lift_points)
 
 BROAD_GROUPS = frozenset({"objects", "misc", "furniture", "appliances", "table"})
 
@@ -54,12 +60,16 @@ class InstanceOptions(BaseModel):
     min_instance_fraction: float = Field(
         0.15, ge=0, le=1, description="drop as occluded a box showing less than this share of its instance's "
         "projected 3D box (0: off; the box of all the instance's views is larger than the object, so this is low)")
+    camera_height: float = Field(1.3, gt=0, description="metres: the cameras' height above the floor assumed for a "
+                                 "photo model of unknown scale (no --scale), which sets its units per metre for the "
+                                 "metric tolerances (a robot's head camera: about 1.0-1.3; a hand-held one: 1.4-1.6)")
 
     def lift_params(self) -> LiftParams:
         return LiftParams(max_samples=self.max_samples, min_span=self.min_span)
 
-    def association_params(self) -> AssociationParams:
-        return AssociationParams(tau_abs=self.tau_abs, tau_rel=self.tau_rel)
+    def association_params(self, unit: float = 1.0) -> AssociationParams:
+        """``unit``: the world's units per metre (a photo model of unknown scale)."""
+        return AssociationParams(tau_abs=self.tau_abs * unit, tau_rel=self.tau_rel)
 
 
 @functools.cache
@@ -116,22 +126,50 @@ def _view_floor(view, floors: dict[int, float], env_floor: Optional[float]) -> O
 def prepare(detections: list[Detection], views: dict, scene: Scene, opts: InstanceOptions,
             worth: Callable[[Detection, object], bool]) -> tuple[dict, dict]:
     """Step 1 of the module doc, in place; ``worth(d, view)``: whether the filters before ``occluded`` keep it.
-    Returns (timing and counts, ``{"sizes", "areas"}``: the lifted objects' metric sizes and pixel areas by ``id()``
-    of the detection, for :func:`assign` and :func:`occluded_by_instance`)."""
+    Returns (timing and counts, ``{"sizes", "areas", "points", "unit"}``: the lifted objects' sizes, pixel areas and
+    model point ids by ``id()`` of the detection and the world's units per metre, for :func:`assign` and
+    :func:`occluded_by_instance`)."""
+    from ltrrie.stages.model_points import read_model_points
+
     t0 = time.perf_counter()
     sizes: dict[int, float] = {}
     areas: dict[int, float] = {}
+    point_ids: dict[int, frozenset] = {}
     floors = _floor_heights(scene)
     env_floor = None if floors else environment_floor(views)
     params = opts.lift_params()
+    env_dirs = {v.env_dir for v in views.values() if v.record.depth is None}
+    model = read_model_points(next(iter(env_dirs)), {k: v.record for k, v in views.items()}, opts.camera_height) \
+        if len(env_dirs) == 1 and opts.enabled else None
+    point_params = params.in_units(model.unit) if model is not None else None
     by_view: dict[str, list[Detection]] = collections.defaultdict(list)
     for d in detections:
         if d.view_id in views:
             by_view[d.view_id].append(d)
-    lifted = no_depth = 0
+    lifted = no_depth = by_points = 0
     for vid in sorted(by_view):
         view = views[vid]
         dets = [d for d in by_view[vid] if worth(d, view)]
+        obs = model.of_view(vid) if model is not None and view.record.depth is None else None
+        if obs is not None:  # a photo: the model's points it observes
+            for d in dets:
+                r = None
+                if d.instance_id is None or d.visible_fraction is None:
+                    r = lift_points(*obs, view.record.intrinsics, view.record.camera_to_world, d.bbox,
+                                    model.floor_z, target=d.role == "target", params=point_params)
+                    if r.ok:
+                        lifted += 1
+                        by_points += 1
+                        _record(d, r, "points", sizes, areas)
+                        point_ids[id(d)] = frozenset(int(i) for i in r.point_ids)
+                    elif d.instance_id is None:
+                        d.instance_note = r.reason
+                notes = list(d.not_checked or [])
+                if d.visible_fraction is None:
+                    notes.append(f"occluded: no visible fraction (the view has no depth, and {r.reason})")
+                notes.append("artifact: the view has no depth")
+                d.not_checked = notes
+            continue
         if view.record.depth is None:
             for d in dets:
                 notes = list(d.not_checked or [])
@@ -156,16 +194,25 @@ def prepare(detections: list[Detection], views: dict, scene: Scene, opts: Instan
                     d.instance_note = r.reason
                 continue
             lifted += 1
-            d.position = [round(float(v), 4) for v in r.point]
-            d.world_box = [[round(float(v), 4) for v in r.lo], [round(float(v), 4) for v in r.hi]]
-            if d.visible_fraction is None:
-                d.visible_fraction = round(float(r.visible_fraction), 4)
-                d.visible_method = "depth"
-            sizes[id(d)] = float(r.size)
-            areas[id(d)] = float(r.area_px)
+            _record(d, r, "depth", sizes, areas)
         view.drop_pixels()
-    return {"lifted": lifted, "no_depth": no_depth, "lift_s": round(time.perf_counter() - t0, 4)}, \
-        {"sizes": sizes, "areas": areas}
+    summary = {"lifted": lifted, "no_depth": no_depth, "lift_s": round(time.perf_counter() - t0, 4)}
+    if model is not None:
+        summary["model_points"] = {"points": model.points, "views": len(model.observations), "lifted": by_points,
+                                   "units_per_metre": round(model.unit, 4), "units_estimated": model.unit_estimated,
+                                   "floor_z": None if model.floor_z is None else round(model.floor_z, 4)}
+    return summary, {"sizes": sizes, "areas": areas, "points": point_ids, "unit": model.unit if model else 1.0}
+
+
+def _record(d: Detection, r, method: str, sizes: dict, areas: dict) -> None:
+    """A lifted box's point, extent and visible fraction on its detection."""
+    d.position = [round(float(v), 4) for v in r.point]
+    d.world_box = [[round(float(v), 4) for v in r.lo], [round(float(v), 4) for v in r.hi]]
+    if d.visible_fraction is None:
+        d.visible_fraction = round(float(r.visible_fraction), 4)
+        d.visible_method = method
+    sizes[id(d)] = float(r.size)
+    areas[id(d)] = float(r.area_px)
 
 
 def _size(d: Detection, sizes: dict) -> float:
@@ -203,6 +250,7 @@ def assign(kept: list[Detection], scene: Scene, opts: InstanceOptions, lifted: O
     environment's geometric segments, where it has them: a receptacle lying in one joins the other receptacles of
     its class in it, and the instance's box takes the segment's); returns the associated instances and a summary."""
     sizes = (lifted or {}).get("sizes", {})
+    points = (lifted or {}).get("points", {})
     segments = segments or []
     t0 = time.perf_counter()
     objects = {o.instance_id: o for o in scene.objects}
@@ -223,8 +271,8 @@ def assign(kept: list[Detection], scene: Scene, opts: InstanceOptions, lifted: O
     seg_of = {id(d): (segment_of(d.position, segments) if d.role == "receptacle" else None) for d in todo}
     items = [Item(d.view_id, d.class_, np.asarray(d.position, float), _size(d, sizes), groups.get(d.class_),
                   np.asarray(d.world_box[0], float), np.asarray(d.world_box[1], float), d.role == "receptacle",
-                  None if seg_of[id(d)] is None else seg_of[id(d)].segment_id) for d in todo]
-    labels = associate(items, opts.association_params())
+                  None if seg_of[id(d)] is None else seg_of[id(d)].segment_id, points.get(id(d))) for d in todo]
+    labels = associate(items, opts.association_params((lifted or {}).get("unit", 1.0)))
     members: dict[int, list[Detection]] = collections.defaultdict(list)
     for d, k in zip(todo, labels):
         d.instance_id = base + int(k)

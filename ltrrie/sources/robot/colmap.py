@@ -4,7 +4,9 @@ Registered images become views: intrinsics from the camera, ``camera_to_world`` 
 ``cam_from_world`` (same OpenCV axes and pixel convention as ltrrie, so nothing else changes). Cameras that are not
 pinhole (SIMPLE_RADIAL, OPENCV, ...) are undistorted first with COLMAP's undistorter, so every view is an honest
 pinhole image. Scale: metric when ``scale`` is given (metres per model unit) or the model was written by
-``ltrrie export-colmap`` with known scale; otherwise ``View.scale_known`` is false.
+``ltrrie export-colmap`` with known scale; otherwise ``View.scale_known`` is false. The model (undistorted, scaled,
+its images named ``<view_id>.jpg``) is kept in ``scenes/<env>/colmap/``: its 3D points, where it has any, place the
+boxes of the views in 3D (:mod:`ltrrie.stages.model_points`).
 """
 from __future__ import annotations
 
@@ -138,6 +140,22 @@ def write_views(rec, images_dir: Path, writer: EnvWriter, *, scale: Optional[flo
     return names, dropped
 
 
+def keep_model(rec, name_to_view: dict, env_root: Path, env_id: str, scale_known: bool) -> None:
+    """Write the model, in the environment's world frame, into ``<env_root>/colmap/`` with its images named like
+    the environment's (``<view_id>.jpg``), beside a marker saying whether its units are metres."""
+    from ltrrie.core.io import write_json
+    from ltrrie.core.layout import COLMAP_MODEL_DIR
+
+    for im in rec.images.values():
+        if im.name in name_to_view:
+            im.name = f"{name_to_view[im.name]}.jpg"
+    kept = env_root / COLMAP_MODEL_DIR
+    kept.mkdir()
+    rec.write(kept)
+    write_json(kept / COLMAP_MARKER, {"env_id": env_id, "model": ".", "images": "../images",
+                                      "scale_known": scale_known, "units": "metres" if scale_known else "unknown"})
+
+
 def ingest_colmap(model_dir, images_dir, build, env_id: str, scale: Optional[float] = None,
                   overwrite: bool = False) -> Path:
     rec, model_dir = read_model(model_dir)
@@ -156,6 +174,11 @@ def ingest_colmap(model_dir, images_dir, build, env_id: str, scale: Optional[flo
             notes.append(f"cameras {models} undistorted to PINHOLE with COLMAP's undistorter")
             rec, images_dir = undistort(model_dir, images_dir, Path(tmp))
         names, dropped = write_views(rec, images_dir, writer, scale=scale, scale_known=scale_known, renderer="colmap")
+        if scale is not None:
+            import pycolmap
+
+            rec.transform(pycolmap.Sim3d(float(scale), pycolmap.Rotation3d(np.eye(3)), np.zeros(3)))
+        keep_model(rec, names, writer.root, env_id, scale_known)
         report = {"source": str(model_dir.resolve()), "images": str(src_images.resolve()),
                   "camera_models": models, "scale": scale, "scale_known": scale_known,
                   "image_to_view": names, "dropped": dropped,

@@ -1,8 +1,9 @@
 """``ltrrie ingest photos``: an environment from a folder of photos, posed with pycolmap on the CPU.
 
 SIFT features -> exhaustive matching (sequential for long, ordered sets) -> incremental mapping; the largest
-model is kept. The model is turned so that the photos' mean "up" (image -y axis) is world +Z (people and robots
-hold cameras roughly level, so this makes the world Z-up like every other ltrrie environment), scaled by
+model is kept. The model is turned so that the photos' up is world +Z (people and robots hold cameras without
+roll, so the cameras' right axes are level whatever their pitch, which makes the world Z-up like every other ltrrie
+environment: :func:`upright_rotation`), scaled by
 ``scale`` when given (metres per model unit; otherwise ``View.scale_known`` is false), undistorted to PINHOLE,
 and kept beside the views in ``scenes/<env>/colmap/`` with image names matching ``images/<view_id>.jpg``.
 """
@@ -16,9 +17,7 @@ import cv2
 import numpy as np
 
 from ltrrie.core.errors import InputError
-from ltrrie.core.io import write_json
-from ltrrie.core.layout import COLMAP_MARKER
-from ltrrie.sources.robot.colmap import PINHOLE_MODELS, colmap_log, undistort, write_views
+from ltrrie.sources.robot.colmap import PINHOLE_MODELS, colmap_log, keep_model, undistort, write_views
 from ltrrie.sources.robot.ingester import Ingester
 from ltrrie.sources.robot.options import PhotosOptions
 from ltrrie.sources.robot.writer import EnvWriter, count_reasons
@@ -39,13 +38,20 @@ def list_photos(folder: Path) -> list[str]:
 
 
 def upright_rotation(rec) -> np.ndarray:
-    """Rotation taking the mean camera up direction (world direction of image -y) to +Z."""
-    ups = []
+    """Rotation taking the photos' up to +Z: the direction square to every camera's right axis (image +x: level
+    for a camera held without roll, whatever its pitch) where the right axes fan out over the headings, else the
+    mean camera up (image -y, tilted by the cameras' mean pitch)."""
+    ups, rights = [], []
     for im in rec.images.values():
         if im.has_pose:
             R_w2c = im.cam_from_world().rotation.matrix()
             ups.append(-R_w2c.T[:, 1])
+            rights.append(R_w2c.T[:, 0])
     up = np.mean(ups, axis=0)
+    X = np.asarray(rights)
+    w, V = np.linalg.eigh(X.T @ X / len(X))
+    if w[1] > 0.01 and w[0] < 0.2 * w[1]:  # headings over 10 degrees or more apart, cameras without much roll
+        up = V[:, 0] * (1.0 if V[:, 0] @ up >= 0 else -1.0)
     n = np.linalg.norm(up)
     if n < 1e-6:
         return np.eye(3)
@@ -144,14 +150,7 @@ def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = Non
                                             renderer="photos")
         accounted = set(name_to_view) | {d["image"] for d in dropped}
         dropped += [{"image": n, "reason": "not in the largest COLMAP model"} for n in names if n not in accounted]
-        for im in rec.images.values():  # the kept model names images like the environment does
-            if im.name in name_to_view:
-                im.name = f"{name_to_view[im.name]}.jpg"
-        kept = writer.root / "colmap"
-        kept.mkdir()
-        rec.write(kept)
-        write_json(kept / COLMAP_MARKER, {"env_id": env_id, "model": ".", "images": "../images",
-                                          "scale_known": scale_known, "units": "metres" if scale_known else "unknown"})
+        keep_model(rec, name_to_view, writer.root, env_id, scale_known)
         report = {"source": str(photo_dir.resolve()), "photos": len(names), **stats,
                   "views": len(name_to_view), "upright_rotation": R.tolist(), "scale": scale,
                   "scale_known": scale_known, "image_to_view": name_to_view, "dropped": dropped,
