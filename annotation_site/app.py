@@ -27,7 +27,7 @@ from annotation_site.middleware import BodyLimit, CatchAll, SecurityHeaders
 from annotation_site.queue import QueueError
 from annotation_site.site import Site
 from annotation_site.studies import lease_max_seconds
-from annotation_site.views import duration
+from annotation_site.views import duration, utc
 from annotation_site.web import error_response, wants_json
 
 HERE = Path(__file__).resolve().parent
@@ -67,6 +67,7 @@ def create_app(db: str | Database, limiter: Optional[FailureLimiter] = None) -> 
     templates.env.globals["static_v"] = static_version()
     templates.env.globals["lease_max_seconds"] = lease_max_seconds
     templates.env.filters["duration"] = duration
+    templates.env.filters["utc"] = utc
     app.state.templates = templates
 
     def answer(request: Request, status: int, code: str, detail: str, extra: Optional[dict] = None,

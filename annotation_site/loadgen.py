@@ -109,6 +109,8 @@ class LoadResult:
     double_submits: int = 0
     double_submit_mismatch: int = 0
     finished_annotators: int = 0
+    sessions: int = 0  # sessions entered (201): the first workers and those who arrived in a finished one's place
+    unavailable: int = 0  # 503 answers (the database unavailable for a while), each waited out and sent again
     seconds: float = 0.0
 
     def error(self, kind: str) -> None:
@@ -138,7 +140,11 @@ async def _request(session, method: str, url: str, result: LoadResult, **kw):
                 body = await r.json(content_type=None)
             except ValueError:
                 body = None
-            return r.status, body
+            try:
+                wait = min(60.0, max(0.0, float(r.headers.get("Retry-After", "1"))))
+            except ValueError:
+                wait = 1.0
+            return r.status, body, wait
     except (aiohttp.ClientError, asyncio.TimeoutError, ConnectionError) as e:
         raise NetworkDown(type(e).__name__) from None
 
@@ -147,16 +153,24 @@ async def _annotator(i: int, base: str, study: str, session, result: LoadResult,
                      think: tuple[float, float], double_rate: float, quit_on_error: bool, until_empty: bool,
                      start_at: float, prefix: str, arrivals: bool = False) -> None:
     async def call(method, path, **kw):
+        """The request's status and body; a network error or a 503 (the database unavailable for a while) is
+        sent again, the same request (claims and keyed submissions are idempotent), until the deadline: after
+        the backoff, or the wait the 503's Retry-After asks (with up to a fifth more at random)."""
         delay = 0.05
         while True:
             try:
-                return await _request(session, method, base + path, result, **kw)
+                status, body, wait = await _request(session, method, base + path, result, **kw)
             except NetworkDown as e:
                 result.error("network:" + str(e))
                 if quit_on_error or time.monotonic() > deadline:
                     raise
                 await asyncio.sleep(delay)
                 delay = min(delay * 2, 0.5)
+                continue
+            if status != 503 or time.monotonic() > deadline:
+                return status, body
+            result.unavailable += 1
+            await asyncio.sleep(wait * rng.uniform(1.0, 1.2))
 
     await asyncio.sleep(max(0.0, start_at - time.monotonic()))
     worker = f"{prefix}{i}"
@@ -166,6 +180,7 @@ async def _annotator(i: int, base: str, study: str, session, result: LoadResult,
         if status != 201:
             result.error(f"session:{status}")
             return
+        result.sessions += 1
         headers = {"Authorization": "Bearer " + body["token"]}
         annotator = body["annotator"]
         arrived = 0
@@ -191,6 +206,7 @@ async def _annotator(i: int, base: str, study: str, session, result: LoadResult,
                 if status != 201:
                     result.error(f"session:{status}")
                     return
+                result.sessions += 1
                 headers = {"Authorization": "Bearer " + body["token"]}
                 annotator = body["annotator"]
                 continue
@@ -230,8 +246,9 @@ async def simulate(base: str, study: str, annotators: int, seconds: float, think
     each one takes a ``think`` time (uniform in the range: looking at the images and writing, as a worker holds a
     task), then claims the next task at once. A round trip is the claim's time plus the submit's (the think time
     between them not counted). A share ``quit_on_error`` of them walks away at the first network error (their
-    leases are left to expire); the others retry. With ``arrivals`` a worker who has done a session's tasks is
-    replaced by a new worker (a new platform id), so ``annotators`` stay at work until ``seconds`` are over."""
+    leases are left to expire); the others retry, as they do a 503 (after its Retry-After). With ``arrivals`` a
+    worker who has done a session's tasks is replaced by a new worker (a new platform id), so ``annotators`` stay
+    at work until ``seconds`` are over."""
     import aiohttp
 
     rng = random.Random(seed)

@@ -6,7 +6,9 @@
   says ``frame-ancestors 'none'`` and ``X-Frame-Options: DENY``.
 - ``CatchAll``: an exception no handler took becomes the site's 500 answer (JSON on the API, the error page
   elsewhere), logged with its traceback, and the keep-alive connection stays usable (an exception that reaches
-  the server would make it drop the connection).
+  the server would make it drop the connection). A database that is unavailable for a while (a full disk, a
+  server restarting: :func:`annotation_site.db.outage_of`) is the site's 503 with ``Retry-After`` instead,
+  logged in one line.
 - ``BodyLimit``: request bodies over 64 KiB are refused with 413 before the app reads them (chunked ones too).
 """
 from __future__ import annotations
@@ -14,7 +16,8 @@ from __future__ import annotations
 import json
 import logging
 
-from annotation_site.web import error_response
+from annotation_site.db import outage_of
+from annotation_site.web import error_response, unavailable_response
 
 MAX_BODY_BYTES = 64 * 1024
 CSP_BASE = ("default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; object-src 'none'; "
@@ -77,12 +80,21 @@ class CatchAll:
 
         try:
             await self.app(scope, receive, tracking_send)
-        except Exception:  # noqa: BLE001 - the last resort: every other error has its handler
-            log.exception("unhandled error on %s %s", scope.get("method"), scope.get("path"))
+        except Exception as e:  # noqa: BLE001 - the last resort: every other error has its handler
+            outage = outage_of(e)
+            if outage is not None:
+                log.warning("database unavailable on %s %s: %s: %s", scope.get("method"), scope.get("path"),
+                            outage.kind, outage.detail)
+            else:
+                log.exception("unhandled error on %s %s", scope.get("method"), scope.get("path"))
             if started:  # part of an answer went out: nothing sensible can follow it on this connection
                 raise
-            response = error_response(scope["app"].state.templates, scope.get("path", ""), 500, "server_error",
-                                      "something went wrong on the server; please try again in a moment")
+            templates, path = scope["app"].state.templates, scope.get("path", "")
+            if outage is not None:
+                response = unavailable_response(templates, path, scope.get("method", ""), outage)
+            else:
+                response = error_response(templates, path, 500, "server_error",
+                                          "something went wrong on the server; please try again in a moment")
             await response(scope, receive, send)
 
 

@@ -117,7 +117,7 @@ def admin_index(request: Request):
         studies = _overviews(s)
         sessions = security.admin_session_count(s)
     return render(request, "admin_index.html", studies=studies, sessions=sessions, via_cookie=a.via_cookie,
-                  csrf=request.app.state.site.keys().csrf(a.csrf_scope))
+                  csrf=request.app.state.site.keys().csrf(a.csrf_scope), outage=request.app.state.site.db.probe())
 
 
 @router.post("/admin/login", include_in_schema=False)
@@ -177,7 +177,8 @@ def admin_study(study: str, request: Request, status: Optional[str] = None, page
         annotators = review.annotators(s, st)
         recent = review.annotation_rows(s, st, per_page, page * per_page, status, for_admin_page=True)
     return render(request, "admin_study.html", study=st, overview=overview, annotators=annotators, recent=recent,
-                  status=status, page=page, per_page=per_page, csrf=request.app.state.site.keys().csrf(a.csrf_scope))
+                  status=status, page=page, per_page=per_page, csrf=request.app.state.site.keys().csrf(a.csrf_scope),
+                  outage=request.app.state.site.db.probe())
 
 
 @router.post("/admin/studies/{study}/annotations/{annotation_id}/review", include_in_schema=False)

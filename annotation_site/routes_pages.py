@@ -6,18 +6,20 @@ import time
 from typing import Optional
 
 from fastapi import APIRouter, Request
-from fastapi.responses import HTMLResponse, RedirectResponse
+from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
 from sqlalchemy import select
 
 from annotation_site import queue
 from annotation_site.auth import check_csrf, current_worker, invite_study, is_https
+from annotation_site.db import outage_of
 from annotation_site.models import Pair
 from annotation_site.queue import QueueError, Submission
 from annotation_site.security import SESSION_TTL_S, new_id
 from annotation_site.site import SESSION_COOKIE
 from annotation_site.studies import merged_config
 from annotation_site.views import MTURK_PREVIEW, completion, mturk_submit, preview_pair, task_view
-from annotation_site.web import clean_instruction, form_box, form_index, in_thread, read_form, render
+from annotation_site.web import (clean_instruction, form_box, form_index, in_thread, read_form, render,
+                                 unavailable_response)
 
 router = APIRouter(include_in_schema=False)
 
@@ -42,8 +44,16 @@ def landing(request: Request):
 
 
 @router.get("/healthz")
-def healthz():
-    return {"ok": True}
+def healthz(request: Request):
+    """200 ``{"ok": true}``, or 503 ``database_unavailable`` with ``Retry-After`` while the database is unavailable
+    (``Database.probe``: it looks again on every call)."""
+    outage = request.app.state.site.db.probe()
+    if outage is None:
+        return {"ok": True}
+    return JSONResponse({"ok": False, "error": "database_unavailable",
+                         "detail": f"database unavailable: {outage.summary}", "reason": outage.kind,
+                         "since": round(outage.since, 3)},
+                        status_code=503, headers={"Retry-After": str(outage.retry_after)})
 
 
 @router.get("/s/{study_name}", response_class=HTMLResponse)
@@ -169,9 +179,16 @@ def _form_submit(request: Request, w, task_id: str, form: dict):
 @router.post("/task/{task_id}")
 async def task_form(task_id: str, request: Request):
     form = await read_form(request)
-    w = current_worker(request)
-    check_csrf(request, w.csrf_scope, form.get("csrf_token"))
-    return await in_thread(_form_submit, request, w, task_id, form)
+    try:
+        w = current_worker(request)
+        check_csrf(request, w.csrf_scope, form.get("csrf_token"))
+        return await in_thread(_form_submit, request, w, task_id, form)
+    except Exception as e:
+        outage = outage_of(e)
+        if outage is None:
+            raise
+        # the form without script: its 503 page holds the form again, the text in it, to send once more
+        return unavailable_response(request.app.state.templates, request.url.path, "POST", outage, form)
 
 
 @router.get("/done", response_class=HTMLResponse)

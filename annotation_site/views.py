@@ -29,6 +29,13 @@ def task_view(study: Study, lease: Lease, pair: Pair, completed: int, quota: int
             "receptacle": side_view(pair, "receptacle")}
 
 
+def utc(seconds) -> str:
+    """A UNIX time as the admin pages say it: ``2026-12-16 14:03:07 UTC``."""
+    from datetime import datetime, timezone
+
+    return datetime.fromtimestamp(float(seconds), timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
+
+
 def duration(seconds) -> str:
     """A time span as the pages say it: "45 seconds", "1 minute", "15 minutes", "1.5 minutes"."""
     s = float(seconds)

@@ -12,6 +12,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, Response
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
+from annotation_site.db import Outage
 from annotation_site.models import Study
 from annotation_site.queue import QueueError
 from annotation_site.studies import merged_config
@@ -24,8 +25,9 @@ class ErrorOut(BaseModel):
     detail: str = Field(description="what was wrong, for a person")
 
 
-# the error answers every API route documents (429: too many failed tokens from this address, see limits)
-ERRORS = {s: {"model": ErrorOut} for s in (400, 401, 403, 404, 409, 413, 422, 429)}
+# the error answers every API route documents (429: too many failed tokens from this address, see limits; 503:
+# the database is unavailable for a while, see unavailable_response)
+ERRORS = {s: {"model": ErrorOut} for s in (400, 401, 403, 404, 409, 413, 422, 429, 503)}
 
 
 def render(request: Request, name: str, status_code: int = 200, **ctx) -> HTMLResponse:
@@ -37,13 +39,33 @@ def wants_json(path: str) -> bool:
 
 
 def error_response(templates, path: str, status: int, code: str, detail: str, extra: Optional[dict] = None,
-                   headers: Optional[dict] = None) -> Response:
-    """The site's error answer: ``{"error": code, "detail": ...}`` on the API, the error page elsewhere. Built
-    from the template alone (no request), so the last-resort handler of the middleware can use it too."""
+                   headers: Optional[dict] = None, **page) -> Response:
+    """The site's error answer: ``{"error": code, "detail": ...}`` on the API, the error page elsewhere (``page``:
+    more of its template's values). Built from the template alone (no request), so the last-resort handler of the
+    middleware can use it too."""
     if wants_json(path):
         return JSONResponse({"error": code, "detail": detail, **(extra or {})}, status_code=status, headers=headers)
-    html = templates.get_template("error.html").render(status=status, message=detail)
+    html = templates.get_template("error.html").render(status=status, message=detail, **page)
     return HTMLResponse(html, status_code=status, headers=headers)
+
+
+def unavailable_response(templates, path: str, method: str, outage: Outage, form: Optional[dict] = None) -> Response:
+    """503 with ``Retry-After`` while the database is unavailable (a full disk, a server restarting): nothing of
+    the request was stored, and the same request may be sent again (claims and keyed submissions are idempotent).
+    The page of a GET reloads itself after the wait; the page of a form post (``form``: its fields) holds the form
+    again, the text in it, to send once more."""
+    wait = outage.retry_after
+    if wants_json(path):
+        detail = (f"the database is unavailable for a moment ({outage.summary}): nothing was stored; send the same "
+                  f"request again after {wait} s")
+    else:
+        detail = ("The server is busy for a moment: its database is unavailable. Nothing you saved before is lost"
+                  + ("; your text is kept below: send it again in a few seconds." if form else
+                     "; this page tries again by itself in a few seconds."))
+    return error_response(templates, path, 503, "database_unavailable", detail,
+                          {"reason": outage.kind, "retry_after": wait}, {"Retry-After": str(wait)},
+                          refresh=wait if method in ("GET", "HEAD") else None,
+                          resend={"action": path, "fields": form} if form else None)
 
 
 async def read_form(request: Request) -> dict:

@@ -1,8 +1,9 @@
 // The task page: box re-selection (click a candidate, or drag to draw), the text kept in localStorage until the
-// server has confirmed it, an idempotent submit (one client-made key per task, sent again on every retry), the
-// time left with a warning near the end, the reservation renewed while the worker types (bounded by the study),
-// and a text the task could not take (saved from another tab, or lost when its time ran out) kept with a copy
-// button. On the page of a task that takes no text (task_state.html) it shows the text kept in this browser.
+// server has confirmed it, an idempotent submit (one client-made key per task, sent again on every retry, after
+// the wait a 503's Retry-After asks while the server's database is unavailable), the time left with a warning
+// near the end, the reservation renewed while the worker types (bounded by the study), and a text the task could
+// not take (saved from another tab, or lost when its time ran out) kept with a copy button. On the page of a task
+// that takes no text (task_state.html) it shows the text kept in this browser.
 (function () {
   "use strict";
   function storeKeyOf(id) { return "ltrrie:task:" + id; }
@@ -321,21 +322,35 @@
   // ---- submit --------------------------------------------------------------------------------------------
   var busy = false;
   function readJSON(resp) { return resp.json().catch(function () { return {}; }); }
+  function retryable(resp) {  // no answer, a server error, a timeout, too many requests: the same request again
+    return !resp || resp.status >= 500 || resp.status === 408 || resp.status === 429;
+  }
+  // the wait before the next try: what the server asks (Retry-After, a 503 while its database is unavailable,
+  // a 429), else the backoff; with up to a fifth more at random, so that many pages do not come back at once
+  function waitMs(resp, backoff) {
+    var asked = resp ? Number(resp.headers.get("Retry-After")) : NaN;
+    var ms = isFinite(asked) && asked > 0 ? Math.min(asked, 60) * 1000 : backoff;
+    return Math.round(ms * (1 + Math.random() / 5));
+  }
+  function seconds(ms) { var s = Math.max(1, Math.round(ms / 1000)); return s + (s === 1 ? " second" : " seconds"); }
 
   async function goNext() {
     for (var delay = 500; ; delay = Math.min(delay * 2, 8000)) {
+      var r = null;
       try {
-        var r = await fetch(form.dataset.claimUrl, { method: "POST", credentials: "same-origin",
-                                                      headers: { "X-CSRF-Token": csrf } });
+        r = await fetch(form.dataset.claimUrl, { method: "POST", credentials: "same-origin",
+                                                  headers: { "X-CSRF-Token": csrf } });
         if (r.ok) {
           var d = await readJSON(r);
           location.assign(d.task ? "/task/" + d.task.task_id : "/done");
           return;
         }
-        if (r.status < 500) { location.assign("/done"); return; }
-      } catch (err) { /* network: try again */ }
-      show("Saved. Getting the next task…");
-      await sleep(delay);
+        if (!retryable(r)) { location.assign("/done"); return; }
+      } catch (err) { r = null; /* network: try again */ }
+      var wait = waitMs(r, delay);
+      show(r && r.status === 503 ? "Saved. The server is busy: getting the next task in " + seconds(wait) + "…"
+                                 : "Saved. Getting the next task…");
+      await sleep(wait);
     }
   }
 
@@ -362,16 +377,23 @@
         });
       } catch (err) { resp = null; }
       if (resp && resp.ok) { closed = true; forget(); show("Saved."); return goNext(); }
-      if (resp && resp.status >= 400 && resp.status < 500 && resp.status !== 408 && resp.status !== 429) {
+      if (!retryable(resp)) {
         var data = await readJSON(resp);
         if (data.error === "already_submitted" || data.error === "lease_lost") return refused(data);
         show((data.detail || "The server refused this.") + " (error " + resp.status + ")", true);
         busy = false; button.disabled = false;
         return;
       }
-      show(attempt < 2 ? "Saving… (trying again)"
-                       : "The server cannot be reached. Your text is kept in this browser; trying again…", true);
-      await sleep(delay);
+      // not stored: the text stays in this browser (and on the page) and the same submission (same key) goes
+      // again until the server has it; a 503 is the server's database away for a while (a full disk, a restart)
+      var wait = waitMs(resp, delay);
+      if (resp && (resp.status === 503 || resp.status === 429)) {
+        show("The server is busy: your text is kept in this browser, retrying in " + seconds(wait) + "…", true);
+      } else {
+        show(attempt < 2 ? "Saving… (trying again)"
+                         : "The server cannot be reached. Your text is kept in this browser; trying again…", true);
+      }
+      await sleep(wait);
     }
   });
 })();

@@ -17,8 +17,8 @@ from annotation_site import studies
 from annotation_site.db import Database
 from annotation_site.models import Annotation, Lease
 from ltrrie.synth.site_builds import make_build
+from site_helpers import TASK_URL, start_in_browser
 
-TASK_URL = re.compile(r".*/task/[0-9a-f]{32}$")
 KEPT = "Object.keys(localStorage).filter(k => k.startsWith('ltrrie:task:'))"
 
 
@@ -30,13 +30,6 @@ def _contrast(fg: str, bg: str) -> float:
         return 0.2126 * lin[0] + 0.7152 * lin[1] + 0.0722 * lin[2]
     hi, lo = sorted((lum(fg), lum(bg)), reverse=True)
     return (hi + 0.05) / (lo + 0.05)
-
-
-def _start(page, base, study, worker):
-    page.goto(f"{base}/s/{study}?PROLIFIC_PID={worker}&STUDY_ID=st&SESSION_ID=se")
-    page.locator("button.primary").click()
-    page.wait_for_url(TASK_URL)
-    page.wait_for_load_state("networkidle")
 
 
 def test_two_tabs_lease_time_and_lost_text(live, browser, tmp_path, artifacts_dir):
@@ -52,7 +45,7 @@ def test_two_tabs_lease_time_and_lost_text(live, browser, tmp_path, artifacts_di
     tab1.on("pageerror", lambda e: errors.append(str(e)))
 
     # -- 25.1: two tabs of one worker on one task ----------------------------------------------------------------
-    _start(tab1, base, "s1", "two-tabs")
+    start_in_browser(tab1, base, "s1", "two-tabs")
     hint = tab1.locator("#submit .kbd-hint")  # 25.11: the hint is readable on the button (it was 1.24:1)
     fg, bg = hint.evaluate("e => getComputedStyle(e).color"), tab1.locator("#submit").evaluate(
         "e => getComputedStyle(e).backgroundColor")
@@ -97,7 +90,7 @@ def test_two_tabs_lease_time_and_lost_text(live, browser, tmp_path, artifacts_di
 
     # -- 25.2: a 3 s lease, renewed while typing up to 6 s; then lost, the text kept ------------------------------
     page = tab2
-    _start(page, base, "short", "lease-worker")
+    start_in_browser(page, base, "short", "lease-worker")
     task_id = page.url.rsplit("/", 1)[1]
     shown = page.locator("#time-left").inner_text()
     assert re.fullmatch(r"0:0[0-3] left|Time is up", shown), shown  # (a slow machine may take 3 s to get here)
