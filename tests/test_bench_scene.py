@@ -17,6 +17,13 @@ def test_bench_scene_prints_one_json_object():
     assert r["seconds_total"] >= sum(r["seconds_per_stage"].values()) * 0.99
     assert r["views_per_s"] > 0 and r["peak_rss_mb"] > 0 and r["filament_render_seconds"] > 0
     assert r["render_speedup_vs_filament"] > 0
+    # the renderer alone on the same home in the same run, and the build's share of its speed
+    assert 0 < r["render_alone_views"] <= min(24, r["views"]) and r["render_alone_views_per_s"] > 0
+    assert r["vs_render_alone"] == round(r["views_per_s"] / r["render_alone_views_per_s"], 3)
+    assert r["render_stage_views_per_s"] >= r["views_per_s"] > 0
+    assert r["render_stage_vs_render_alone"] >= r["vs_render_alone"]
+    assert r["render_alone_every_view_per_s"] > 0
+    assert r["vs_render_alone_every_view"] == round(r["views_per_s"] / r["render_alone_every_view_per_s"], 3)
 
 
 def test_bench_render_prints_both_backends_and_the_ceiling():

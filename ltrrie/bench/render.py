@@ -75,7 +75,7 @@ def _views(loaded, n: int, args, seed: int):
              np.asarray(v.camera_to_world)) for v in views]
 
 
-def _timed(fns: dict, views, repeat: int) -> tuple[dict, dict]:
+def timed(fns: dict, views, repeat: int) -> tuple[dict, dict]:
     """Views per second of each function (best pass), the passes of the functions interleaved so that a change in
     the machine's load hits them alike; the first (warm-up) pass's outputs are returned for comparisons."""
     outs = {name: [fn(K, T) for K, T in views] for name, fn in fns.items()}
@@ -104,7 +104,7 @@ def run(args) -> dict:
         ray = RaycastBackend(loaded, texture_filter=args.texture_filter)
         t_build = time.perf_counter() - t0
         rays = {id(T): ray.rays(K, T) for K, T in views}  # made before the clock starts
-        rates, outs = _timed({"raycast": lambda K, T: ray.render(K, T),
+        rates, outs = timed({"raycast": lambda K, T: ray.render(K, T),
                               "cast_rays": lambda K, T: ray.caster.scene.cast_rays(rays[id(T)], nthreads=ray.nthreads)},
                              views, args.repeat)
         raycast_vps, cast_vps, ray_out = rates["raycast"], rates["cast_rays"], outs["raycast"]
@@ -135,7 +135,7 @@ def run(args) -> dict:
             try:
                 fil.render(*views[0])
                 t_fil = time.perf_counter() - t0
-                rates, outs = _timed({"filament": lambda K, T: fil.render(K, T)}, views, 1)
+                rates, outs = timed({"filament": lambda K, T: fil.render(K, T)}, views, 1)
                 fil_vps, fil_out = rates["filament"], outs["filament"]
                 agree = [np.mean(np.abs(a.depth - b.depth)[(a.depth > 0) & (b.depth > 0)] < 0.02)
                          for a, b in zip(ray_out, fil_out)]

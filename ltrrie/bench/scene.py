@@ -1,5 +1,14 @@
 """``ltrrie bench scene``: one demo home through the whole build (scan -> ... -> pair) with the raycast renderer,
-and the same home with the filament renderer (the alternative a user would otherwise pick) in the same run."""
+and the same home with the filament renderer (the alternative a user would otherwise pick) in the same run.
+
+Beside the build, in the same run, the raycast renderer alone on the same home, measured as ``ltrrie bench render``
+measures it (in memory, no files; ``--alone-views`` of the build's views spread over all of them, one untimed pass,
+the best of ``--alone-repeat`` timed passes): ``vs_render_alone`` is the build's end-to-end views/s (the views over
+the sum of the stage seconds, scan to pair) over the renderer's, ``render_stage_vs_render_alone`` the same for the
+render stage (encoding and writing the files, the scene load and the backend's set-up included). The best pass over
+a few views again and again runs warmer than one pass over all of them, as the build makes: the renderer alone on
+each of the build's views once is ``render_alone_every_view_per_s``, the build's share of it
+``vs_render_alone_every_view``."""
 from __future__ import annotations
 
 import json
@@ -20,6 +29,10 @@ def add_arguments(p) -> None:
     p.add_argument("--compare", choices=["filament", "none"], default="filament",
                    help="also run the build with this render backend on the same home")
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--alone-views", type=int, default=24, help="views of the renderer-alone measurement (default "
+                   "%(default)s, as bench render)")
+    p.add_argument("--alone-repeat", type=int, default=3, help="its timed passes, the best reported (default "
+                   "%(default)s)")
     p.add_argument("--out", help="keep the build folders here (default: a temporary folder)")
 
 
@@ -64,6 +77,35 @@ def _render_only(build: Path, env_id: str, backend: str, out: Path) -> dict:
     return {"render_seconds": round(time.time() - t0, 3), "counts": counts}
 
 
+def _render_alone(build: Path, env_id: str, n_views: int, repeat: int) -> dict:
+    """The raycast renderer alone on ``n_views`` of the build's views (evenly spread), as bench render times it."""
+    import numpy as np
+
+    from ltrrie.bench.render import timed
+    from ltrrie.core import layout
+    from ltrrie.core.io import read_json, read_jsonl
+    from ltrrie.core.records import Scene, View
+    from ltrrie.sources import load_scene
+    from ltrrie.stages.render.raycast import RaycastBackend
+
+    env = layout.env_dir(build, env_id)
+    records = read_jsonl(env / layout.VIEWS, View)
+    pick = np.unique(np.linspace(0, len(records) - 1, max(1, min(n_views, len(records)))).round().astype(int))
+    views = [(records[k].intrinsics.model_dump(), np.asarray(records[k].camera_to_world)) for k in pick]
+    backend = RaycastBackend(load_scene(read_json(env / layout.SCENE_JSON, Scene)))
+    every = [(r.intrinsics.model_dump(), np.asarray(r.camera_to_world)) for r in records]
+    try:
+        rates, _ = timed({"raycast": lambda K, T: backend.render(K, T)}, views, repeat)
+        t0 = time.perf_counter()
+        for K, T in every:  # each of the build's views once, as the render stage sees them
+            backend.render(K, T)
+        every_s = time.perf_counter() - t0
+    finally:
+        backend.close()
+    return {"views": len(views), "views_per_s": round(rates["raycast"], 2),
+            "every_view_per_s": round(len(every) / max(every_s, 1e-9), 2)}
+
+
 def run(args) -> dict:
     base = [f"demo.size={args.size}", f"viewpoints.per_floor={args.per_floor}", f"camera.width={args.width}",
             f"camera.height={args.height}"]
@@ -71,10 +113,20 @@ def run(args) -> dict:
         root = Path(args.out) if args.out else Path(tmp)
         result = _one(base + ["render.backend=raycast"], root / "raycast", args.workers)
         result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast"})
+        env_id = json.loads((root / "raycast" / "report.json").read_text())["per_environment"][0]["env_id"]
+        alone = _render_alone(root / "raycast", env_id, args.alone_views, args.alone_repeat)
+        render_s = result["seconds_per_stage"].get("render", 0.0)
+        result.update({
+            "render_stage_views_per_s": round(result["views"] / max(render_s, 1e-9), 2),
+            "render_alone_views_per_s": alone["views_per_s"], "render_alone_views": alone["views"],
+            "vs_render_alone": round(result["views_per_s"] / max(alone["views_per_s"], 1e-9), 3),
+            "render_stage_vs_render_alone": round(result["views"] / max(render_s, 1e-9)
+                                                  / max(alone["views_per_s"], 1e-9), 3),
+            "render_alone_every_view_per_s": alone["every_view_per_s"],
+            "vs_render_alone_every_view": round(result["views_per_s"] / max(alone["every_view_per_s"], 1e-9), 3)})
         if args.compare != "none":
             # The semantic detector needs instance ids, which filament does not render: compare the render stage
             # on the same scene and viewpoints, and what the whole build would take with it.
-            env_id = json.loads((root / "raycast" / "report.json").read_text())["per_environment"][0]["env_id"]
             other = _render_only(root / "raycast", env_id, args.compare, root / args.compare)
             ours = result["seconds_per_stage"]["render"]
             result[f"{args.compare}_render_seconds"] = other["render_seconds"]
