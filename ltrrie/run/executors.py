@@ -233,6 +233,15 @@ def _gave_up(task: dict, runs: list[dict]) -> dict:
             "lost_workers": runs, "peak_rss_mb": max(peaks) if peaks else None}
 
 
+# Imported once by the forkserver, so each fresh worker starts with them (about 0.6 s an environment on the small
+# demo homes). Only imports: nothing here starts a thread or reads the thread settings, which each worker sets
+# before its first parallel call (set_thread_limits, the kernels' set_threads). A missing one is skipped.
+PRELOAD = ["ltrrie.run.executors", "numpy", "cv2", "scipy.ndimage", "open3d", "numba", "ltrrie.run.worker",
+           "ltrrie.stages.render.kernels", "ltrrie.stages.render.raycast", "ltrrie.stages.scan",
+           "ltrrie.stages.viewpoints", "ltrrie.stages.detect", "ltrrie.stages.filters", "ltrrie.stages.pairing",
+           "ltrrie.sources.hm3d", "ltrrie.sources.mp3d"]
+
+
 class LocalExecutor(_Pool):
     name = "local"
 
@@ -241,7 +250,7 @@ class LocalExecutor(_Pool):
         self.workers = self.capacity = max(1, workers)
         self.ctx = mp.get_context("forkserver")
         try:
-            self.ctx.set_forkserver_preload(["ltrrie.run.executors", "numpy"])
+            self.ctx.set_forkserver_preload(PRELOAD)
         except Exception:  # pragma: no cover
             pass
         self.procs: dict = {}  # sentinel -> (proc, conn, task)
