@@ -57,6 +57,8 @@ def test_photo_boxes_get_instances_from_the_model_points(room):
     assert figures["association_pairwise_precision"] >= 0.9 and figures["association_pairwise_recall"] >= 0.8
     # the model's units: unknown scale, estimated from the cameras' height (1.2-1.3 m here, 1.3 m assumed)
     assert 0.8 < figures["units_per_metre"] / figures["units_per_metre_true"] < 1.2
+    # ... and recorded with the instances, for the pairing's metric margins
+    assert {round(i.units_per_metre, 4) for i in instances} == {figures["units_per_metre"]}
     # the instances' boxes are where the true objects are, in the model's frame: compare with the oracle's
     assert figures["pairs"] > 0
 
@@ -112,6 +114,7 @@ def test_ingest_colmap_keeps_the_model_and_places_the_same_boxes(room, tmp_path)
                                          for d in read_jsonl(src / layout.DETECTIONS, Detection)])
     summary = filter_env(build, "again")
     assert summary["instances"]["model_points"]["units_per_metre"] == 1.0
+    assert "units_per_metre" not in (env / layout.INSTANCES).read_text()  # metres
     before = {box_key(view_of[d.view_id], d.bbox): d for d in read_jsonl(src / layout.CANDIDATES, Detection)}
     after = read_jsonl(env / layout.CANDIDATES, Detection)
     both = [(before[box_key(d.view_id, d.bbox)], d) for d in after

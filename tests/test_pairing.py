@@ -176,3 +176,64 @@ def test_rarer_classes_first_among_equally_used():
     assert pick[0].target.class_ == rare
     pick = make_pairs(scene(), views, cands, PairOptions(per_env=1, prefer_rare_classes=False), seed=0)
     assert pick[0].target.class_ == "pillow"  # then the larger box wins
+
+
+def _associated_env(build, env_id: str, unit: float, units_per_metre=None):
+    """An environment of boxes-only detections associated into instances, its world ``unit`` units per metre: a
+    table (1 x 1 x 0.75 m), a cup resting on it (its lifted box 8 cm above the table's top: the points of its
+    bottom rim are not seen), a book and a sofa elsewhere, each seen in its own view."""
+    from ltrrie.core.io import write_json, write_jsonl
+    from ltrrie.core.records import Instance
+
+    env = layout.env_dir(build, env_id)
+    env.mkdir(parents=True)
+    objects = [(1, "table", "receptacle", [[0, 0, 0], [1, 1, 0.75]]), (2, "cup", "target", [[0.4, 0.4, 0.83],
+               [0.5, 0.5, 0.93]]), (3, "book", "target", [[3, 3, 0], [3.2, 3.2, 0.1]]),
+               (4, "sofa", "receptacle", [[5, 5, 0], [6, 6, 0.8]])]
+    write_json(env / layout.SCENE_JSON, Scene(env_id=env_id, source="robot", scene_id=env_id).to_dict())
+    write_jsonl(env / layout.VIEWS, [view(f"v{iid}").model_copy(update={"env_id": env_id, "scale_known": False})
+                                     for iid, *_ in objects])
+    cands, insts = [], []
+    for iid, cls, role, box in objects:
+        box = [[unit * x for x in corner] for corner in box]
+        c = cand(f"v{iid}", cls, role, iid).model_copy(update={
+            "env_id": env_id, "instance_source": "associated", "world_box": box,
+            "position": [(a + b) / 2 for a, b in zip(*box)]})
+        cands.append(c)
+        insts.append(Instance(instance_id=iid, env_id=env_id, class_=cls, role=role, position=c.position,
+                              world_box=box, views=[c.view_id], detections=1, units_per_metre=units_per_metre))
+    write_jsonl(env / layout.CANDIDATES, cands)
+    write_jsonl(env / layout.INSTANCES, insts)
+    return env
+
+
+def test_rest_margins_in_the_units_of_the_instances(tmp_path):
+    """A photo model of unknown scale is in its own units (here 4 per metre): instances.jsonl records them and the
+    'already on or in' margins (metres) are scaled by them, so the cup resting on the table is not paired with it,
+    as in the same room in metres (the margins in model units would make it a pair)."""
+    from ltrrie.stages.pairing import pair_env
+
+    metres = _associated_env(tmp_path, "metres", 1.0)
+    model = _associated_env(tmp_path, "model", 4.0, units_per_metre=4.0)
+    assert "units_per_metre" not in (metres / layout.INSTANCES).read_text()  # metres: the records as they were
+    got = {}
+    for env in ("metres", "model"):
+        assert pair_env(tmp_path, env, PairOptions(per_env=50))["pairs"] > 0
+        got[env] = {(p.target.class_, p.receptacle.class_)
+                    for p in read_jsonl(layout.env_dir(tmp_path, env) / layout.PAIRS, Pair)}
+    assert got["metres"] == {("cup", "sofa"), ("book", "table"), ("book", "sofa")}
+    assert got["model"] == got["metres"]
+
+
+def test_instances_in_different_units_are_refused(tmp_path):
+    from ltrrie.core.errors import InputError
+    from ltrrie.core.io import write_jsonl
+    from ltrrie.core.records import Instance
+    from ltrrie.stages.pairing import pair_env
+
+    env = _associated_env(tmp_path, "e", 4.0, units_per_metre=4.0)
+    rows = read_jsonl(env / layout.INSTANCES, Instance)
+    rows[0] = rows[0].model_copy(update={"units_per_metre": 3.0})
+    write_jsonl(env / layout.INSTANCES, rows)
+    with pytest.raises(InputError, match=r"instances in different units per metre \(3, 4\)"):
+        pair_env(tmp_path, "e")

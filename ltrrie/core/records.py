@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Literal, Optional
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_serializer
 
 from ltrrie.core.frames import CAMERA_FRAME, PIXEL_CONVENTION, WORLD_FRAME
 
@@ -196,6 +196,17 @@ class Instance(Record):
                                       "in, where the floor has segments")
     views: list[str]
     detections: int
+    units_per_metre: Optional[float] = Field(
+        None, description="world units per metre of position and world_box where the world's scale is unknown (a "
+        "photo model without --scale): the filter's estimate (filter.instances.camera_height), which scaled its "
+        "metric tolerances and scales the pairing's rest margins; absent: metres")
+
+    @model_serializer(mode="wrap")
+    def _metres_unsaid(self, handler):
+        out = handler(self)  # metric worlds (all but unscaled photo models) write the records as they always were
+        if out.get("units_per_metre") is None:
+            out.pop("units_per_metre", None)
+        return out
 
 
 class CandidateBox(Record):

@@ -10,8 +10,10 @@ filter stage therefore
    whose environment keeps a structure-from-motion model (``ingest photos``, ``ingest colmap``:
    :mod:`ltrrie.stages.model_points`) is lifted with the model's 3D points it observes instead
    (:func:`ltrrie.geometry.lift.lift_points`, ``visible_method: points``; in model units, scaled to metres by
-   ``--scale``); the detection then also knows which model points it shows, and boxes of different photos showing
-   the same points are strong evidence of one object. Without depth and model points the checks that need them are
+   ``--scale``; without it the units per metre the tolerances were scaled by are each instance's
+   ``units_per_metre`` in ``instances.jsonl``, which the pairing's metric margins are scaled by); the detection
+   then also knows which model points it shows, and boxes of different photos showing the same points are strong
+   evidence of one object. Without depth and model points the checks that need them are
    listed in ``not_checked`` (never skipped silently);
 2. after the filters, gives every kept detection an instance: a detector's own id (the scene's labels) is
    ``instance_source: scene`` (its ``position`` the centre of the scene object's box); the others are **associated**
@@ -126,9 +128,9 @@ def _view_floor(view, floors: dict[int, float], env_floor: Optional[float]) -> O
 def prepare(detections: list[Detection], views: dict, scene: Scene, opts: InstanceOptions,
             worth: Callable[[Detection, object], bool]) -> tuple[dict, dict]:
     """Step 1 of the module doc, in place; ``worth(d, view)``: whether the filters before ``occluded`` keep it.
-    Returns (timing and counts, ``{"sizes", "areas", "points", "unit"}``: the lifted objects' sizes, pixel areas and
-    model point ids by ``id()`` of the detection and the world's units per metre, for :func:`assign` and
-    :func:`occluded_by_instance`)."""
+    Returns (timing and counts, ``{"sizes", "areas", "points", "units_per_metre"}``: the lifted objects' sizes, pixel
+    areas and model point ids by ``id()`` of the detection, and the world's units per metre where its scale is
+    unknown (None: metres), for :func:`assign` and :func:`occluded_by_instance`)."""
     from ltrrie.stages.model_points import read_model_points
 
     t0 = time.perf_counter()
@@ -201,7 +203,8 @@ def prepare(detections: list[Detection], views: dict, scene: Scene, opts: Instan
         summary["model_points"] = {"points": model.points, "views": len(model.observations), "lifted": by_points,
                                    "units_per_metre": round(model.unit, 4), "units_estimated": model.unit_estimated,
                                    "floor_z": None if model.floor_z is None else round(model.floor_z, 4)}
-    return summary, {"sizes": sizes, "areas": areas, "points": point_ids, "unit": model.unit if model else 1.0}
+    unit = model.unit if model is not None and model.unit_estimated else None
+    return summary, {"sizes": sizes, "areas": areas, "points": point_ids, "units_per_metre": unit}
 
 
 def _record(d: Detection, r, method: str, sizes: dict, areas: dict) -> None:
@@ -272,20 +275,22 @@ def assign(kept: list[Detection], scene: Scene, opts: InstanceOptions, lifted: O
     items = [Item(d.view_id, d.class_, np.asarray(d.position, float), _size(d, sizes), groups.get(d.class_),
                   np.asarray(d.world_box[0], float), np.asarray(d.world_box[1], float), d.role == "receptacle",
                   None if seg_of[id(d)] is None else seg_of[id(d)].segment_id, points.get(id(d))) for d in todo]
-    labels = associate(items, opts.association_params((lifted or {}).get("unit", 1.0)))
+    unit = (lifted or {}).get("units_per_metre")
+    labels = associate(items, opts.association_params(unit or 1.0))
     members: dict[int, list[Detection]] = collections.defaultdict(list)
     for d, k in zip(todo, labels):
         d.instance_id = base + int(k)
         d.instance_source = "associated"
         d.instance_note = None
         members[d.instance_id].append(d)
-    instances = [_instance(iid, ds, scene.env_id, [seg_of[id(d)] for d in ds]) for iid, ds in sorted(members.items())]
+    instances = [_instance(iid, ds, scene.env_id, [seg_of[id(d)] for d in ds], unit)
+                 for iid, ds in sorted(members.items())]
     source = collections.Counter(d.instance_source or "none" for d in kept)
     return instances, {"associated_instances": len(instances), "instance_source": dict(sorted(source.items())),
                        "associate_s": round(time.perf_counter() - t0, 4)}
 
 
-def _instance(iid: int, ds: list[Detection], env_id: str, segs: list) -> Instance:
+def _instance(iid: int, ds: list[Detection], env_id: str, segs: list, unit: Optional[float] = None) -> Instance:
     weight: collections.Counter = collections.Counter()
     for d in ds:
         weight[d.class_] += d.score
@@ -304,7 +309,7 @@ def _instance(iid: int, ds: list[Detection], env_id: str, segs: list) -> Instanc
                     position=[round(float(v), 4) for v in np.median(pts, axis=0)],
                     world_box=[[round(float(v), 4) for v in lo], [round(float(v), 4) for v in hi]],
                     segment_id=None if segment is None else segment.segment_id,
-                    views=sorted({d.view_id for d in ds}), detections=len(ds))
+                    views=sorted({d.view_id for d in ds}), detections=len(ds), units_per_metre=unit)
 
 
 def occluded_by_instance(kept: list[Detection], instances: list[Instance], views: dict, lifted: dict,
@@ -353,3 +358,15 @@ def occluded_by_instance(kept: list[Detection], instances: list[Instance], views
 def instance_boxes(instances: list[Instance]) -> dict[int, list]:
     """instance id -> world box, for the pairing's 'already on or in' test."""
     return {i.instance_id: i.world_box for i in instances}
+
+
+def instances_unit(instances: list[Instance], path) -> float:
+    """The world units per metre the instances of ``path`` (instances.jsonl) are in (1: metres), for the pairing's
+    metric margins; instances in different units are an InputError."""
+    units = {i.units_per_metre for i in instances}
+    if len(units) > 1:
+        from ltrrie.core.errors import InputError
+
+        said = ", ".join("metres" if u is None else f"{u:g}" for u in sorted(units, key=lambda u: u or 0.0))
+        raise InputError(path, f"instances in different units per metre ({said}): run `ltrrie filter` again")
+    return next(iter(units), None) or 1.0

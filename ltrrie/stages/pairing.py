@@ -4,7 +4,8 @@ Hard rules: the two images differ; the target and the receptacle are different i
 already rest on or in that receptacle (3D boxes from scene.json, or for instances associated from boxes-only
 detections the boxes of ``instances.jsonl``: the target's footprint centre lies over the receptacle's footprint and
 its bottom lies within the receptacle's height band, both with ``rest_margin``, or ``rest_margin_associated`` for
-associated instances, whose boxes are the lifted points of what the views saw; where boxes were associated, one
+associated instances, whose boxes are the lifted points of what the views saw; the margins are metres, scaled by
+the ``units_per_metre`` instances.jsonl records for a photo model of unknown scale; where boxes were associated, one
 that could not be placed in 3D is not paired); at most
 one pair per (target instance, receptacle instance); one image serves in at most ``max_image_uses`` pairs.
 
@@ -39,7 +40,8 @@ class PairOptions(BaseModel):
     model_config = ConfigDict(extra="forbid")
     per_env: int = Field(20, ge=0, description="pairs per environment at most")
     max_image_uses: int = Field(3, ge=1, description="pairs one image may appear in")
-    rest_margin: float = Field(0.05, ge=0, description="metres of slack for the 'already on or in' test")
+    rest_margin: float = Field(0.05, ge=0, description="metres of slack for the 'already on or in' test (times "
+                               "the units per metre of a photo model of unknown scale, from instances.jsonl)")
     rest_margin_associated: float = Field(0.1, ge=0, description="the same for associated instances (boxes of "
                                           "the points their views saw)")
     combos_per_instance_pair: int = Field(3, ge=1, description="best image combinations kept per instance pair")
@@ -89,13 +91,14 @@ def _side(env_id: str, d: Detection, view: View, image_boxes: list[Detection]) -
 
 
 def allowed_combos(targets: list, recs: list, key_code: np.ndarray, quality: np.ndarray, views: dict[str, View],
-                   aabb: dict, associated: set, opts: PairOptions, chunk: int = 512) -> tuple:
+                   aabb: dict, associated: set, opts: PairOptions, chunk: int = 512, unit: float = 1.0) -> tuple:
     """The allowed (target ``cands[i]``, receptacle ``cands[j]``) combinations (the hard rules of the module
     docstring), the ``combos_per_instance_pair`` best per instance pair: arrays ``(i, j, quality, pair)`` in the
     order of the instance pairs' keys' ``repr``, each pair's best first (quality, then i, then j). ``key_code``,
     ``quality``: per candidate, the code of its instance key (:func:`_instance_key`) and :func:`_quality`; ``pair``
-    = target code * number of codes + receptacle code. Vectorised over the receptacles (``chunk`` targets at a
-    time), with the floating-point operations of :func:`rests_on_or_in`, so the same combinations."""
+    = target code * number of codes + receptacle code; ``unit``: the world's units per metre (the margins are
+    metres). Vectorised over the receptacles (``chunk`` targets at a time), with the floating-point operations of
+    :func:`rests_on_or_in`, so the same combinations."""
     empty = np.zeros(0, np.int64)
     if not targets or not recs:
         return empty, empty, np.zeros(0), empty
@@ -123,7 +126,8 @@ def allowed_combos(targets: list, recs: list, key_code: np.ndarray, quality: np.
     parts = []
     for s0 in range(0, len(ti), chunk):
         t = slice(s0, s0 + chunk)
-        margin = np.where(t_assoc[t, None] | r_assoc[None, :], opts.rest_margin_associated, opts.rest_margin)
+        margin = np.where(t_assoc[t, None] | r_assoc[None, :], opts.rest_margin_associated * unit,
+                          opts.rest_margin * unit)
         cx, cy, bottom = centre[t, 0, None], centre[t, 1, None], t_box[t, 0, 2, None]
         rests = (t_boxed[t, None] & r_boxed[None, :]
                  & (r_lo[None, :, 0] - margin <= cx) & (cx <= r_hi[None, :, 0] + margin)
@@ -146,9 +150,10 @@ def allowed_combos(targets: list, recs: list, key_code: np.ndarray, quality: np.
 
 
 def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection], opts: PairOptions,
-               seed: int, instance_boxes: Optional[dict] = None) -> list[Pair]:
+               seed: int, instance_boxes: Optional[dict] = None, units_per_metre: float = 1.0) -> list[Pair]:
     """Pick up to ``opts.per_env`` pairs of one environment (deterministic for the same inputs and seed);
-    ``instance_boxes``: world boxes of the associated instances (instances.jsonl) by instance id."""
+    ``instance_boxes``: world boxes of the associated instances (instances.jsonl) by instance id;
+    ``units_per_metre``: the world's units (instances.jsonl's, 1 for metres), which scale the metric margins."""
     env_id = scene.env_id
     cands = [c for c in candidates if c.view_id in views]
     # where boxes were associated into 3D instances, a box that could not be placed (no depth in it) cannot be
@@ -171,7 +176,8 @@ def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection]
     keys = [_instance_key(c, n) for n, c in enumerate(cands)]
     key_code, _ = codes(keys)
     quality_of = np.array([_quality(c, views[c.view_id]) for c in cands], dtype=np.float64)
-    i, j, quality, pair_code = allowed_combos(targets, recs, key_code, quality_of, views, aabb, associated, opts)
+    i, j, quality, pair_code = allowed_combos(targets, recs, key_code, quality_of, views, aabb, associated, opts,
+                                              unit=units_per_metre)
     if not len(i) or opts.per_env == 0:
         return []
     # the instance pairs in the order of their keys' repr (each pair's best combinations first, as they come)
@@ -228,13 +234,14 @@ def pair_env(build, env_id: str, opts: Optional[PairOptions] = None, seed: int =
     if not (env / layout.CANDIDATES).exists():
         raise InputError(env / layout.CANDIDATES, "no candidates: run `ltrrie filter` first")
     candidates = read_jsonl(env / layout.CANDIDATES, Detection)
-    boxes = None
+    boxes, unit = None, 1.0
     if (env / layout.INSTANCES).exists():
         from ltrrie.core.records import Instance
-        from ltrrie.stages.instances import instance_boxes
+        from ltrrie.stages.instances import instance_boxes, instances_unit
 
-        boxes = instance_boxes(read_jsonl(env / layout.INSTANCES, Instance))
-    pairs = make_pairs(scene, views, candidates, opts, seed, boxes)
+        found = read_jsonl(env / layout.INSTANCES, Instance)
+        boxes, unit = instance_boxes(found), instances_unit(found, env / layout.INSTANCES)
+    pairs = make_pairs(scene, views, candidates, opts, seed, boxes, unit)
     write_jsonl(env / layout.PAIRS, pairs)
     return {"env_id": env_id, "pairs": len(pairs),
             "target_classes": dict(collections.Counter(p.target.class_ for p in pairs)),
