@@ -1,19 +1,21 @@
 """The site when its database is unavailable for a while (issue 20), injected for real over HTTP against a real
-server process: a SQLite database on a 6 MB tmpfs filled while annotators work, and the PostgreSQL server
-restarted under 50 annotators. Both answer 503 with Retry-After and the site's error body (never a 500), /healthz
-says "database unavailable" while it lasts and /admin shows it, and the server recovers without a restart; nothing
-acknowledged is lost, no pair is over K or annotated twice by one annotator, every retry goes through. Chromium:
-the task page keeps the text and sends it again by itself on a 503.
+server process: a SQLite database on a 6 MB tmpfs filled while annotators work; a PostgreSQL database in a
+tablespace on a 16 MB tmpfs filled likewise; a PostgreSQL server restarted, and later killed with SIGKILL and
+started again, under 50 annotators. All answer 503 with Retry-After and the site's error body (never a 500),
+/healthz says "database unavailable" while it lasts and /admin shows it, and the server recovers without a restart;
+nothing acknowledged is lost, no pair is over K or annotated twice by one annotator, every retry goes through.
+Chromium: the task page keeps the text and sends it again by itself on a 503.
 
-The restart is of the server at $LTRRIE_TEST_PG_URL, by $LTRRIE_TEST_PG_RESTART (default: the machine's cluster,
-``pg_ctlcluster --skip-systemctl-redirect $(ls /etc/postgresql) main restart``, root only); the test checks the
-server's start time changed, so a command that restarts another server fails the test rather than passing it."""
+The PostgreSQL faults are of a private cluster the test starts (``PrivatePostgres``: the installed server binaries,
+a temporary data folder, a free port), never of the shared server at $LTRRIE_TEST_PG_URL, which the tests on the
+other xdist worker are using; the restart test checks the server's start time changed after each fault."""
 from __future__ import annotations
 
 import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -37,8 +39,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests/: the b
 from fault_fixtures import Tmpfs  # noqa: E402
 
 ADMIN = "admin-secret-token"
-RESTART_ENV = "LTRRIE_TEST_PG_RESTART"
-RESTART_DEFAULT = "pg_ctlcluster --skip-systemctl-redirect $(ls /etc/postgresql) main restart"
 
 
 def _ci() -> bool:
@@ -191,40 +191,207 @@ def test_sqlite_disk_full_while_annotators_work(tmp_path):
           f"{result.seconds:.1f} s")
 
 
-def test_postgresql_disk_full_while_annotators_work(pg_server, tmp_path):
-    """The test's PostgreSQL database in a tablespace of its own on a 16 MB tmpfs (the server must run on this
-    machine), filled while 10 annotators work: writes that need a new page fail with SQLSTATE 53100 (disk_full),
-    which the site answers 503 disk_full; once the filler is removed everything goes through."""
-    import psycopg
-    from sqlalchemy.engine import make_url
+PG_BINARIES = ("initdb", "pg_ctl", "postgres")
 
-    if make_url(pg_server).host not in (None, "", "127.0.0.1", "localhost", "::1"):
-        pytest.skip(f"the PostgreSQL server at {pg_server} is not on this machine: its disk cannot be filled here")
-    try:
-        import pwd
 
-        postgres = pwd.getpwnam("postgres")
-    except (ImportError, KeyError):
-        _skip_or_fail("no postgres user here to own a tablespace folder")
-    top = Path(tempfile.mkdtemp(prefix="ltrrie-pgdisk-"))  # not under pytest's folder, which postgres cannot enter
-    top.chmod(0o711)
+def _pg_bindir() -> Path | None:
+    """The newest installed PostgreSQL's server binaries: Debian's /usr/lib/postgresql/N/bin, else pg_ctl's folder
+    on PATH."""
+    found = sorted(Path("/usr/lib/postgresql").glob("*/bin"),
+                   key=lambda d: (d.parent.name.isdigit() and int(d.parent.name), d.parent.name), reverse=True)
+    on_path = shutil.which("pg_ctl")
+    for d in [*found, *([Path(on_path).resolve().parent] if on_path else [])]:
+        if all((d / name).is_file() for name in PG_BINARIES):
+            return d
+    return None
+
+
+def _state(pid: int) -> str | None:
+    """The process's state letter (``Z``: exited, not yet reaped by its parent), None when there is none."""
     try:
-        disk = Tmpfs(top / "disk", 16 << 20)
-    except BaseException:  # skipped (no mounting here) or failed
-        top.rmdir()
-        raise
-    name = "ltrrie_full_" + uuid.uuid4().hex[:10]
-    admin = psycopg.connect(pg_server, autocommit=True, connect_timeout=5)
-    srv = None
-    try:
-        os.chown(disk.path, postgres.pw_uid, postgres.pw_gid)
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return None
+
+
+def _gone(pid: int) -> bool:
+    return _state(pid) in (None, "Z")
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                kids.append(int(stat.parent.name))
+        except (OSError, IndexError, ValueError):
+            continue
+    return kids
+
+
+class PrivatePostgres:
+    """A PostgreSQL cluster of the test's own, so that its faults reach no other test (the suite runs on two xdist
+    workers, and the server at $LTRRIE_TEST_PG_URL is shared): the installed server binaries, a fresh data folder
+    under /tmp/ltrrie-pg-*, a free port on 127.0.0.1 (no Unix socket), trust authentication, as the ``postgres``
+    user when run as root. ``remove()`` stops it (immediate), unmounts the disks made by ``tmpfs()`` and deletes
+    the folder. Skipped with the reason without server binaries (or, as root, without a postgres user); a failure
+    with CI=true."""
+
+    def __init__(self):
+        self.bindir = _pg_bindir()
+        if self.bindir is None:
+            _skip_or_fail("no PostgreSQL server binaries (" + ", ".join(PG_BINARIES) + ") in "
+                          "/usr/lib/postgresql/*/bin or on PATH for a private cluster")
+        self.owner, self.as_owner = None, []
+        if os.geteuid() == 0:  # initdb and postgres refuse to run as root
+            import pwd
+
+            try:
+                self.owner = pwd.getpwnam("postgres")
+            except KeyError:
+                _skip_or_fail("running as root and no postgres user to run a private PostgreSQL cluster as")
+            self.as_owner = ["runuser", "-u", "postgres", "--"]
+        self.top = Path(tempfile.mkdtemp(prefix="ltrrie-pg-"))  # not under pytest's folder (root's, mode 700)
+        self.top.chmod(0o711)
+        self.data, self.log = self.top / "data", self.top / "server.log"
+        self.disks: list[Tmpfs] = []
+        self.port = None
+        try:
+            self.data.mkdir(mode=0o700)
+            self.log.touch()
+            self._own(self.data, self.log)
+            self._run("initdb", "-D", self.data, "-A", "trust", "-U", "postgres", "-E", "UTF8", "--locale=C",
+                      "-N", timeout=120)
+        except BaseException:
+            self.remove()
+            raise
+
+    @property
+    def url(self) -> str:
+        return f"postgresql://postgres@127.0.0.1:{self.port}/postgres"
+
+    def _own(self, *paths: Path) -> None:
+        for p in paths:
+            if self.owner is not None:
+                os.chown(p, self.owner.pw_uid, self.owner.pw_gid)
+
+    def _run(self, tool: str, *args, timeout: float = 60, check: bool = True) -> subprocess.CompletedProcess:
+        r = subprocess.run([*self.as_owner, str(self.bindir / tool), *map(str, args)], capture_output=True,
+                           text=True, timeout=timeout)
+        if check and r.returncode != 0:
+            tail = self.log.read_text(errors="replace")[-2000:] if self.log.exists() else ""
+            raise AssertionError(f"{tool} {' '.join(map(str, args))}: exit {r.returncode}: "
+                                 f"{(r.stderr or r.stdout).strip()}\n{tail}")
+        return r
+
+    def _pg_ctl(self, action: str, *opts: str, check: bool = True) -> subprocess.CompletedProcess:
+        return self._run("pg_ctl", "-D", self.data, "-l", self.log, "-w", "-t", "60", *opts, action, timeout=90,
+                         check=check)
+
+    def start(self) -> "PrivatePostgres":
+        """Starts it, on the port it had; the first time on a free port (another, should that one be taken before
+        the server binds it)."""
+        for _ in range(5):
+            first = self.port is None
+            port = loadgen.free_port() if first else self.port
+            if first:
+                with open(self.data / "postgresql.conf", "a") as f:  # the last setting wins; kept over restarts
+                    f.write(f"\nlisten_addresses = '127.0.0.1'\nport = {port}\nunix_socket_directories = ''\n")
+            r = self._pg_ctl("start", check=False)
+            if r.returncode == 0:
+                self.port = port
+                return self
+            if not first or "already in use" not in self.log.read_text(errors="replace"):
+                break
+        raise AssertionError(f"pg_ctl start: exit {r.returncode}: {(r.stderr or r.stdout).strip()}\n"
+                             f"{self.log.read_text(errors='replace')[-2000:]}")
+
+    def postmaster_pid(self) -> int:
+        return int((self.data / "postmaster.pid").read_text().split()[0])
+
+    def started_at(self) -> str:
+        import psycopg
+
+        with psycopg.connect(self.url, connect_timeout=5) as c:
+            return str(c.execute("SELECT pg_postmaster_start_time()").fetchone()[0])
+
+    def restart_fast(self) -> None:
+        """``pg_ctl restart -m fast``: the clients' connections are ended, a shutdown checkpoint, a start."""
+        self._pg_ctl("restart", "-m", "fast")
+
+    def kill_and_start(self) -> int:
+        """SIGKILL of the postmaster by its PID (as the OOM killer does), then, once the backends it left have
+        seen it die and exited (till then the old shared memory is in use and a new postmaster refuses to start),
+        a start: crash recovery from the WAL. Returns the PID killed."""
+        pid = self.postmaster_pid()
+        left = _children(pid)
+        os.kill(pid, signal.SIGKILL)
+        _wait(lambda: all(_gone(p) for p in [pid, *left]), 30, f"the backends of the killed postmaster {pid} to exit")
+        try:  # a new postmaster refuses to start while the PID in postmaster.pid exists, an unreaped one too
+            _wait(lambda: _state(pid) is None, 10, f"the killed postmaster {pid} to be reaped", step=0.02)
+        except AssertionError:  # an init that does not reap: it is dead all the same, as its lock file's owner
+            (self.data / "postmaster.pid").unlink()
+        self.start()
+        return pid
+
+    def tmpfs(self, name: str, size: int) -> Tmpfs:
+        """A tmpfs of ``size`` bytes at TOP/``name``, owned by the server's user (a tablespace's folder)."""
+        disk = Tmpfs(self.top / name, size)
+        self.disks.append(disk)
+        self._own(disk.path)
         disk.path.chmod(0o700)
-        admin.execute(f"CREATE TABLESPACE {name} LOCATION '{disk.path}'")
-        admin.execute(f'CREATE DATABASE "{name}" TABLESPACE {name}')
-        url = make_url(pg_server).set(database=name).render_as_string(hide_password=False)
-        pairs = make_build(tmp_path / "build", n_pairs=40, n_views=6)
-        db = make_site(url, pairs, per_pair=2, tasks_per_session=6, **{"qc.min_seconds": 0})
-        srv = loadgen.Server(url, log_path=str(tmp_path / "server.log")).start()
+        return disk
+
+    def _is_ours(self, pid: int) -> bool:
+        try:
+            return str(self.data) in Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+        except OSError:
+            return False
+
+    def remove(self) -> None:
+        try:
+            if (self.data / "postmaster.pid").exists():
+                try:
+                    pid = self.postmaster_pid()
+                except (OSError, ValueError, IndexError):
+                    pid = None
+                try:
+                    self._pg_ctl("stop", "-m", "immediate", check=False)
+                finally:
+                    if pid is not None and not _gone(pid) and self._is_ours(pid):  # a stop that failed
+                        os.kill(pid, signal.SIGKILL)
+        finally:
+            for disk in reversed(self.disks):
+                disk.unmount()
+            shutil.rmtree(self.top, ignore_errors=True)
+
+
+@pytest.fixture
+def pg_private():
+    """A private PostgreSQL cluster, started; stopped and removed after the test, whether it passed or not."""
+    cluster = PrivatePostgres()
+    try:
+        yield cluster.start()
+    finally:
+        cluster.remove()
+
+
+def test_postgresql_disk_full_while_annotators_work(pg_private, tmp_path):
+    """The site's database in a tablespace of its own on a 16 MB tmpfs, in a private cluster (its WAL on the
+    ordinary disk), filled while 10 annotators work: writes that need a new page fail with SQLSTATE 53100
+    (disk_full), which the site answers 503 disk_full; once the filler is removed everything goes through."""
+    import psycopg
+
+    disk = pg_private.tmpfs("disk", 16 << 20)
+    with psycopg.connect(pg_private.url, autocommit=True, connect_timeout=5) as admin:
+        admin.execute(f"CREATE TABLESPACE full_disk LOCATION '{disk.path}'")
+        admin.execute("CREATE DATABASE site TABLESPACE full_disk")
+    url = pg_private.url.rsplit("/", 1)[0] + "/site"
+    pairs = make_build(tmp_path / "build", n_pairs=40, n_views=6)
+    db = make_site(url, pairs, per_pair=2, tasks_per_session=6, **{"qc.min_seconds": 0})
+    srv = loadgen.Server(url, log_path=str(tmp_path / "server.log")).start()
+    try:
         load = _Load(srv.url, 10, 60.0, think=(0.1, 0.3))
         load.start()
         filler = _fill_while_working(db, srv.url, disk.path, 6)
@@ -240,15 +407,9 @@ def test_postgresql_disk_full_while_annotators_work(pg_server, tmp_path):
         assert _wait(lambda: _health(srv.url)[0] == 200, 30, "/healthz to say 200 again")
         srv.stop()
         check = loadgen.integrity(db, "s1", result.stored)
-        db.dispose()
     finally:
-        if srv is not None:
-            srv.stop()
-        admin.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
-        admin.execute(f"DROP TABLESPACE IF EXISTS {name}")
-        admin.close()
-        disk.unmount()
-        shutil.rmtree(top, ignore_errors=True)
+        srv.stop()
+        db.dispose()
     assert result.unavailable > 0 and not result.errors, (result.unavailable, result.errors)
     assert result.finished_annotators == 10 == result.sessions and len(result.stored) == 10 * 6
     assert check["lost"] == 0 and check["over_k"] == 0 and check["duplicates"] == 0, check
@@ -256,23 +417,6 @@ def test_postgresql_disk_full_while_annotators_work(pg_server, tmp_path):
     _no_500_in_log(tmp_path / "server.log")
     print(f"postgresql disk full: {result.unavailable} 503s waited out, {len(result.stored)} stored, "
           f"{result.seconds:.1f} s")
-
-
-def _restart_command(admin_url: str) -> str:
-    cmd = os.environ.get(RESTART_ENV)
-    if cmd:
-        return cmd
-    if not shutil.which("pg_ctlcluster") or os.geteuid() != 0 or not os.path.isdir("/etc/postgresql"):
-        _skip_or_fail(f"cannot restart the PostgreSQL server at {admin_url} here (needs root and pg_ctlcluster): set "
-                      f"{RESTART_ENV} to a command that restarts it")
-    return RESTART_DEFAULT
-
-
-def _started_at(admin_url: str) -> str:
-    import psycopg
-
-    with psycopg.connect(admin_url, connect_timeout=5) as c:
-        return str(c.execute("SELECT pg_postmaster_start_time()").fetchone()[0])
 
 
 class _HealthWatch(threading.Thread):
@@ -292,54 +436,62 @@ class _HealthWatch(threading.Thread):
             time.sleep(0.1)
 
 
-def test_postgresql_restarted_under_50_annotators(pg_server, tmp_path):
-    """The PostgreSQL server restarted while 50 annotators claim and submit (each a session of 5 tasks): every
-    annotator finishes, nothing acknowledged is lost, nothing is stored twice."""
-    restart = _restart_command(pg_server)
-    url = loadgen.create_pg_database(pg_server, "ltrrie_restart")
-    try:
-        result, seen, restart_s, (check, in_db) = _restart_under_load(pg_server, url, restart, tmp_path)
-    finally:
-        loadgen.drop_pg_database(pg_server, url)
+FAULTS = (("pg_ctl restart -m fast", PrivatePostgres.restart_fast),
+          ("SIGKILL of the postmaster, then a start", PrivatePostgres.kill_and_start))
+ANNOTATORS, TASKS = 50, 8
+
+
+def test_postgresql_restarted_and_killed_under_50_annotators(pg_private, tmp_path):
+    """The site's PostgreSQL server (a private cluster) restarted (``pg_ctl restart -m fast``), and later its
+    postmaster killed with SIGKILL and started again (crash recovery), while 50 annotators claim and submit (each
+    a session of 8 tasks): every annotator finishes, nothing acknowledged is lost, nothing is stored twice."""
+    url = loadgen.create_pg_database(pg_private.url, "ltrrie_restart")
+    result, seen, outages, (check, in_db) = _faults_under_load(pg_private, url, tmp_path)
     down = [(s, b, ra) for s, b, ra in seen if s != 200]
-    assert down, f"/healthz never saw the restart ({restart_s:.1f} s)"
+    for name, seconds, first, last in outages:
+        assert any(s != 200 for s, _, _ in seen[first:last]), f"/healthz never saw the {name} ({seconds:.1f} s)"
     assert all(s == 503 and b["error"] == "database_unavailable" and ra == "2" and
                b["detail"] == "database unavailable: it cannot be reached or is restarting" for s, b, ra in down), down
-    assert result.unavailable > 0, "the annotators should have met 503s during the restart"
+    assert result.unavailable > 0, "the annotators should have met 503s during the outages"
     assert not result.errors, result.errors  # no 500, no failed submit: every retry went through
-    assert result.finished_annotators == 50 == result.sessions, (result.finished_annotators, result.sessions)
-    assert len(result.stored) == 50 * 5 == in_db
+    assert result.finished_annotators == ANNOTATORS == result.sessions, (result.finished_annotators, result.sessions)
+    assert len(result.stored) == ANNOTATORS * TASKS == in_db
     assert check["lost"] == 0 and check["over_k"] == 0 and check["duplicates"] == 0, check
     assert check["distinct_2xx_ids"] == check["stored_2xx"]
     _no_500_in_log(tmp_path / "server.log")
-    print(f"postgresql restart ({restart_s:.1f} s): {result.unavailable} 503s waited out, {len(result.stored)} "
-          f"stored, {len(down)} of {len(seen)} /healthz answers 503, {result.seconds:.1f} s")
+    print("postgresql " + ", ".join(f"{n} ({s:.1f} s)" for n, s, _, _ in outages) + f": {result.unavailable} 503s "
+          f"waited out, {len(result.stored)} stored, {len(down)} of {len(seen)} /healthz answers 503, "
+          f"{result.seconds:.1f} s")
 
 
-def _restart_under_load(pg_server: str, url: str, restart: str, tmp_path: Path):
-    """50 annotators on ``url``; once work is under way the server is restarted. Returns the load's result,
-    what /healthz answered meanwhile, the restart's seconds and (integrity check, annotations in the database)."""
-    pairs = make_build(tmp_path / "build", n_pairs=150, n_views=8)
-    db = make_site(url, pairs, per_pair=2, tasks_per_session=5, **{"qc.min_seconds": 0})
+def _faults_under_load(cluster: PrivatePostgres, url: str, tmp_path: Path):
+    """50 annotators on ``url``; once work is under way each of FAULTS in turn, the next once the server is back
+    and more work is done. Returns the load's result, what /healthz answered meanwhile, per fault (name, seconds
+    until the server answered again, the first and the last /healthz answer of it) and (integrity check,
+    annotations in the database)."""
+    pairs = make_build(tmp_path / "build", n_pairs=ANNOTATORS * TASKS // 2 + 20, n_views=8)
+    db = make_site(url, pairs, per_pair=2, tasks_per_session=TASKS, **{"qc.min_seconds": 0})
     srv = loadgen.Server(url, log_path=str(tmp_path / "server.log")).start()
     watch = _HealthWatch(srv.url)
+    outages = []
     try:
         pid = srv.proc.pid
-        load = _Load(srv.url, 50, 60.0, think=(0.3, 0.8), ramp_s=1.0)
+        load = _Load(srv.url, ANNOTATORS, 90.0, think=(0.3, 0.8), ramp_s=1.0)
         load.start()
-        _wait(lambda: _count(db, Annotation) >= 20 and _count(db, Lease, Lease.state == "active") >= 20, 30,
-              "work under way (20 annotations, 20 tasks in progress)")
-        db.dispose()  # this test's own connections: the restart drops them
-        before = _started_at(pg_server)
         watch.start()
-        t0 = time.monotonic()
-        r = subprocess.run(restart, shell=True, capture_output=True, text=True, timeout=120)
-        assert r.returncode == 0, f"{restart}: {r.stderr or r.stdout}"
-        _wait(lambda: loadgen.pg_available(pg_server) is None, 60, "the PostgreSQL server to be back")
-        restart_s = time.monotonic() - t0
-        assert _started_at(pg_server) != before, \
-            f"{restart!r} did not restart the server at {pg_server}: set {RESTART_ENV}"
-        load.join(90)
+        for i, (name, fault) in enumerate(FAULTS):
+            stored = 20 + 80 * i
+            _wait(lambda: _count(db, Annotation) >= stored and _count(db, Lease, Lease.state == "active") >= 20, 30,
+                  f"work under way before the {name} ({stored} annotations, 20 tasks in progress)")
+            db.dispose()  # this test's own connections: the fault drops them
+            assert load.is_alive(), f"the annotators should still be at work at the {name}"
+            before, first = cluster.started_at(), len(watch.seen)
+            t0 = time.monotonic()
+            fault(cluster)
+            _wait(lambda: loadgen.pg_available(url) is None, 60, f"the PostgreSQL server to be back after the {name}")
+            outages.append((name, time.monotonic() - t0, first, len(watch.seen) + 5))
+            assert cluster.started_at() != before, f"the {name} did not restart the server"
+        load.join(120)
         _wait(lambda: watch.seen and watch.seen[-1][0] == 200, 10, "/healthz to say 200 again")
         assert srv.proc.poll() is None and srv.proc.pid == pid  # recovered without a restart of the site
     finally:
@@ -352,7 +504,7 @@ def _restart_under_load(pg_server: str, url: str, restart: str, tmp_path: Path):
     check = loadgen.integrity(db, "s1", result.stored)
     in_db = _count(db, Annotation)
     db.dispose()
-    return result, watch.seen, restart_s, (check, in_db)
+    return result, watch.seen, outages, (check, in_db)
 
 
 def test_task_page_keeps_the_text_and_retries_on_503(browser, tmp_path, artifacts_dir):
