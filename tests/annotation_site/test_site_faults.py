@@ -316,9 +316,13 @@ class PrivatePostgres:
         with psycopg.connect(self.url, connect_timeout=5) as c:
             return str(c.execute("SELECT pg_postmaster_start_time()").fetchone()[0])
 
-    def restart_fast(self) -> None:
-        """``pg_ctl restart -m fast``: the clients' connections are ended, a shutdown checkpoint, a start."""
-        self._pg_ctl("restart", "-m", "fast")
+    def restart_fast(self, down_s: float = 1.0) -> None:
+        """A restart as an administrator does it: ``pg_ctl stop -m fast`` (the clients' connections are ended, a
+        shutdown checkpoint), the server down for ``down_s`` (a bare ``pg_ctl restart`` of this small cluster is
+        down for 0.2 s at times, less than /healthz's look every 0.1 s under load can be sure to catch), a start."""
+        self._pg_ctl("stop", "-m", "fast")
+        time.sleep(down_s)
+        self.start()
 
     def kill_and_start(self) -> int:
         """SIGKILL of the postmaster by its PID (as the OOM killer does), then, once the backends it left have
@@ -436,14 +440,14 @@ class _HealthWatch(threading.Thread):
             time.sleep(0.1)
 
 
-FAULTS = (("pg_ctl restart -m fast", PrivatePostgres.restart_fast),
+FAULTS = (("pg_ctl stop -m fast, 1 s down, start", PrivatePostgres.restart_fast),
           ("SIGKILL of the postmaster, then a start", PrivatePostgres.kill_and_start))
 ANNOTATORS, TASKS = 50, 8
 
 
 def test_postgresql_restarted_and_killed_under_50_annotators(pg_private, tmp_path):
-    """The site's PostgreSQL server (a private cluster) restarted (``pg_ctl restart -m fast``), and later its
-    postmaster killed with SIGKILL and started again (crash recovery), while 50 annotators claim and submit (each
+    """The site's PostgreSQL server (a private cluster) stopped (``pg_ctl stop -m fast``) and started 1 s later,
+    and later its postmaster killed with SIGKILL and started again (crash recovery), while 50 annotators claim and submit (each
     a session of 8 tasks): every annotator finishes, nothing acknowledged is lost, nothing is stored twice."""
     url = loadgen.create_pg_database(pg_private.url, "ltrrie_restart")
     result, seen, outages, (check, in_db) = _faults_under_load(pg_private, url, tmp_path)
