@@ -14,20 +14,9 @@ from ltrrie.core.frames import intrinsics_from_hfov
 from ltrrie.core.io import read_json, read_jsonl
 from ltrrie.core.layout import env_dir
 from ltrrie.core.records import Scene, View
+from ltrrie.geometry.align import umeyama
 
 from test_ingest_fixtures import look_at, home  # noqa: F401  (home is a fixture)
-
-
-def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """s, R, t minimising |dst - (s R src + t)|^2 (Umeyama 1991)."""
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    a, b = src - mu_s, dst - mu_d
-    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
-    D = np.eye(3)
-    D[2, 2] = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
-    R = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / (a ** 2).sum(1).mean()
-    return s, R, mu_d - s * R @ mu_s
 
 
 @pytest.fixture(scope="module")

@@ -58,6 +58,8 @@ from typing import Optional
 
 import numpy as np
 
+from ltrrie.geometry.align import umeyama
+
 HELP = "scenes without labels: geometry aim and 3D instances from a noisy boxes-only detector vs. ground truth"
 
 MIDDLE_PIXELS = 300  # pixels of a labelled object in the middle fifth of the columns for an aimed view to count
@@ -540,7 +542,8 @@ def photo_room(labelled: Path, work: Path, env_id: str, room_env: str, viewpoint
     est = np.array([np.asarray(pviews[v].camera_to_world)[:3, 3] for v in sorted(pviews)])
     ref = np.array([np.asarray(tviews[k].camera_to_world)[:3, 3] for k in sorted(to_view, key=to_view.get)
                     if to_view[k] in pviews])
-    s, err = _similarity(est, ref)
+    s, R, t = umeyama(est, ref)  # ref units per est unit, and each point's distance after the similarity
+    err = np.linalg.norm(s * est @ R.T + t - ref, axis=1)
     model = summary["instances"].get("model_points", {})
     room = {"photos": len(tviews), "registered": report["registered"], "points3D": report["points3D"],
             "camera_error_m": round(float(np.median(err)), 4),
@@ -556,19 +559,6 @@ def photo_room(labelled: Path, work: Path, env_id: str, room_env: str, viewpoint
     return {"room": room, "counts": {"same_a": sa, "same_t": st, "both": both, "kept": len(cands),
                                      "placed": len(with_inst), "pairs": room["pairs"], "already_on": already,
                                      "same_instance": same}}
-
-
-def _similarity(est: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
-    """Scale (ref units per est unit) of the least-squares similarity est -> ref (Umeyama), and each point's
-    distance after it."""
-    mu_e, mu_r = est.mean(0), ref.mean(0)
-    a, b = est - mu_e, ref - mu_r
-    U, S, Vt = np.linalg.svd(b.T @ a / len(est))
-    D = np.eye(3)
-    D[2, 2] = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
-    R = U @ D @ Vt
-    s = float(np.trace(np.diag(S) @ D) / (a ** 2).sum(1).mean())
-    return s, np.linalg.norm(s * a @ R.T + mu_r - ref, axis=1)
 
 
 def run_photo_homes(root: Path, hm3d: int, mp3d: int, size: str, rooms: int, per_room: int, width: int,
