@@ -243,19 +243,17 @@ class _UnindexedBag:
 
     def _records(self):
         """("conn", id) / ("msg", conn id, time ns, raw) records; sets ``stopped`` when the file ends early."""
-        from rosbags.rosbag1.reader import Header, ReaderError, RecordType
+        from rosbags.rosbag1.reader import RecordType
 
         size = self.path.stat().st_size
         with open(self.path, "rb") as f:
             f.readline()
             while f.tell() < size:
-                try:
-                    header = Header.read(f)
-                    op = header.get_uint8("op")
-                    n = int.from_bytes(f.read(4), "little")
-                except (ReaderError, ValueError):
+                head = _record_head(f)
+                if head is None:
                     self.stopped = "the last record is cut off"
                     return
+                header, op, n = head
                 if op == RecordType.CHUNK:
                     comp = header.get_string("compression")
                     cut = n == 0 or f.tell() + n > size  # an unfinished chunk: its size is written when it closes
@@ -278,16 +276,12 @@ class _UnindexedBag:
                     f.seek(n, os.SEEK_CUR)
 
     def _chunk(self, bio: BytesIO):
-        from rosbags.rosbag1.reader import Header, ReaderError
-
         end = len(bio.getbuffer())
         while bio.tell() < end:
-            try:
-                header = Header.read(bio)
-                op = header.get_uint8("op")
-                n = int.from_bytes(bio.read(4), "little")
-            except (ReaderError, ValueError):
+            head = _record_head(bio)
+            if head is None:
                 return
+            header, op, n = head
             data = bio.read(n)
             if len(data) < n:
                 return
@@ -383,3 +377,15 @@ class _Ros2Bag(_Bag):
 
     def close(self) -> None:
         self.reader.close()
+
+
+def _record_head(stream):
+    """(header, op, data length) of the ROS 1 record at the stream's position (rosbags' header reader), or None
+    where the stream ends inside it."""
+    from rosbags.rosbag1.reader import Header, ReaderError
+
+    try:
+        header = Header.read(stream)
+        return header, header.get_uint8("op"), int.from_bytes(stream.read(4), "little")
+    except (ReaderError, ValueError):
+        return None
