@@ -24,6 +24,15 @@ def test_bench_scene_prints_one_json_object():
     assert r["render_stage_vs_render_alone"] >= r["vs_render_alone"]
     assert r["render_alone_every_view_per_s"] > 0
     assert r["vs_render_alone_every_view"] == round(r["views_per_s"] / r["render_alone_every_view_per_s"], 3)
+    # an environment's fixed cost: the stages and set-up before its first view
+    parts = r["fixed_seconds_parts"]
+    assert set(parts) == {"scan", "viewpoints", "render_load", "render_setup"}
+    assert parts["scan"] == r["seconds_per_stage"]["scan"] and parts["viewpoints"] == r["seconds_per_stage"]["viewpoints"]
+    assert 0 < r["fixed_seconds"] == round(sum(parts.values()), 3) < r["seconds_total"]
+    # the view files' encoder against libpng's adaptive filter, on the same views (pixels checked equal)
+    enc = r["encode"]
+    assert enc["views"] == min(24, r["views"]) and enc["ours_ms_per_view"] > 0 and enc["adaptive_filter_ms_per_view"] > 0
+    assert enc["speedup_vs_adaptive_filter"] == round(enc["adaptive_filter_ms_per_view"] / enc["ours_ms_per_view"], 2)
 
 
 def test_bench_render_prints_both_backends_and_the_ceiling():

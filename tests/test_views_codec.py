@@ -151,3 +151,45 @@ def test_the_memory_is_bounded_in_bytes_and_can_be_turned_off(tmp_path, monkeypa
     monkeypatch.setattr(codec, "_memo", None)
     codec.write_view_files(tmp_path, "v9", rgb, np.ones((4, 6)), np.full((4, 6), 9))
     assert len(codec.memo()) == 0 and (codec.read_instances(tmp_path / "instances" / "v9.png") == 9).all()
+
+
+def _png_row_filters(data: bytes) -> set:
+    """The PNG filter type byte of every row (decompressed IDAT), from the file's own chunks."""
+    import struct
+    import zlib
+
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    pos, idat, ihdr = 8, b"", None
+    while pos < len(data):
+        n, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        body = data[pos + 8:pos + 8 + n]
+        if kind == b"IHDR":
+            ihdr = struct.unpack(">IIBBBBB", body)
+        elif kind == b"IDAT":
+            idat += body
+        pos += 12 + n
+    w, h, depth, colour = ihdr[:4]
+    raw = zlib.decompress(idat)
+    stride = 1 + w * (depth // 8) * {0: 1, 2: 3}[colour]
+    assert len(raw) == stride * h
+    return {raw[r * stride] for r in range(h)}
+
+
+@pytest.mark.skipif(not hasattr(cv2, "IMWRITE_PNG_FILTER"), reason="OpenCV < 4.10 keeps libpng's adaptive filter")
+def test_pngs_use_one_fixed_filter_and_keep_their_pixels():
+    """Depth: Paeth on every row (4), ids: Up (2), in both id encodings; the pixels read back unchanged."""
+    yy, xx = np.mgrid[0:48, 0:64]
+    depth_m = 1.0 + 0.01 * xx + 0.02 * yy
+    data = codec.encode_depth(depth_m)
+    assert _png_row_filters(data) == {4}
+    back = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert (back == codec.depth_mm(depth_m)).all()
+    for ids in ((xx // 8 + 10 * (yy // 8)), (xx // 8 + 70000 * (yy // 8))):
+        data, enc = codec.encode_instances(ids)
+        assert _png_row_filters(data) == {2}, enc
+        back = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        if enc == codec.UINT16:
+            assert (back == ids).all()
+        else:
+            b = back.astype(np.int64)
+            assert ((b[..., 2] << 16) + (b[..., 1] << 8) + b[..., 0] == ids).all()

@@ -53,7 +53,13 @@ def _one(cfg_overrides: list[str], out: Path, workers: int) -> dict:
     stage_s = env.get("stage_seconds", {})
     views = int(env["counts"].get("views", 0))
     work = sum(stage_s.values())
+    render = (env.get("stage_info") or {}).get("render") or {}
+    before_views = {"scan": stage_s.get("scan", 0.0), "viewpoints": stage_s.get("viewpoints", 0.0),
+                    "render_load": render.get("load_s", 0.0), "render_setup": render.get("setup_s", 0.0)}
     return {"views": views, "triangles": env["counts"].get("triangles"),
+            # an environment's fixed cost: what runs before its first view is rendered
+            "fixed_seconds": round(sum(before_views.values()), 3),
+            "fixed_seconds_parts": {k: round(v, 3) for k, v in before_views.items()},
             "seconds_total": round(env.get("seconds", work), 3),  # scan -> pair of the home (worker wall time)
             "seconds_wall_with_generation": round(total, 3),  # + generating the demo home, planning, report
             "seconds_per_stage": stage_s,
@@ -106,6 +112,54 @@ def _render_alone(build: Path, env_id: str, n_views: int, repeat: int) -> dict:
             "every_view_per_s": round(len(every) / max(every_s, 1e-9), 2)}
 
 
+def _encode(build: Path, env_id: str, n_views: int) -> dict:
+    """The view files' encoding on ``n_views`` of the build's views: the toolkit's encoder (one fixed PNG filter per
+    kind of image) against libpng's adaptive filter at the same zlib level (what ``cv2.imwrite`` does by default),
+    ms per view and bytes per view, in one run; the decoded pixels are checked to be the same."""
+    import cv2
+    import numpy as np
+
+    from ltrrie.core import layout
+    from ltrrie.core.io import read_jsonl
+    from ltrrie.core.records import View
+    from ltrrie.core.views import DEPTH_PNG, IDS_PNG, _png, encode_jpeg, read_rgb
+
+    env = layout.env_dir(build, env_id)
+    records = read_jsonl(env / layout.VIEWS, View)
+    pick = np.unique(np.linspace(0, len(records) - 1, max(1, min(n_views, len(records)))).round().astype(int))
+    arrays = [(read_rgb(env / records[k].image), cv2.imread(str(env / records[k].depth), cv2.IMREAD_UNCHANGED),
+               cv2.imread(str(env / records[k].instances), cv2.IMREAD_UNCHANGED)) for k in pick
+              if records[k].depth and records[k].instances]
+    if not arrays:
+        return {}
+
+    def ours(rgb, depth, ids):
+        return [encode_jpeg(rgb), _png(depth, DEPTH_PNG), _png(ids, IDS_PNG)]
+
+    def adaptive(rgb, depth, ids):
+        level = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+        return [encode_jpeg(rgb), cv2.imencode(".png", depth, level)[1].tobytes(),
+                cv2.imencode(".png", ids, level)[1].tobytes()]
+
+    out: dict = {"views": len(arrays)}
+    for name, fn in (("ours", ours), ("adaptive_filter", adaptive)):
+        best, size = float("inf"), 0
+        for _ in range(3):
+            t0 = time.perf_counter()
+            files = [fn(*a) for a in arrays]
+            best = min(best, time.perf_counter() - t0)
+            size = sum(len(b) for f in files for b in f)
+        for (rgb, depth, ids), f in zip(arrays, files):
+            for arr, data in ((depth, f[1]), (ids, f[2])):
+                if not np.array_equal(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED), arr):
+                    raise RuntimeError(f"bench encode: {name} changed the pixels")
+        out[f"{name}_ms_per_view"] = round(1000 * best / len(arrays), 2)
+        out[f"{name}_kib_per_view"] = round(size / 1024 / len(arrays), 1)
+    out["speedup_vs_adaptive_filter"] = round(out["adaptive_filter_ms_per_view"] / max(out["ours_ms_per_view"],
+                                                                                         1e-9), 2)
+    return out
+
+
 def run(args) -> dict:
     base = [f"demo.size={args.size}", f"viewpoints.per_floor={args.per_floor}", f"camera.width={args.width}",
             f"camera.height={args.height}"]
@@ -115,6 +169,7 @@ def run(args) -> dict:
         result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast"})
         env_id = json.loads((root / "raycast" / "report.json").read_text())["per_environment"][0]["env_id"]
         alone = _render_alone(root / "raycast", env_id, args.alone_views, args.alone_repeat)
+        result["encode"] = _encode(root / "raycast", env_id, args.alone_views)
         render_s = result["seconds_per_stage"].get("render", 0.0)
         result.update({
             "render_stage_views_per_s": round(result["views"] / max(render_s, 1e-9), 2),

@@ -66,10 +66,22 @@ def encode_jpeg(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
     return buf.tobytes()
 
 
-def _png(img: np.ndarray) -> bytes:
+# PNG row filter and zlib strategy per kind of image: one fixed filter instead of libpng's adaptive choice per row
+# (which tries all five filters on every row: two thirds of the encode time). Depth (smooth surfaces): Paeth + RLE;
+# ids (flat regions): Up + RLE. On the demo homes' views both are as small as or smaller than the adaptive filter at
+# level 1, in half the time or less (`ltrrie bench render-files` measures it); the pixels are the same either way.
+# OpenCV before 4.10 has no IMWRITE_PNG_FILTER: there the adaptive filter stays.
+DEPTH_PNG, IDS_PNG = ("PAETH", "RLE"), ("UP", "RLE")
+
+
+def _png(img: np.ndarray, kind: tuple = DEPTH_PNG) -> bytes:
     import cv2
 
-    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+    flt = getattr(cv2, f"IMWRITE_PNG_FILTER_{kind[0]}", None)
+    if flt is not None and hasattr(cv2, "IMWRITE_PNG_FILTER"):
+        params += [cv2.IMWRITE_PNG_FILTER, flt, cv2.IMWRITE_PNG_STRATEGY, getattr(cv2, f"IMWRITE_PNG_STRATEGY_{kind[1]}")]
+    ok, buf = cv2.imencode(".png", img, params)
     if not ok:  # pragma: no cover
         raise RuntimeError("PNG encoding failed")
     return buf.tobytes()
@@ -101,12 +113,12 @@ def _encode_instances(ids: np.ndarray) -> tuple[bytes, str, np.ndarray]:
         raise ValueError(f"instance ids must not be negative (min {int(ids.min())})")
     if top <= 0xFFFF:
         stored = ids.astype(np.uint16)
-        return _png(stored), UINT16, stored
+        return _png(stored, IDS_PNG), UINT16, stored
     if top > MAX_INSTANCE_ID:
         raise ValueError(f"instance ids above {MAX_INSTANCE_ID} cannot be stored (max {top})")
     ids = ids.astype(np.uint32)
     bgr = np.stack([ids & 0xFF, (ids >> 8) & 0xFF, (ids >> 16) & 0xFF], axis=-1).astype(np.uint8)  # cv2 writes BGR
-    return _png(bgr), RGB24, ids.astype(np.int32)
+    return _png(bgr, IDS_PNG), RGB24, ids.astype(np.int32)
 
 
 def write_view_files(env_dir, view_id: str, rgb: Optional[np.ndarray] = None, depth: Optional[np.ndarray] = None,

@@ -93,6 +93,7 @@ def run_env_task(task: dict) -> dict:
     tmp_build = Path(task["tmp_build"])
     tmp_env = layout.env_dir(tmp_build, env_id)
     stage_seconds: dict = {}
+    stage_info: dict = {}
     current = "setup"
     try:
         _limits(task)
@@ -118,8 +119,10 @@ def run_env_task(task: dict) -> dict:
             current = stage.name
             t0 = time.time()
             opts = stage.make_options(task["options"].get(stage.name) or {})
-            stage.load_func()(tmp_build, env_id, opts, int(task["seed"]))
+            out = stage.load_func()(tmp_build, env_id, opts, int(task["seed"]))
             stage_seconds[stage.name] = round(time.time() - t0, 3)
+            if isinstance(out, dict):  # the stage's own counts and timings (bench scene reads the render's)
+                stage_info[stage.name] = {k: v for k, v in out.items() if isinstance(v, (int, float, str, type(None)))}
         current = "marker"
         counts = env_counts(tmp_env)
         hashes = list(task["stage_hashes"].items())  # the chain, in order: each stage made from the one before
@@ -138,6 +141,7 @@ def run_env_task(task: dict) -> dict:
         }
         write_json(tmp_env / MARKER, marker)
         return {"env_id": env_id, "status": "ok", "counts": counts, "stage_seconds": stage_seconds,
+                "stage_info": stage_info,
                 "seconds": round(time.time() - t_start, 3), "peak_rss_mb": peak_rss_mb(), "tmp_env": str(tmp_env)}
     except BaseException as e:  # one bad scene never stops the run: report it
         if isinstance(e, KeyboardInterrupt):

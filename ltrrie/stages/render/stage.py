@@ -138,6 +138,7 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
         else:
             planned = list(plan_views(viewpoints, opts, camera))
         t1 = time.perf_counter()
+        t_setup = t1 - t0 - t_load  # the backend built and the views planned
         for view, result in render_views(loaded, planned, opts, backend):
             while len(pending) >= 2 * opts.write_threads:  # bound the results held in memory
                 records.append(pending.popleft().result())
@@ -150,7 +151,7 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
     write_jsonl(env / layout.VIEWS, records)
     seconds = time.perf_counter() - t1
     return {"views": len(records), "renderer": opts.backend, "no_hit_pixels": no_hit,
-            "load_s": round(t_load, 3), "render_s": round(seconds, 3),
+            "load_s": round(t_load, 3), "setup_s": round(t_setup, 3), "render_s": round(seconds, 3),
             "views_per_s": round(len(records) / seconds, 2) if seconds > 0 and records else None, **notes}
 
 
