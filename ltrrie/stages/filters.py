@@ -35,7 +35,8 @@ from ltrrie.core import layout
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import read_jsonl, write_jsonl
 from ltrrie.core.records import Detection, DroppedDetection, View
-from ltrrie.core.views import ViewData
+from ltrrie.core.frames import DEPTH_SCALE_MM
+from ltrrie.core.views import ViewData, read_depth_mm
 from ltrrie.stages.instances import InstanceOptions
 
 REASONS = ("score", "tiny", "clipped", "occluded", "artifact")
@@ -139,53 +140,102 @@ def check_occluded(d: Detection, o: OccludedFilter, view: ViewData) -> Optional[
     return None
 
 
-class DepthStats:
-    """Integral images of a view's no-hit pixels and pits, so each box costs O(1)."""
+class DepthWindows:
+    """A view's depth, read once; each box counts its no-hit pixels and pits in its own window (the boxes that
+    reach this check cover a small part of the image: a whole-frame pit image and integral images cost more)."""
 
-    def __init__(self, depth: np.ndarray, o: ArtifactFilter):
-        import cv2
+    def __init__(self, depth: np.ndarray, o: ArtifactFilter, millimetres: bool = False):
+        self.depth = depth  # (H, W): uint16 millimetres as stored when ``millimetres``, else metres
+        self.mm = millimetres
+        self.k = o.jump_px
+        self.far = 1.0 + o.jump_ratio
 
-        valid = depth > 0
-        k = o.jump_px
-        pits = np.zeros(depth.shape, dtype=bool)
-        far = 1.0 + o.jump_ratio
-        for axis in (0, 1):
-            a = np.moveaxis(depth, axis, 0)
-            p = np.moveaxis(pits, axis, 0)
-            if a.shape[0] <= 2 * k:
-                continue
-            mid, lo, hi = a[k:-k], a[:-2 * k], a[2 * k:]
-            p[k:-k] |= (lo > 0) & (hi > 0) & (mid > far * np.maximum(lo, hi))
-        self.no_hit = cv2.integral((~valid).astype(np.uint8))
-        self.pits = cv2.integral(pits.astype(np.uint8))
+    def _metres(self, y0: int, y1: int, x0: int, x1: int) -> np.ndarray:
+        a = self.depth[y0:y1, x0:x1]
+        # what read_depth makes of the same pixels (elementwise, so a window of it is the window of the frame's)
+        return a.astype(np.float32) / DEPTH_SCALE_MM if self.mm else a
 
-    @staticmethod
-    def _sum(ii: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> int:
-        return int(ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0])
+    def _pits(self, a: np.ndarray, axis: int) -> np.ndarray:
+        """Pits along ``axis`` of the middle of ``a`` (``a`` less ``k`` on each side of that axis)."""
+        k, n = self.k, a.shape[axis]
+        sl = (lambda i, j: (slice(i, j), slice(None))) if axis == 0 else (lambda i, j: (slice(None), slice(i, j)))
+        mid, lo, hi = a[sl(k, n - k)], a[sl(0, n - 2 * k)], a[sl(2 * k, n)]
+        return (lo > 0) & (hi > 0) & (mid > self.far * np.maximum(lo, hi))
 
-    def fractions(self, x0: int, y0: int, x1: int, y1: int) -> tuple[float, float]:
-        n = max(1, (x1 - x0) * (y1 - y0))
-        return self._sum(self.no_hit, x0, y0, x1, y1) / n, self._sum(self.pits, x0, y0, x1, y1) / n
+    def no_hit(self, x0: int, y0: int, x1: int, y1: int) -> int:
+        """Pixels without depth in the region (as the sum of an integral image: negative for an inverted one)."""
+        sign, (x0, y0, x1, y1) = _signed(x0, y0, x1, y1)
+        a = self.depth[y0:y1, x0:x1]
+        return sign * (a.size - int(np.count_nonzero(a if self.mm else a > 0)))
+
+    def pits(self, x0: int, y0: int, x1: int, y1: int) -> int:
+        """Pits in the region, each as in the whole frame (its neighbours may lie outside the region)."""
+        sign, (x0, y0, x1, y1) = _signed(x0, y0, x1, y1)
+        if x1 == x0 or y1 == y0:
+            return 0
+        H, W = self.depth.shape
+        k = self.k
+        pits = np.zeros((y1 - y0, x1 - x0), dtype=bool)
+        if H > 2 * k:  # along the columns: rows y with k <= y < H - k can be pits
+            r0, r1 = max(k, y0), min(H - k, y1)
+            if r1 > r0:
+                pits[r0 - y0:r1 - y0] = self._pits(self._metres(r0 - k, r1 + k, x0, x1), 0)
+        if W > 2 * k:  # along the rows
+            c0, c1 = max(k, x0), min(W - k, x1)
+            if c1 > c0:
+                pits[:, c0 - x0:c1 - x0] |= self._pits(self._metres(y0, y1, c0 - k, c1 + k), 1)
+        return sign * int(np.count_nonzero(pits))
 
 
-def check_artifact(d: Detection, o: ArtifactFilter, view: ViewData, cache: dict) -> Optional[str]:
-    if view.view_id not in cache:
-        depth = view.depth_m()
-        cache[view.view_id] = None if depth is None else DepthStats(depth, o)
-    stats = cache[view.view_id]
-    if stats is None:
-        return None
-    W, H = view.size
+def _signed(x0: int, y0: int, x1: int, y1: int) -> tuple[int, tuple[int, int, int, int]]:
+    """An inverted region (x1 < x0 or y1 < y0, as a box off the image gives when its filters are off) counts as the
+    integral images this replaces summed it: the sign of the area, over the region with its corners sorted."""
+    sign = (-1 if x1 < x0 else 1) * (-1 if y1 < y0 else 1)
+    return sign, (min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
+
+
+def _region(d: Detection, o: ArtifactFilter, W: int, H: int) -> tuple[int, int, int, int]:
+    """The box and its ``context`` margin (at least 2 px), in whole pixels, clamped to the image."""
     x0, y0, x1, y1 = d.bbox
     mx, my = max(2.0, o.context * (x1 - x0)), max(2.0, o.context * (y1 - y0))
     rx0, ry0 = max(0, int(np.floor(x0 - mx))), max(0, int(np.floor(y0 - my)))
     rx1, ry1 = min(W, int(np.ceil(x1 + mx))), min(H, int(np.ceil(y1 + my)))
-    no_hit, pits = stats.fractions(rx0, ry0, rx1, ry1)
+    return rx0, ry0, rx1, ry1
+
+
+def _view_depth(view: ViewData, o: ArtifactFilter) -> Optional[DepthWindows]:
+    """The view's depth for :class:`DepthWindows`: the stored millimetres (no frame-sized conversion to metres, and
+    the view keeps no copy) unless the view already holds its metres or is no :class:`ViewData`."""
+    if isinstance(view, ViewData) and "depth" not in view._cache:
+        if view.record.depth is None:
+            return None
+        return DepthWindows(read_depth_mm(view.path(view.record.depth)), o, millimetres=True)
+    depth = view.depth_m()
+    return None if depth is None else DepthWindows(depth, o)
+
+
+def artifact_detail(d: Detection, o: ArtifactFilter, view: ViewData, depth: Optional[DepthWindows]
+                    ) -> Optional[str]:
+    """Why ``d`` is an artifact (the module doc), or None; ``depth``: the view's (None: no depth, not checked)."""
+    if depth is None:
+        return None
+    W, H = view.size
+    rx0, ry0, rx1, ry1 = _region(d, o, W, H)
+    n = max(1, (rx1 - rx0) * (ry1 - ry0))
+    no_hit = depth.no_hit(rx0, ry0, rx1, ry1) / n
     if no_hit > o.max_no_hit_fraction:
         return f"no-hit pixels {no_hit:.3f} of the region > {o.max_no_hit_fraction}"
+    pits = depth.pits(rx0, ry0, rx1, ry1) / n  # only when the no-hit pixels pass
     if pits > o.max_jump_fraction:
         return f"depth-jump pixels {pits:.3f} of the region > {o.max_jump_fraction}"
     return None
+
+
+def check_artifact(d: Detection, o: ArtifactFilter, view: ViewData, cache: dict) -> Optional[str]:
+    """:func:`artifact_detail` with the view's depth read once into ``cache`` (by view id)."""
+    if view.view_id not in cache:
+        cache[view.view_id] = _view_depth(view, o)
+    return artifact_detail(d, o, view, cache[view.view_id])
 
 
 def passes_before_occluded(d: Detection, view: ViewData, opts: FilterOptions) -> bool:
@@ -198,28 +248,34 @@ def apply_filters(detections: list[Detection], views: dict[str, ViewData], opts:
                   ) -> tuple[list[Detection], list[DroppedDetection]]:
     """Split detections into kept and dropped (each dropped one with its reason and detail), in input order."""
     checks = [("score", check_score), ("tiny", check_tiny), ("clipped", check_clipped), ("occluded", check_occluded)]
-    kept: list[Detection] = []
-    dropped: list[DroppedDetection] = []
-    depth_cache: dict = {}
-    for d in detections:
+    verdicts: list[Optional[tuple[str, str]]] = [None] * len(detections)  # (reason, detail) of the dropped
+    artifact: dict[str, list[int]] = {}  # view id -> the detections left for the artifact check
+    for i, d in enumerate(detections):
         view = views.get(d.view_id)
         if view is None:
-            dropped.append(DroppedDetection(**d.model_dump(by_alias=True), reason="unknown-view",
-                                            detail=f"view {d.view_id} is not in views.jsonl"))
+            verdicts[i] = ("unknown-view", f"view {d.view_id} is not in views.jsonl")
             continue
-        reason = detail = None
         for name, fn in checks:
             o = getattr(opts, name)
             if o.enabled and (detail := fn(d, o, view)) is not None:
-                reason = name
+                verdicts[i] = (name, detail)
                 break
-        if reason is None and opts.artifact.enabled:
-            detail = check_artifact(d, opts.artifact, view, depth_cache)
-            reason = "artifact" if detail else None
-        if reason is None:
+        else:
+            if opts.artifact.enabled:
+                artifact.setdefault(d.view_id, []).append(i)
+    for vid, todo in artifact.items():  # a view's depth read once, for all its boxes, and let go
+        view = views[vid]
+        depth = _view_depth(view, opts.artifact)
+        for i in todo:
+            if detail := artifact_detail(detections[i], opts.artifact, view, depth):
+                verdicts[i] = ("artifact", detail)
+    kept: list[Detection] = []
+    dropped: list[DroppedDetection] = []
+    for d, verdict in zip(detections, verdicts):
+        if verdict is None:
             kept.append(d)
         else:
-            dropped.append(DroppedDetection(**d.model_dump(by_alias=True), reason=reason, detail=detail))
+            dropped.append(DroppedDetection(**d.model_dump(by_alias=True), reason=verdict[0], detail=verdict[1]))
     return kept, dropped
 
 
