@@ -12,8 +12,8 @@ reader (detectors, filters, preview, the exporters) goes through it.
 A file that is missing, unreadable or of the wrong kind is an :class:`~ltrrie.core.errors.InputError` naming it.
 
 The writer keeps the depth and id arrays it has just written in a process-local memory (:data:`MEMO`, bounded in
-bytes: ``$LTRRIE_VIEW_MEMO_MB``, default 256, or a tenth of the process's address-space limit where one is set; 0
-turns it off), and the readers return a copy of them while the file still has the path, size, mtime and inode it
+bytes: ``$LTRRIE_VIEW_MEMO_MB``, default 512, the depth and ids of about 430 views of 640x480, or a tenth of the
+process's address-space limit where one is set; 0 turns it off), and the readers return a copy of them while the file still has the path, size, mtime and inode it
 was written with: when render, detect and filter run in one worker, the detector and the filters get the arrays
 without decoding the PNGs again. Any other file is read from disk as before; what is read is the same either way.
 """
@@ -149,7 +149,7 @@ def write_view_files(env_dir, view_id: str, rgb: Optional[np.ndarray] = None, de
 
 # -- the memory of what was just written (module docstring) ------------------------------------------------------
 
-MEMO_MB_DEFAULT = 256
+MEMO_MB_DEFAULT = 512
 _memo: Optional[FileMemo] = None
 
 
