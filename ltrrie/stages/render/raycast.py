@@ -73,7 +73,12 @@ class RaycastBackend(Backend):
             self.renders_instances = False
             return
         m = sem.mesh
-        self.sem_shares_hits = same_triangles(self.mesh, m)
+        # a semantic mesh with exactly the colour mesh's arrays (HM3D's .semantic.glb) shares them without the
+        # tolerant per-triangle comparison (equal arrays are close; NaNs are unequal and go on to same_triangles)
+        fa, fb = np.asarray(self.mesh.faces), np.asarray(m.faces)
+        va, vb = np.asarray(self.mesh.vertices), np.asarray(m.vertices)
+        self.sem_shares_hits = ((fa.shape == fb.shape and va.shape == vb.shape and np.array_equal(fa, fb)
+                                 and np.array_equal(va, vb)) or same_triangles(self.mesh, m))
         if not self.sem_shares_hits:
             self.sem_caster = Caster(m, nthreads=self.nthreads)
         if sem.face_instance is not None:  # per-face labels: every face "constant", no texture
