@@ -1,9 +1,9 @@
 """``semantic``: ground-truth detections from the rendered instance-id images and the scene's labelled objects.
 
-Per view, one pass over the id image (``np.bincount`` for pixel counts, ``ndimage.find_objects`` for the tight
-boxes) gives every visible instance; instances whose scene object has a vocabulary class and role become
-detections (score 1). Visible fraction and truncation: :mod:`ltrrie.stages.detect.visibility` (the instance's own
-triangles when the scene geometry loads, else its 3D box).
+Per view, one compiled pass over the id image (:func:`ltrrie.stages.detect.kernels.instance_stats`: pixel counts
+and tight boxes of every labelled id) gives every visible instance; instances whose scene object has a vocabulary
+class and role become detections (score 1). Visible fraction and truncation: :mod:`ltrrie.stages.detect.visibility`
+(the instance's own triangles when the scene geometry loads, all instances of a view at once, else its 3D box).
 """
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from typing import Callable, Literal, Optional
 
 import numpy as np
 from pydantic import Field
-from scipy import ndimage
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.records import Detection, Scene
@@ -74,30 +73,58 @@ class SemanticDetector(Detector):
         out: list[Detection] = []
         if not objects:
             return out
-        lut = np.zeros(max(objects) + 1, dtype=bool)
-        lut[list(objects)] = True
+        from ltrrie.stages.detect.kernels import instance_stats
+
+        order = sorted(i for i in objects if i > 0)
+        dense = np.full(max(objects) + 1, -1, dtype=np.int64)
+        dense[order] = np.arange(len(order))
+        order_arr = np.asarray(order, dtype=np.int64)
         for view in views:
             ids = view.instances()
             if ids is None:
                 raise InputError(view.env_dir / "views.jsonl",
                                  f"view {view.view_id} has no instance image: the semantic detector needs one")
-            counts = np.bincount(ids.ravel(), minlength=len(lut))
-            present = np.nonzero(counts[: len(lut)] >= self.options.min_pixels)[0]
-            present = present[(present > 0) & lut[present]]
-            if len(present) == 0:
+            counts = np.zeros(len(order), dtype=np.int64)
+            boxes = np.empty((len(order), 4), dtype=np.int64)
+            if len(order):
+                instance_stats(np.ascontiguousarray(ids), dense, counts, boxes)
+            keep = np.nonzero(counts >= self.options.min_pixels)[0]
+            if len(keep) == 0:
                 continue
-            slices = ndimage.find_objects(ids, max_label=int(present.max()))
-            for iid in present.tolist():
-                rows, cols = slices[iid - 1]
-                obj = objects[iid]
-                vis = self._visibility(scene, obj, view, int(counts[iid]))
+            present = order_arr[keep].tolist()
+            px = counts[keep].tolist()
+            bb = boxes[keep].tolist()
+            objs = [objects[iid] for iid in present]
+            vis = self._visibilities(scene, objs, view, px)
+            for iid, obj, n, (r0, c0, r1, c1), v in zip(present, objs, px, bb, vis):
                 out.append(Detection(
                     view_id=view.view_id, env_id=scene.env_id, class_=obj.class_, role=obj.role,
-                    bbox=[float(cols.start), float(rows.start), float(cols.stop), float(rows.stop)], score=1.0,
-                    instance_id=iid, visible_fraction=None if vis.fraction is None else round(vis.fraction, 4),
-                    truncated=vis.truncated, detector=self.name, area_px=int(counts[iid]),
-                    visible_method=vis.method,
+                    bbox=[float(c0), float(r0), float(c1 + 1), float(r1 + 1)], score=1.0,
+                    instance_id=iid, visible_fraction=None if v.fraction is None else round(v.fraction, 4),
+                    truncated=v.truncated, detector=self.name, area_px=n,
+                    visible_method=v.method,
                 ))
+        return out
+
+    def _visibilities(self, scene: Scene, objs: list, view: ViewData, visible_px: list[int]) -> list[Visibility]:
+        """:meth:`_visibility` of the instances of one view, the mesh ones together
+        (:meth:`InstanceMeshes.visibilities`)."""
+        opts = self.options
+        if opts.visibility == "none":
+            return [Visibility(None, None, None) for _ in objs]
+        meshes = self._instance_meshes(scene)
+        out: list = [None] * len(objs)
+        if meshes is not None:
+            sel = [k for k, o in enumerate(objs) if meshes.has(o.instance_id)]
+            got = meshes.visibilities([objs[k].instance_id for k in sel], [objs[k].aabb for k in sel], view.record,
+                                      [visible_px[k] for k in sel], opts.max_rays_per_object, opts.near)
+            for k, v in zip(sel, got):
+                if v.method is not None:
+                    out[k] = v
+                # else its triangles gave no hit (they and the instance image disagree): the 3D box instead
+        for k, o in enumerate(objs):
+            if out[k] is None:
+                out[k] = aabb_visibility(o.aabb, view.record, visible_px[k], opts.max_rays_per_object, opts.near)
         return out
 
     def _visibility(self, scene: Scene, obj, view: ViewData, visible_px: int) -> Visibility:

@@ -175,6 +175,7 @@ class InstanceMeshes:
         ends = np.append(starts[1:], len(order))
         self._faces_of = {int(i): order[s:e] for i, s, e in zip(ids, starts, ends) if i > 0}
         self._casters: dict = {}
+        self._local: dict = {}
 
     @classmethod
     def from_loaded_scene(cls, loaded) -> Optional["InstanceMeshes"]:
@@ -223,6 +224,129 @@ class InstanceMeshes:
             return Visibility(None, bool(cut or outside_image(uv, W, H)), None)
         truncated = bool((hit & ~inside).any() or (limited and hit.any()))
         return Visibility(min(1.0, visible_px / total), truncated, "mesh", total)
+
+
+    def local_mesh(self, instance_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """The instance's own vertices (float64 values of the float32 ones its ray caster gets) and its faces as
+        indices into them (int64)."""
+        iid = int(instance_id)
+        got = self._local.get(iid)
+        if got is None:
+            faces = self.faces[self._faces_of[iid]]
+            used, inverse = np.unique(faces.ravel(), return_inverse=True)
+            got = (self.vertices[used].astype(np.float64), inverse.reshape(-1, 3).astype(np.int64))
+            self._local[iid] = got
+        return got
+
+    def visibilities(self, instance_ids, aabbs, view, visible_px, max_rays: int = 10000,
+                     near: float = 0.01) -> list[Visibility]:
+        """:meth:`visibility` of several instances seen in one view (same results, bit for bit): the boxes are
+        projected together, and a compiled kernel decides most samples from the instances' projected triangles, so
+        that only the samples near a triangle edge are ray cast (:mod:`ltrrie.stages.detect.kernels`)."""
+        n = len(instance_ids)
+        if n == 0:
+            return []
+        W, H = int(view.width), int(view.height)
+        intr = view.intrinsics
+        T = np.asarray(view.camera_to_world, dtype=float)
+        w2c = world_to_camera(T)
+        boxes = np.asarray(aabbs, dtype=float).reshape(n, 2, 3)
+        corners = np.where(_CORNER[None], boxes[:, 1:2, :], boxes[:, 0:1, :])  # = box_corners, per box
+        cam = corners @ w2c[:3, :3].T + w2c[:3, 3]  # one 8x3 product per box, as in to_camera
+        z = cam[..., 2]
+        cut = ~(z >= near).all(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv_all = np.stack([intr.fx * cam[..., 0] / z + intr.cx, intr.fy * cam[..., 1] / z + intr.cy], axis=-1)
+        out: list = [None] * n
+        todo = []  # (i, uv, window, limited, weight, ncols, nrows)
+        wx0, wy0, wx1, wy1 = extended_window(W, H)
+        for i in range(n):
+            if cut[i]:
+                uv, _ = box_projection(aabbs[i], view, near)
+                if uv is None:
+                    out[i] = Visibility(None, None, None)
+                    continue
+            else:
+                uv = uv_all[i]
+            (x0, y0, x1, y1), limited = pixel_window(uv, W, H)
+            if x1 <= x0 or y1 <= y0:
+                out[i] = Visibility(None, None, None)
+                continue
+            stride = max(1, int(math.ceil(math.sqrt((x1 - x0) * (y1 - y0) / max(1, max_rays)))))
+            ncols, nrows = len(range(x0, x1, stride)), len(range(y0, y1, stride))
+            if ncols < 2:  # numpy's product of a one-column grid takes another path: keep it
+                out[i] = self.visibility(instance_ids[i], aabbs[i], view, visible_px[i], max_rays, near)
+                continue
+            todo.append((i, uv, x0, y0, stride, ncols, nrows, limited))
+        if not todo:
+            return out
+        from ltrrie.stages.detect.kernels import classify_samples
+
+        m = len(todo)
+        local = [self.local_mesh(instance_ids[t[0]]) for t in todo]
+        verts = np.concatenate([lv for lv, _ in local]) if m > 1 else local[0][0]
+        faces = np.concatenate([lf for _, lf in local]) if m > 1 else local[0][1]
+        vstart = np.zeros(m + 1, dtype=np.int64)
+        np.cumsum([len(lv) for lv, _ in local], out=vstart[1:])
+        fstart = np.zeros(m + 1, dtype=np.int64)
+        np.cumsum([len(lf) for _, lf in local], out=fstart[1:])
+        gx0 = np.array([t[2] for t in todo], dtype=np.int64)
+        gy0 = np.array([t[3] for t in todo], dtype=np.int64)
+        st = np.array([t[4] for t in todo], dtype=np.int64)
+        nc = np.array([t[5] for t in todo], dtype=np.int64)
+        nr = np.array([t[6] for t in todo], dtype=np.int64)
+        sizes = nc * nr
+        off = np.zeros(m, dtype=np.int64)
+        np.cumsum(sizes[:-1], out=off[1:])
+        total_n = int(sizes.sum())
+        state = np.zeros(total_n, dtype=np.int8)
+        unsure = np.empty(total_n, dtype=np.int64)
+        n_sure = np.empty(m, dtype=np.int64)
+        n_unsure = np.empty(m, dtype=np.int64)
+        sure_out = np.empty(m, dtype=np.bool_)
+        fallback = np.empty(m, dtype=np.bool_)
+        org32 = T[:3, 3].astype(np.float32)
+        classify_samples(verts, faces, vstart, fstart, gx0, gy0, st, nc, nr, off,
+                         np.ascontiguousarray(w2c[:3, :3]), org32.astype(np.float64), float(intr.fx),
+                         float(intr.fy), float(intr.cx), float(intr.cy), W, H, state, n_sure, sure_out, fallback,
+                         unsure, n_unsure)
+        # the unsure samples of all instances: their rays, computed as visibility() computes them
+        parts = [unsure[off[k]:off[k] + n_unsure[k]] for k in range(m) if not fallback[k]]
+        idx = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+        owner = np.repeat(np.arange(m), np.where(fallback, 0, n_unsure))
+        cc = gx0[owner] + (idx % nc[owner]) * st[owner]
+        rr = gy0[owner] + (idx // nc[owner]) * st[owner]
+        k_all = len(idx)
+        if k_all:
+            u, v = cc + 0.5, rr + 0.5
+            d = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
+            if k_all == 1:  # a one-row product would take numpy's matrix-vector path
+                d = np.concatenate([d, d])
+            d = (d @ T[:3, :3].T)[:k_all]
+            inside = (cc >= 0) & (cc < W) & (rr >= 0) & (rr < H)
+        start = 0
+        for k, (i, uv, x0, y0, stride, ncols, nrows, limited) in enumerate(todo):
+            if fallback[k]:
+                out[i] = self.visibility(instance_ids[i], aabbs[i], view, visible_px[i], max_rays, near)
+                continue
+            ku = int(n_unsure[k])
+            hits = int(n_sure[k])
+            hit_out = bool(sure_out[k])
+            if ku:
+                rays = np.empty((ku, 6), dtype=np.float32)
+                rays[:, :3] = org32
+                rays[:, 3:] = d[start:start + ku]
+                hit = np.isfinite(self.caster(instance_ids[i]).cast_rays(rays)["t_hit"].numpy())
+                hits += int(hit.sum())
+                hit_out = hit_out or bool((hit & ~inside[start:start + ku]).any())
+                start += ku
+            total = float(hits) * float(stride * stride)
+            if total <= 0:
+                out[i] = Visibility(None, bool(cut[i] or outside_image(uv, W, H)), None)
+                continue
+            truncated = bool(hit_out or (limited and hits > 0))
+            out[i] = Visibility(min(1.0, visible_px[i] / total), truncated, "mesh", total)
+        return out
 
 
 def face_instances(semantic) -> Optional[np.ndarray]:
