@@ -14,7 +14,7 @@ from typing import Optional
 import numpy as np
 
 from ltrrie.core.records import Floor
-from ltrrie.geometry.raycast import Caster, face_normals_areas, shared_caster
+from ltrrie.geometry.raycast import Caster, face_cross_norm, shared_caster
 
 FLOOR_BAND_BELOW = 0.3  # a storey's band starts this far below its floor surface (objects on the floor, uneven scans)
 
@@ -92,19 +92,29 @@ def covered_fraction(caster: Caster, fm: FloorMap, p: FloorParams = FloorParams(
     return float(np.mean(hits.t <= p.max_ceiling))
 
 
-def height_candidates(vertices, faces, p: FloorParams = FloorParams()) -> list[tuple[float, float]]:
+def height_candidates(vertices, faces, p: FloorParams = FloorParams(),
+                      chunk: int = 1 << 16) -> list[tuple[float, float]]:
     """(height, area) of the peaks of the area-weighted histogram of upward-facing face heights, merged within
-    ``merge_dist``, largest first. Heights are the area-weighted median of the faces near the peak."""
+    ``merge_dist``, largest first. Heights are the area-weighted median of the faces near the peak. The faces'
+    normals and areas are computed ``chunk`` faces at a time (the same numbers, a few MB of temporaries instead
+    of 130 MB on the large demo home: new memory costs more than the arithmetic)."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces)
     if len(f) == 0:
         return []
-    n, area = face_normals_areas(v, f)
-    up = (n[:, 2] > p.normal_z_min) & (area > 0)
-    if not up.any():
+    z_parts, a_parts = [], []
+    for s0 in range(0, len(f), chunk):
+        fc = f[s0:s0 + chunk]
+        cross, norm = face_cross_norm(v, fc)
+        area = 0.5 * norm
+        with np.errstate(invalid="ignore", divide="ignore"):  # face_normals_areas' z, for the faces with a normal
+            nz = np.where(norm > 0, cross[:, 2] / norm, 0.0)
+        up = (nz > p.normal_z_min) & (area > 0)
+        z_parts.append(v[fc[up]].mean(axis=1)[:, 2])
+        a_parts.append(area[up])
+    z, a = np.concatenate(z_parts), np.concatenate(a_parts)
+    if not len(z):
         return []
-    z = v[f[up]].mean(axis=1)[:, 2]
-    a = area[up]
     lo = z.min() - p.bin_size
     nb = int(np.ceil((z.max() - lo) / p.bin_size)) + 2
     idx = np.clip(((z - lo) / p.bin_size).astype(int), 0, nb - 1)
@@ -146,7 +156,7 @@ def detect_floors(scene, params: Optional[FloorParams] = None, caster: Optional[
     mesh = scene.color
     if mesh is None or len(mesh.faces) == 0:
         return []
-    bounds = np.stack([np.nanmin(mesh.vertices, axis=0), np.nanmax(mesh.vertices, axis=0)])
+    bounds = nan_bounds(mesh.vertices)
     if use_house:
         levels = house_levels(getattr(scene, "extras", {}) or {})
         if levels:
@@ -167,6 +177,31 @@ def detect_floors(scene, params: Optional[FloorParams] = None, caster: Optional[
     heights = [h for h, _ in accepted]
     areas = [fm.area_m2 for _, fm in accepted]
     return _with_bands(heights, areas, bounds, "geometry")
+
+
+def nan_bounds(vertices) -> np.ndarray:
+    """``np.stack([np.nanmin(v, axis=0), np.nanmax(v, axis=0)])`` of (N, 3) vertices, ~10x faster: the minima and
+    maxima of 16 rows at a time, then of those. The same values; nanmin's and nanmax's own where the sign of a zero
+    bound could differ (a column holding both -0.0 and +0.0) or a column is all nan (they warn)."""
+    v = np.asarray(vertices)
+    n = len(v) - len(v) % 16 if v.ndim == 2 else 0
+    if n == 0 or v.dtype.kind != "f" or not v.flags.c_contiguous:
+        return np.stack([np.nanmin(v, axis=0), np.nanmax(v, axis=0)])
+    d = v.shape[1]
+    head = v[:n].reshape(-1, 16 * d)
+    lo = np.fmin.reduce(np.fmin.reduce(head, axis=0).reshape(16, d), axis=0)
+    hi = np.fmax.reduce(np.fmax.reduce(head, axis=0).reshape(16, d), axis=0)
+    if n < len(v):
+        lo = np.fmin(lo, np.fmin.reduce(v[n:], axis=0))
+        hi = np.fmax(hi, np.fmax.reduce(v[n:], axis=0))
+    out = np.stack([lo, hi])
+    if np.isnan(out).any():
+        return np.stack([np.nanmin(v, axis=0), np.nanmax(v, axis=0)])
+    for k in np.flatnonzero((out == 0).any(axis=0)):
+        signs = np.signbit(v[:, k][v[:, k] == 0])
+        if signs.any() and not signs.all():
+            return np.stack([np.nanmin(v, axis=0), np.nanmax(v, axis=0)])
+    return out
 
 
 def _with_bands(heights, areas, bounds, source: str, bands=None, labels=None) -> list[Floor]:

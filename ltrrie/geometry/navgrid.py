@@ -22,7 +22,7 @@ from typing import Optional
 import numpy as np
 
 from ltrrie.core.records import Floor
-from ltrrie.geometry.floors import FloorParams, floor_map
+from ltrrie.geometry.floors import FloorParams, floor_map, nan_bounds
 from ltrrie.geometry.raycast import Caster, shared_caster
 
 
@@ -82,21 +82,70 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, step: float, chunk
 
 
 def occupancy(vertices, faces, origin, shape, resolution: float, z_lo: float, z_hi: float) -> np.ndarray:
-    """Cells of an XY raster holding any surface point with z in [z_lo, z_hi]."""
+    """Cells of an XY raster holding any surface point with z in [z_lo, z_hi]: the points of
+    :func:`sample_triangles` (spacing ``resolution / 2``) of the triangles reaching into the band, computed and
+    binned one triangle at a time by a compiled loop (the same float64 arithmetic, no (n, k, 3) point arrays)."""
     v = np.asarray(vertices)
     f = np.asarray(faces)
     occ = np.zeros(shape, dtype=bool)
     if len(f) == 0:
         return occ
-    fz = v[f][:, :, 2]
-    sel = (fz.max(axis=1) >= z_lo) & (fz.min(axis=1) <= z_hi)
-    for pts in sample_triangles(v, f[sel], resolution / 2.0):
-        pts = pts[(pts[:, 2] >= z_lo) & (pts[:, 2] <= z_hi)]
-        c = np.floor((pts[:, 0] - origin[0]) / resolution + 0.5).astype(np.int64)
-        r = np.floor((pts[:, 1] - origin[1]) / resolution + 0.5).astype(np.int64)
-        ok = (r >= 0) & (r < shape[0]) & (c >= 0) & (c < shape[1])
-        occ[r[ok], c[ok]] = True
+    _compiled(_occupancy_kernel)(np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(f, dtype=np.int64),
+                                 float(origin[0]), float(origin[1]), float(resolution), float(resolution) / 2.0,
+                                 float(z_lo), float(z_hi), occ)
     return occ
+
+
+def _occupancy_kernel(v, f, ox, oy, res, step, z_lo, z_hi, occ):  # pragma: no cover - compiled
+    """:func:`occupancy`'s loop: per triangle whose z extent meets [z_lo, z_hi] (none with a nan z) the lattice of
+    :func:`sample_triangles` (k = ceil(longest edge / step), weights (i / k, j / k), point = wa * a + wb * b +
+    wc * c), each point in the band marking its cell."""
+    ny, nx = occ.shape
+    for t in range(f.shape[0]):
+        za, zb, zc = v[f[t, 0], 2], v[f[t, 1], 2], v[f[t, 2], 2]
+        if np.isnan(za) or np.isnan(zb) or np.isnan(zc):
+            continue
+        if max(max(za, zb), zc) < z_lo or min(min(za, zb), zc) > z_hi:
+            continue
+        a0, a1, a2 = v[f[t, 0], 0], v[f[t, 0], 1], v[f[t, 0], 2]
+        b0, b1, b2 = v[f[t, 1], 0], v[f[t, 1], 1], v[f[t, 1], 2]
+        c0, c1, c2 = v[f[t, 2], 0], v[f[t, 2], 1], v[f[t, 2], 2]
+        # np.linalg.norm of each edge: sqrt((dx * dx + dy * dy) + dz * dz)
+        e0, e1, e2 = b0 - a0, b1 - a1, b2 - a2
+        lab = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        e0, e1, e2 = c0 - b0, c1 - b1, c2 - b2
+        lbc = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        e0, e1, e2 = a0 - c0, a1 - c1, a2 - c2
+        lca = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        longest = max(max(lab, lbc), lca) if not (np.isnan(lab) or np.isnan(lbc) or np.isnan(lca)) else np.nan
+        kf = np.ceil(longest / step)
+        k = int(kf) if kf >= 1.0 and kf < 1e15 else 1  # np.maximum(1, ...) of the int cast (nan: 1)
+        for i in range(k + 1):
+            wb = i / k
+            for j in range(k + 1 - i):
+                wc = j / k
+                wa = 1.0 - wb - wc
+                z = wa * a2 + wb * b2 + wc * c2
+                if not (z >= z_lo and z <= z_hi):
+                    continue
+                col = np.floor(((wa * a0 + wb * b0 + wc * c0) - ox) / res + 0.5)
+                row = np.floor(((wa * a1 + wb * b1 + wc * c1) - oy) / res + 0.5)
+                if row >= 0 and row < ny and col >= 0 and col < nx:
+                    occ[int(row), int(col)] = True
+
+
+_JIT: dict = {}
+
+
+def _compiled(fn):
+    """``fn`` compiled by numba (cached on disk) at its first use, so importing this module does not import
+    numba."""
+    k = _JIT.get(fn.__name__)
+    if k is None:
+        from numba import njit
+
+        k = _JIT[fn.__name__] = njit(cache=True, nogil=True)(fn)
+    return k
 
 
 def navigable_grid(scene, floor: Floor, params: Optional[NavParams] = None, caster: Optional[Caster] = None) -> NavGrid:
@@ -106,7 +155,7 @@ def navigable_grid(scene, floor: Floor, params: Optional[NavParams] = None, cast
     p = params or NavParams()
     mesh = scene.color
     caster = caster or shared_caster(mesh)
-    bounds = np.stack([np.nanmin(mesh.vertices, axis=0), np.nanmax(mesh.vertices, axis=0)])
+    bounds = nan_bounds(mesh.vertices)
     bounds[0, :2] -= p.resolution
     bounds[1, :2] += p.resolution
     fm = floor_map(caster, bounds, floor.height, FloorParams(cell=p.resolution, tolerance=p.floor_tolerance))

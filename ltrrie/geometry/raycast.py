@@ -111,10 +111,22 @@ def shared_caster(mesh, nthreads: Optional[int] = None) -> Caster:
 
 def face_normals_areas(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals (from the winding, zero for degenerate faces) and areas of the faces, vectorised."""
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces)
-    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    norm = np.linalg.norm(cross, axis=1)
+    cross, norm = face_cross_norm(vertices, faces)
     with np.errstate(invalid="ignore", divide="ignore"):
         n = np.where(norm[:, None] > 0, cross / norm[:, None], 0.0)
     return n, 0.5 * norm
+
+
+def face_cross_norm(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 3) float64 cross products (v1 - v0) x (v2 - v0) of the faces and their (M,) norms: np.cross's and
+    np.linalg.norm's arithmetic, a column at a time (np.cross works on strided views, ~3x slower)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    v0 = v[f[:, 0]]
+    a = v[f[:, 1]] - v0
+    b = v[f[:, 2]] - v0
+    cross = np.empty_like(a)
+    for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):  # as np.cross: a_i * b_j - a_j * b_i
+        np.multiply(a[:, i], b[:, j], out=cross[:, k])
+        cross[:, k] -= a[:, j] * b[:, i]
+    return cross, np.linalg.norm(cross, axis=1)

@@ -150,39 +150,53 @@ def pack_rgb(img: np.ndarray) -> np.ndarray:
 def decode_ids(texture: np.ndarray, entries: list[TxtEntry]) -> np.ndarray:
     """(H, W, 3) uint8 semantic texture -> (H, W) int32 instance ids; colours not in the table are 0.
 
-    A 2**24-entry lookup table indexed by the packed colour: np.zeros is lazily zeroed memory, so only the pages
-    of listed and present colours are ever touched, and the lookup is one gather (a 2048^2 texture in ~30 ms).
+    A large texture: a 2**24-entry lookup table indexed by the packed colour (np.zeros is lazily zeroed memory, so
+    only the pages of listed and present colours are ever touched, and the lookup is one gather: a 2048^2 texture
+    in ~30 ms). A small one (up to 2**20 texels): a binary search of the packed colours in the table's, which
+    skips the table's page faults (they dominate there).
     """
-    lut = np.zeros(1 << 24, np.int32)
-    if entries:
+    packed = pack_rgb(texture)
+    if not entries:
+        return np.zeros(packed.shape, np.int32)
+    if packed.size > _SEARCH_MAX:
+        lut = np.zeros(1 << 24, np.int32)
         lut[np.array([e.rgb for e in entries], np.int64)] = np.array([e.instance_id for e in entries], np.int32)
-    return lut[pack_rgb(texture)]
+        return lut[packed]
+    table = {e.rgb: e.instance_id for e in entries}  # a repeated colour: the last entry's id (as the table's)
+    keys = np.array(sorted(table), np.uint32)
+    vals = np.array([table[k] for k in keys.tolist()], np.int32)
+    i = np.minimum(np.searchsorted(keys, packed), len(keys) - 1)
+    return np.where(keys[i] == packed, vals[i], np.int32(0))
+
+
+_SEARCH_MAX = 1 << 20  # decode_ids: textures up to this many texels are searched, larger ones looked up
 
 
 def estimate_face_ids(mesh: TexturedMesh, id_textures: list) -> np.ndarray:
     """One id per face, for object boxes (pixels use the id textures themselves): the id texel under the face's
     UV centroid (its most interior point, away from neighbouring patches of the atlas); where that is 0, the
-    first non-zero id at the three corners pulled 40% towards the centroid."""
+    first non-zero id at the three corners pulled 40% towards the centroid (float32 uv arithmetic, compiled:
+    :func:`ltrrie.sources.hm3d_kernels.estimate_ids`)."""
     out = np.zeros(mesh.triangle_count, np.int32)
     if mesh.uv is None or mesh.face_texture is None or not id_textures:
         return out
-    uv = np.asarray(mesh.uv, np.float32)
+    from ltrrie.sources import hm3d_kernels
+
+    faces, us, vs = _kernel_inputs(mesh)
     for t, ids_img in enumerate(id_textures):
         sel = np.flatnonzero(mesh.face_texture == t)
         if not len(sel):
             continue
-        f = mesh.faces[sel]
-        corners = [uv[f[:, k]] for k in range(3)]
-        cen = (corners[0] + corners[1] + corners[2]) / 3.0
         wrap = mesh.wrap_of(t)
-        ids = ids_img[texel_index(cen, *ids_img.shape, wrap)]
-        for c in corners:
-            miss = np.flatnonzero(ids == 0)
-            if not len(miss):
-                break
-            ids[miss] = ids_img[texel_index(0.6 * c[miss] + 0.4 * cen[miss], *ids_img.shape, wrap)]
-        out[sel] = ids
+        hm3d_kernels.estimate_ids(faces, sel, us, vs, np.ascontiguousarray(ids_img), int(wrap[0]), int(wrap[1]), out)
     return out
+
+
+def _kernel_inputs(mesh: TexturedMesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(faces as contiguous int64, u and v as contiguous float32) for the compiled loops."""
+    uv = np.asarray(mesh.uv, np.float32)
+    return (np.ascontiguousarray(mesh.faces, dtype=np.int64), np.ascontiguousarray(uv[:, 0]),
+            np.ascontiguousarray(uv[:, 1]))
 
 
 # barycentric weights of 10 points inside a triangle (every weight >= 1/6: away from the atlas seams)
@@ -202,13 +216,26 @@ def sampled_instance_boxes(mesh: TexturedMesh, id_textures: list, face_ids: np.n
     verts = np.asarray(mesh.vertices, np.float32)
     mixed = np.zeros(len(face_ids), bool)
     pid_parts, pts_parts = [], []
+    from ltrrie.sources import hm3d_kernels
+
+    faces, us, vs = _kernel_inputs(mesh)
+    fid = np.ascontiguousarray(face_ids, dtype=np.int64)
     for t, ids_img in enumerate(id_textures):
         sel_all = np.flatnonzero(mesh.face_texture == t)
-        for s0 in range(0, len(sel_all), chunk):
-            sel = sel_all[s0:s0 + chunk]
+        if not len(sel_all):
+            continue
+        wrap = mesh.wrap_of(t)
+        # which faces are mixed: one compiled pass over all faces' samples (no (n, 10) arrays); the few that are
+        # get their samples again here, with numpy
+        mix_all = np.zeros(len(sel_all), np.bool_)
+        hm3d_kernels.mixed_faces(faces, sel_all, us, vs, fid, _SAMPLE_W, np.ascontiguousarray(ids_img),
+                                 int(wrap[0]), int(wrap[1]), mix_all)
+        sel_mixed = sel_all[mix_all]
+        for s0 in range(0, len(sel_mixed), chunk):
+            sel = sel_mixed[s0:s0 + chunk]
             f = mesh.faces[sel]
             suv = np.einsum("kc,ncd->nkd", _SAMPLE_W, uv[f])  # (n, 10, 2)
-            ids = ids_img[texel_index(suv, *ids_img.shape, mesh.wrap_of(t))]  # (n, 10)
+            ids = ids_img[texel_index(suv, *ids_img.shape, wrap)]  # (n, 10)
             mix = ((ids > 0) & (ids != face_ids[sel][:, None])).any(axis=1)
             if not mix.any():
                 continue
@@ -216,7 +243,7 @@ def sampled_instance_boxes(mesh: TexturedMesh, id_textures: list, face_ids: np.n
             n_idx, k_idx = np.nonzero(ids[mix] > 0)
             pts_parts.append(np.einsum("mc,mcd->md", _SAMPLE_W[k_idx], verts[f[mix][n_idx]]))
             pid_parts.append(ids[mix][n_idx, k_idx])
-    boxes = instance_boxes(mesh.vertices, mesh.faces, np.where(mixed, 0, face_ids))
+    boxes = _face_boxes(verts, faces, np.where(mixed, 0, face_ids))
     if pid_parts:
         pid, pts = np.concatenate(pid_parts), np.concatenate(pts_parts).astype(np.float64)
         order = np.argsort(pid, kind="stable")
@@ -228,6 +255,27 @@ def sampled_instance_boxes(mesh: TexturedMesh, id_textures: list, face_ids: np.n
             boxes[int(i)] = np.stack([a_, b_]) if old is None else np.stack([np.minimum(old[0], a_),
                                                                               np.maximum(old[1], b_)])
     return boxes
+
+
+def _face_boxes(verts: np.ndarray, faces: np.ndarray, face_ids: np.ndarray) -> dict[int, np.ndarray]:
+    """:func:`ltrrie.sources.objects.instance_boxes` of float32 ``verts`` (the same boxes, ids ascending) in one
+    compiled pass; instance_boxes itself where a bound might differ (a nan, a bound of 0 among both +0.0 and
+    -0.0: which zero numpy's minimum keeps depends on its order) or the ids are large."""
+    ids = np.ascontiguousarray(face_ids, dtype=np.int64)
+    top = int(ids.max()) if len(ids) else 0
+    if top <= 0:
+        return {}
+    if top > (1 << 24) or np.isnan(verts).any():
+        return instance_boxes(verts, faces, face_ids)
+    from ltrrie.sources import hm3d_kernels
+
+    lo, hi = np.zeros((top + 1, 3), np.float32), np.zeros((top + 1, 3), np.float32)
+    seen, zero_signs = np.zeros(top + 1, np.bool_), np.zeros((top + 1, 3), np.uint8)
+    hm3d_kernels.face_boxes(np.ascontiguousarray(verts), faces, ids, lo, hi, seen, zero_signs)
+    if ((zero_signs == 3) & ((lo == 0) | (hi == 0))).any():
+        return instance_boxes(verts, faces, face_ids)
+    lo64, hi64 = lo.astype(np.float64), hi.astype(np.float64)
+    return {int(i): np.stack([lo64[i], hi64[i]]) for i in np.flatnonzero(seen)}
 
 
 def load_semantics(glb: Path, txt: Path) -> tuple[SemanticLayer, list[TxtEntry]]:

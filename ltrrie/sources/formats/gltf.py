@@ -319,9 +319,17 @@ def decode_image(g: GltfFile, image_index: int) -> np.ndarray:
         return np.ascontiguousarray(rgba[..., :3])
     import cv2
 
+    rgb = getattr(cv2, "IMREAD_COLOR_RGB", None)
+    if rgb is not None and data[:3] == b"\xff\xd8\xff":  # JPEG: libjpeg writes RGB itself (no BGR image to swap)
+        arr = cv2.imdecode(np.frombuffer(data, np.uint8), rgb | cv2.IMREAD_IGNORE_ORIENTATION)
+        if arr is None:
+            raise InputError(g.path, f"{what} does not decode")
+        return arr
     arr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
     if arr is None:
         raise InputError(g.path, f"{what} does not decode")
+    if arr.ndim == 3 and arr.shape[2] == 3 and arr.dtype == np.uint8:
+        return cv2.cvtColor(arr, cv2.COLOR_BGR2RGB)  # the channels swapped, as arr[..., ::-1] copied (~10x faster)
     return np.ascontiguousarray(arr[..., ::-1])
 
 
