@@ -156,8 +156,10 @@ def run_build(cfg: BuildConfig, build: Path, *, executor: str | None = None, wor
     try:
         build.mkdir(parents=True, exist_ok=True)
         t0 = time.time()
-        shutil.rmtree(build / WORK_DIR, ignore_errors=True)  # leftovers of a killed run
-        (build / WORK_DIR).mkdir()
+        # leftovers of a killed run; a worker of that run may still be dying and writing there (its forkserver and
+        # it go down just after the build process): whatever it leaves is under its own uuid-named folder
+        shutil.rmtree(build / WORK_DIR, ignore_errors=True)
+        (build / WORK_DIR).mkdir(exist_ok=True)
         refs, problems = sources.discover(cfg, build, log=log)
     except OSError as e:
         full = as_disk_full(e, build)

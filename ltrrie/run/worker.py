@@ -205,6 +205,8 @@ def run_call_task(task: dict) -> dict:
 
 def run_task(task: dict) -> dict:
     """A build task (:func:`run_env_task`) or, with ``job: call``, a stage command's (:func:`run_call_task`)."""
+    import ltrrie.run.worker_setup  # noqa: F401 - done once per process (the forkserver's workers have it already)
+
     return run_call_task(task) if task.get("job") == "call" else run_env_task(task)
 
 

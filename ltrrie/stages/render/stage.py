@@ -7,7 +7,8 @@ instance id; the ``_c`` view is the one looking at it. The camera is the one the
 (``camera.json``, :mod:`ltrrie.core.camera`); the pose (height above the floor, pitch) is the viewpoint's. A renderer
 that plans its own views (``plans_views``: ``skybox``, the discretized views of MP3D panoramas with the simulator's
 camera, :mod:`ltrrie.stages.render.skybox`) gets the viewpoints instead. The scene is loaded and the backend built
-once per environment; files are encoded and written on a small thread pool while the next view renders.
+once per environment; files are encoded and written on a small pool of low-priority threads while the next view
+renders.
 """
 from __future__ import annotations
 
@@ -131,7 +132,7 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
     no_hit = 0
     pending: deque = deque()
     with RENDERERS.create(opts.backend, opts.options, loaded) as backend, \
-            ThreadPoolExecutor(max_workers=opts.write_threads) as pool:
+            ThreadPoolExecutor(max_workers=opts.write_threads, initializer=_background_thread) as pool:
         notes: dict = {}
         if plans_views:  # skybox: each viewpoint's discretized views, not yaw offsets
             planned, notes = backend.plan(viewpoints)
@@ -140,7 +141,7 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
         t1 = time.perf_counter()
         t_setup = t1 - t0 - t_load  # the backend built and the views planned
         for view, result in render_views(loaded, planned, opts, backend):
-            while len(pending) >= 2 * opts.write_threads:  # bound the results held in memory
+            while len(pending) >= 4 * opts.write_threads:  # bound the results held in memory
                 records.append(pending.popleft().result())
             pending.append(pool.submit(_finish, env, view, result, opts.jpeg_quality))
             no_hit += result.no_hit_pixels
@@ -178,6 +179,21 @@ def _clear(env, patterns) -> None:
         for p in env.glob(pattern):
             if p.is_file() or p.is_symlink():
                 p.unlink()
+
+
+def _background_thread() -> None:
+    """A file writer's thread at the lowest priority (nice 19, Linux: per thread): it encodes and writes in the
+    moments the renderer leaves a core free, instead of preempting the ray cast's threads, whose parallel loop then
+    waits for the one preempted (on 2 cores the render stage went 0.80-0.85 -> 0.88-0.91 of the renderer alone's
+    views/s, in one process). When the writers fall behind, the renderer waits for them (the queue is bounded), and
+    then they have the cores."""
+    import os
+    import threading
+
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+    except (AttributeError, OSError):  # pragma: no cover - not Linux, or not allowed
+        pass
 
 
 def _finish(env, view: View, result, quality: int) -> View:

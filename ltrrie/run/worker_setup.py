@@ -1,0 +1,33 @@
+"""Imported by the local executor's forkserver (``PRELOAD``), so that every worker starts with it done, and by
+:func:`ltrrie.run.worker.run_task` (Ray's workers, the inline executor of the stage commands):
+
+- numba's CPU target (its typing and lowering registries, about 0.4 s) set up once, before the workers fork,
+  instead of at each worker's first compiled kernel. This starts no compiled code and no thread pool (numba's
+  threading layer starts at the first parallel call, in the worker, after its thread settings); the only threads of
+  the forkserver stay OpenBLAS's, which are fork-safe.
+- numpy's huge pages off for large arrays (``madvise(MADV_HUGEPAGE)``, numpy's default): where the kernel's
+  transparent huge pages have ``defrag`` = ``madvise`` (Debian's and Ubuntu's default), a fresh worker's first large
+  arrays then wait for the kernel to compact memory. On the large demo home that was 0.3 s of the renderer's set-up
+  (its 168 MB texture buffer: 1.9 ms per MB first touched, against 0.37 ms per MB in 4 KiB pages) and about 0.5 s
+  of the render stage, with the renderer's views/s unchanged. ``NUMPY_MADVISE_HUGEPAGE=1`` in the environment keeps
+  numpy's default.
+"""
+from __future__ import annotations
+
+import os
+
+try:
+    from numba.core.registry import cpu_target
+
+    cpu_target.target_context.refresh()
+    cpu_target.typing_context.refresh()
+except Exception:  # pragma: no cover - an older or newer numba without these: the worker sets them up itself
+    pass
+
+if "NUMPY_MADVISE_HUGEPAGE" not in os.environ:
+    try:
+        import numpy as np
+
+        (getattr(np, "_core", None) or np.core).multiarray._set_madvise_hugepage(False)  # numpy 1.x: np.core
+    except (AttributeError, ImportError):  # pragma: no cover - a numpy without the switch
+        pass
