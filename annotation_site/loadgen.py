@@ -257,7 +257,10 @@ async def simulate(base: str, study: str, annotators: int, seconds: float, think
     start = time.monotonic()
     deadline = start + seconds
     timeout = aiohttp.ClientTimeout(total=30, connect=5)
-    connector = aiohttp.TCPConnector(limit=annotators * 2, force_close=False)
+    # idle connections dropped after 2 s, before the server's keep-alive (uvicorn: 5 s) closes them: aiohttp keeps
+    # them 15 s, and a request sent on one the server has just closed fails with ServerDisconnectedError (seen once
+    # while the annotators waited out 503s of a full disk), a race of the client's pool, not a fault of the site
+    connector = aiohttp.TCPConnector(limit=annotators * 2, force_close=False, keepalive_timeout=2.0)
     async with aiohttp.ClientSession(timeout=timeout, connector=connector) as session:
         await asyncio.gather(*(
             _annotator(i, base, study, session, result, deadline, random.Random(rng.random()), think, double_rate,
