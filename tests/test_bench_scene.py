@@ -48,3 +48,19 @@ def test_bench_render_prints_both_backends_and_the_ceiling():
     ratio = r["raycast_views_per_s"] / r["filament_views_per_s"]  # both already rounded to 0.01
     assert abs(r["raycast_vs_filament"] - ratio) < 0.01 * ratio
     assert r["depth_within_2cm_fraction"] > 0.95  # the two renderers see the same home
+
+
+def test_bench_scene_homes_reports_the_builds_throughput():
+    """--homes N: N homes in one build with its default workers; views over the build's wall time against the
+    renderer alone on the first home."""
+    out = subprocess.run([sys.executable, "-m", "ltrrie", "bench", "scene", "--size", "small", "--per-floor", "2",
+                          "--width", "160", "--height", "120", "--homes", "2", "--alone-views", "3", "--json"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r = json.loads(out.stdout)
+    assert r["homes"] == 2 and r["views"] >= 2 * 6 and r["views"] % 3 == 0
+    assert r["workers"] >= 1 and r["seconds_wall"] > 0
+    assert r["views_per_s"] == round(r["views"] / r["seconds_wall"], 2)
+    assert set(r["seconds_per_stage_summed"]) == {"scan", "viewpoints", "render", "detect", "filter", "pair"}
+    assert r["render_alone_views"] == 3 and r["render_alone_views_per_s"] > 0
+    assert r["vs_render_alone"] == round(r["views_per_s"] / r["render_alone_views_per_s"], 3)

@@ -28,7 +28,10 @@ def add_arguments(p) -> None:
     p.add_argument("--height", type=int, default=DEFAULT.height, help="the camera's (default %(default)s)")
     p.add_argument("--compare", choices=["filament", "none"], default="filament",
                    help="also run the build with this render backend on the same home")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--homes", type=int, default=1, help="demo homes built in the one run (default %(default)s); "
+                   "more than one: also the build's throughput with its default workers (views over the wall time)")
+    p.add_argument("--workers", type=int, default=None, help="build workers (default: 1 for one home, else the "
+                   "build's default, one per core)")
     p.add_argument("--alone-views", type=int, default=24, help="views of the renderer-alone measurement (default "
                    "%(default)s, as bench render)")
     p.add_argument("--alone-repeat", type=int, default=3, help="its timed passes, the best reported (default "
@@ -36,20 +39,33 @@ def add_arguments(p) -> None:
     p.add_argument("--out", help="keep the build folders here (default: a temporary folder)")
 
 
-def _one(cfg_overrides: list[str], out: Path, workers: int) -> dict:
+def _one(cfg_overrides: list[str], out: Path, workers: int | None, homes: int = 1) -> dict:
     from ltrrie.run.config import BuildConfig
     from ltrrie.run.config import apply_overrides
     from ltrrie.run.runner import run_build
+    from ltrrie.run.sources import ensure_demo
 
-    data = apply_overrides({"seed": 0, "demo": {"hm3d": 1, "mp3d": 0}}, cfg_overrides)
+    data = apply_overrides({"seed": 0, "demo": {"hm3d": homes, "mp3d": 0}}, cfg_overrides)
     cfg = BuildConfig.model_validate(data)
+    t_gen = time.time()
+    ensure_demo(cfg, out.resolve(), log=lambda *a, **k: None)  # generated before the timed build
     t0 = time.time()
-    rr = run_build(cfg, out, workers=workers, log=lambda *a, **k: None, preview=False)
-    total = time.time() - t0
+    rr = run_build(cfg, out, workers=workers or (1 if homes == 1 else None), log=lambda *a, **k: None,
+                   preview=False)
+    build_wall = time.time() - t0
     envs = [r for r in rr.results if r.get("status") == "ok"]
-    if not envs:
+    if len(envs) < homes:
         raise RuntimeError(f"bench build failed: {json.dumps(rr.failed)[:500]}")
     env = envs[0]
+    if homes > 1:  # the build's throughput over all its homes: views over the build's wall time
+        views_all = sum(int(e["counts"].get("views", 0)) for e in envs)
+        return {"homes": homes, "views": views_all, "seconds_wall": round(build_wall, 3),
+                "views_per_s": round(views_all / max(build_wall, 1e-9), 2),
+                "workers": (json.loads((out / "report.json").read_text()).get("workers")),
+                "seconds_per_stage_summed": {k: round(sum(e.get("stage_seconds", {}).get(k, 0.0) for e in envs), 3)
+                                             for k in env.get("stage_seconds", {})},
+                "peak_rss_mb_per_worker": max(e.get("peak_rss_mb") or 0 for e in envs), "env_id": env["env_id"]}
+    total = time.time() - t_gen
     stage_s = env.get("stage_seconds", {})
     views = int(env["counts"].get("views", 0))
     work = sum(stage_s.values())
@@ -165,6 +181,10 @@ def run(args) -> dict:
             f"camera.height={args.height}"]
     with tempfile.TemporaryDirectory(prefix="ltrrie-bench-scene-") as tmp:
         root = Path(args.out) if args.out else Path(tmp)
+        if args.homes < 1:
+            raise SystemExit("bench scene: --homes must be at least 1")
+        if args.homes > 1:
+            return _many(args, base, root)
         result = _one(base + ["render.backend=raycast"], root / "raycast", args.workers)
         result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast"})
         env_id = json.loads((root / "raycast" / "report.json").read_text())["per_environment"][0]["env_id"]
@@ -188,4 +208,19 @@ def run(args) -> dict:
             result[f"render_speedup_vs_{args.compare}"] = round(other["render_seconds"] / max(ours, 1e-9), 2)
             result[f"seconds_total_with_{args.compare}_render"] = round(
                 result["seconds_total"] - ours + other["render_seconds"], 3)
+    return result
+
+
+def _many(args, base: list[str], root: Path) -> dict:
+    """``--homes N``: N demo homes in one build with its default workers (one per core, the cores shared out), as a
+    dataset is built; the throughput (views over the build's wall time) against the renderer alone (one process,
+    every core) on the first home, as ``bench render`` times it."""
+    result = _one(base + ["render.backend=raycast"], root / "raycast", args.workers, homes=args.homes)
+    alone = _render_alone(root / "raycast", result.pop("env_id"), args.alone_views, args.alone_repeat)
+    result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast",
+                   "render_alone_views_per_s": alone["views_per_s"], "render_alone_views": alone["views"],
+                   "vs_render_alone": round(result["views_per_s"] / max(alone["views_per_s"], 1e-9), 3),
+                   "render_alone_every_view_per_s": alone["every_view_per_s"],
+                   "vs_render_alone_every_view": round(result["views_per_s"] / max(alone["every_view_per_s"], 1e-9),
+                                                       3)})
     return result
