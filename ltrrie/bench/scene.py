@@ -29,7 +29,8 @@ def add_arguments(p) -> None:
     p.add_argument("--compare", choices=["filament", "none"], default="filament",
                    help="also run the build with this render backend on the same home")
     p.add_argument("--homes", type=int, default=1, help="demo homes built in the one run (default %(default)s); "
-                   "more than one: also the build's throughput with its default workers (views over the wall time)")
+                   "more than one: the build's throughput instead, with its default workers (all the views over the "
+                   "build's wall time; no --compare)")
     p.add_argument("--workers", type=int, default=None, help="build workers (default: 1 for one home, else the "
                    "build's default, one per core)")
     p.add_argument("--alone-views", type=int, default=24, help="views of the renderer-alone measurement (default "
