@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Literal, Optional
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ltrrie.core.options import PATH
 
@@ -59,6 +59,13 @@ class PhotosOptions(IngesterOptions):
                                  "folders, but then which photos register, and their poses, vary run to run")
     max_features: int = Field(8192, ge=1, description="SIFT features per photo")
     verbose: bool = Field(False, description="show COLMAP's own log")
+
+    @field_validator("threads", "mapping_threads")
+    @classmethod
+    def _threads(cls, v: int) -> int:
+        if v == 0 or v < -1:
+            raise ValueError(f"{v}: a number of threads is -1 (all) or at least 1")
+        return v
 
 
 class ColmapOptions(IngesterOptions):
