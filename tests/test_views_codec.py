@@ -193,3 +193,31 @@ def test_pngs_use_one_fixed_filter_and_keep_their_pixels():
         else:
             b = back.astype(np.int64)
             assert ((b[..., 2] << 16) + (b[..., 1] << 8) + b[..., 0] == ids).all()
+
+
+def _depth_mm_numpy(depth_m):
+    """The formula depth_mm keeps (its numpy form, the reference of the compiled pass)."""
+    mm = np.rint(np.asarray(depth_m, dtype=np.float64) * 1000.0)
+    mm[(mm > 65535) | ~np.isfinite(mm)] = 0
+    return mm.astype(np.uint16)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_compiled_depth_mm_equals_the_numpy_formula(dtype):
+    rng = np.random.default_rng(7)
+    d = (rng.random((48, 64)) * 70).astype(dtype)
+    d[0, :12] = [np.inf, -np.inf, np.nan, 65.5355, 65.5345, 65.535, 65.536, 0.0005, 0.0015, 0.0025, 1.0005, 0.0]
+    d[1, :4] = np.arange(4) * 0.001 + 0.0005  # halves of a millimetre: rint rounds them to even
+    got = codec.depth_mm(d)
+    assert got.dtype == np.uint16 and got.shape == d.shape
+    assert (got == _depth_mm_numpy(d)).all()
+    assert (codec.depth_mm(d[:, ::2]) == _depth_mm_numpy(d[:, ::2])).all()  # not C-contiguous
+    assert (codec.depth_mm(d.astype(np.float16)) == _depth_mm_numpy(d.astype(np.float16))).all()  # numpy path
+
+
+def test_jpeg_is_opencvs_encoding_of_the_bgr_image():
+    rgb = (np.random.default_rng(3).random((48, 64, 3)) * 255).astype(np.uint8)
+    ok, ref = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 95])
+    assert codec.encode_jpeg(rgb) == ref.tobytes()
+    assert codec.encode_jpeg(rgb[:, ::2]) == cv2.imencode(".jpg", np.ascontiguousarray(rgb[:, ::2, ::-1]),
+                                                         [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()

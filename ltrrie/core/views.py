@@ -60,7 +60,8 @@ def encode_jpeg(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
     """(H, W, 3) uint8 RGB -> JPEG bytes."""
     import cv2
 
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    bgr = cv2.cvtColor(np.ascontiguousarray(rgb, dtype=np.uint8), cv2.COLOR_RGB2BGR)  # = rgb[..., ::-1], faster
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:  # pragma: no cover
         raise RuntimeError("JPEG encoding failed")
     return buf.tobytes()
@@ -89,7 +90,12 @@ def _png(img: np.ndarray, kind: tuple = DEPTH_PNG) -> bytes:
 
 def depth_mm(depth_m: np.ndarray) -> np.ndarray:
     """Depth in metres -> the stored uint16 millimetres (rounded; beyond 65.535 m or not finite: 0)."""
-    mm = np.rint(np.asarray(depth_m, dtype=np.float64) * DEPTH_SCALE_MM)
+    d = np.asarray(depth_m)
+    if d.dtype in (np.float32, np.float64) and d.size:
+        from ltrrie.core._depth_kernel import depth_to_mm
+
+        return depth_to_mm(np.ascontiguousarray(d), DEPTH_SCALE_MM, np.empty(d.shape, np.uint16))
+    mm = np.rint(np.asarray(d, dtype=np.float64) * DEPTH_SCALE_MM)  # other dtypes: the same formula in numpy
     mm[(mm > 65535) | ~np.isfinite(mm)] = 0
     return mm.astype(np.uint16)
 
