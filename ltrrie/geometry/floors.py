@@ -14,7 +14,7 @@ from typing import Optional
 import numpy as np
 
 from ltrrie.core.records import Floor
-from ltrrie.geometry.raycast import Caster, face_cross_norm, shared_caster
+from ltrrie.geometry.raycast import Caster, face_normals_areas, shared_caster
 
 FLOOR_BAND_BELOW = 0.3  # a storey's band starts this far below its floor surface (objects on the floor, uneven scans)
 
@@ -105,11 +105,8 @@ def height_candidates(vertices, faces, p: FloorParams = FloorParams(),
     z_parts, a_parts = [], []
     for s0 in range(0, len(f), chunk):
         fc = f[s0:s0 + chunk]
-        cross, norm = face_cross_norm(v, fc)
-        area = 0.5 * norm
-        with np.errstate(invalid="ignore", divide="ignore"):  # face_normals_areas' z, for the faces with a normal
-            nz = np.where(norm > 0, cross[:, 2] / norm, 0.0)
-        up = (nz > p.normal_z_min) & (area > 0)
+        n, area = face_normals_areas(v, fc)
+        up = (n[:, 2] > p.normal_z_min) & (area > 0)
         z_parts.append(v[fc[up]].mean(axis=1)[:, 2])
         a_parts.append(area[up])
     z, a = np.concatenate(z_parts), np.concatenate(a_parts)
