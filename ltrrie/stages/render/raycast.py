@@ -73,12 +73,7 @@ class RaycastBackend(Backend):
             self.renders_instances = False
             return
         m = sem.mesh
-        # a semantic mesh with exactly the colour mesh's arrays (HM3D's .semantic.glb) shares them without the
-        # tolerant per-triangle comparison (equal arrays are close; NaNs are unequal and go on to same_triangles)
-        fa, fb = np.asarray(self.mesh.faces), np.asarray(m.faces)
-        va, vb = np.asarray(self.mesh.vertices), np.asarray(m.vertices)
-        self.sem_shares_hits = ((fa.shape == fb.shape and va.shape == vb.shape and np.array_equal(fa, fb)
-                                 and np.array_equal(va, vb)) or same_triangles(self.mesh, m))
+        self.sem_shares_hits = same_triangles(self.mesh, m)
         if not self.sem_shares_hits:
             self.sem_caster = Caster(m, nthreads=self.nthreads)
         if sem.face_instance is not None:  # per-face labels: every face "constant", no texture
@@ -152,7 +147,9 @@ def same_triangles(a, b, atol: float = 1e-5, chunk: int = 1 << 18) -> bool:
     if fa.shape != fb.shape:
         return False
     va, vb = np.asarray(a.vertices), np.asarray(b.vertices)
-    if va is vb and (fa is fb or np.array_equal(fa, fb)):
+    # the same arrays, or equal ones (HM3D's .semantic.glb: exactly the colour mesh's): no tolerant per-triangle
+    # comparison (equal arrays are close; NaNs are unequal and go on to it)
+    if (va is vb or (va.shape == vb.shape and np.array_equal(va, vb))) and (fa is fb or np.array_equal(fa, fb)):
         return True
     for s in range(0, len(fa), chunk):
         if not np.allclose(va[fa[s:s + chunk]], vb[fb[s:s + chunk]], atol=atol):
