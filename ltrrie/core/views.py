@@ -13,9 +13,9 @@ A file that is missing, unreadable or of the wrong kind is an :class:`~ltrrie.co
 
 The writer keeps the depth and id arrays it has just written in a process-local memory (:data:`MEMO`, bounded in
 bytes: ``$LTRRIE_VIEW_MEMO_MB``, default 512, the depth and ids of about 430 views of 640x480, or a tenth of the
-process's address-space limit where one is set; 0 turns it off), and the readers return a copy of them while the file still has the path, size, mtime and inode it
-was written with: when render, detect and filter run in one worker, the detector and the filters get the arrays
-without decoding the PNGs again. Any other file is read from disk as before; what is read is the same either way.
+process's address-space limit where one is set; 0 turns it off), and the readers return a copy of them while the
+file still has the path, size, mtime and inode it was written with: when render, detect and filter run in one
+worker, the detector and the filters get the arrays without decoding the PNGs again. Any other file is read from disk as before; what is read is the same either way.
 """
 from __future__ import annotations
 
@@ -70,7 +70,7 @@ def encode_jpeg(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
 # PNG row filter and zlib strategy per kind of image: one fixed filter instead of libpng's adaptive choice per row
 # (which tries all five filters on every row: two thirds of the encode time). Depth (smooth surfaces): Paeth + RLE;
 # ids (flat regions): Up + RLE. On the demo homes' views both are as small as or smaller than the adaptive filter at
-# level 1, in half the time or less (`ltrrie bench render-files` measures it); the pixels are the same either way.
+# level 1, in half the time or less (`ltrrie bench scene`'s `encode` measures it); the pixels are the same either way.
 # OpenCV before 4.10 has no IMWRITE_PNG_FILTER: there the adaptive filter stays.
 DEPTH_PNG, IDS_PNG = ("PAETH", "RLE"), ("UP", "RLE")
 
@@ -81,7 +81,8 @@ def _png(img: np.ndarray, kind: tuple = DEPTH_PNG) -> bytes:
     params = [cv2.IMWRITE_PNG_COMPRESSION, 1]
     flt = getattr(cv2, f"IMWRITE_PNG_FILTER_{kind[0]}", None)
     if flt is not None and hasattr(cv2, "IMWRITE_PNG_FILTER"):
-        params += [cv2.IMWRITE_PNG_FILTER, flt, cv2.IMWRITE_PNG_STRATEGY, getattr(cv2, f"IMWRITE_PNG_STRATEGY_{kind[1]}")]
+        params += [cv2.IMWRITE_PNG_FILTER, flt,
+                   cv2.IMWRITE_PNG_STRATEGY, getattr(cv2, f"IMWRITE_PNG_STRATEGY_{kind[1]}")]
     ok, buf = cv2.imencode(".png", img, params)
     if not ok:  # pragma: no cover
         raise RuntimeError("PNG encoding failed")

@@ -122,7 +122,8 @@ def run_env_task(task: dict) -> dict:
             out = stage.load_func()(tmp_build, env_id, opts, int(task["seed"]))
             stage_seconds[stage.name] = round(time.time() - t0, 3)
             if isinstance(out, dict):  # the stage's own counts and timings (bench scene reads the render's)
-                stage_info[stage.name] = {k: v for k, v in out.items() if isinstance(v, (int, float, str, type(None)))}
+                stage_info[stage.name] = {k: v for k, v in out.items()
+                                          if isinstance(v, (int, float, str, type(None)))}
         current = "marker"
         counts = env_counts(tmp_env)
         hashes = list(task["stage_hashes"].items())  # the chain, in order: each stage made from the one before
