@@ -192,14 +192,11 @@ def run(args) -> dict:
         alone = _render_alone(root / "raycast", env_id, args.alone_views, args.alone_repeat)
         result["encode"] = _encode(root / "raycast", env_id, args.alone_views)
         render_s = result["seconds_per_stage"].get("render", 0.0)
+        result.update(_against_alone(result["views_per_s"], alone))
         result.update({
             "render_stage_views_per_s": round(result["views"] / max(render_s, 1e-9), 2),
-            "render_alone_views_per_s": alone["views_per_s"], "render_alone_views": alone["views"],
-            "vs_render_alone": round(result["views_per_s"] / max(alone["views_per_s"], 1e-9), 3),
             "render_stage_vs_render_alone": round(result["views"] / max(render_s, 1e-9)
-                                                  / max(alone["views_per_s"], 1e-9), 3),
-            "render_alone_every_view_per_s": alone["every_view_per_s"],
-            "vs_render_alone_every_view": round(result["views_per_s"] / max(alone["every_view_per_s"], 1e-9), 3)})
+                                                  / max(alone["views_per_s"], 1e-9), 3)})
         if args.compare != "none":
             # The semantic detector needs instance ids, which filament does not render: compare the render stage
             # on the same scene and viewpoints, and what the whole build would take with it.
@@ -218,10 +215,14 @@ def _many(args, base: list[str], root: Path) -> dict:
     every core) on the first home, as ``bench render`` times it."""
     result = _one(base + ["render.backend=raycast"], root / "raycast", args.workers, homes=args.homes)
     alone = _render_alone(root / "raycast", result.pop("env_id"), args.alone_views, args.alone_repeat)
-    result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast",
-                   "render_alone_views_per_s": alone["views_per_s"], "render_alone_views": alone["views"],
-                   "vs_render_alone": round(result["views_per_s"] / max(alone["views_per_s"], 1e-9), 3),
-                   "render_alone_every_view_per_s": alone["every_view_per_s"],
-                   "vs_render_alone_every_view": round(result["views_per_s"] / max(alone["every_view_per_s"], 1e-9),
-                                                       3)})
+    result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast"})
+    result.update(_against_alone(result["views_per_s"], alone))
     return result
+
+
+def _against_alone(views_per_s: float, alone: dict) -> dict:
+    """The renderer alone's figures and the build's share of its views/s (best pass, and every view once)."""
+    return {"render_alone_views_per_s": alone["views_per_s"], "render_alone_views": alone["views"],
+            "vs_render_alone": round(views_per_s / max(alone["views_per_s"], 1e-9), 3),
+            "render_alone_every_view_per_s": alone["every_view_per_s"],
+            "vs_render_alone_every_view": round(views_per_s / max(alone["every_view_per_s"], 1e-9), 3)}
