@@ -231,13 +231,6 @@ def artifact_detail(d: Detection, o: ArtifactFilter, view: ViewData, depth: Opti
     return None
 
 
-def check_artifact(d: Detection, o: ArtifactFilter, view: ViewData, cache: dict) -> Optional[str]:
-    """:func:`artifact_detail` with the view's depth read once into ``cache`` (by view id)."""
-    if view.view_id not in cache:
-        cache[view.view_id] = _view_depth(view, o)
-    return artifact_detail(d, o, view, cache[view.view_id])
-
-
 def passes_before_occluded(d: Detection, view: ViewData, opts: FilterOptions) -> bool:
     """Whether the score, tiny and clipped checks keep ``d`` (the boxes worth lifting into 3D)."""
     return all(not getattr(opts, name).enabled or fn(d, getattr(opts, name), view) is None

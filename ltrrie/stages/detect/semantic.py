@@ -107,8 +107,9 @@ class SemanticDetector(Detector):
         return out
 
     def _visibilities(self, scene: Scene, objs: list, view: ViewData, visible_px: list[int]) -> list[Visibility]:
-        """:meth:`_visibility` of the instances of one view, the mesh ones together
-        (:meth:`InstanceMeshes.visibilities`)."""
+        """The visible fraction and truncation of the instances of one view: from their own triangles, the mesh
+        ones together (:meth:`InstanceMeshes.visibilities`), else (no triangles, or none of them hit) from their 3D
+        box (:func:`aabb_visibility`)."""
         opts = self.options
         if opts.visibility == "none":
             return [Visibility(None, None, None) for _ in objs]
@@ -126,19 +127,6 @@ class SemanticDetector(Detector):
             if out[k] is None:
                 out[k] = aabb_visibility(o.aabb, view.record, visible_px[k], opts.max_rays_per_object, opts.near)
         return out
-
-    def _visibility(self, scene: Scene, obj, view: ViewData, visible_px: int) -> Visibility:
-        opts = self.options
-        if opts.visibility == "none":
-            return Visibility(None, None, None)
-        meshes = self._instance_meshes(scene)
-        if meshes is not None and meshes.has(obj.instance_id):
-            vis = meshes.visibility(obj.instance_id, obj.aabb, view.record, visible_px, opts.max_rays_per_object,
-                                    opts.near)
-            if vis.method is not None:
-                return vis
-            # its triangles gave no hit (they and the instance image disagree): use the 3D box instead
-        return aabb_visibility(obj.aabb, view.record, visible_px, opts.max_rays_per_object, opts.near)
 
 
 def scene_has_labels(scene: Scene, views) -> bool:
