@@ -3,6 +3,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -29,10 +31,14 @@ def test_bench_scene_prints_one_json_object():
     assert set(parts) == {"scan", "viewpoints", "render_load", "render_setup"}
     assert parts["scan"] == r["seconds_per_stage"]["scan"] and parts["viewpoints"] == r["seconds_per_stage"]["viewpoints"]
     assert 0 < r["fixed_seconds"] == round(sum(parts.values()), 3) < r["seconds_total"]
-    # the view files' encoder against libpng's adaptive filter, on the same views (pixels checked equal)
+    # the view files' encoder against OpenCV's (libpng's adaptive filter, and the same fixed filters where OpenCV has
+    # them), on the same views (pixels checked equal)
     enc = r["encode"]
     assert enc["views"] == min(24, r["views"]) and enc["ours_ms_per_view"] > 0 and enc["adaptive_filter_ms_per_view"] > 0
-    assert enc["speedup_vs_adaptive_filter"] == round(enc["adaptive_filter_ms_per_view"] / enc["ours_ms_per_view"], 2)
+    others = ["adaptive_filter"] + (["opencv_same_filter"] if hasattr(cv2, "IMWRITE_PNG_FILTER") else [])
+    for other in others:
+        assert enc[f"speedup_vs_{other}"] == round(enc[f"{other}_ms_per_view"] / enc["ours_ms_per_view"], 2)
+        assert enc[f"{other}_kib_per_view"] > 0
 
 
 def test_bench_render_prints_both_backends_and_the_ceiling():

@@ -175,7 +175,6 @@ def _png_row_filters(data: bytes) -> set:
     return {raw[r * stride] for r in range(h)}
 
 
-@pytest.mark.skipif(not hasattr(cv2, "IMWRITE_PNG_FILTER"), reason="OpenCV < 4.10 keeps libpng's adaptive filter")
 def test_pngs_use_one_fixed_filter_and_keep_their_pixels():
     """Depth: Paeth on every row (4), ids: Up (2), in both id encodings; the pixels read back unchanged."""
     yy, xx = np.mgrid[0:48, 0:64]
@@ -191,8 +190,63 @@ def test_pngs_use_one_fixed_filter_and_keep_their_pixels():
         if enc == codec.UINT16:
             assert (back == ids).all()
         else:
-            b = back.astype(np.int64)
+            b = back.astype(np.int64)  # OpenCV gives B, G, R
             assert ((b[..., 2] << 16) + (b[..., 1] << 8) + b[..., 0] == ids).all()
+
+
+def _pil(data: bytes) -> np.ndarray:
+    import io
+
+    from PIL import Image
+
+    with Image.open(io.BytesIO(data)) as im:
+        im.load()  # Pillow checks every chunk's CRC and the zlib stream here
+        if im.mode.startswith("I;16"):
+            return np.frombuffer(im.tobytes(), "<u2" if im.mode != "I;16B" else ">u2").reshape(im.size[1],
+                                                                                               im.size[0])
+        return np.asarray(im)
+
+
+@pytest.mark.parametrize("deflate", ["zlib-ng", "zlib"])
+@pytest.mark.parametrize("shape,dtype", [((37, 53), np.uint16), ((1, 1), np.uint16), ((29, 1), np.uint8),
+                                         ((17, 23, 3), np.uint8), ((5, 7, 3), np.uint16), ((480, 640), np.uint16)])
+def test_png_writer_round_trips_through_libpng_and_pillow(monkeypatch, deflate, shape, dtype):
+    """Random samples (every byte value, so every Paeth predictor branch and wrap-around) and smooth ramps, in both
+    filters, odd sizes, 8 and 16 bits, grey and RGB: OpenCV (libpng) and Pillow read back the same pixels; with
+    zlib-ng's deflate and with the standard library's (the fallback where zlib-ng is not installed)."""
+    import zlib
+
+    from ltrrie.core import png
+
+    if deflate == "zlib":
+        monkeypatch.setattr(png, "_deflate", zlib)
+    else:
+        pytest.importorskip("zlib_ng")
+        from zlib_ng import zlib_ng
+
+        assert png._deflate is zlib_ng  # installed with the package: the fast path is the one taken
+    rng = np.random.default_rng(sum(shape))
+    top = np.iinfo(dtype).max
+    ramp = (np.indices(shape).sum(axis=0) * 37) % (top + 1)
+    for img in (rng.integers(0, top + 1, shape).astype(dtype), ramp.astype(dtype)):
+        for flt in (png.UP, png.PAETH):
+            data = png.encode_png(img, flt)
+            assert _png_row_filters(data) == {flt}
+            back = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+            want = img[..., ::-1] if img.ndim == 3 else img  # OpenCV gives B, G, R
+            assert back.dtype == img.dtype and (back.reshape(want.shape) == want).all()
+            if img.ndim == 2 or dtype == np.uint8:  # Pillow has no 16-bit RGB mode
+                assert (_pil(data).reshape(img.shape) == img).all()
+
+
+def test_png_writer_refuses_what_png_cannot_hold():
+    from ltrrie.core import png
+
+    for bad in (np.zeros((4, 4), np.float32), np.zeros((4, 4, 2), np.uint8), np.zeros((0, 4), np.uint8)):
+        with pytest.raises(ValueError):
+            png.encode_png(bad)
+    with pytest.raises(ValueError):
+        png.encode_png(np.zeros((4, 4), np.uint8), 1)
 
 
 def _depth_mm_numpy(depth_m):

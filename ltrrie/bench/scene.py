@@ -130,9 +130,11 @@ def _render_alone(build: Path, env_id: str, n_views: int, repeat: int) -> dict:
 
 
 def _encode(build: Path, env_id: str, n_views: int) -> dict:
-    """The view files' encoding on ``n_views`` of the build's views: the toolkit's encoder (one fixed PNG filter per
-    kind of image) against libpng's adaptive filter at the same zlib level (what ``cv2.imwrite`` does by default),
-    ms per view and bytes per view, in one run; the decoded pixels are checked to be the same."""
+    """The view files' encoding on ``n_views`` of the build's views: the toolkit's encoder (:mod:`ltrrie.core.png`:
+    one fixed PNG filter per kind of image, compiled, zlib-ng's deflate) against ``cv2.imencode`` with libpng's
+    adaptive filter at the same zlib level (what ``cv2.imwrite`` does by default) and with the same fixed filters and
+    RLE strategy (``opencv_same_filter``, OpenCV >= 4.10), ms per view and bytes per view, in one run; the decoded
+    pixels are checked to be the same."""
     import cv2
     import numpy as np
 
@@ -153,13 +155,22 @@ def _encode(build: Path, env_id: str, n_views: int) -> dict:
     def ours(rgb, depth, ids):
         return [encode_jpeg(rgb), _png(depth, DEPTH_PNG), _png(ids, IDS_PNG)]
 
+    level = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+
     def adaptive(rgb, depth, ids):
-        level = [cv2.IMWRITE_PNG_COMPRESSION, 1]
         return [encode_jpeg(rgb), cv2.imencode(".png", depth, level)[1].tobytes(),
                 cv2.imencode(".png", ids, level)[1].tobytes()]
 
+    def same_filter(rgb, depth, ids):
+        return [encode_jpeg(rgb)] + [cv2.imencode(".png", img, level + [
+            cv2.IMWRITE_PNG_FILTER, flt, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE])[1].tobytes()
+            for img, flt in ((depth, cv2.IMWRITE_PNG_FILTER_PAETH), (ids, cv2.IMWRITE_PNG_FILTER_UP))]
+
     out: dict = {"views": len(arrays)}
-    for name, fn in (("ours", ours), ("adaptive_filter", adaptive)):
+    coders = [("ours", ours), ("adaptive_filter", adaptive)]
+    if hasattr(cv2, "IMWRITE_PNG_FILTER"):
+        coders.append(("opencv_same_filter", same_filter))
+    for name, fn in coders:
         best, size = float("inf"), 0
         for _ in range(3):
             t0 = time.perf_counter()
@@ -172,8 +183,8 @@ def _encode(build: Path, env_id: str, n_views: int) -> dict:
                     raise RuntimeError(f"bench encode: {name} changed the pixels")
         out[f"{name}_ms_per_view"] = round(1000 * best / len(arrays), 2)
         out[f"{name}_kib_per_view"] = round(size / 1024 / len(arrays), 1)
-    out["speedup_vs_adaptive_filter"] = round(out["adaptive_filter_ms_per_view"] / max(out["ours_ms_per_view"],
-                                                                                         1e-9), 2)
+    for name, _ in coders[1:]:
+        out[f"speedup_vs_{name}"] = round(out[f"{name}_ms_per_view"] / max(out["ours_ms_per_view"], 1e-9), 2)
     return out
 
 

@@ -32,9 +32,11 @@ def default_file_mode() -> int:
     return 0o666 & ~_UMASK
 
 
-def atomic_write_bytes(path, data: bytes) -> None:
+def atomic_write_bytes(path, data: bytes, sync: bool = True) -> None:
     """Write to a temporary file in the same folder, fsync, then rename over ``path``; a full disk is a
-    :class:`~ltrrie.core.disk.DiskFull` naming the folder and its free space."""
+    :class:`~ltrrie.core.disk.DiskFull` naming the folder and its free space. ``sync=False``: no fsync here, for a
+    writer of many files that makes them durable together with :func:`sync_files` before it records them as
+    written (the render stage: its views.jsonl)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -42,8 +44,9 @@ def atomic_write_bytes(path, data: bytes) -> None:
         os.fchmod(fd, default_file_mode())  # mkstemp makes 0600 files; give them the mode open() would
         with os.fdopen(fd, "wb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if sync:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException as e:
         try:
@@ -54,6 +57,50 @@ def atomic_write_bytes(path, data: bytes) -> None:
         if full is not None and full is not e:
             raise full from e
         raise
+
+
+def sync_files(folder, paths: Iterable) -> None:
+    """Make files written with ``atomic_write_bytes(..., sync=False)`` durable, with their names: on Linux one
+    ``syncfs`` of ``folder``'s filesystem (one journal commit for all of them instead of one fsync each, about
+    1 ms of CPU a view less at the render stage), elsewhere an fsync of each file and of each folder holding one.
+    A write error the kernel kept for a file (a full disk found at writeback) is raised here, as fsync raises it."""
+    folder = Path(folder)
+    paths = [Path(p) for p in paths]
+    if not paths:
+        return
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError as e:
+        raise as_disk_full(e, folder) or e
+    try:
+        if _syncfs(fd):
+            return
+    finally:
+        os.close(fd)
+    for p in paths + sorted({p.parent for p in paths}):
+        fd = os.open(p, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        except OSError as e:
+            raise as_disk_full(e, p.parent) or e
+        finally:
+            os.close(fd)
+
+
+def _syncfs(fd: int) -> bool:
+    """syncfs(2) of the filesystem holding ``fd``; False where there is none (not Linux, no libc symbol). Its
+    errors (EIO, ENOSPC: data the kernel could not write back) are raised as OSError."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        syncfs = libc.syncfs
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return False
+    if syncfs(fd) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err))
+    return True
 
 
 RENAME_EXCHANGE = 2  # linux/fs.h

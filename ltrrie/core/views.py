@@ -31,6 +31,7 @@ from ltrrie.core.errors import InputError
 from ltrrie.core.frames import DEPTH_SCALE_MM
 from ltrrie.core.io import atomic_write_bytes
 from ltrrie.core.memo import FileMemo
+from ltrrie.core.png import PAETH, UP, encode_png
 from ltrrie.core.records import View
 
 UINT16 = "uint16"
@@ -67,26 +68,15 @@ def encode_jpeg(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
     return buf.tobytes()
 
 
-# PNG row filter and zlib strategy per kind of image: one fixed filter instead of libpng's adaptive choice per row
-# (which tries all five filters on every row: two thirds of the encode time). Depth (smooth surfaces): Paeth + RLE;
-# ids (flat regions): Up + RLE. On the demo homes' views both are as small as or smaller than the adaptive filter at
-# level 1, in half the time or less (`ltrrie bench scene`'s `encode` measures it); the pixels are the same either way.
-# OpenCV before 4.10 has no IMWRITE_PNG_FILTER: there the adaptive filter stays.
-DEPTH_PNG, IDS_PNG = ("PAETH", "RLE"), ("UP", "RLE")
+# PNG row filter per kind of image (:mod:`ltrrie.core.png`: zlib level 1, RLE): one fixed filter instead of libpng's
+# adaptive choice per row (which tries all five filters on every row). Depth (smooth surfaces): Paeth; ids (flat
+# regions): Up. On the demo homes' views both are as small as or smaller than the adaptive filter at level 1, in a
+# fraction of the time (`ltrrie bench scene`'s `encode` measures it); the pixels are the same either way.
+DEPTH_PNG, IDS_PNG = PAETH, UP
 
 
-def _png(img: np.ndarray, kind: tuple = DEPTH_PNG) -> bytes:
-    import cv2
-
-    params = [cv2.IMWRITE_PNG_COMPRESSION, 1]
-    flt = getattr(cv2, f"IMWRITE_PNG_FILTER_{kind[0]}", None)
-    if flt is not None and hasattr(cv2, "IMWRITE_PNG_FILTER"):
-        params += [cv2.IMWRITE_PNG_FILTER, flt,
-                   cv2.IMWRITE_PNG_STRATEGY, getattr(cv2, f"IMWRITE_PNG_STRATEGY_{kind[1]}")]
-    ok, buf = cv2.imencode(".png", img, params)
-    if not ok:  # pragma: no cover
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
+def _png(img: np.ndarray, kind: int = DEPTH_PNG) -> bytes:
+    return encode_png(img, kind)
 
 
 def depth_mm(depth_m: np.ndarray) -> np.ndarray:
@@ -124,32 +114,34 @@ def _encode_instances(ids: np.ndarray) -> tuple[bytes, str, np.ndarray]:
     if top > MAX_INSTANCE_ID:
         raise ValueError(f"instance ids above {MAX_INSTANCE_ID} cannot be stored (max {top})")
     ids = ids.astype(np.uint32)
-    bgr = np.stack([ids & 0xFF, (ids >> 8) & 0xFF, (ids >> 16) & 0xFF], axis=-1).astype(np.uint8)  # cv2 writes BGR
-    return _png(bgr, IDS_PNG), RGB24, ids.astype(np.int32)
+    rgb = np.stack([(ids >> 16) & 0xFF, (ids >> 8) & 0xFF, ids & 0xFF], axis=-1).astype(np.uint8)
+    return _png(rgb, IDS_PNG), RGB24, ids.astype(np.int32)
 
 
 def write_view_files(env_dir, view_id: str, rgb: Optional[np.ndarray] = None, depth: Optional[np.ndarray] = None,
                      instances: Optional[np.ndarray] = None, *, jpeg: Optional[bytes] = None,
-                     jpeg_quality: int = JPEG_QUALITY) -> dict:
+                     jpeg_quality: int = JPEG_QUALITY, sync: bool = True) -> dict:
     """Write the files of one view under ``env_dir`` (each atomically): the image from ``rgb`` ((H, W, 3) uint8 RGB)
     or from ``jpeg`` bytes kept as they are, ``depth`` ((H, W) metres) and ``instances`` ((H, W) ids) where given.
     Returns the view record's fields ``image``, ``depth``, ``instances``, ``instances_encoding`` (paths relative to
-    ``env_dir``; None for what was not written)."""
+    ``env_dir``; None for what was not written). ``sync=False``: the files are not fsynced one by one; the caller
+    makes them durable with :func:`ltrrie.core.io.sync_files` before it records the view."""
     env_dir = Path(env_dir)
     if (rgb is None) == (jpeg is None):
         raise ValueError("write_view_files needs exactly one of rgb and jpeg")
     out = {"image": image_file(view_id), "depth": None, "instances": None, "instances_encoding": None}
-    atomic_write_bytes(env_dir / out["image"], jpeg if jpeg is not None else encode_jpeg(rgb, jpeg_quality))
+    atomic_write_bytes(env_dir / out["image"], jpeg if jpeg is not None else encode_jpeg(rgb, jpeg_quality),
+                       sync)
     if depth is not None:
         out["depth"] = depth_file(view_id)
         mm = depth_mm(depth)
-        atomic_write_bytes(env_dir / out["depth"], _png(mm))
+        atomic_write_bytes(env_dir / out["depth"], _png(mm), sync)
         _remember(("depth",), env_dir / out["depth"], mm)
     if instances is not None:
         data, enc, stored = _encode_instances(instances)
         out["instances"] = instances_file(view_id)
         out["instances_encoding"] = enc
-        atomic_write_bytes(env_dir / out["instances"], data)
+        atomic_write_bytes(env_dir / out["instances"], data, sync)
         _remember(("instances", enc), env_dir / out["instances"], stored)
     return out
 

@@ -8,7 +8,7 @@ instance id; the ``_c`` view is the one looking at it. The camera is the one the
 that plans its own views (``plans_views``: ``skybox``, the discretized views of MP3D panoramas with the simulator's
 camera, :mod:`ltrrie.stages.render.skybox`) gets the viewpoints instead. The scene is loaded and the backend built
 once per environment; files are encoded and written on a small pool of low-priority threads while the next view
-renders.
+renders, and made durable together (one ``syncfs``) before ``views.jsonl`` records them.
 """
 from __future__ import annotations
 
@@ -109,7 +109,7 @@ def render_views(loaded, views: list[View], opts: RenderOptions, backend=None):
 def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: int = 0, progress=None) -> dict:
     """Stage function: render every view of the environment's viewpoints; returns counts."""
     from ltrrie.core.errors import InputError
-    from ltrrie.core.io import read_json, read_jsonl, write_jsonl
+    from ltrrie.core.io import read_json, read_jsonl, sync_files, write_jsonl
     from ltrrie.sources import load_scene
 
     opts = opts or RenderOptions()
@@ -149,6 +149,8 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
                 progress()
         while pending:
             records.append(pending.popleft().result())
+    # every file written, then all made durable at once (one syncfs), before views.jsonl records them
+    sync_files(env, [env / rel for v in records for rel in (v.image, v.depth, v.instances) if rel])
     write_jsonl(env / layout.VIEWS, records)
     seconds = time.perf_counter() - t1
     return {"views": len(records), "renderer": opts.backend, "no_hit_pixels": no_hit,
@@ -199,5 +201,6 @@ def _background_thread() -> None:
 def _finish(env, view: View, result, quality: int) -> View:
     from ltrrie.core.views import write_view_files
 
-    paths = write_view_files(env, view.view_id, result.rgb, result.depth, result.instances, jpeg_quality=quality)
+    paths = write_view_files(env, view.view_id, result.rgb, result.depth, result.instances, jpeg_quality=quality,
+                             sync=False)
     return view.model_copy(update={**paths, "no_hit_pixels": int(result.no_hit_pixels)})

@@ -1,0 +1,47 @@
+"""The render stage writes its view files without one fsync each and makes them durable together (one
+``sync_files`` over all of them) before ``views.jsonl`` records them: a run killed or a machine lost before that
+leaves no views.jsonl, so no view is recorded whose file may be lost."""
+import os
+
+from ltrrie.core import layout
+from ltrrie.core.camera import Camera, write_recorded
+from ltrrie.core.io import write_jsonl
+from ltrrie.core.records import Viewpoint
+from ltrrie.synth import rooms
+
+CAMERA = Camera(width=160, height=120, hfov_deg=90)
+
+
+def test_view_files_are_synced_once_before_views_jsonl(tmp_path, monkeypatch):
+    from ltrrie.core import io
+    from ltrrie.stages.render.stage import RenderOptions, render_env
+
+    build = tmp_path / "build"
+    cams = rooms.default_cameras()
+    env = rooms.write_env(build, "synth-sync", cameras=cams, width=CAMERA.width, height=CAMERA.height,
+                          hfov_deg=CAMERA.hfov_deg).env_dir
+    write_jsonl(env / layout.VIEWPOINTS, [Viewpoint(viewpoint_id=f"vp{k}", env_id="synth-sync", floor_index=0,
+                                                    position=list(c.position), floor_height=0.0, yaw_deg=c.yaw_deg)
+                                          for k, c in enumerate(cams)])
+    write_recorded(env, CAMERA)
+    events = []
+    real_fsync, real_sync, real_write = os.fsync, io.sync_files, io.write_jsonl
+    monkeypatch.setattr(os, "fsync", lambda fd: (events.append("fsync"), real_fsync(fd))[1])
+
+    def sync(folder, paths):
+        paths = list(paths)
+        assert all(p.is_file() for p in paths)  # every file is written before the one sync
+        events.append(("sync", len(paths)))
+        return real_sync(folder, paths)
+
+    def write(path, records):
+        events.append(("write", os.path.basename(path)))
+        return real_write(path, records)
+
+    monkeypatch.setattr(io, "sync_files", sync)
+    monkeypatch.setattr(io, "write_jsonl", write)
+    counts = render_env(build, "synth-sync", RenderOptions(backend="raycast"))
+    n_files = sum(len(list((env / d).glob("*"))) for d in (layout.IMAGES_DIR, layout.DEPTH_DIR, layout.INSTANCES_DIR))
+    assert counts["views"] == 3 * len(cams) and n_files == 3 * counts["views"]
+    views_written = events.index(("write", layout.VIEWS))
+    assert events[:views_written] == [("sync", n_files)]  # no per-file fsync; one sync of every file, then the record
