@@ -243,6 +243,20 @@ PRELOAD = ["ltrrie.run.executors", "numpy", "cv2", "scipy.ndimage", "open3d", "n
            "ltrrie.sources.hm3d", "ltrrie.sources.mp3d", "ltrrie.run.worker_setup"]
 
 
+def warm_forkserver() -> None:
+    """Start the forkserver now, without waiting for it: its ``PRELOAD`` imports (about 1.8 s on one core) run while
+    the build discovers its environments and plans them, instead of after, when the first worker is asked for. The
+    workers inherit the forkserver's environment, as before; nothing the runner does between here and the first
+    worker changes ``os.environ`` (each worker sets its own thread limits)."""
+    from multiprocessing import forkserver
+
+    try:
+        mp.get_context("forkserver").set_forkserver_preload(PRELOAD)
+        forkserver.ensure_running()
+    except Exception:  # pragma: no cover - no forkserver here: the executor starts its workers as it can
+        pass
+
+
 class LocalExecutor(_Pool):
     name = "local"
 

@@ -15,7 +15,7 @@ from ltrrie.run.config import BuildConfig, canonical_hash
 from ltrrie.core.io import atomic_write_text, replace_dir
 from ltrrie.core.seeds import derive_seed
 from ltrrie.run import sources
-from ltrrie.run.executors import BUILD_RETRY, default_workers, make_executor, threads_for
+from ltrrie.run.executors import BUILD_RETRY, default_workers, make_executor, threads_for, warm_forkserver
 from ltrrie.run.stages import STAGES, stages_for
 from ltrrie.run.markers import read as read_marker
 
@@ -153,6 +153,9 @@ def run_build(cfg: BuildConfig, build: Path, *, executor: str | None = None, wor
     it hits, each with the folder and its free space (the others that would not fit are not started); one before
     any environment runs (the demo homes, BUILD itself) is a :class:`~ltrrie.core.disk.DiskFull`."""
     build = Path(build).resolve()
+    kind = executor or cfg.executor.kind
+    if kind == "local":
+        warm_forkserver()  # its imports run while the environments are discovered and planned
     try:
         build.mkdir(parents=True, exist_ok=True)
         t0 = time.time()
@@ -169,7 +172,6 @@ def run_build(cfg: BuildConfig, build: Path, *, executor: str | None = None, wor
     if only:
         refs = [r for r in refs if r["env_id"] in set(only)]
     ex_cfg = cfg.executor
-    kind = executor or ex_cfg.kind
     n_workers = workers or ex_cfg.workers or default_workers()
     n_workers = max(1, min(n_workers, max(1, len(refs))))
     threads = threads_for(n_workers, ex_cfg.threads_per_worker)

@@ -1,0 +1,38 @@
+"""The build starts the local executor's forkserver before it discovers its environments (its preload imports run
+meanwhile); the workers it then starts are that forkserver's children. Run in a fresh interpreter, where no
+forkserver runs yet."""
+import subprocess
+import sys
+
+SCRIPT = r'''
+import multiprocessing as mp, os
+from multiprocessing import forkserver
+from ltrrie.run.executors import PRELOAD, warm_forkserver
+
+def parent_pid(conn):
+    conn.send(os.getppid())
+
+if __name__ == "__main__":
+    assert forkserver._forkserver._forkserver_pid is None
+    warm_forkserver()
+    server = forkserver._forkserver._forkserver_pid
+    assert server and os.waitpid(server, os.WNOHANG) == (0, 0), server  # started and running
+    assert forkserver._forkserver._preload_modules == PRELOAD
+    warm_forkserver()  # again: the same server
+    assert forkserver._forkserver._forkserver_pid == server
+    ctx = mp.get_context("forkserver")
+    a, b = ctx.Pipe(duplex=False)
+    p = ctx.Process(target=parent_pid, args=(b,))
+    p.start()
+    assert a.recv() == server
+    p.join(30)
+    assert p.exitcode == 0
+    print("ok")
+'''
+
+
+def test_warm_forkserver_starts_the_server_the_workers_fork_from(tmp_path):
+    script = tmp_path / "warm.py"
+    script.write_text(SCRIPT)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
