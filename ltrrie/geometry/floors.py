@@ -95,21 +95,26 @@ def covered_fraction(caster: Caster, fm: FloorMap, p: FloorParams = FloorParams(
 def height_candidates(vertices, faces, p: FloorParams = FloorParams(),
                       chunk: int = 1 << 16) -> list[tuple[float, float]]:
     """(height, area) of the peaks of the area-weighted histogram of upward-facing face heights, merged within
-    ``merge_dist``, largest first. Heights are the area-weighted median of the faces near the peak. The faces'
-    normals and areas are computed ``chunk`` faces at a time (the same numbers, a few MB of temporaries instead
-    of 130 MB on the large demo home: new memory costs more than the arithmetic)."""
+    ``merge_dist``, largest first. Heights are the area-weighted median of the faces near the peak. The upward
+    faces' heights and areas come from one compiled pass over the faces (:func:`_upward_faces`: the same numbers,
+    ~10x faster than numpy on the large demo home, and no temporaries); faces that are not an (M, 3) integer
+    array go through numpy ``chunk`` faces at a time."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces)
     if len(f) == 0:
         return []
-    z_parts, a_parts = [], []
-    for s0 in range(0, len(f), chunk):
-        fc = f[s0:s0 + chunk]
-        n, area = face_normals_areas(v, fc)
-        up = (n[:, 2] > p.normal_z_min) & (area > 0)
-        z_parts.append(v[fc[up]].mean(axis=1)[:, 2])
-        a_parts.append(area[up])
-    z, a = np.concatenate(z_parts), np.concatenate(a_parts)
+    if (f.ndim == 2 and f.shape[1] == 3 and f.dtype.kind in "iu" and v.ndim == 2 and v.shape[1] == 3
+            and f.min() >= 0 and f.max() < len(v)):  # (an index out of range: numpy's IndexError, below)
+        z, a = _upward_faces(v, f, p.normal_z_min)
+    else:
+        z_parts, a_parts = [], []
+        for s0 in range(0, len(f), chunk):
+            fc = f[s0:s0 + chunk]
+            n, area = face_normals_areas(v, fc)
+            up = (n[:, 2] > p.normal_z_min) & (area > 0)
+            z_parts.append(v[fc[up]].mean(axis=1)[:, 2])
+            a_parts.append(area[up])
+        z, a = np.concatenate(z_parts), np.concatenate(a_parts)
     if not len(z):
         return []
     lo = z.min() - p.bin_size
@@ -131,6 +136,56 @@ def height_candidates(vertices, faces, p: FloorParams = FloorParams(),
         near = np.abs(idx - b) <= 2
         out.append((_weighted_median(z[near], a[near]), cluster_area))
     return out
+
+
+def _upward_faces(v: np.ndarray, f: np.ndarray, normal_z_min: float) -> tuple[np.ndarray, np.ndarray]:
+    """(z, area) of the upward-facing faces, in face order, by one compiled pass over the faces: the numbers of
+    the numpy code above (face_normals_areas' cross product, its norm ``sqrt((x * x + y * y) + z * z)``, the
+    area ``0.5 * norm``, ``normal z = cross z / norm``; the vertices' mean z ``((0 + z0 + z1) + z2) / 3``, as
+    numpy's sum starts at 0), without its (faces, 3) temporaries."""
+    z = np.empty(len(f), np.float64)
+    a = np.empty(len(f), np.float64)
+    n = _compiled(_upward_faces_kernel)(np.ascontiguousarray(v), np.ascontiguousarray(f, dtype=np.int64),
+                                        float(normal_z_min), z, a)
+    return z[:n].copy(), a[:n].copy()
+
+
+def _upward_faces_kernel(v, f, normal_z_min, z_out, a_out):  # pragma: no cover - compiled
+    """:func:`_upward_faces`' loop; returns how many faces it wrote."""
+    n = 0
+    for t in range(f.shape[0]):
+        i0, i1, i2 = f[t, 0], f[t, 1], f[t, 2]
+        x0, y0, z0 = v[i0, 0], v[i0, 1], v[i0, 2]
+        a0, a1, a2 = v[i1, 0] - x0, v[i1, 1] - y0, v[i1, 2] - z0
+        b0, b1, b2 = v[i2, 0] - x0, v[i2, 1] - y0, v[i2, 2] - z0
+        c0 = a1 * b2 - a2 * b1
+        c1 = a2 * b0 - a0 * b2
+        c2 = a0 * b1 - a1 * b0
+        norm = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        area = 0.5 * norm
+        if norm > 0 and c2 / norm > normal_z_min and area > 0:
+            s = 0.0
+            s += z0
+            s += v[i1, 2]
+            s += v[i2, 2]
+            z_out[n] = s / 3.0
+            a_out[n] = area
+            n += 1
+    return n
+
+
+_JIT: dict = {}
+
+
+def _compiled(fn):
+    """``fn`` compiled by numba (cached on disk) at its first use, so importing this module does not import
+    numba."""
+    k = _JIT.get(fn.__name__)
+    if k is None:
+        from numba import njit
+
+        k = _JIT[fn.__name__] = njit(cache=True, nogil=True)(fn)
+    return k
 
 
 def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:

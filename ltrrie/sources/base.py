@@ -7,6 +7,8 @@ Every loader returns a :class:`LoadedScene`: the colour mesh (what RGB comes fro
 """
 from __future__ import annotations
 
+import contextvars
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Optional
@@ -50,7 +52,113 @@ class TexturedMesh:
         return int(self.texture_wrap[texture][0]), int(self.texture_wrap[texture][1])
 
     def bounds(self) -> np.ndarray:
-        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+        """``np.stack([vertices.min(axis=0), vertices.max(axis=0)])`` (:func:`column_bounds`)."""
+        return column_bounds(self.vertices)
+
+    def __getstate__(self) -> dict:
+        """Pickled and copied with its textures decoded (the pending decodes' futures do not pickle)."""
+        state = dict(self.__dict__)
+        if state.pop("_pending_textures", None) is not None:
+            state["_textures"] = self.textures
+        return state
+
+
+def column_bounds(v) -> np.ndarray:
+    """``np.stack([v.min(axis=0), v.max(axis=0)])`` of (N, D) ``v``, several times faster: the minima and maxima of
+    16 rows at a time (contiguous reductions), then of those. The same values (a nan in a column gives nan, as
+    min and max propagate it); those functions' own where the sign of a zero bound could differ (a column holding
+    both -0.0 and +0.0: which one min keeps depends on the order)."""
+    v = np.asarray(v)
+    n = len(v) - len(v) % 16 if v.ndim == 2 else 0
+    if n == 0 or v.dtype.kind != "f" or not v.flags.c_contiguous:
+        return np.stack([v.min(axis=0), v.max(axis=0)])
+    d = v.shape[1]
+    head = v[:n].reshape(-1, 16 * d)
+    lo = np.minimum.reduce(np.minimum.reduce(head, axis=0).reshape(16, d), axis=0)
+    hi = np.maximum.reduce(np.maximum.reduce(head, axis=0).reshape(16, d), axis=0)
+    if n < len(v):
+        lo = np.minimum(lo, np.minimum.reduce(v[n:], axis=0))
+        hi = np.maximum(hi, np.maximum.reduce(v[n:], axis=0))
+    out = np.stack([lo, hi])
+    for k in np.flatnonzero((out == 0).any(axis=0)):
+        signs = np.signbit(v[:, k][v[:, k] == 0])
+        if signs.any() and not signs.all():
+            return np.stack([v.min(axis=0), v.max(axis=0)])
+    return out
+
+
+class PendingTextures:
+    """The textures of a mesh still being decoded in background threads (:meth:`SceneRef.load` with
+    ``defer_textures``): ``result()`` waits for them and returns the list of arrays, the same list every time; a
+    decode that failed raises its error (the first failing image in the list's order, as decoding them in the
+    foreground would)."""
+
+    def __init__(self, finish: Callable[[], list]):
+        self._finish = finish
+        self._value: Optional[list] = None
+        self._lock = threading.Lock()
+
+    def result(self) -> list:
+        with self._lock:
+            if self._value is None:
+                self._value = self._finish()
+            return self._value
+
+
+def _get_textures(self: TexturedMesh) -> list:
+    state = self.__dict__
+    pending = state.get("_pending_textures")
+    if pending is not None:
+        state["_textures"] = pending.result()
+        state.pop("_pending_textures", None)
+    return state["_textures"]
+
+
+def _set_textures(self: TexturedMesh, value) -> None:
+    state = self.__dict__
+    if isinstance(value, PendingTextures):
+        state["_pending_textures"], state["_textures"] = value, []
+    else:
+        state.pop("_pending_textures", None)
+        state["_textures"] = value
+
+
+# ``textures`` as a property: a mesh may be handed on while its textures are still decoding (the scan does not
+# need them, the renderer does, and the decodes run while the scan's ray-casting structure is built); reading
+# ``mesh.textures`` waits for them. Assigning a PendingTextures sets that up; assigning a list, the textures.
+TexturedMesh.textures = property(_get_textures, _set_textures,
+                                 doc="images as uint8 arrays (H, W, 3), row 0 = top of the image, sRGB")
+
+
+def textures_pending(mesh) -> bool:
+    """Whether ``mesh``'s textures are still being decoded (reading ``mesh.textures`` would wait for them)."""
+    return getattr(mesh, "__dict__", {}).get("_pending_textures") is not None
+
+
+def settle_textures(*meshes) -> None:
+    """Wait for the meshes' background texture decodes; a decode that failed raises its error here."""
+    for m in meshes:
+        if m is not None:
+            m.textures  # noqa: B018 (reading it waits for the decodes)
+
+
+# The texture decodes a loader may leave running in the background (:meth:`SceneRef.load` with
+# ``defer_textures``): None, or the list of PendingTextures started during that load.
+_DEFERRED: contextvars.ContextVar = contextvars.ContextVar("ltrrie_deferred_textures", default=None)
+
+
+def deferring_textures() -> bool:
+    """Whether a loader may leave its colour textures decoding in the background (:meth:`SceneRef.load`)."""
+    return _DEFERRED.get() is not None
+
+
+def deferred(pending: PendingTextures) -> PendingTextures:
+    """Note ``pending`` as started during the current deferred load (its error is raised first when the load
+    fails)."""
+    started = _DEFERRED.get()
+    if started is not None:
+        started.append(pending)
+    return pending
 
 
 @dataclass
@@ -118,9 +226,26 @@ class SceneRef:
     split_hint: Optional[str] = None
     loader: Optional[Callable[["SceneRef"], LoadedScene]] = None
 
-    def load(self) -> LoadedScene:
+    def load(self, defer_textures: bool = False) -> LoadedScene:
+        """The loaded scene. ``defer_textures``: the loader may leave the colour mesh's textures decoding in
+        background threads (what the HM3D and MP3D glb loaders do), so that the caller's next work (the scan's
+        floors, whose first ray cast builds the acceleration structure while holding the GIL) runs meanwhile;
+        reading ``color.textures`` waits for them, :func:`settle_textures` raises a decode's error. When the load
+        itself fails, a failed texture decode is raised first (the colour textures were decoded before the other
+        files were read)."""
         assert self.loader is not None
-        return self.loader(self)
+        if not defer_textures:
+            return self.loader(self)
+        started: list = []
+        token = _DEFERRED.set(started)
+        try:
+            return self.loader(self)
+        except BaseException:
+            for pending in started:
+                pending.result()
+            raise
+        finally:
+            _DEFERRED.reset(token)
 
 
 DiscoverFn = Callable[[Path], Iterator[SceneRef]]

@@ -22,7 +22,8 @@ from typing import Iterator, Optional
 import numpy as np
 
 from ltrrie.core.errors import InputError
-from ltrrie.sources.base import SKIP_DIRS, LoadedScene, SceneRef, SemanticLayer, TexturedMesh, texel_index
+from ltrrie.sources.base import (SKIP_DIRS, LoadedScene, SceneRef, SemanticLayer, TexturedMesh,
+                                 deferring_textures, texel_index)
 from ltrrie.sources.formats.gltf import check_geometry, load_mesh
 from ltrrie.sources.objects import instance_boxes, make_object, scene_record
 
@@ -308,7 +309,7 @@ def load(ref: SceneRef) -> LoadedScene:
     if glb is None:
         raise InputError(folder / f"{hash_}.glb", f"missing: neither {hash_}.glb nor {hash_}.basis.glb is in the scene folder")
     glb = Path(glb)
-    color, g = load_mesh(glb)
+    color, g = load_mesh(glb, decode_textures="background" if deferring_textures() else True)
     check_geometry(glb, color)
     used = {"glb": glb} if files.get("glb") else {"basis_glb": glb}
     semantic, objects, extras = None, [], {"warnings": list(g.warnings)}

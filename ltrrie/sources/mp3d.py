@@ -19,7 +19,7 @@ from typing import Iterator, Optional
 import numpy as np
 
 from ltrrie.core.errors import InputError
-from ltrrie.sources.base import LoadedScene, SceneRef, SemanticLayer, TexturedMesh, find_folders
+from ltrrie.sources.base import LoadedScene, SceneRef, SemanticLayer, TexturedMesh, deferring_textures, find_folders
 from ltrrie.sources.formats.gltf import check_geometry, load_mesh
 from ltrrie.sources.formats.house import House, parse_house
 from ltrrie.sources.hm3d import split_hint_for
@@ -172,7 +172,7 @@ def load(ref: SceneRef) -> LoadedScene:
     used["house"] = files["house"]
     warnings += house.warnings
     if "glb" in files:
-        color, g = load_mesh(files["glb"])
+        color, g = load_mesh(files["glb"], decode_textures="background" if deferring_textures() else True)
         warnings += g.warnings
         check_geometry(files["glb"], color)
         used["glb"] = files["glb"]

@@ -14,10 +14,22 @@ from pathlib import Path
 from ltrrie.core import layout
 from ltrrie.core.errors import InputError
 from ltrrie.core.io import write_json, write_jsonl
-from ltrrie.sources.base import LoadedScene, SceneRef
+from ltrrie.sources.base import LoadedScene, SceneRef, settle_textures
 from ltrrie.sources.registry import SOURCES, discover, forget_loaded, remember_loaded
 
 FLOOR_TOLERANCE = 0.05  # an object's bottom may sit this far below its floor's surface
+
+
+def _vocabulary_tables() -> None:
+    """Build the vocabulary's lookup tables now (~20 ms, once per process; every scene's objects need them):
+    the build's forkserver imports this module before it forks the workers, so each environment's worker starts
+    with them instead of building them again in its scan."""
+    from ltrrie import vocab
+
+    vocab.lookup("chair")
+
+
+_vocabulary_tables()
 
 
 def _floors(loaded: LoadedScene, warnings: list) -> list:
@@ -48,20 +60,37 @@ def write_scene(ref: SceneRef, out, semantics: bool = True) -> tuple:
     kept for the stages after (:func:`ltrrie.sources.load_scene`).
     Returns (record, warnings); errors propagate (InputError names file, line and reason)."""
     forget_loaded()  # one scene in memory at a time
+    # The colour textures decode in background threads meanwhile (only the renderer needs them): mostly while the
+    # floors' first ray cast builds the acceleration structure, which holds the GIL but leaves the decoders,
+    # which release it, running. A texture that does not decode still fails the scan, with the same error.
     if not semantics:
         from ltrrie.sources.unlabeled import hide_semantics, without_semantic_files
 
         ref.files = without_semantic_files(dict(ref.files))
-        loaded = hide_semantics(ref.load())
+        loaded = hide_semantics(ref.load(defer_textures=True))
     else:
-        loaded = ref.load()
+        loaded = ref.load(defer_textures=True)
     remember_loaded(loaded)  # the later stages of this worker load it from memory (ltrrie.sources.load_scene)
-    rec = loaded.record
-    warnings = list(loaded.extras.get("warnings", []))
-    rec.floors = _floors(loaded, warnings) or rec.floors  # no geometry to find floors in: the loader's own
-    assign_floors(rec)
+    try:
+        rec = loaded.record
+        warnings = list(loaded.extras.get("warnings", []))
+        rec.floors = _floors(loaded, warnings) or rec.floors  # no geometry to find floors in: the loader's own
+        assign_floors(rec)
+    except BaseException:
+        _settle(loaded)  # a texture that does not decode is the error (it was found first before)
+        raise
+    _settle(loaded)
     write_json(layout.env_dir(out, ref.env_id) / layout.SCENE_JSON, rec.to_dict())
     return rec, warnings
+
+
+def _settle(loaded: LoadedScene) -> None:
+    """Wait for the colour textures' decodes; one that failed forgets the scene and raises its error."""
+    try:
+        settle_textures(loaded.color)
+    except BaseException:
+        forget_loaded()
+        raise
 
 
 def scan_ref_dict(ref: dict, out) -> None:

@@ -90,13 +90,16 @@ def _objects_on_floor(scene: Scene, floor: Floor, floors: list[Floor]):
 
 
 def _ray_box_entry(origins, dirs, lo, hi):
-    """Entry parameter of rays (origin + t * dir) into boxes [lo, hi] (0 when the origin is inside; inf: missed)."""
+    """Entry parameter of rays (origin + t * dir) into boxes [lo, hi] (0 when the origin is inside; inf: missed).
+    The slabs' entries and exits are combined by fmax / fmin of the three axes' columns: np.nanmax's and
+    np.nanmin's values (they are fmax.reduce and fmin.reduce), without their strided reductions and nan checks."""
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / dirs
         t1 = (lo - origins) * inv
         t2 = (hi - origins) * inv
-    tmin = np.nanmax(np.minimum(t1, t2), axis=-1)
-    tmax = np.nanmin(np.maximum(t1, t2), axis=-1)
+    near, far = np.minimum(t1, t2), np.maximum(t1, t2)
+    tmin = np.fmax(np.fmax(near[..., 0], near[..., 1]), near[..., 2])
+    tmax = np.fmin(np.fmin(far[..., 0], far[..., 1]), far[..., 2])
     tmin = np.maximum(tmin, 0.0)
     return np.where(tmax >= tmin, tmin, np.inf)
 

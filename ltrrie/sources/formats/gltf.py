@@ -339,12 +339,53 @@ def linear_to_srgb_u8(c: np.ndarray) -> np.ndarray:
     return np.round(s * 255.0).astype(np.uint8)
 
 
-def load_mesh(path, decode_textures: bool = True) -> tuple[TexturedMesh, GltfFile]:
+def _decode_in_background(g: GltfFile, images: list, order: list):
+    """The images decoding one after the other in one background thread, as a PendingTextures in the slot order
+    of ``order``; its result raises the error of the first image in ``images`` that does not decode (the ones
+    after it are not decoded).
+
+    One thread, not one per image: the caller goes on meanwhile on one core (single-threaded: the scene's other
+    files, then the floors' ray-casting structure), so one more core is what is idle; more decoding threads take
+    their fair share of the caller's core too and delay it by as much as they save. Between images the thread
+    needs the GIL for a moment, so while the caller holds it in a long call (the acceleration structure's build)
+    the thread waits after the image it is decoding."""
+    import threading
+
+    from ltrrie.sources.base import PendingTextures, deferred
+
+    decoded: dict = {}
+    failed: list = []
+    done = threading.Event()
+
+    def run() -> None:
+        try:
+            for i in images:
+                decoded[i] = decode_image(g, i)
+        except BaseException as e:  # noqa: BLE001 - raised again by the waiter
+            failed.append(e)
+        finally:
+            done.set()
+
+    threading.Thread(target=run, name="ltrrie-textures", daemon=True).start()
+
+    def finish() -> list:
+        done.wait()
+        if failed:
+            raise failed[0]
+        return [decoded[src] for src, _, _ in order]
+
+    return deferred(PendingTextures(finish))
+
+
+def load_mesh(path, decode_textures=True) -> tuple[TexturedMesh, GltfFile]:
     """All triangle primitives of the default scene, node transforms applied, concatenated into one mesh.
 
     ``mesh.textures`` holds each base-colour image once per sampler wrap mode (``face_texture`` indexes it,
     ``texture_wrap`` has the modes). Untextured primitives get
     ``face_texture = -1`` and vertex colours from ``COLOR_0`` (linear -> sRGB) or the material's baseColorFactor.
+    ``decode_textures``: False leaves ``mesh.textures`` empty; ``"background"`` leaves them decoding in threads
+    (a :class:`~ltrrie.sources.base.PendingTextures`: reading ``mesh.textures`` waits for them, and raises the
+    error of an image that does not decode).
     """
     g = read_gltf(path)
     doc = g.doc
@@ -421,14 +462,17 @@ def load_mesh(path, decode_textures: bool = True) -> tuple[TexturedMesh, GltfFil
         )
     order = sorted(tex_slot, key=tex_slot.get)
     images = list(dict.fromkeys(src for src, _, _ in order))  # an image with two samplers is decoded once
-    if decode_textures and len(images) > 1:
+    if decode_textures == "background" and images:
+        mesh.textures = _decode_in_background(g, images, order)
+    elif decode_textures and len(images) > 1:
         from concurrent.futures import ThreadPoolExecutor  # the decoders release the GIL
 
         with ThreadPoolExecutor(max_workers=min(8, len(images))) as ex:
             decoded = dict(zip(images, ex.map(lambda i: decode_image(g, i), images)))
+        mesh.textures = [decoded[src] for src, _, _ in order]
     else:
         decoded = {i: decode_image(g, i) for i in images} if decode_textures else {}
-    mesh.textures = [decoded[src] for src, _, _ in order] if decode_textures else []
+        mesh.textures = [decoded[src] for src, _, _ in order] if decode_textures else []
     if any(ws or wt for _, ws, wt in order):
         mesh.texture_wrap = np.array([[ws, wt] for _, ws, wt in order], np.int64)
     return mesh, g
@@ -438,7 +482,10 @@ def check_geometry(path, mesh: TexturedMesh) -> None:
     """Empty meshes and non-finite vertices are errors a user must see (they poison every later stage)."""
     if mesh.triangle_count == 0:
         raise InputError(path, "the mesh has no triangles")
-    bad = ~np.isfinite(mesh.vertices).all(axis=1)
+    v = np.asarray(mesh.vertices)
+    if v.dtype.kind == "f" and np.isfinite(np.add.reduce(v, axis=None)):
+        return  # a finite sum has no nan or inf among its terms (one pass, no (N, 3) temporaries)
+    bad = ~np.isfinite(v).all(axis=1)
     if bad.any():
         first = int(np.argmax(bad))
         raise InputError(path, f"{int(bad.sum())} vertices are NaN or infinite (first: vertex {first})")
