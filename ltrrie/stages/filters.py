@@ -174,6 +174,14 @@ class DepthWindows:
         if x1 == x0 or y1 == y0:
             return 0
         H, W = self.depth.shape
+        if 0 <= x0 and 0 <= y0 and x1 <= W and y1 <= H and self.depth.dtype == (np.uint16 if self.mm else np.float32):
+            from ltrrie.stages.detect.kernels import region_pits, region_pits_mm
+
+            # one compiled pass with numpy's float32 arithmetic (millimetres through their float32 metres)
+            far = np.float32(self.far)
+            n = region_pits_mm(self.depth, _MM_METRES, x0, y0, x1, y1, self.k, far) if self.mm else \
+                region_pits(self.depth, x0, y0, x1, y1, self.k, far)
+            return sign * int(n)
         k = self.k
         pits = np.zeros((y1 - y0, x1 - x0), dtype=bool)
         if H > 2 * k:  # along the columns: rows y with k <= y < H - k can be pits
@@ -185,6 +193,10 @@ class DepthWindows:
             if c1 > c0:
                 pits[:, c0 - x0:c1 - x0] |= self._pits(self._metres(y0, y1, c0 - k, c1 + k), 1)
         return sign * int(np.count_nonzero(pits))
+
+
+# every uint16 millimetre's float32 metres, converted as _metres converts a window (so the same values)
+_MM_METRES = np.arange(65536, dtype=np.uint32).astype(np.uint16).astype(np.float32) / DEPTH_SCALE_MM
 
 
 def _signed(x0: int, y0: int, x1: int, y1: int) -> tuple[int, tuple[int, int, int, int]]:
@@ -231,31 +243,45 @@ def artifact_detail(d: Detection, o: ArtifactFilter, view: ViewData, depth: Opti
     return None
 
 
+FIRST_CHECKS = (("score", check_score), ("tiny", check_tiny), ("clipped", check_clipped))
+
+
+def first_checks(d: Detection, view: ViewData, opts: FilterOptions) -> Optional[tuple[str, str]]:
+    """The first of the score, tiny and clipped checks that drops ``d``, as (reason, detail); None when they keep
+    it."""
+    for name, fn in FIRST_CHECKS:
+        o = getattr(opts, name)
+        if o.enabled and (detail := fn(d, o, view)) is not None:
+            return name, detail
+    return None
+
+
 def passes_before_occluded(d: Detection, view: ViewData, opts: FilterOptions) -> bool:
     """Whether the score, tiny and clipped checks keep ``d`` (the boxes worth lifting into 3D)."""
-    return all(not getattr(opts, name).enabled or fn(d, getattr(opts, name), view) is None
-               for name, fn in (("score", check_score), ("tiny", check_tiny), ("clipped", check_clipped)))
+    return first_checks(d, view, opts) is None
 
 
-def apply_filters(detections: list[Detection], views: dict[str, ViewData], opts: FilterOptions
-                  ) -> tuple[list[Detection], list[DroppedDetection]]:
-    """Split detections into kept and dropped (each dropped one with its reason and detail), in input order."""
-    checks = [("score", check_score), ("tiny", check_tiny), ("clipped", check_clipped), ("occluded", check_occluded)]
+def apply_filters(detections: list[Detection], views: dict[str, ViewData], opts: FilterOptions,
+                  first: Optional[dict] = None) -> tuple[list[Detection], list[DroppedDetection]]:
+    """Split detections into kept and dropped (each dropped one with its reason and detail), in input order.
+    ``first``: :func:`first_checks` of detections already checked, by ``id()`` (the filter stage asks them before
+    lifting the boxes; they depend on the score, box and truncation only, which lifting leaves)."""
     verdicts: list[Optional[tuple[str, str]]] = [None] * len(detections)  # (reason, detail) of the dropped
     artifact: dict[str, list[int]] = {}  # view id -> the detections left for the artifact check
+    first = first or {}
     for i, d in enumerate(detections):
         view = views.get(d.view_id)
         if view is None:
             verdicts[i] = ("unknown-view", f"view {d.view_id} is not in views.jsonl")
             continue
-        for name, fn in checks:
-            o = getattr(opts, name)
-            if o.enabled and (detail := fn(d, o, view)) is not None:
-                verdicts[i] = (name, detail)
-                break
-        else:
-            if opts.artifact.enabled:
-                artifact.setdefault(d.view_id, []).append(i)
+        verdict = first[id(d)] if id(d) in first else first_checks(d, view, opts)
+        if verdict is None and opts.occluded.enabled:
+            detail = check_occluded(d, opts.occluded, view)
+            verdict = None if detail is None else ("occluded", detail)
+        if verdict is not None:
+            verdicts[i] = verdict
+        elif opts.artifact.enabled:
+            artifact.setdefault(d.view_id, []).append(i)
     for vid, todo in artifact.items():  # a view's depth read once, for all its boxes, and let go
         view = views[vid]
         depth = _view_depth(view, opts.artifact)
@@ -285,9 +311,14 @@ def filter_env(build, env_id: str, opts: Optional[FilterOptions] = None, seed: i
     from ltrrie.stages import instances
 
     scene = read_json(env / layout.SCENE_JSON, Scene)
-    summary, lifted = instances.prepare(detections, views, scene, opts.instances,
-                                        lambda d, v: passes_before_occluded(d, v, opts))
-    kept, dropped = apply_filters(detections, views, opts)
+    first: dict = {}  # id(detection) -> its first_checks, asked once for the lifting and the filters
+
+    def worth(d: Detection, view: ViewData) -> bool:
+        first[id(d)] = first_checks(d, view, opts)
+        return first[id(d)] is None
+
+    summary, lifted = instances.prepare(detections, views, scene, opts.instances, worth)
+    kept, dropped = apply_filters(detections, views, opts, first)
     found, assigned = instances.assign(kept, scene, opts.instances, lifted, instances.read_segments(env))
     if opts.occluded.enabled and opts.instances.min_instance_fraction > 0 and found:
         kept, hidden, found = instances.occluded_by_instance(kept, found, views, lifted,

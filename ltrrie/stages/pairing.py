@@ -149,6 +149,26 @@ def allowed_combos(targets: list, recs: list, key_code: np.ndarray, quality: np.
     return i, j, q, pair
 
 
+def _first_by(idx: np.ndarray, keys: tuple) -> int:
+    """The first of ``idx`` in the order of ``keys`` (each maps indices to values, the first key the primary one),
+    then of ``idx`` itself: what ``idx[np.lexsort(...)[0]]`` picks, without sorting every combination for each
+    pick. Each key keeps only the indices at its smallest value (NaN last, as in numpy's sort; -0.0 == 0.0 in both),
+    so the later keys are read for a few ties only."""
+    for key in keys:
+        if len(idx) == 1:
+            break
+        v = key(idx)
+        if v.dtype.kind == "f":
+            nan = np.isnan(v)
+            if nan.all():
+                continue  # all equal to numpy's sort
+            low = np.min(v[~nan]) if nan.any() else np.min(v)
+        else:
+            low = np.min(v)
+        idx = idx[v == low]
+    return int(idx[0])
+
+
 def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection], opts: PairOptions,
                seed: int, instance_boxes: Optional[dict] = None, units_per_metre: float = 1.0) -> list[Pair]:
     """Pick up to ``opts.per_env`` pairs of one environment (deterministic for the same inputs and seed);
@@ -201,11 +221,12 @@ def make_pairs(scene: Scene, views: dict[str, View], candidates: list[Detection]
     inst_use, img_use = np.zeros(n_inst, int), np.zeros(n_img, int)
     alive = np.ones(len(i), dtype=bool)
     chosen: list[int] = []
+    # the order of the picks (module doc), each key read at the combinations' indices (the use counts as they are)
+    pick_order = (lambda c: tc_use[tc[c]] + rc_use[rc[c]], lambda c: inst_use[t_inst[c]] + inst_use[r_inst[c]],
+                  lambda c: img_use[t_img[c]] + img_use[r_img[c]], lambda c: commonness[c], lambda c: -quality[c],
+                  lambda c: tie[c])
     while len(chosen) < opts.per_env and alive.any():
-        idx = np.nonzero(alive)[0]
-        order = np.lexsort((tie[idx], -quality[idx], commonness[idx], img_use[t_img[idx]] + img_use[r_img[idx]],
-                            inst_use[t_inst[idx]] + inst_use[r_inst[idx]], tc_use[tc[idx]] + rc_use[rc[idx]]))
-        k = int(idx[order[0]])
+        k = _first_by(np.nonzero(alive)[0], pick_order)
         chosen.append(k)
         tc_use[tc[k]] += 1
         rc_use[rc[k]] += 1

@@ -1,7 +1,14 @@
-"""Compiled per-view kernels of the ``semantic`` detector (numba, serial, cached on disk next to this file).
+"""Compiled per-view kernels of the ``semantic`` detector and of the filter stage's artifact check (numba, serial,
+cached on disk next to this file).
 
 ``instance_stats``: one pass over a view's id image gives every labelled instance's pixel count and tight box (what
 ``np.bincount`` plus ``ndimage.find_objects`` gave, without a pass per label).
+
+``faces_by_instance`` and ``local_faces``: what ``InstanceMeshes`` made with numpy sorts (a stable argsort of the
+scene's per-face instance ids, ``np.unique`` with its inverse per instance), by counting and marking: the same
+arrays.
+
+``region_pits``: the filter stage's count of depth pits in a box's region, one pass.
 
 ``classify_samples``: the mesh visible-fraction method casts one ray per sample of a regular pixel grid against an
 instance's own triangles and counts the hits. Most samples are decided without a ray: the kernel projects each
@@ -62,10 +69,22 @@ def classify_samples(V, F, vstart, fstart, x0, y0, stride, ncols, nrows, off, Ri
     caller). Camera: world-to-camera rotation ``Rinv``, centre ``org`` (the rays' float32 origin), pinhole fx, fy,
     cx, cy. Out: the sure hits' count, whether one lies outside the W x H image, the fallback flag, and the unsure
     samples' local indices (``unsure[off[i]:off[i] + n_unsure[i]]``)."""
+    classify_spans(V, F, vstart[:-1], vstart[1:], fstart[:-1], fstart[1:], x0, y0, stride, ncols, nrows, off, Rinv,
+                   org, fx, fy, cx, cy, W, H, state, n_sure, sure_outside, fallback, unsure, n_unsure)
+
+
+@njit(cache=True, nogil=True)
+def classify_spans(V, F, vstart, vend, fstart, fend, x0, y0, stride, ncols, nrows, off, Rinv, org, fx, fy, cx, cy,
+                   W, H, state, n_sure, sure_outside, fallback, unsure, n_unsure):  # pragma: no cover - compiled
+    """:func:`classify_samples` with instance i's vertices ``V[vstart[i]:vend[i]]`` and faces
+    ``F[fstart[i]:fend[i]]`` given by both ends, so that the instances can be read where
+    :class:`~ltrrie.stages.detect.visibility.InstanceMeshes` keeps them (no copy of a view's instances into one
+    array). A triangle whose samples (those within its margin) are all sure hits already is passed over: a sample's
+    state only ever rises (sure miss, unsure, sure hit), so such a triangle would change none."""
     f = max(fx, fy)
     nv_max = 0
     for i in range(x0.shape[0]):
-        nv_max = max(nv_max, vstart[i + 1] - vstart[i])
+        nv_max = max(nv_max, vend[i] - vstart[i])
     pu_all = np.empty(nv_max)
     pv_all = np.empty(nv_max)
     z_all = np.empty(nv_max)
@@ -83,7 +102,7 @@ def classify_samples(V, F, vstart, fstart, x0, y0, stride, ncols, nrows, off, Ri
         gx0 = x0[i]
         gy0 = y0[i]
         vs = vstart[i]
-        for a in range(vstart[i + 1] - vs):
+        for a in range(vend[i] - vs):
             px = V[vs + a, 0] - org[0]
             py = V[vs + a, 1] - org[1]
             pz = V[vs + a, 2] - org[2]
@@ -99,7 +118,7 @@ def classify_samples(V, F, vstart, fstart, x0, y0, stride, ncols, nrows, off, Ri
                 pu_all[a] = 0.0
                 pv_all[a] = 0.0
         bad = False
-        for fi in range(fstart[i], fstart[i + 1]):
+        for fi in range(fstart[i], fend[i]):
             zmin = np.inf
             zmax = -np.inf
             rmax = 0.0
@@ -131,6 +150,16 @@ def classify_samples(V, F, vstart, fstart, x0, y0, stride, ncols, nrows, off, Ri
             k1_ = min(nr - 1, int(math.floor((vmax + eb - 0.5 - gy0) / st)))
             if k1_ < k0:
                 continue
+            covered = True
+            for kr in range(k0, k1_ + 1):
+                for s in range(o + kr * nc + j0, o + kr * nc + j1 + 1):
+                    if state[s] != SURE_HIT:
+                        covered = False
+                        break
+                if not covered:
+                    break
+            if covered:
+                continue  # every sample it could change is a sure hit already
             lmax = 0.0
             for k in range(3):
                 k1 = (k + 1) % 3
@@ -190,3 +219,96 @@ def classify_samples(V, F, vstart, fstart, x0, y0, stride, ncols, nrows, off, Ri
         n_sure[i] = cnt
         sure_outside[i] = out
         n_unsure[i] = nu
+
+
+@njit(cache=True, nogil=True)
+def faces_by_instance(face_instance, max_id):  # pragma: no cover - compiled
+    """The faces of each instance id 1..``max_id`` in face order: ``order[starts[i]:starts[i + 1]]`` are the faces
+    of id i (what ``np.argsort(face_instance, kind="stable")`` lists for that id); ids <= 0 are left out."""
+    starts = np.zeros(max_id + 2, dtype=np.int64)
+    for f in range(face_instance.shape[0]):
+        v = face_instance[f]
+        if v > 0:
+            starts[v + 1] += 1
+    for i in range(1, max_id + 2):
+        starts[i] += starts[i - 1]
+    order = np.empty(starts[max_id + 1], dtype=np.int64)
+    pos = starts[:-1].copy()
+    for f in range(face_instance.shape[0]):
+        v = face_instance[f]
+        if v > 0:
+            order[pos[v]] = f
+            pos[v] += 1
+    return order, starts
+
+
+@njit(cache=True, nogil=True)
+def local_faces(faces, order, mark):  # pragma: no cover - compiled
+    """The vertices used by the faces ``faces[order]`` (sorted) and those faces as indices into them: what
+    ``np.unique(faces[order].ravel(), return_inverse=True)`` gives, reshaped to (-1, 3). ``mark``: -1 for every
+    vertex of ``faces`` (scratch, left so)."""
+    m = order.shape[0]
+    used = np.empty(3 * m, dtype=np.int64)
+    n = 0
+    for i in range(m):
+        for k in range(3):
+            v = faces[order[i], k]
+            if mark[v] < 0:
+                mark[v] = 0
+                used[n] = v
+                n += 1
+    used = np.sort(used[:n])
+    for r in range(n):
+        mark[used[r]] = r
+    local = np.empty((m, 3), dtype=np.int64)
+    for i in range(m):
+        for k in range(3):
+            local[i, k] = mark[faces[order[i], k]]
+    for r in range(n):
+        mark[used[r]] = -1
+    return used, local
+
+
+@njit(cache=True, nogil=True)
+def region_pits(metres, x0, y0, x1, y1, k, far):  # pragma: no cover - compiled
+    """The filter stage's artifact check (:class:`ltrrie.stages.filters.DepthWindows`): how many pixels of the
+    region [x0, x1) x [y0, y1) of ``metres`` (float32) are pits, i.e. farther than ``far`` (float32) times both
+    neighbours ``k`` pixels away on one axis, both with depth. Pixel for pixel numpy's float32 comparisons, without
+    its temporaries."""
+    H, W = metres.shape
+    vert = H > 2 * k
+    horz = W > 2 * k
+    n = 0
+    for y in range(y0, y1):
+        rows = vert and k <= y < H - k
+        for x in range(x0, x1):
+            mid = metres[y, x]
+            if rows and _pit(metres[y - k, x], mid, metres[y + k, x], far):
+                n += 1
+            elif horz and k <= x < W - k and _pit(metres[y, x - k], mid, metres[y, x + k], far):
+                n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def region_pits_mm(mm, lut, x0, y0, x1, y1, k, far):  # pragma: no cover - compiled
+    """:func:`region_pits` of uint16 millimetres ``mm``, each read as its float32 metres ``lut[mm]``."""
+    H, W = mm.shape
+    vert = H > 2 * k
+    horz = W > 2 * k
+    n = 0
+    for y in range(y0, y1):
+        rows = vert and k <= y < H - k
+        for x in range(x0, x1):
+            mid = lut[mm[y, x]]
+            if rows and _pit(lut[mm[y - k, x]], mid, lut[mm[y + k, x]], far):
+                n += 1
+            elif horz and k <= x < W - k and _pit(lut[mm[y, x - k]], mid, lut[mm[y, x + k]], far):
+                n += 1
+    return n
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pit(lo, mid, hi, far):  # pragma: no cover - compiled
+    """numpy's ``(lo > 0) & (hi > 0) & (mid > far * np.maximum(lo, hi))`` for one pixel (float32 throughout)."""
+    return lo > 0 and hi > 0 and mid > far * max(lo, hi)

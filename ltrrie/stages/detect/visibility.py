@@ -170,12 +170,31 @@ class InstanceMeshes:
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_instance: np.ndarray):
         self.vertices = np.asarray(vertices, dtype=np.float32)
         self.faces = np.asarray(faces)
-        order = np.argsort(face_instance, kind="stable")
-        ids, starts = np.unique(face_instance[order], return_index=True)
-        ends = np.append(starts[1:], len(order))
-        self._faces_of = {int(i): order[s:e] for i, s, e in zip(ids, starts, ends) if i > 0}
+        face_instance = np.asarray(face_instance)
+        top = int(face_instance.max()) if len(face_instance) else 0
+        if face_instance.dtype.kind in "iu" and top <= 4 * len(face_instance) + (1 << 20):
+            from ltrrie.stages.detect.kernels import faces_by_instance
+
+            # ids 1..top counted into place: the faces of each id in face order, as the stable sort lists them
+            order, starts = faces_by_instance(face_instance.astype(np.int64, copy=False), max(top, 0))
+            ids = np.nonzero(starts[2:] > starts[1:-1])[0] + 1
+            self._faces_of = {int(i): order[starts[i]:starts[i + 1]] for i in ids}
+        else:  # ids too large to count into place (or not integers): sorted
+            order = np.argsort(face_instance, kind="stable")
+            ids, starts = np.unique(face_instance[order], return_index=True)
+            ends = np.append(starts[1:], len(order))
+            self._faces_of = {int(i): order[s:e] for i, s, e in zip(ids, starts, ends) if i > 0}
         self._casters: dict = {}
-        self._local: dict = {}
+        # the instances' own vertices (float64) and faces (indices into them) once asked for, one after another in
+        # two growing arrays (a view's instances are read from there by the kernel, not copied together)
+        self._span: dict = {}  # instance id -> (first vertex, end, first face, end) in the arrays below
+        # room for every face from the start (the instances' faces are disjoint) and about as many vertices as the
+        # mesh has (an instance's vertices are its own but for those shared with a neighbour): untouched memory
+        # costs nothing, and growing the arrays would copy them
+        self._pool_v = np.empty((len(self.vertices) + 1024, 3), dtype=np.float64)
+        self._pool_f = np.empty((len(self.faces), 3), dtype=np.int64)
+        self._nv = self._nf = 0
+        self._mark: Optional[np.ndarray] = None
 
     @classmethod
     def from_loaded_scene(cls, loaded) -> Optional["InstanceMeshes"]:
@@ -195,10 +214,9 @@ class InstanceMeshes:
         if iid not in self._casters:
             from ltrrie.geometry.raycast import Caster
 
-            faces = self.faces[self._faces_of[iid]]
-            used, inverse = np.unique(faces.ravel(), return_inverse=True)
+            lv, lf = self.local_mesh(iid)
             caster = Caster(nthreads=1)
-            caster.add(self.vertices[used], inverse.reshape(-1, 3))
+            caster.add(lv, lf)  # as float32 (the vertices' own values) and uint32
             self._casters[iid] = caster
         return self._casters[iid]
 
@@ -225,18 +243,32 @@ class InstanceMeshes:
         truncated = bool((hit & ~inside).any() or (limited and hit.any()))
         return Visibility(min(1.0, visible_px / total), truncated, "mesh", total)
 
+    def _place(self, instance_id: int) -> tuple[int, int, int, int]:
+        """Where the instance's own vertices and faces are in the growing arrays (put there on first use)."""
+        iid = int(instance_id)
+        span = self._span.get(iid)
+        if span is None:
+            from ltrrie.stages.detect.kernels import local_faces
+
+            if self._mark is None:
+                self._mark = np.full(len(self.vertices), -1, dtype=np.int64)
+            used, local = local_faces(self.faces, self._faces_of[iid], self._mark)
+            nv, nf = self._nv + len(used), self._nf + len(local)
+            if nv > len(self._pool_v):
+                self._pool_v = _grown(self._pool_v, nv, self._nv)
+            if nf > len(self._pool_f):
+                self._pool_f = _grown(self._pool_f, nf, self._nf)
+            self._pool_v[self._nv:nv] = self.vertices[used]
+            self._pool_f[self._nf:nf] = local
+            span = self._span[iid] = (self._nv, nv, self._nf, nf)
+            self._nv, self._nf = nv, nf
+        return span
 
     def local_mesh(self, instance_id: int) -> tuple[np.ndarray, np.ndarray]:
         """The instance's own vertices (float64 values of the float32 ones its ray caster gets) and its faces as
-        indices into them (int64)."""
-        iid = int(instance_id)
-        got = self._local.get(iid)
-        if got is None:
-            faces = self.faces[self._faces_of[iid]]
-            used, inverse = np.unique(faces.ravel(), return_inverse=True)
-            got = (self.vertices[used].astype(np.float64), inverse.reshape(-1, 3).astype(np.int64))
-            self._local[iid] = got
-        return got
+        indices into them (int64): the sorted vertices its faces use, as ``np.unique`` with its inverse gives."""
+        vs, ve, fs, fe = self._place(instance_id)
+        return self._pool_v[vs:ve], self._pool_f[fs:fe]
 
     def visibilities(self, instance_ids, aabbs, view, visible_px, max_rays: int = 10000,
                      near: float = 0.01) -> list[Visibility]:
@@ -258,43 +290,49 @@ class InstanceMeshes:
         with np.errstate(divide="ignore", invalid="ignore"):
             uv_all = np.stack([intr.fx * cam[..., 0] / z + intr.cx, intr.fy * cam[..., 1] / z + intr.cy], axis=-1)
         out: list = [None] * n
-        todo = []  # (i, uv, window, limited, weight, ncols, nrows)
+        # pixel_window and the sample grid's stride and size of every box at once (the same arithmetic: floor / ceil
+        # of the corners' extremes, the stride from the window's area); the boxes the near plane cuts one at a time
         wx0, wy0, wx1, wy1 = extended_window(W, H)
-        for i in range(n):
-            if cut[i]:
-                uv, _ = box_projection(aabbs[i], view, near)
-                if uv is None:
-                    out[i] = Visibility(None, None, None)
-                    continue
-            else:
-                uv = uv_all[i]
-            (x0, y0, x1, y1), limited = pixel_window(uv, W, H)
-            if x1 <= x0 or y1 <= y0:
+        front = np.nonzero(~cut)[0]
+        win = np.zeros((n, 4), dtype=np.int64)
+        limited = np.zeros(n, dtype=bool)
+        if len(front):
+            uvf = uv_all[front]
+            lo = np.floor(uvf.min(axis=1)).astype(np.int64)
+            hi = np.ceil(uvf.max(axis=1)).astype(np.int64)
+            limited[front] = (lo[:, 0] < wx0) | (lo[:, 1] < wy0) | (hi[:, 0] > wx1) | (hi[:, 1] > wy1)
+            win[front] = np.stack([np.maximum(lo[:, 0], wx0), np.maximum(lo[:, 1], wy0), np.minimum(hi[:, 0], wx1),
+                                   np.minimum(hi[:, 1], wy1)], axis=1)
+        uvs: dict = {}  # the projections of the cut boxes (clipped at the near plane)
+        for i in np.nonzero(cut)[0].tolist():
+            uv, _ = box_projection(aabbs[i], view, near)
+            if uv is None:
                 out[i] = Visibility(None, None, None)
+                win[i] = 0  # no window: passed over below
                 continue
-            stride = max(1, int(math.ceil(math.sqrt((x1 - x0) * (y1 - y0) / max(1, max_rays)))))
-            ncols, nrows = len(range(x0, x1, stride)), len(range(y0, y1, stride))
-            if ncols < 2:  # numpy's product of a one-column grid takes another path: keep it
-                out[i] = self.visibility(instance_ids[i], aabbs[i], view, visible_px[i], max_rays, near)
-                continue
-            todo.append((i, uv, x0, y0, stride, ncols, nrows, limited))
-        if not todo:
+            uvs[i] = uv
+            (x0, y0, x1, y1), limited[i] = pixel_window(uv, W, H)
+            win[i] = (x0, y0, x1, y1)
+        x0, y0, x1, y1 = win.T
+        ok = (x1 > x0) & (y1 > y0)
+        area = np.where(ok, (x1 - x0) * (y1 - y0), 0)
+        stride = np.maximum(1, np.ceil(np.sqrt(area / max(1, max_rays))).astype(np.int64))
+        ncols = np.where(ok, (x1 - x0 + stride - 1) // stride, 0)
+        nrows = np.where(ok, (y1 - y0 + stride - 1) // stride, 0)
+        for i in np.nonzero(~ok)[0].tolist():
+            if out[i] is None:
+                out[i] = Visibility(None, None, None)
+        for i in np.nonzero(ok & (ncols < 2))[0].tolist():
+            # numpy's product of a one-column grid takes another path: keep it
+            out[i] = self.visibility(instance_ids[i], aabbs[i], view, visible_px[i], max_rays, near)
+        sel = np.nonzero(ok & (ncols >= 2))[0]
+        if not len(sel):
             return out
-        from ltrrie.stages.detect.kernels import classify_samples
+        from ltrrie.stages.detect.kernels import classify_spans
 
-        m = len(todo)
-        local = [self.local_mesh(instance_ids[t[0]]) for t in todo]
-        verts = np.concatenate([lv for lv, _ in local]) if m > 1 else local[0][0]
-        faces = np.concatenate([lf for _, lf in local]) if m > 1 else local[0][1]
-        vstart = np.zeros(m + 1, dtype=np.int64)
-        np.cumsum([len(lv) for lv, _ in local], out=vstart[1:])
-        fstart = np.zeros(m + 1, dtype=np.int64)
-        np.cumsum([len(lf) for _, lf in local], out=fstart[1:])
-        gx0 = np.array([t[2] for t in todo], dtype=np.int64)
-        gy0 = np.array([t[3] for t in todo], dtype=np.int64)
-        st = np.array([t[4] for t in todo], dtype=np.int64)
-        nc = np.array([t[5] for t in todo], dtype=np.int64)
-        nr = np.array([t[6] for t in todo], dtype=np.int64)
+        m = len(sel)
+        spans = np.array([self._place(instance_ids[i]) for i in sel.tolist()], dtype=np.int64).reshape(m, 4)
+        gx0, gy0, st, nc, nr = (np.ascontiguousarray(a[sel]) for a in (x0, y0, stride, ncols, nrows))
         sizes = nc * nr
         off = np.zeros(m, dtype=np.int64)
         np.cumsum(sizes[:-1], out=off[1:])
@@ -306,10 +344,11 @@ class InstanceMeshes:
         sure_out = np.empty(m, dtype=np.bool_)
         fallback = np.empty(m, dtype=np.bool_)
         org32 = T[:3, 3].astype(np.float32)
-        classify_samples(verts, faces, vstart, fstart, gx0, gy0, st, nc, nr, off,
-                         np.ascontiguousarray(w2c[:3, :3]), org32.astype(np.float64), float(intr.fx),
-                         float(intr.fy), float(intr.cx), float(intr.cy), W, H, state, n_sure, sure_out, fallback,
-                         unsure, n_unsure)
+        classify_spans(self._pool_v, self._pool_f, np.ascontiguousarray(spans[:, 0]),
+                       np.ascontiguousarray(spans[:, 1]), np.ascontiguousarray(spans[:, 2]),
+                       np.ascontiguousarray(spans[:, 3]), gx0, gy0, st, nc, nr, off,
+                       np.ascontiguousarray(w2c[:3, :3]), org32.astype(np.float64), float(intr.fx), float(intr.fy),
+                       float(intr.cx), float(intr.cy), W, H, state, n_sure, sure_out, fallback, unsure, n_unsure)
         # the unsure samples of all instances: their rays, computed as visibility() computes them
         parts = [unsure[off[k]:off[k] + n_unsure[k]] for k in range(m) if not fallback[k]]
         idx = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
@@ -324,8 +363,12 @@ class InstanceMeshes:
                 d = np.concatenate([d, d])
             d = (d @ T[:3, :3].T)[:k_all]
             inside = (cc >= 0) & (cc < W) & (rr >= 0) & (rr < H)
+            rays = np.empty((k_all, 6), dtype=np.float32)
+            rays[:, :3] = org32
+            rays[:, 3:] = d
+            hit = np.empty(k_all, dtype=bool)
         start = 0
-        for k, (i, uv, x0, y0, stride, ncols, nrows, limited) in enumerate(todo):
+        for k, i in enumerate(sel.tolist()):
             if fallback[k]:
                 out[i] = self.visibility(instance_ids[i], aabbs[i], view, visible_px[i], max_rays, near)
                 continue
@@ -333,20 +376,38 @@ class InstanceMeshes:
             hits = int(n_sure[k])
             hit_out = bool(sure_out[k])
             if ku:
-                rays = np.empty((ku, 6), dtype=np.float32)
-                rays[:, :3] = org32
-                rays[:, 3:] = d[start:start + ku]
-                hit = np.isfinite(self.caster(instance_ids[i]).cast_rays(rays)["t_hit"].numpy())
-                hits += int(hit.sum())
-                hit_out = hit_out or bool((hit & ~inside[start:start + ku]).any())
+                h = hit[start:start + ku]
+                h[:] = _occluded(self.caster(instance_ids[i]), rays[start:start + ku])
+                hits += int(np.count_nonzero(h))
+                hit_out = hit_out or bool((h & ~inside[start:start + ku]).any())
                 start += ku
-            total = float(hits) * float(stride * stride)
+            s_k = int(st[k])
+            total = float(hits) * float(s_k * s_k)
             if total <= 0:
+                uv = uvs[i] if i in uvs else uv_all[i]
                 out[i] = Visibility(None, bool(cut[i] or outside_image(uv, W, H)), None)
                 continue
-            truncated = bool(hit_out or (limited and hits > 0))
+            truncated = bool(hit_out or (limited[i] and hits > 0))
             out[i] = Visibility(min(1.0, visible_px[i] / total), truncated, "mesh", total)
         return out
+
+
+def _occluded(caster, rays: np.ndarray) -> np.ndarray:
+    """Whether each ray (float32 (N, 6), C order) hits the caster's triangles at all: Embree's occlusion query,
+    which runs the same triangle test as the closest-hit query that ``isfinite(cast_rays(...)["t_hit"])`` asks
+    (the same rays: the same hits) but stops at any hit and returns one array instead of five (a third of the time
+    of a view's few rays per instance)."""
+    import open3d as o3d
+
+    return caster.scene.test_occlusions(o3d.core.Tensor.from_numpy(rays), nthreads=caster.nthreads).numpy() != 0
+
+
+def _grown(a: np.ndarray, need: int, used: int) -> np.ndarray:
+    """``a`` with room for ``need`` rows at least (twice its size, not to copy it at every instance), its first
+    ``used`` rows kept."""
+    out = np.empty((max(need, 2 * len(a), 1024),) + a.shape[1:], dtype=a.dtype)
+    out[:used] = a[:used]
+    return out
 
 
 def face_instances(semantic) -> Optional[np.ndarray]:
