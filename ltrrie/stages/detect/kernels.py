@@ -17,8 +17,9 @@ when its pixel centre lies inside the projected triangle by more than a margin, 
 every triangle by more than that margin; only the samples within the margin of some edge are left for the ray
 caster. The margin covers the float32 rounding of the rays and of Embree's intersection test many times over (it
 grows with the triangle's distance-to-depth ratio, i.e. for obliquely seen and off-axis triangles), so the counts
-are those of casting every ray. A triangle that reaches the camera plane makes the kernel give up on the instance
-(``fallback``): the caller casts every ray as before.
+are those of casting every ray. A triangle that reaches the camera plane (its projection unbounded) leaves no sample
+a sure miss: every sample but the other triangles' sure hits goes to the ray caster (``classify_samples`` gives up
+on such an instance instead, ``fallback``: its caller casts every ray).
 """
 from __future__ import annotations
 
@@ -70,17 +71,20 @@ def classify_samples(V, F, vstart, fstart, x0, y0, stride, ncols, nrows, off, Ri
     cx, cy. Out: the sure hits' count, whether one lies outside the W x H image, the fallback flag, and the unsure
     samples' local indices (``unsure[off[i]:off[i] + n_unsure[i]]``)."""
     classify_spans(V, F, vstart[:-1], vstart[1:], fstart[:-1], fstart[1:], x0, y0, stride, ncols, nrows, off, Rinv,
-                   org, fx, fy, cx, cy, W, H, state, n_sure, sure_outside, fallback, unsure, n_unsure)
+                   org, fx, fy, cx, cy, W, H, state, n_sure, sure_outside, fallback, unsure, n_unsure, True)
 
 
 @njit(cache=True, nogil=True)
 def classify_spans(V, F, vstart, vend, fstart, fend, x0, y0, stride, ncols, nrows, off, Rinv, org, fx, fy, cx, cy,
-                   W, H, state, n_sure, sure_outside, fallback, unsure, n_unsure):  # pragma: no cover - compiled
+                   W, H, state, n_sure, sure_outside, fallback, unsure, n_unsure,
+                   give_up):  # pragma: no cover - compiled
     """:func:`classify_samples` with instance i's vertices ``V[vstart[i]:vend[i]]`` and faces
     ``F[fstart[i]:fend[i]]`` given by both ends, so that the instances can be read where
     :class:`~ltrrie.stages.detect.visibility.InstanceMeshes` keeps them (no copy of a view's instances into one
     array). A triangle whose samples (those within its margin) are all sure hits already is passed over: a sample's
-    state only ever rises (sure miss, unsure, sure hit), so such a triangle would change none."""
+    state only ever rises (sure miss, unsure, sure hit), so such a triangle would change none. ``give_up`` False:
+    a triangle reaching the camera plane does not make the instance a fallback; as its projection may cover any
+    sample, none is a sure miss then (every sample but the other triangles' sure hits is unsure, for the rays)."""
     f = max(fx, fy)
     nv_max = 0
     for i in range(x0.shape[0]):
@@ -118,6 +122,7 @@ def classify_spans(V, F, vstart, vend, fstart, fend, x0, y0, stride, ncols, nrow
                 pu_all[a] = 0.0
                 pv_all[a] = 0.0
         bad = False
+        unbounded = False
         for fi in range(fstart[i], fend[i]):
             zmin = np.inf
             zmax = -np.inf
@@ -132,9 +137,12 @@ def classify_spans(V, F, vstart, vend, fstart, fend, x0, y0, stride, ncols, nrow
             zeps = 1e-3 + 1e-4 * rmax
             if zmax < -zeps:
                 continue  # behind the camera: no ray (t >= 0) reaches it
-            if zmin <= zeps:
-                bad = True  # reaches the camera plane: its projection is unbounded
-                break
+            if zmin <= zeps:  # reaches the camera plane: its projection is unbounded
+                if give_up:
+                    bad = True
+                    break
+                unbounded = True
+                continue
             q = rmax / zmin
             delta = f * REL_ERR * q * (1.0 + 2.0 * q) + PIX_ERR  # pixels a vertex may be off by
             eb = 2.0 * delta + 0.01
@@ -213,7 +221,7 @@ def classify_spans(V, F, vstart, vend, fstart, fend, x0, y0, stride, ncols, nrow
                         cc = gx0 + jc * st
                         if cc < 0 or cc >= W or rr < 0 or rr >= H:
                             out = True
-                    elif state[s] == UNSURE:
+                    elif state[s] == UNSURE or unbounded:
                         unsure[o + nu] = kr * nc + jc
                         nu += 1
         n_sure[i] = cnt

@@ -344,11 +344,14 @@ class InstanceMeshes:
         sure_out = np.empty(m, dtype=np.bool_)
         fallback = np.empty(m, dtype=np.bool_)
         org32 = T[:3, 3].astype(np.float32)
+        # give_up False: an instance reaching the camera plane keeps its other triangles' sure hits, the rest of its
+        # samples are cast (fallback stays False; visibility() would cast every one)
         classify_spans(self._pool_v, self._pool_f, np.ascontiguousarray(spans[:, 0]),
                        np.ascontiguousarray(spans[:, 1]), np.ascontiguousarray(spans[:, 2]),
                        np.ascontiguousarray(spans[:, 3]), gx0, gy0, st, nc, nr, off,
                        np.ascontiguousarray(w2c[:3, :3]), org32.astype(np.float64), float(intr.fx), float(intr.fy),
-                       float(intr.cx), float(intr.cy), W, H, state, n_sure, sure_out, fallback, unsure, n_unsure)
+                       float(intr.cx), float(intr.cy), W, H, state, n_sure, sure_out, fallback, unsure, n_unsure,
+                       False)
         # the unsure samples of all instances: their rays, computed as visibility() computes them
         parts = [unsure[off[k]:off[k] + n_unsure[k]] for k in range(m) if not fallback[k]]
         idx = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
