@@ -45,3 +45,51 @@ def test_view_files_are_synced_once_before_views_jsonl(tmp_path, monkeypatch):
     assert counts["views"] == 3 * len(cams) and n_files == 3 * counts["views"]
     views_written = events.index(("write", layout.VIEWS))
     assert events[:views_written] == [("sync", n_files)]  # no per-file fsync; one sync of every file, then the record
+
+
+def test_rendering_and_writing_take_turns(tmp_path, monkeypatch):
+    """The writers encode a batch of 4 * write_threads views while the renderer waits, and the renderer renders
+    the next batch while the writers wait: no file is written during a ray cast, and no more than a batch of
+    rendered views is held."""
+    import threading
+    import time
+
+    from ltrrie.stages.render import raycast, stage
+
+    build = tmp_path / "build"
+    cams = [rooms.Camera((0.2 * k - 1.0, 0.1 * k - 0.5, 1.0), 20.0 * k) for k in range(4)]
+    env = rooms.write_env(build, "synth-turns", cameras=cams, width=CAMERA.width, height=CAMERA.height,
+                          hfov_deg=CAMERA.hfov_deg).env_dir
+    write_jsonl(env / layout.VIEWPOINTS, [Viewpoint(viewpoint_id=f"vp{k}", env_id="synth-turns", floor_index=0,
+                                                    position=list(c.position), floor_height=0.0, yaw_deg=c.yaw_deg)
+                                          for k, c in enumerate(cams)])
+    write_recorded(env, CAMERA)
+    log = []  # (kind, start, end)
+    lock = threading.Lock()
+    real_render, real_finish = raycast.RaycastBackend.render, stage._finish
+
+    def render(self, *a, **k):
+        t = time.perf_counter()
+        out = real_render(self, *a, **k)
+        with lock:
+            log.append(("render", t, time.perf_counter()))
+        return out
+
+    def finish(*a, **k):
+        t = time.perf_counter()
+        out = real_finish(*a, **k)
+        with lock:
+            log.append(("write", t, time.perf_counter()))
+        return out
+
+    monkeypatch.setattr(raycast.RaycastBackend, "render", render)
+    monkeypatch.setattr(stage, "_finish", finish)
+    counts = stage.render_env(build, "synth-turns", stage.RenderOptions(backend="raycast", write_threads=1))
+    renders = [e for e in log if e[0] == "render"]
+    writes = [e for e in log if e[0] == "write"]
+    assert counts["views"] == len(renders) == len(writes) == 12
+    for _, a0, a1 in renders:
+        assert not any(b0 < a1 and a0 < b1 for _, b0, b1 in writes)  # no write while a view renders
+    # batches of 4 (write_threads 1): views 1-4 rendered, then written, then 5-8, ...
+    order = [kind for kind, t0, _ in sorted(log, key=lambda e: e[1])]
+    assert order == (["render"] * 4 + ["write"] * 4) * 3

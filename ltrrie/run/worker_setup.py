@@ -11,6 +11,10 @@
   (its 168 MB texture buffer: 1.9 ms per MB first touched, against 0.37 ms per MB in 4 KiB pages) and about 0.5 s
   of the render stage, with the renderer's views/s unchanged. ``NUMPY_MADVISE_HUGEPAGE=1`` in the environment keeps
   numpy's default.
+- The objects made so far (the imported modules: about 167k of them) frozen out of the garbage collector
+  (``gc.freeze``), so each full collection in a worker stops walking them: it cost 60-70 ms, and landed inside
+  whichever stage was running (70 ms of one filter stage's 0.18 s). In the forkserver this is also what CPython's
+  documentation advises before forking (the children's first collections then leave those pages shared).
 """
 from __future__ import annotations
 
@@ -31,3 +35,7 @@ if "NUMPY_MADVISE_HUGEPAGE" not in os.environ:
         (getattr(np, "_core", None) or np.core).multiarray._set_madvise_hugepage(False)  # numpy 1.x: np.core
     except (AttributeError, ImportError):  # pragma: no cover - a numpy without the switch
         pass
+
+import gc  # noqa: E402 - last: the objects of every import above (and of the forkserver's earlier preloads)
+
+gc.freeze()

@@ -7,14 +7,13 @@ instance id; the ``_c`` view is the one looking at it. The camera is the one the
 (``camera.json``, :mod:`ltrrie.core.camera`); the pose (height above the floor, pitch) is the viewpoint's. A renderer
 that plans its own views (``plans_views``: ``skybox``, the discretized views of MP3D panoramas with the simulator's
 camera, :mod:`ltrrie.stages.render.skybox`) gets the viewpoints instead. The scene is loaded and the backend built
-once per environment; files are encoded and written on a small pool of low-priority threads while the next view
-renders, and made durable together (one ``syncfs``) before ``views.jsonl`` records them.
+once per environment; files are encoded and written on a small pool of threads, a batch of views at a time while
+the renderer waits, and made durable together (one ``syncfs``) before ``views.jsonl`` records them.
 """
 from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Iterator, Literal, Optional
 
@@ -130,9 +129,8 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
     t_load = time.perf_counter() - t0
     records: list[View] = []
     no_hit = 0
-    pending: deque = deque()
     with RENDERERS.create(opts.backend, opts.options, loaded) as backend, \
-            ThreadPoolExecutor(max_workers=opts.write_threads, initializer=_background_thread) as pool:
+            ThreadPoolExecutor(max_workers=opts.write_threads) as pool:
         notes: dict = {}
         if plans_views:  # skybox: each viewpoint's discretized views, not yaw offsets
             planned, notes = backend.plan(viewpoints)
@@ -140,15 +138,16 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
             planned = list(plan_views(viewpoints, opts, camera))
         t1 = time.perf_counter()
         t_setup = t1 - t0 - t_load  # the backend built and the views planned
+        batch: list = []  # rendered views whose files are not written yet
         for view, result in render_views(loaded, planned, opts, backend):
-            while len(pending) >= 4 * opts.write_threads:  # bound the results held in memory
-                records.append(pending.popleft().result())
-            pending.append(pool.submit(_finish, env, view, result, opts.jpeg_quality))
+            batch.append((view, result))
             no_hit += result.no_hit_pixels
+            if len(batch) >= 4 * opts.write_threads:
+                records.extend(_write_batch(pool, env, batch, opts.jpeg_quality))
+                batch = []
             if progress:
                 progress()
-        while pending:
-            records.append(pending.popleft().result())
+        records.extend(_write_batch(pool, env, batch, opts.jpeg_quality))
     # every file written, then all made durable at once (one syncfs), before views.jsonl records them
     sync_files(env, [env / rel for v in records for rel in (v.image, v.depth, v.instances) if rel])
     write_jsonl(env / layout.VIEWS, records)
@@ -183,19 +182,14 @@ def _clear(env, patterns) -> None:
                 p.unlink()
 
 
-def _background_thread() -> None:
-    """A file writer's thread at the lowest priority (nice 19, Linux: per thread): it encodes and writes in the
-    moments the renderer leaves a core free, instead of preempting the ray cast's threads, whose parallel loop then
-    waits for the one preempted (on 2 cores the render stage went 0.80-0.85 -> 0.88-0.91 of the renderer alone's
-    views/s, in one process). When the writers fall behind, the renderer waits for them (the queue is bounded), and
-    then they have the cores."""
-    import os
-    import threading
-
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
-    except (AttributeError, OSError):  # pragma: no cover - not Linux, or not allowed
-        pass
+def _write_batch(pool, env, batch: list, quality: int) -> list:
+    """Encode and write the files of a batch of rendered views on the writer threads, while the renderer waits; the
+    view records, in order. Rendering and writing take turns instead of running at once: a writer running beside
+    the renderer slowed its ray casts and parallel kernels by more than the writer's own CPU (on 2 cores, 22 -> 25
+    ms a view, against 2.8 ms of writing; at nice 19 or 0 alike), and the turns take the renderer back to its
+    speed alone. ``4 * write_threads`` views a batch bounds the results held in memory (about 3 MB a 640x480 view)."""
+    futures = [pool.submit(_finish, env, view, result, quality) for view, result in batch]
+    return [f.result() for f in futures]
 
 
 def _finish(env, view: View, result, quality: int) -> View:
