@@ -12,18 +12,24 @@ from ltrrie.synth import rooms
 CAMERA = Camera(width=160, height=120, hfov_deg=90)
 
 
+def _env(build, env_id: str, cams):
+    """The synthetic box room with a viewpoint at each camera, ready to render."""
+    env = rooms.write_env(build, env_id, cameras=cams, width=CAMERA.width, height=CAMERA.height,
+                          hfov_deg=CAMERA.hfov_deg).env_dir
+    write_jsonl(env / layout.VIEWPOINTS, [Viewpoint(viewpoint_id=f"vp{k}", env_id=env_id, floor_index=0,
+                                                    position=list(c.position), floor_height=0.0, yaw_deg=c.yaw_deg)
+                                          for k, c in enumerate(cams)])
+    write_recorded(env, CAMERA)
+    return env
+
+
 def test_view_files_are_synced_once_before_views_jsonl(tmp_path, monkeypatch):
     from ltrrie.core import io
     from ltrrie.stages.render.stage import RenderOptions, render_env
 
     build = tmp_path / "build"
     cams = rooms.default_cameras()
-    env = rooms.write_env(build, "synth-sync", cameras=cams, width=CAMERA.width, height=CAMERA.height,
-                          hfov_deg=CAMERA.hfov_deg).env_dir
-    write_jsonl(env / layout.VIEWPOINTS, [Viewpoint(viewpoint_id=f"vp{k}", env_id="synth-sync", floor_index=0,
-                                                    position=list(c.position), floor_height=0.0, yaw_deg=c.yaw_deg)
-                                          for k, c in enumerate(cams)])
-    write_recorded(env, CAMERA)
+    env = _env(build, "synth-sync", cams)
     events = []
     real_fsync, real_sync, real_write = os.fsync, io.sync_files, io.write_jsonl
     monkeypatch.setattr(os, "fsync", lambda fd: (events.append("fsync"), real_fsync(fd))[1])
@@ -58,12 +64,7 @@ def test_rendering_and_writing_take_turns(tmp_path, monkeypatch):
 
     build = tmp_path / "build"
     cams = [rooms.Camera((0.2 * k - 1.0, 0.1 * k - 0.5, 1.0), 20.0 * k) for k in range(4)]
-    env = rooms.write_env(build, "synth-turns", cameras=cams, width=CAMERA.width, height=CAMERA.height,
-                          hfov_deg=CAMERA.hfov_deg).env_dir
-    write_jsonl(env / layout.VIEWPOINTS, [Viewpoint(viewpoint_id=f"vp{k}", env_id="synth-turns", floor_index=0,
-                                                    position=list(c.position), floor_height=0.0, yaw_deg=c.yaw_deg)
-                                          for k, c in enumerate(cams)])
-    write_recorded(env, CAMERA)
+    _env(build, "synth-turns", cams)
     log = []  # (kind, start, end)
     lock = threading.Lock()
     real_render, real_finish = raycast.RaycastBackend.render, stage._finish

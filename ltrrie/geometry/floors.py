@@ -13,6 +13,7 @@ from typing import Optional
 
 import numpy as np
 
+from ltrrie.core.arrays import column_bounds, compiled
 from ltrrie.core.records import Floor
 from ltrrie.geometry.raycast import Caster, face_normals_areas, shared_caster
 
@@ -145,7 +146,7 @@ def _upward_faces(v: np.ndarray, f: np.ndarray, normal_z_min: float) -> tuple[np
     numpy's sum starts at 0), without its (faces, 3) temporaries."""
     z = np.empty(len(f), np.float64)
     a = np.empty(len(f), np.float64)
-    n = _compiled(_upward_faces_kernel)(np.ascontiguousarray(v), np.ascontiguousarray(f, dtype=np.int64),
+    n = compiled(_upward_faces_kernel)(np.ascontiguousarray(v), np.ascontiguousarray(f, dtype=np.int64),
                                         float(normal_z_min), z, a)
     return z[:n].copy(), a[:n].copy()
 
@@ -174,18 +175,6 @@ def _upward_faces_kernel(v, f, normal_z_min, z_out, a_out):  # pragma: no cover 
     return n
 
 
-_JIT: dict = {}
-
-
-def _compiled(fn):
-    """``fn`` compiled by numba (cached on disk) at its first use, so importing this module does not import
-    numba."""
-    k = _JIT.get(fn.__name__)
-    if k is None:
-        from numba import njit
-
-        k = _JIT[fn.__name__] = njit(cache=True, nogil=True)(fn)
-    return k
 
 
 def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
@@ -232,28 +221,8 @@ def detect_floors(scene, params: Optional[FloorParams] = None, caster: Optional[
 
 
 def nan_bounds(vertices) -> np.ndarray:
-    """``np.stack([np.nanmin(v, axis=0), np.nanmax(v, axis=0)])`` of (N, 3) vertices, ~10x faster: the minima and
-    maxima of 16 rows at a time, then of those. The same values; nanmin's and nanmax's own where the sign of a zero
-    bound could differ (a column holding both -0.0 and +0.0) or a column is all nan (they warn)."""
-    v = np.asarray(vertices)
-    n = len(v) - len(v) % 16 if v.ndim == 2 else 0
-    if n == 0 or v.dtype.kind != "f" or not v.flags.c_contiguous:
-        return np.stack([np.nanmin(v, axis=0), np.nanmax(v, axis=0)])
-    d = v.shape[1]
-    head = v[:n].reshape(-1, 16 * d)
-    lo = np.fmin.reduce(np.fmin.reduce(head, axis=0).reshape(16, d), axis=0)
-    hi = np.fmax.reduce(np.fmax.reduce(head, axis=0).reshape(16, d), axis=0)
-    if n < len(v):
-        lo = np.fmin(lo, np.fmin.reduce(v[n:], axis=0))
-        hi = np.fmax(hi, np.fmax.reduce(v[n:], axis=0))
-    out = np.stack([lo, hi])
-    if np.isnan(out).any():
-        return np.stack([np.nanmin(v, axis=0), np.nanmax(v, axis=0)])
-    for k in np.flatnonzero((out == 0).any(axis=0)):
-        signs = np.signbit(v[:, k][v[:, k] == 0])
-        if signs.any() and not signs.all():
-            return np.stack([np.nanmin(v, axis=0), np.nanmax(v, axis=0)])
-    return out
+    """``np.stack([np.nanmin(v, axis=0), np.nanmax(v, axis=0)])`` of (N, 3) vertices (:func:`column_bounds`)."""
+    return column_bounds(vertices, ignore_nan=True)
 
 
 def _with_bands(heights, areas, bounds, source: str, bands=None, labels=None) -> list[Floor]:

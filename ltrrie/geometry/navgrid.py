@@ -21,6 +21,7 @@ from typing import Optional
 
 import numpy as np
 
+from ltrrie.core.arrays import compiled
 from ltrrie.core.records import Floor
 from ltrrie.geometry.floors import FloorParams, floor_map, nan_bounds
 from ltrrie.geometry.raycast import Caster, shared_caster
@@ -90,7 +91,7 @@ def occupancy(vertices, faces, origin, shape, resolution: float, z_lo: float, z_
     occ = np.zeros(shape, dtype=bool)
     if len(f) == 0:
         return occ
-    _compiled(_occupancy_kernel)(np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(f, dtype=np.int64),
+    compiled(_occupancy_kernel)(np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(f, dtype=np.int64),
                                  float(origin[0]), float(origin[1]), float(resolution), float(resolution) / 2.0,
                                  float(z_lo), float(z_hi), occ)
     return occ
@@ -134,18 +135,6 @@ def _occupancy_kernel(v, f, ox, oy, res, step, z_lo, z_hi, occ):  # pragma: no c
                     occ[int(row), int(col)] = True
 
 
-_JIT: dict = {}
-
-
-def _compiled(fn):
-    """``fn`` compiled by numba (cached on disk) at its first use, so importing this module does not import
-    numba."""
-    k = _JIT.get(fn.__name__)
-    if k is None:
-        from numba import njit
-
-        k = _JIT[fn.__name__] = njit(cache=True, nogil=True)(fn)
-    return k
 
 
 def navigable_grid(scene, floor: Floor, params: Optional[NavParams] = None, caster: Optional[Caster] = None) -> NavGrid:

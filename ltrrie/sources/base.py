@@ -15,6 +15,7 @@ from typing import Any, Callable, Iterator, Optional
 
 import numpy as np
 
+from ltrrie.core.arrays import column_bounds
 from ltrrie.core.records import Scene
 
 
@@ -61,30 +62,6 @@ class TexturedMesh:
         if state.pop("_pending_textures", None) is not None:
             state["_textures"] = self.textures
         return state
-
-
-def column_bounds(v) -> np.ndarray:
-    """``np.stack([v.min(axis=0), v.max(axis=0)])`` of (N, D) ``v``, several times faster: the minima and maxima of
-    16 rows at a time (contiguous reductions), then of those. The same values (a nan in a column gives nan, as
-    min and max propagate it); those functions' own where the sign of a zero bound could differ (a column holding
-    both -0.0 and +0.0: which one min keeps depends on the order)."""
-    v = np.asarray(v)
-    n = len(v) - len(v) % 16 if v.ndim == 2 else 0
-    if n == 0 or v.dtype.kind != "f" or not v.flags.c_contiguous:
-        return np.stack([v.min(axis=0), v.max(axis=0)])
-    d = v.shape[1]
-    head = v[:n].reshape(-1, 16 * d)
-    lo = np.minimum.reduce(np.minimum.reduce(head, axis=0).reshape(16, d), axis=0)
-    hi = np.maximum.reduce(np.maximum.reduce(head, axis=0).reshape(16, d), axis=0)
-    if n < len(v):
-        lo = np.minimum(lo, np.minimum.reduce(v[n:], axis=0))
-        hi = np.maximum(hi, np.maximum.reduce(v[n:], axis=0))
-    out = np.stack([lo, hi])
-    for k in np.flatnonzero((out == 0).any(axis=0)):
-        signs = np.signbit(v[:, k][v[:, k] == 0])
-        if signs.any() and not signs.all():
-            return np.stack([v.min(axis=0), v.max(axis=0)])
-    return out
 
 
 class PendingTextures:
