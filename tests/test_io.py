@@ -56,6 +56,12 @@ def test_unsynced_writes_are_synced_together(tmp_path, monkeypatch):
     io.sync_files(tmp_path, paths)
     assert calls["fsync"] == 1 + len(paths) + 1  # each file and the one folder holding them
     io.sync_files(tmp_path, [])  # nothing written: nothing to do
+    monkeypatch.setattr(io, "_syncfs", counting_syncfs)
+    other = tmp_path / "b" / "c.bin"
+    io.atomic_write_bytes(other, b"z", sync=False)
+    before = calls["syncfs"]
+    io.sync_files(tmp_path, paths + [other])  # two folders on one filesystem: still one syncfs
+    assert calls["syncfs"] == before + 1
 
 
 def test_sync_files_names_a_missing_folder(tmp_path):

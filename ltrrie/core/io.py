@@ -61,30 +61,34 @@ def atomic_write_bytes(path, data: bytes, sync: bool = True) -> None:
 
 def sync_files(folder, paths: Iterable) -> None:
     """Make files written with ``atomic_write_bytes(..., sync=False)`` durable, with their names: on Linux one
-    ``syncfs`` of ``folder``'s filesystem (one journal commit for all of them instead of one fsync each, about
+    ``syncfs`` per filesystem holding them (one journal commit for all of them instead of one fsync each, about
     1 ms of CPU a view less at the render stage), elsewhere an fsync of each file and of each folder holding one.
-    A write error the kernel kept for a file (a full disk found at writeback) is raised here, as fsync raises it."""
+    A write error the kernel kept for a file (a full disk found at writeback) is raised here, as fsync raises it;
+    ``folder`` is the one named then."""
     folder = Path(folder)
     paths = [Path(p) for p in paths]
     if not paths:
         return
+    parents = sorted({p.parent for p in paths})
     try:
-        fd = os.open(folder, os.O_RDONLY)
+        filesystems = {os.stat(d).st_dev: d for d in parents}  # a folder may be a link to another disk
+        for d in filesystems.values():
+            fd = os.open(d, os.O_RDONLY)
+            try:
+                if not _syncfs(fd):
+                    break
+            finally:
+                os.close(fd)
+        else:
+            return
+        for p in paths + parents:
+            fd = os.open(p, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
     except OSError as e:
         raise as_disk_full(e, folder) or e
-    try:
-        if _syncfs(fd):
-            return
-    finally:
-        os.close(fd)
-    for p in paths + sorted({p.parent for p in paths}):
-        fd = os.open(p, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        except OSError as e:
-            raise as_disk_full(e, p.parent) or e
-        finally:
-            os.close(fd)
 
 
 def _syncfs(fd: int) -> bool:
@@ -93,9 +97,8 @@ def _syncfs(fd: int) -> bool:
     import ctypes
 
     try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        syncfs = libc.syncfs
-    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        syncfs = ctypes.CDLL(None, use_errno=True).syncfs
+    except (OSError, AttributeError, TypeError):  # pragma: no cover - not Linux (Windows: no CDLL(None))
         return False
     if syncfs(fd) != 0:
         err = ctypes.get_errno()
