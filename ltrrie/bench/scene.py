@@ -141,7 +141,8 @@ def _encode(build: Path, env_id: str, n_views: int) -> dict:
     from ltrrie.core import layout
     from ltrrie.core.io import read_jsonl
     from ltrrie.core.records import View
-    from ltrrie.core.views import DEPTH_PNG, IDS_PNG, _png, encode_jpeg, read_rgb
+    from ltrrie.core.png import encode_png
+    from ltrrie.core.views import DEPTH_PNG, IDS_PNG, encode_jpeg, read_rgb
 
     env = layout.env_dir(build, env_id)
     records = read_jsonl(env / layout.VIEWS, View)
@@ -153,7 +154,7 @@ def _encode(build: Path, env_id: str, n_views: int) -> dict:
         return {}
 
     def ours(rgb, depth, ids):
-        return [encode_jpeg(rgb), _png(depth, DEPTH_PNG), _png(ids, IDS_PNG)]
+        return [encode_jpeg(rgb), encode_png(depth, DEPTH_PNG), encode_png(ids, IDS_PNG)]
 
     level = [cv2.IMWRITE_PNG_COMPRESSION, 1]
 

@@ -15,7 +15,8 @@ The writer keeps the depth and id arrays it has just written in a process-local 
 bytes: ``$LTRRIE_VIEW_MEMO_MB``, default 512, the depth and ids of about 430 views of 640x480, or a tenth of the
 process's address-space limit where one is set; 0 turns it off), and the readers return a copy of them while the
 file still has the path, size, mtime and inode it was written with: when render, detect and filter run in one
-worker, the detector and the filters get the arrays without decoding the PNGs again. Any other file is read from disk as before; what is read is the same either way.
+worker, the detector and the filters get the arrays without decoding the PNGs again. Any other file is read from
+disk as before; what is read is the same either way.
 """
 from __future__ import annotations
 
@@ -75,10 +76,6 @@ def encode_jpeg(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
 DEPTH_PNG, IDS_PNG = PAETH, UP
 
 
-def _png(img: np.ndarray, kind: int = DEPTH_PNG) -> bytes:
-    return encode_png(img, kind)
-
-
 def depth_mm(depth_m: np.ndarray) -> np.ndarray:
     """Depth in metres -> the stored uint16 millimetres (rounded; beyond 65.535 m or not finite: 0)."""
     d = np.asarray(depth_m)
@@ -93,7 +90,7 @@ def depth_mm(depth_m: np.ndarray) -> np.ndarray:
 
 def encode_depth(depth_m: np.ndarray) -> bytes:
     """(H, W) metres -> uint16 millimetre PNG bytes."""
-    return _png(depth_mm(depth_m))
+    return encode_png(depth_mm(depth_m), DEPTH_PNG)
 
 
 def encode_instances(ids: np.ndarray) -> tuple[bytes, str]:
@@ -110,12 +107,12 @@ def _encode_instances(ids: np.ndarray) -> tuple[bytes, str, np.ndarray]:
         raise ValueError(f"instance ids must not be negative (min {int(ids.min())})")
     if top <= 0xFFFF:
         stored = ids.astype(np.uint16)
-        return _png(stored, IDS_PNG), UINT16, stored
+        return encode_png(stored, IDS_PNG), UINT16, stored
     if top > MAX_INSTANCE_ID:
         raise ValueError(f"instance ids above {MAX_INSTANCE_ID} cannot be stored (max {top})")
     ids = ids.astype(np.uint32)
     rgb = np.stack([(ids >> 16) & 0xFF, (ids >> 8) & 0xFF, ids & 0xFF], axis=-1).astype(np.uint8)
-    return _png(rgb, IDS_PNG), RGB24, ids.astype(np.int32)
+    return encode_png(rgb, IDS_PNG), RGB24, ids.astype(np.int32)
 
 
 def write_view_files(env_dir, view_id: str, rgb: Optional[np.ndarray] = None, depth: Optional[np.ndarray] = None,
@@ -135,7 +132,7 @@ def write_view_files(env_dir, view_id: str, rgb: Optional[np.ndarray] = None, de
     if depth is not None:
         out["depth"] = depth_file(view_id)
         mm = depth_mm(depth)
-        atomic_write_bytes(env_dir / out["depth"], _png(mm), sync)
+        atomic_write_bytes(env_dir / out["depth"], encode_png(mm, DEPTH_PNG), sync)
         _remember(("depth",), env_dir / out["depth"], mm)
     if instances is not None:
         data, enc, stored = _encode_instances(instances)

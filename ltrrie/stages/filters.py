@@ -261,20 +261,17 @@ def passes_before_occluded(d: Detection, view: ViewData, opts: FilterOptions) ->
     return first_checks(d, view, opts) is None
 
 
-def apply_filters(detections: list[Detection], views: dict[str, ViewData], opts: FilterOptions,
-                  first: Optional[dict] = None) -> tuple[list[Detection], list[DroppedDetection]]:
-    """Split detections into kept and dropped (each dropped one with its reason and detail), in input order.
-    ``first``: :func:`first_checks` of detections already checked, by ``id()`` (the filter stage asks them before
-    lifting the boxes; they depend on the score, box and truncation only, which lifting leaves)."""
+def apply_filters(detections: list[Detection], views: dict[str, ViewData], opts: FilterOptions
+                  ) -> tuple[list[Detection], list[DroppedDetection]]:
+    """Split detections into kept and dropped (each dropped one with its reason and detail), in input order."""
     verdicts: list[Optional[tuple[str, str]]] = [None] * len(detections)  # (reason, detail) of the dropped
     artifact: dict[str, list[int]] = {}  # view id -> the detections left for the artifact check
-    first = first or {}
     for i, d in enumerate(detections):
         view = views.get(d.view_id)
         if view is None:
             verdicts[i] = ("unknown-view", f"view {d.view_id} is not in views.jsonl")
             continue
-        verdict = first[id(d)] if id(d) in first else first_checks(d, view, opts)
+        verdict = first_checks(d, view, opts)
         if verdict is None and opts.occluded.enabled:
             detail = check_occluded(d, opts.occluded, view)
             verdict = None if detail is None else ("occluded", detail)
@@ -311,14 +308,9 @@ def filter_env(build, env_id: str, opts: Optional[FilterOptions] = None, seed: i
     from ltrrie.stages import instances
 
     scene = read_json(env / layout.SCENE_JSON, Scene)
-    first: dict = {}  # id(detection) -> its first_checks, asked once for the lifting and the filters
-
-    def worth(d: Detection, view: ViewData) -> bool:
-        first[id(d)] = first_checks(d, view, opts)
-        return first[id(d)] is None
-
-    summary, lifted = instances.prepare(detections, views, scene, opts.instances, worth)
-    kept, dropped = apply_filters(detections, views, opts, first)
+    summary, lifted = instances.prepare(detections, views, scene, opts.instances,
+                                        lambda d, v: passes_before_occluded(d, v, opts))
+    kept, dropped = apply_filters(detections, views, opts)
     found, assigned = instances.assign(kept, scene, opts.instances, lifted, instances.read_segments(env))
     if opts.occluded.enabled and opts.instances.min_instance_fraction > 0 and found:
         kept, hidden, found = instances.occluded_by_instance(kept, found, views, lifted,
