@@ -20,6 +20,17 @@ def default_threads() -> int:
         return 0
 
 
+def thread_count() -> int:
+    """:func:`default_threads` with 0 (all cores) resolved to the cores this process may run on."""
+    n = default_threads()
+    if n:
+        return n
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
 @dataclass
 class Hits:
     """First hits of a batch of rays (numpy views of open3d's buffers, shaped like the rays less the last axis)."""

@@ -14,6 +14,7 @@ from pydantic import Field
 
 from ltrrie.core.errors import InputError
 from ltrrie.core.records import Detection, Scene
+from ltrrie.geometry.raycast import thread_count
 from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData
 from ltrrie.stages.detect.visibility import InstanceMeshes, Visibility, aabb_visibility
 
@@ -69,42 +70,59 @@ class SemanticDetector(Detector):
         return self._meshes
 
     def detect(self, views: list[ViewData], scene: Scene) -> list[Detection]:
+        """The views' detections, in view order. The views run on ``$LTRRIE_THREADS`` threads (the build's threads
+        per worker; all cores where unset): the per-view kernels release the GIL, so one view's compiled passes run
+        beside another's Python."""
         objects = {o.instance_id: o for o in scene.objects if o.class_ and o.role}
-        out: list[Detection] = []
         if not objects:
-            return out
-        from ltrrie.stages.detect.kernels import instance_stats
-
+            return []
         order = sorted(i for i in objects if i > 0)
         dense = np.full(max(objects) + 1, -1, dtype=np.int64)
         dense[order] = np.arange(len(order))
         order_arr = np.asarray(order, dtype=np.int64)
-        for view in views:
-            ids = view.instances()
-            if ids is None:
-                raise InputError(view.env_dir / "views.jsonl",
-                                 f"view {view.view_id} has no instance image: the semantic detector needs one")
-            counts = np.zeros(len(order), dtype=np.int64)
-            boxes = np.empty((len(order), 4), dtype=np.int64)
-            if len(order):
-                instance_stats(np.ascontiguousarray(ids), dense, counts, boxes)
-            keep = np.nonzero(counts >= self.options.min_pixels)[0]
-            if len(keep) == 0:
-                continue
-            present = order_arr[keep].tolist()
-            px = counts[keep].tolist()
-            bb = boxes[keep].tolist()
-            objs = [objects[iid] for iid in present]
-            vis = self._visibilities(scene, objs, view, px)
-            for iid, obj, n, (r0, c0, r1, c1), v in zip(present, objs, px, bb, vis):
-                out.append(Detection(
-                    view_id=view.view_id, env_id=scene.env_id, class_=obj.class_, role=obj.role,
-                    bbox=[float(c0), float(r0), float(c1 + 1), float(r1 + 1)], score=1.0,
-                    instance_id=iid, visible_fraction=None if v.fraction is None else round(v.fraction, 4),
-                    truncated=v.truncated, detector=self.name, area_px=n,
-                    visible_method=v.method,
-                ))
-        return out
+        self._instance_meshes(scene)  # the environment's instance meshes made once, before the threads share them
+
+        def one(view: ViewData) -> list[Detection]:
+            return self._detect_view(view, scene, objects, dense, order_arr)
+
+        threads = min(len(views), thread_count())
+        if threads <= 1:
+            per_view = [one(v) for v in views]
+        else:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="ltrrie-detect") as pool:
+                per_view = list(pool.map(one, views))  # in view order; the first failing view's error
+        return [d for ds in per_view for d in ds]
+
+    def _detect_view(self, view: ViewData, scene: Scene, objects: dict, dense: np.ndarray,
+                     order_arr: np.ndarray) -> list[Detection]:
+        from ltrrie.stages.detect.kernels import instance_stats
+
+        ids = view.instances()
+        if ids is None:
+            raise InputError(view.env_dir / "views.jsonl",
+                             f"view {view.view_id} has no instance image: the semantic detector needs one")
+        n = len(order_arr)
+        counts = np.zeros(n, dtype=np.int64)
+        boxes = np.empty((n, 4), dtype=np.int64)
+        if n:
+            instance_stats(np.ascontiguousarray(ids), dense, counts, boxes)
+        keep = np.nonzero(counts >= self.options.min_pixels)[0]
+        if len(keep) == 0:
+            return []
+        present = order_arr[keep].tolist()
+        px = counts[keep].tolist()
+        bb = boxes[keep].tolist()
+        objs = [objects[iid] for iid in present]
+        vis = self._visibilities(scene, objs, view, px)
+        return [Detection(
+            view_id=view.view_id, env_id=scene.env_id, class_=obj.class_, role=obj.role,
+            bbox=[float(c0), float(r0), float(c1 + 1), float(r1 + 1)], score=1.0,
+            instance_id=iid, visible_fraction=None if v.fraction is None else round(v.fraction, 4),
+            truncated=v.truncated, detector=self.name, area_px=n_px,
+            visible_method=v.method,
+        ) for iid, obj, n_px, (r0, c0, r1, c1), v in zip(present, objs, px, bb, vis)]
 
     def _visibilities(self, scene: Scene, objs: list, view: ViewData, visible_px: list[int]) -> list[Visibility]:
         """The visible fraction and truncation of the instances of one view: from their own triangles, the mesh

@@ -18,6 +18,7 @@ corners do (or the box reaches behind the camera).
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from typing import Optional
 
@@ -165,7 +166,10 @@ def aabb_visibility(aabb, view, visible_px: int, max_samples: int = 10000, near:
 
 
 class InstanceMeshes:
-    """Per-instance triangle sets of a scene's semantic layer, each with its own ray caster built on first use."""
+    """Per-instance triangle sets of a scene's semantic layer, each with its own ray caster built on first use.
+    Safe to share between threads (the semantic detector's views run on several): an instance is placed and its
+    caster built under a lock, and what is placed is never changed after (the arrays only grow, by copies that keep
+    it), so a thread reading them sees every instance it placed."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_instance: np.ndarray):
         self.vertices = np.asarray(vertices, dtype=np.float32)
@@ -195,6 +199,7 @@ class InstanceMeshes:
         self._pool_f = np.empty((len(self.faces), 3), dtype=np.int64)
         self._nv = self._nf = 0
         self._mark: Optional[np.ndarray] = None
+        self._lock = threading.Lock()
 
     @classmethod
     def from_loaded_scene(cls, loaded) -> Optional["InstanceMeshes"]:
@@ -211,14 +216,18 @@ class InstanceMeshes:
 
     def caster(self, instance_id: int):
         iid = int(instance_id)
-        if iid not in self._casters:
+        caster = self._casters.get(iid)
+        if caster is None:
             from ltrrie.geometry.raycast import Caster
 
             lv, lf = self.local_mesh(iid)
-            caster = Caster(nthreads=1)
-            caster.add(lv, lf)  # as float32 (the vertices' own values) and uint32
-            self._casters[iid] = caster
-        return self._casters[iid]
+            with self._lock:
+                caster = self._casters.get(iid)
+                if caster is None:
+                    caster = Caster(nthreads=1)
+                    caster.add(lv, lf)  # as float32 (the vertices' own values) and uint32
+                    self._casters[iid] = caster
+        return caster
 
     def visibility(self, instance_id: int, aabb, view, visible_px: int, max_rays: int = 10000,
                    near: float = 0.01) -> Visibility:
@@ -248,20 +257,26 @@ class InstanceMeshes:
         iid = int(instance_id)
         span = self._span.get(iid)
         if span is None:
-            from ltrrie.stages.detect.kernels import local_faces
+            with self._lock:
+                span = self._span.get(iid) or self._place_new(iid)
+        return span
 
-            if self._mark is None:
-                self._mark = np.full(len(self.vertices), -1, dtype=np.int64)
-            used, local = local_faces(self.faces, self._faces_of[iid], self._mark)
-            nv, nf = self._nv + len(used), self._nf + len(local)
-            if nv > len(self._pool_v):
-                self._pool_v = _grown(self._pool_v, nv, self._nv)
-            if nf > len(self._pool_f):
-                self._pool_f = _grown(self._pool_f, nf, self._nf)
-            self._pool_v[self._nv:nv] = self.vertices[used]
-            self._pool_f[self._nf:nf] = local
-            span = self._span[iid] = (self._nv, nv, self._nf, nf)
-            self._nv, self._nf = nv, nf
+    def _place_new(self, iid: int) -> tuple[int, int, int, int]:
+        """:meth:`_place` for an instance not placed yet (the caller holds the lock)."""
+        from ltrrie.stages.detect.kernels import local_faces
+
+        if self._mark is None:
+            self._mark = np.full(len(self.vertices), -1, dtype=np.int64)
+        used, local = local_faces(self.faces, self._faces_of[iid], self._mark)
+        nv, nf = self._nv + len(used), self._nf + len(local)
+        if nv > len(self._pool_v):
+            self._pool_v = _grown(self._pool_v, nv, self._nv)
+        if nf > len(self._pool_f):
+            self._pool_f = _grown(self._pool_f, nf, self._nf)
+        self._pool_v[self._nv:nv] = self.vertices[used]
+        self._pool_f[self._nf:nf] = local
+        span = self._span[iid] = (self._nv, nv, self._nf, nf)
+        self._nv, self._nf = nv, nf
         return span
 
     def local_mesh(self, instance_id: int) -> tuple[np.ndarray, np.ndarray]:

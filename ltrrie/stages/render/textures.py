@@ -60,10 +60,10 @@ class TextureAtlas:
                 self.lvl_scale[k, lv] = (w / ch[0][1], h / ch[0][0])
                 o += h * w * c
         self.tex_off = self.lvl_off[:, 0].copy()
-        # every level written once, straight into the flat buffer (the mip levels computed in place)
+        # every level written once, straight into the flat buffer (the mip levels computed in place), the textures
+        # on a few threads (the copies and cv2's resizes release the GIL) while the face tables are computed below
         self.texels = np.empty(o, dtype) if n else np.zeros(1, dtype)
-        for k, t in enumerate(textures):
-            _fill_levels(t, self.texels, self.lvl_off[k], chains[k])
+        fills = _FillLevels(textures, self.texels, self.lvl_off, chains)
         # the per-face tables, one compiled pass over the faces (see _face_records)
         M = len(face_texture)
         uv = np.ascontiguousarray(uv, dtype=np.float64)
@@ -85,6 +85,7 @@ class TextureAtlas:
             self.faces[:, 7] = -1.0
             self.face_tex[:] = -1
             self.wrap = False
+        fills.wait()
         self.table = self.faces[:, :6]  # x0, x1 - x0, x2 - x0, y0, y1 - y0, y2 - y0 (texel units)
         self.face_density = self.faces[:, 6]  # texels per metre; 0: always the full-size level
         self._src = (uv, faces, ft, textures)  # for face_constants(); dropped once used
@@ -153,6 +154,33 @@ def _level_shapes(shape) -> list:
         h, w = max(1, h // 2), max(1, w // 2)
         out.append((h, w))
     return out
+
+
+class _FillLevels:
+    """:func:`_fill_levels` of every texture into ``buf``, started at once on up to ``thread_count()`` threads
+    (one texture alone, or one thread: here, before returning); :meth:`wait` waits for them and raises the first
+    texture's error."""
+
+    def __init__(self, textures: list, buf: np.ndarray, lvl_off: np.ndarray, chains: list):
+        from ltrrie.geometry.raycast import thread_count
+
+        jobs = [(t, buf, lvl_off[k], chains[k]) for k, t in enumerate(textures)]
+        threads = min(len(jobs), thread_count())
+        self._futures: list = []
+        if threads <= 1:
+            for job in jobs:
+                _fill_levels(*job)
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="ltrrie-mips")
+        self._futures = [pool.submit(_fill_levels, *job) for job in jobs]
+        pool.shutdown(wait=False)  # its threads end once the jobs are done
+
+    def wait(self) -> None:
+        for f in self._futures:
+            f.result()
+        self._futures = []
 
 
 def _fill_levels(texture: np.ndarray, buf: np.ndarray, offs, shapes: list) -> None:
