@@ -1,8 +1,11 @@
 """The build starts the local executor's forkserver before it discovers its environments (its preload imports run
 meanwhile); the workers it then starts are that forkserver's children. Run in a fresh interpreter, where no
 forkserver runs yet."""
+import os
 import subprocess
 import sys
+
+import pytest
 
 SCRIPT = r'''
 import multiprocessing as mp, os
@@ -10,7 +13,9 @@ from multiprocessing import forkserver
 from ltrrie.run.executors import PRELOAD, warm_forkserver
 
 def parent_pid(conn):
-    conn.send(os.getppid())
+    status = open("/proc/self/status").read()
+    thp = status.split("THP_enabled:")[1].split()[0] if "THP_enabled:" in status else None
+    conn.send((os.getppid(), thp))
 
 if __name__ == "__main__":
     assert forkserver._forkserver._forkserver_pid is None
@@ -24,15 +29,22 @@ if __name__ == "__main__":
     a, b = ctx.Pipe(duplex=False)
     p = ctx.Process(target=parent_pid, args=(b,))
     p.start()
-    assert a.recv() == server
+    ppid, thp = a.recv()
+    assert ppid == server
+    want = "1" if os.environ.get("LTRRIE_THP") == "1" else "0"
+    assert thp in (want, None), thp  # None: a kernel without the field (before 5.0)
     p.join(30)
     assert p.exitcode == 0
     print("ok")
 '''
 
 
-def test_warm_forkserver_starts_the_server_the_workers_fork_from(tmp_path):
+@pytest.mark.parametrize("keep_thp", [False, True])
+def test_warm_forkserver_starts_the_server_the_workers_fork_from(tmp_path, keep_thp):
     script = tmp_path / "warm.py"
     script.write_text(SCRIPT)
-    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    env = {k: v for k, v in os.environ.items() if k != "LTRRIE_THP"}
+    if keep_thp:
+        env["LTRRIE_THP"] = "1"
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, env=env)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

@@ -11,6 +11,12 @@
   (its 168 MB texture buffer: 1.9 ms per MB first touched, against 0.37 ms per MB in 4 KiB pages) and about 0.5 s
   of the render stage, with the renderer's views/s unchanged. ``NUMPY_MADVISE_HUGEPAGE=1`` in the environment keeps
   numpy's default.
+- Transparent huge pages off for the worker (``prctl(PR_SET_THP_DISABLE)``, inherited by the workers the forkserver
+  forks): Embree asks for huge pages for its acceleration structure (``madvise(MADV_HUGEPAGE)``), and a fresh
+  huge page costs far more than the 512 small pages it replaces where the machine backs memory lazily (a VM): on
+  the large demo home the scan's build of it took 0.54-0.65 s with them and 0.42 s without, in fresh processes,
+  with the same ray casts per second after (17.7-18.3 ms a 640x480 view either way). ``LTRRIE_THP=1`` in the
+  environment keeps the system's setting.
 - The objects made so far (the imported modules: about 167k of them) frozen out of the garbage collector
   (``gc.freeze``), so each full collection in a worker stops walking them: it cost 60-70 ms, and landed inside
   whichever stage was running (70 ms of one filter stage's 0.18 s). In the forkserver this is also what CPython's
@@ -19,6 +25,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 try:
     from numba.core.registry import cpu_target
@@ -34,6 +41,14 @@ if "NUMPY_MADVISE_HUGEPAGE" not in os.environ:
 
         (getattr(np, "_core", None) or np.core).multiarray._set_madvise_hugepage(False)  # numpy 1.x: np.core
     except (AttributeError, ImportError):  # pragma: no cover - a numpy without the switch
+        pass
+
+if os.environ.get("LTRRIE_THP") != "1" and sys.platform.startswith("linux"):
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(41, 1, 0, 0, 0)  # PR_SET_THP_DISABLE (Linux 3.15+)
+    except (OSError, AttributeError):  # pragma: no cover - no prctl: the system's setting stays
         pass
 
 import gc  # noqa: E402 - last: the objects of every import above (and of the forkserver's earlier preloads)
