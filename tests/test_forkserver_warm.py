@@ -12,13 +12,16 @@ import multiprocessing as mp, os
 from multiprocessing import forkserver
 from ltrrie.run.executors import PRELOAD, warm_forkserver
 
-def parent_pid(conn):
+def thp_enabled():
     status = open("/proc/self/status").read()
-    thp = status.split("THP_enabled:")[1].split()[0] if "THP_enabled:" in status else None
-    conn.send((os.getppid(), thp))
+    return status.split("THP_enabled:")[1].split()[0] if "THP_enabled:" in status else None
+
+def parent_pid(conn):
+    conn.send((os.getppid(), thp_enabled()))
 
 if __name__ == "__main__":
     assert forkserver._forkserver._forkserver_pid is None
+    assert thp_enabled() in ("0", "1", None)
     warm_forkserver()
     server = forkserver._forkserver._forkserver_pid
     assert server and os.waitpid(server, os.WNOHANG) == (0, 0), server  # started and running
@@ -31,7 +34,7 @@ if __name__ == "__main__":
     p.start()
     ppid, thp = a.recv()
     assert ppid == server
-    want = "1" if os.environ.get("LTRRIE_THP") == "1" else "0"
+    want = thp_enabled() if os.environ.get("LTRRIE_THP") == "1" else "0"  # kept: this process's (inherited) one
     assert thp in (want, None), thp  # None: a kernel without the field (before 5.0)
     p.join(30)
     assert p.exitcode == 0

@@ -11,8 +11,8 @@
   (its 168 MB texture buffer: 1.9 ms per MB first touched, against 0.37 ms per MB in 4 KiB pages) and about 0.5 s
   of the render stage, with the renderer's views/s unchanged. ``NUMPY_MADVISE_HUGEPAGE=1`` in the environment keeps
   numpy's default.
-- Transparent huge pages off for the worker (``prctl(PR_SET_THP_DISABLE)``, inherited by the workers the forkserver
-  forks): Embree asks for huge pages for its acceleration structure (``madvise(MADV_HUGEPAGE)``), and a fresh
+- Transparent huge pages off for the worker (``prctl(PR_SET_THP_DISABLE)``: inherited by the workers the forkserver
+  forks; where tasks run inline, the process running them and its children): Embree asks for huge pages for its acceleration structure (``madvise(MADV_HUGEPAGE)``), and a fresh
   huge page costs far more than the 512 small pages it replaces where the machine backs memory lazily (a VM): on
   the large demo home the scan's build of it took 0.54-0.65 s with them and 0.42 s without, in fresh processes,
   with the same ray casts per second after (17.7-18.3 ms a 640x480 view either way). ``LTRRIE_THP=1`` in the

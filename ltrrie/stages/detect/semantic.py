@@ -4,6 +4,8 @@ Per view, one compiled pass over the id image (:func:`ltrrie.stages.detect.kerne
 and tight boxes of every labelled id) gives every visible instance; instances whose scene object has a vocabulary
 class and role become detections (score 1). Visible fraction and truncation: :mod:`ltrrie.stages.detect.visibility`
 (the instance's own triangles when the scene geometry loads, all instances of a view at once, else its 3D box).
+The views run on the worker's threads (``$LTRRIE_THREADS``), in view order in the output: the compiled per-view
+passes release the GIL, so one view's run beside another's Python (one home's detect 0.59 -> 0.46 s on 2 cores).
 """
 from __future__ import annotations
 
