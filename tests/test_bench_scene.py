@@ -70,3 +70,26 @@ def test_bench_scene_homes_reports_the_builds_throughput():
     assert set(r["seconds_per_stage_summed"]) == {"scan", "viewpoints", "render", "detect", "filter", "pair"}
     assert r["render_alone_views"] == 3 and r["render_alone_views_per_s"] > 0
     assert r["vs_render_alone"] == round(r["views_per_s"] / r["render_alone_views_per_s"], 3)
+
+
+def test_bench_scene_runs_reports_every_pair_and_the_median():
+    """--runs N (one home): N builds, each with the renderer alone timed after it; every pair's ratio and their
+    median, min and max. With several homes it is refused."""
+    cmd = [sys.executable, "-m", "ltrrie", "bench", "scene", "--size", "small", "--per-floor", "2", "--width", "160",
+           "--height", "120", "--compare", "none", "--alone-views", "3", "--alone-repeat", "1", "--json"]
+    out = subprocess.run(cmd + ["--runs", "2"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r = json.loads(out.stdout)
+    runs = r["vs_render_alone_runs"]
+    assert runs["runs"] == 2 and len(runs["pairs"]) == 2
+    first = runs["pairs"][0]
+    assert first["vs_render_alone"] == r["vs_render_alone"] and first["views_per_s"] == r["views_per_s"]
+    ratios = sorted(p["vs_render_alone"] for p in runs["pairs"])
+    for p in runs["pairs"]:
+        assert p["vs_render_alone"] == round(p["views_per_s"] / p["render_alone_views_per_s"], 3)
+        assert set(p["seconds_per_stage"]) == {"scan", "viewpoints", "render", "detect", "filter", "pair"}
+    assert (runs["min"], runs["max"]) == (ratios[0], ratios[-1])
+    assert runs["median"] == round((ratios[0] + ratios[1]) / 2, 3)
+    refused = subprocess.run(cmd + ["--runs", "2", "--homes", "2"], cwd=ROOT, capture_output=True, text=True,
+                             timeout=120)
+    assert refused.returncode != 0 and "--runs is for one home" in refused.stderr

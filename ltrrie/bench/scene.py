@@ -37,6 +37,9 @@ def add_arguments(p) -> None:
                    "%(default)s, as bench render)")
     p.add_argument("--alone-repeat", type=int, default=3, help="its timed passes, the best reported (default "
                    "%(default)s)")
+    p.add_argument("--runs", type=int, default=1, help="one home: build it and time the renderer alone this many "
+                   "times, one after the other (default %(default)s); more than one adds the ratio's median, min and "
+                   "max over the pairs (`vs_render_alone_runs`), for shared machines whose speed drifts between runs")
     p.add_argument("--out", help="keep the build folders here (default: a temporary folder)")
 
 
@@ -196,12 +199,18 @@ def run(args) -> dict:
         root = Path(args.out) if args.out else Path(tmp)
         if args.homes < 1:
             raise SystemExit("bench scene: --homes must be at least 1")
+        if args.runs < 1:
+            raise SystemExit("bench scene: --runs must be at least 1")
         if args.homes > 1:
+            if args.runs > 1:
+                raise SystemExit("bench scene: --runs is for one home (--homes 1)")
             return _many(args, base, root)
         result = _one(base + ["render.backend=raycast"], root / "raycast", args.workers)
         result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast"})
         env_id = json.loads((root / "raycast" / "report.json").read_text())["per_environment"][0]["env_id"]
         alone = _render_alone(root / "raycast", env_id, args.alone_views, args.alone_repeat)
+        if args.runs > 1:
+            result["vs_render_alone_runs"] = _runs(args, base, root, result, alone)
         result["encode"] = _encode(root / "raycast", env_id, args.alone_views)
         render_s = result["seconds_per_stage"].get("render", 0.0)
         result.update(_against_alone(result["views_per_s"], alone))
@@ -219,6 +228,28 @@ def run(args) -> dict:
             result[f"seconds_total_with_{args.compare}_render"] = round(
                 result["seconds_total"] - ours + other["render_seconds"], 3)
     return result
+
+
+def _runs(args, base: list[str], root: Path, first: dict, first_alone: dict) -> dict:
+    """``--runs N``: the first pair (build, renderer alone) and N - 1 more, each build in a folder of its own: every
+    pair's ``vs_render_alone`` and their median, min and max."""
+    import statistics
+
+    pairs = [_pair(first, first_alone)]
+    for i in range(1, args.runs):
+        out = root / f"raycast-run{i + 1}"
+        r = _one(base + ["render.backend=raycast"], out, args.workers)
+        env_id = json.loads((out / "report.json").read_text())["per_environment"][0]["env_id"]
+        pairs.append(_pair(r, _render_alone(out, env_id, args.alone_views, args.alone_repeat)))
+    ratios = [p["vs_render_alone"] for p in pairs]
+    return {"runs": len(pairs), "median": round(statistics.median(ratios), 3), "min": min(ratios),
+            "max": max(ratios), "pairs": pairs}
+
+
+def _pair(build: dict, alone: dict) -> dict:
+    return {"views_per_s": build["views_per_s"], "render_alone_views_per_s": alone["views_per_s"],
+            "vs_render_alone": round(build["views_per_s"] / max(alone["views_per_s"], 1e-9), 3),
+            "seconds_per_stage": build["seconds_per_stage"]}
 
 
 def _many(args, base: list[str], root: Path) -> dict:
