@@ -234,13 +234,15 @@ def _gave_up(task: dict, runs: list[dict]) -> dict:
 
 
 # Imported once by the forkserver, so each fresh worker starts with them (about 0.6 s an environment on the small
-# demo homes; worker_setup: numba's CPU target, another 0.4 s, and numpy's huge pages off). Only imports: nothing
+# demo homes; worker_setup: numba's CPU target, another 0.4 s, the kernels numba has cached on disk loaded, numpy's
+# huge pages and the transparent ones off). Imports and cached code: nothing
 # here starts a thread or reads the thread settings, which each worker sets before its first parallel call
 # (set_thread_limits, the kernels' set_threads). A missing one is skipped.
 PRELOAD = ["ltrrie.run.executors", "numpy", "cv2", "scipy.ndimage", "open3d", "numba", "ltrrie.run.worker",
            "ltrrie.stages.render.kernels", "ltrrie.stages.render.raycast", "ltrrie.stages.scan",
            "ltrrie.stages.viewpoints", "ltrrie.stages.detect", "ltrrie.stages.filters", "ltrrie.stages.pairing",
-           "ltrrie.sources.hm3d", "ltrrie.sources.mp3d", "ltrrie.run.worker_setup"]
+           "ltrrie.sources.hm3d", "ltrrie.sources.mp3d", "ltrrie.core.png", "ltrrie.core._png_kernel",
+           "ltrrie.core._depth_kernel", "ltrrie.stages.detect.kernels", "ltrrie.run.worker_setup"]
 
 
 def warm_forkserver() -> None:
