@@ -384,7 +384,6 @@ class InstanceMeshes:
             rays = np.empty((k_all, 6), dtype=np.float32)
             rays[:, :3] = org32
             rays[:, 3:] = d
-            hit = np.empty(k_all, dtype=bool)
         start = 0
         for k, i in enumerate(sel.tolist()):
             if fallback[k]:
@@ -394,8 +393,7 @@ class InstanceMeshes:
             hits = int(n_sure[k])
             hit_out = bool(sure_out[k])
             if ku:
-                h = hit[start:start + ku]
-                h[:] = _occluded(self.caster(instance_ids[i]), rays[start:start + ku])
+                h = _occluded(self.caster(instance_ids[i]), rays[start:start + ku])
                 hits += int(np.count_nonzero(h))
                 hit_out = hit_out or bool((h & ~inside[start:start + ku]).any())
                 start += ku
