@@ -175,12 +175,11 @@ class DepthWindows:
             return 0
         H, W = self.depth.shape
         if 0 <= x0 and 0 <= y0 and x1 <= W and y1 <= H and self.depth.dtype == (np.uint16 if self.mm else np.float32):
-            from ltrrie.stages.detect.kernels import region_pits, region_pits_mm
+            from ltrrie.stages.detect.kernels import region_pits
 
             # one compiled pass with numpy's float32 arithmetic (millimetres through their float32 metres)
-            far = np.float32(self.far)
-            n = region_pits_mm(self.depth, _MM_METRES, x0, y0, x1, y1, self.k, far) if self.mm else \
-                region_pits(self.depth, x0, y0, x1, y1, self.k, far)
+            n = region_pits(self.depth, _MM_METRES if self.mm else None, x0, y0, x1, y1, self.k,
+                            np.float32(self.far))
             return sign * int(n)
         k = self.k
         pits = np.zeros((y1 - y0, x1 - x0), dtype=bool)

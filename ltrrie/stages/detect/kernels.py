@@ -8,7 +8,8 @@ cached on disk next to this file).
 scene's per-face instance ids, ``np.unique`` with its inverse per instance), by counting and marking: the same
 arrays.
 
-``region_pits``: the filter stage's count of depth pits in a box's region, one pass.
+``region_pits``: the filter stage's count of depth pits in a box's region (metres, or millimetres through a
+float32 table), one pass.
 
 ``classify_samples``: the mesh visible-fraction method casts one ray per sample of a regular pixel grid against an
 instance's own triangles and counts the hits. Most samples are decided without a ray: the kernel projects each
@@ -278,42 +279,34 @@ def local_faces(faces, order, mark):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def region_pits(metres, x0, y0, x1, y1, k, far):  # pragma: no cover - compiled
+def region_pits(depth, lut, x0, y0, x1, y1, k, far):  # pragma: no cover - compiled
     """The filter stage's artifact check (:class:`ltrrie.stages.filters.DepthWindows`): how many pixels of the
-    region [x0, x1) x [y0, y1) of ``metres`` (float32) are pits, i.e. farther than ``far`` (float32) times both
-    neighbours ``k`` pixels away on one axis, both with depth. Pixel for pixel numpy's float32 comparisons, without
-    its temporaries."""
-    H, W = metres.shape
+    region [x0, x1) x [y0, y1) of ``depth`` are pits, i.e. farther than ``far`` (float32) times both neighbours
+    ``k`` pixels away on one axis, both with depth. ``depth``: float32 metres with ``lut`` None, or uint16
+    millimetres read as their float32 metres ``lut[mm]``. Pixel for pixel numpy's float32 comparisons, without its
+    temporaries."""
+    H, W = depth.shape
     vert = H > 2 * k
     horz = W > 2 * k
     n = 0
     for y in range(y0, y1):
         rows = vert and k <= y < H - k
         for x in range(x0, x1):
-            mid = metres[y, x]
-            if rows and _pit(metres[y - k, x], mid, metres[y + k, x], far):
+            mid = _metres(depth, lut, y, x)
+            if rows and _pit(_metres(depth, lut, y - k, x), mid, _metres(depth, lut, y + k, x), far):
                 n += 1
-            elif horz and k <= x < W - k and _pit(metres[y, x - k], mid, metres[y, x + k], far):
+            elif horz and k <= x < W - k and _pit(_metres(depth, lut, y, x - k), mid,
+                                                   _metres(depth, lut, y, x + k), far):
                 n += 1
     return n
 
 
-@njit(cache=True, nogil=True)
-def region_pits_mm(mm, lut, x0, y0, x1, y1, k, far):  # pragma: no cover - compiled
-    """:func:`region_pits` of uint16 millimetres ``mm``, each read as its float32 metres ``lut[mm]``."""
-    H, W = mm.shape
-    vert = H > 2 * k
-    horz = W > 2 * k
-    n = 0
-    for y in range(y0, y1):
-        rows = vert and k <= y < H - k
-        for x in range(x0, x1):
-            mid = lut[mm[y, x]]
-            if rows and _pit(lut[mm[y - k, x]], mid, lut[mm[y + k, x]], far):
-                n += 1
-            elif horz and k <= x < W - k and _pit(lut[mm[y, x - k]], mid, lut[mm[y, x + k]], far):
-                n += 1
-    return n
+@njit(cache=True, nogil=True, inline="always")
+def _metres(depth, lut, y, x):  # pragma: no cover - compiled
+    """``depth[y, x]`` in metres: itself, or through ``lut`` (the branch is chosen when compiled: ``lut`` None)."""
+    if lut is None:
+        return depth[y, x]
+    return lut[depth[y, x]]
 
 
 @njit(cache=True, nogil=True, inline="always")
