@@ -248,7 +248,7 @@ def _runs(args, base: list[str], root: Path, first: dict, first_alone: dict) -> 
 
 def _pair(build: dict, alone: dict) -> dict:
     return {"views_per_s": build["views_per_s"], "render_alone_views_per_s": alone["views_per_s"],
-            "vs_render_alone": round(build["views_per_s"] / max(alone["views_per_s"], 1e-9), 3),
+            "vs_render_alone": _against_alone(build["views_per_s"], alone)["vs_render_alone"],
             "seconds_per_stage": build["seconds_per_stage"]}
 
 

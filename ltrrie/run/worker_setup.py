@@ -14,10 +14,9 @@
 - Transparent huge pages off for the worker (``prctl(PR_SET_THP_DISABLE)``: inherited by the workers the forkserver
   forks; where tasks run inline, the process running them and its children): Embree asks for huge pages for its
   acceleration structure (``madvise(MADV_HUGEPAGE)``), and a fresh huge page costs far more than the 512 small pages
-  it replaces where the machine backs memory lazily (a VM): on
-  the large demo home the scan's build of it took 0.54-0.65 s with them and 0.42 s without, in fresh processes,
-  with the same ray casts per second after (17.7-18.3 ms a 640x480 view either way). ``LTRRIE_THP=1`` in the
-  environment keeps the system's setting.
+  it replaces where the machine backs memory lazily (a VM): on the large demo home the scan's build of it took
+  0.54-0.65 s with them and 0.42 s without, in fresh processes, with the same ray casts per second after (17.7-18.3
+  ms a 640x480 view either way). ``LTRRIE_THP=1`` in the environment keeps the system's setting.
 - The serial compiled kernels numba has cached on disk for the ltrrie modules imported so far loaded (their cached
   machine code, as each kernel's first call would load it; nothing is compiled; the parallel ones are left to their
   first call, in the worker: loading one starts numba's OpenMP pool, after which a fork is refused): a worker's first
@@ -55,7 +54,6 @@ if os.environ.get("LTRRIE_THP") != "1" and sys.platform.startswith("linux"):
         ctypes.CDLL(None, use_errno=True).prctl(41, 1, 0, 0, 0)  # PR_SET_THP_DISABLE (Linux 3.15+)
     except (OSError, AttributeError):  # pragma: no cover - no prctl: the system's setting stays
         pass
-
 
 
 def load_cached_kernels(prefix: str = "ltrrie.") -> int:
