@@ -25,6 +25,11 @@ def test_bench_scene_prints_one_json_object():
     assert r["render_stage_views_per_s"] >= r["views_per_s"] > 0
     assert r["render_stage_vs_render_alone"] >= r["vs_render_alone"]
     assert r["render_alone_every_view_per_s"] > 0
+    # where the render stage's seconds went: load, set-up, the renderer's calls, the write turns (and the sync after)
+    rp = r["render_stage_parts"]
+    assert set(rp) == {"load", "setup", "renderer", "write_turns"}
+    assert rp["renderer"] > 0 and rp["write_turns"] > 0 and rp["setup"] > 0
+    assert sum(rp.values()) <= r["seconds_per_stage"]["render"] + 0.005
     assert r["vs_render_alone_every_view"] == round(r["views_per_s"] / r["render_alone_every_view_per_s"], 3)
     # an environment's fixed cost: the stages and set-up before its first view
     parts = r["fixed_seconds_parts"]

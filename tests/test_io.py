@@ -1,7 +1,7 @@
 import os
 import stat
 
-from ltrrie.core.io import atomic_write_text, iter_jsonl
+from ltrrie.core.io import atomic_write_bytes, atomic_write_text, iter_jsonl
 from ltrrie.core.errors import InputError
 import pytest
 
@@ -71,3 +71,40 @@ def test_sync_files_names_a_missing_folder(tmp_path):
     with pytest.raises(OSError) as e:
         sync_files(tmp_path / "gone", [tmp_path / "gone" / "a.bin"])
     assert not isinstance(e.value, DiskFull) and "gone" in str(e.value)
+
+
+def test_atomic_write_bytes_returns_the_written_files_stat(tmp_path):
+    """The stat it returns (fstat before the rename) is the file's as os.stat sees it after: the view memory's
+    stamp needs no second stat. A missing folder is made."""
+    target = tmp_path / "new" / "deeper" / "f.png"
+    st = atomic_write_bytes(target, b"x" * 5000, sync=False)
+    now = os.stat(target)
+    assert (st.st_size, st.st_mtime_ns, st.st_ino) == (now.st_size, now.st_mtime_ns, now.st_ino) == (
+        5000, now.st_mtime_ns, now.st_ino)
+    assert target.read_bytes() == b"x" * 5000
+    assert [p.name for p in target.parent.iterdir()] == ["f.png"]  # no temporary file left
+
+
+def test_atomic_write_bytes_passes_over_a_stale_temporary_file(tmp_path):
+    """A run stopped between writing its temporary file and renaming it leaves it behind; one of the same name (the
+    same pid and thread, later) is not overwritten: the write takes another name."""
+    import threading
+
+    stale = tmp_path / f".f.bin.{os.getpid()}-{threading.get_ident()}.tmp"
+    stale.write_bytes(b"stale")
+    atomic_write_bytes(tmp_path / "f.bin", b"new")
+    assert (tmp_path / "f.bin").read_bytes() == b"new" and stale.read_bytes() == b"stale"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["f.bin", stale.name])
+
+
+def test_atomic_write_bytes_that_fails_leaves_no_temporary_file(tmp_path, monkeypatch):
+    import ltrrie.core.io as io
+
+    def broken(fd, data):
+        raise OSError(5, "Input/output error")
+
+    monkeypatch.setattr(io.os, "write", broken)
+    with pytest.raises(OSError, match="Input/output"):
+        atomic_write_bytes(tmp_path / "f.bin", b"data")
+    monkeypatch.undo()
+    assert list(tmp_path.iterdir()) == []

@@ -252,7 +252,7 @@ def test_png_writer_refuses_what_png_cannot_hold():
 def _depth_mm_numpy(depth_m):
     """The formula depth_mm keeps (its numpy form, the reference of the compiled pass)."""
     mm = np.rint(np.asarray(depth_m, dtype=np.float64) * 1000.0)
-    mm[(mm > 65535) | ~np.isfinite(mm)] = 0
+    mm[(mm < 0) | (mm > 65535) | ~np.isfinite(mm)] = 0
     return mm.astype(np.uint16)
 
 
@@ -262,6 +262,7 @@ def test_compiled_depth_mm_equals_the_numpy_formula(dtype):
     d = (rng.random((48, 64)) * 70).astype(dtype)
     d[0, :12] = [np.inf, -np.inf, np.nan, 65.5355, 65.5345, 65.535, 65.536, 0.0005, 0.0015, 0.0025, 1.0005, 0.0]
     d[1, :4] = np.arange(4) * 0.001 + 0.0005  # halves of a millimetre: rint rounds them to even
+    d[2, :4] = [-0.0004, -0.0006, -2.5, -70.0]  # negative: 0 (rounding to -0 stays 0)
     got = codec.depth_mm(d)
     assert got.dtype == np.uint16 and got.shape == d.shape
     assert (got == _depth_mm_numpy(d)).all()
@@ -275,3 +276,59 @@ def test_jpeg_is_opencvs_encoding_of_the_bgr_image():
     assert codec.encode_jpeg(rgb) == ref.tobytes()
     assert codec.encode_jpeg(rgb[:, ::2]) == cv2.imencode(".jpg", np.ascontiguousarray(rgb[:, ::2, ::-1]),
                                                          [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 7), (7, 1), (2, 2), (33, 17), (48, 64)])
+def test_view_encoders_in_one_pass_equal_the_conversion_then_the_png_writer(shape):
+    """The render's one-pass encoders (depth metres -> millimetres -> filtered rows; ids -> uint16 -> filtered
+    rows) give the bytes and arrays of the numpy conversion followed by encode_png."""
+    from ltrrie.core import png
+
+    rng = np.random.default_rng(sum(shape))
+    for dtype in (np.float32, np.float64):
+        d = (rng.random(shape) * 80 - 5).astype(dtype)  # some negative, some beyond 65.535 m
+        d[rng.random(shape) < 0.1] = np.nan
+        d[rng.random(shape) < 0.05] = np.inf
+        for flt in (png.UP, png.PAETH):
+            data, mm = png.encode_depth_mm(d, 1000.0, flt)
+            assert mm.dtype == np.uint16 and (mm == _depth_mm_numpy(d)).all()
+            assert data == png.encode_png(_depth_mm_numpy(d), flt)
+        data, mm = codec._encode_depth(d)
+        assert data == codec.encode_depth(d) == png.encode_png(_depth_mm_numpy(d), codec.DEPTH_PNG)
+    for dtype in (np.int32, np.int64, np.uint8, np.uint16, np.int16, np.uint32):
+        for top in (3, 300, 65535, 65536, codec.MAX_INSTANCE_ID):
+            ids = rng.integers(0, min(top, np.iinfo(dtype).max) + 1, size=shape).astype(dtype)
+            ids.flat[0] = min(top, np.iinfo(dtype).max)
+            for flt in (png.UP, png.PAETH):
+                data, stored, low, high = png.encode_ids_u16(ids, flt)
+                assert (low, high) == (int(ids.min()), int(ids.max()))
+                if high <= 0xFFFF:
+                    assert stored.dtype == np.uint16 and (stored == ids).all()
+                    assert data == png.encode_png(ids.astype(np.uint16), flt)
+                else:  # does not fit: the caller writes rgb24
+                    assert data is None and stored is None
+            data, enc, kept = codec._encode_instances(ids)
+            assert enc == (codec.UINT16 if ids.max() <= 0xFFFF else codec.RGB24)
+            assert (kept == ids).all()
+    neg = -rng.integers(1, 5, size=shape).astype(np.int32)
+    assert png.encode_ids_u16(neg)[2] < 0
+    with pytest.raises(ValueError, match="negative"):
+        codec._encode_instances(neg)
+
+
+def test_view_encoders_on_many_threads_give_the_serial_bytes():
+    """Each thread filters into its own reused row buffer: encoding on 4 threads at once gives each image's serial
+    bytes (a shared buffer would mix images)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ltrrie.core import png
+
+    rng = np.random.default_rng(5)
+    depths = [(rng.random((96, 128)) * 9).astype(np.float32) for _ in range(24)]
+    ids = [rng.integers(0, 400, size=(96, 128)).astype(np.int32) for _ in range(24)]
+    serial = [(png.encode_depth_mm(d, 1000.0)[0], png.encode_ids_u16(i)[0]) for d, i in zip(depths, ids)]
+    with ThreadPoolExecutor(4) as pool:
+        for _ in range(3):
+            got = list(pool.map(lambda k: (png.encode_depth_mm(depths[k], 1000.0)[0], png.encode_ids_u16(ids[k])[0]),
+                                range(24)))
+            assert got == serial

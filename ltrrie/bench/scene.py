@@ -84,7 +84,18 @@ def _one(cfg_overrides: list[str], out: Path, workers: int | None, homes: int = 
             "seconds_wall_with_generation": round(total, 3),  # + generating the demo home, planning, report
             "seconds_per_stage": stage_s,
             "views_per_s": round(views / max(work, 1e-9), 2), "peak_rss_mb": env.get("peak_rss_mb"),
+            "render_stage_parts": _render_parts(render),
             "pairs": env["counts"].get("pairs")}
+
+
+def _render_parts(render: dict) -> dict:
+    """Where the render stage's seconds went: the scene's load, the backend's set-up (with the views' planning),
+    the renderer's calls and the write turns (encoding and writing the files), and the rest (the files made
+    durable, views.jsonl)."""
+    parts = {"load": render.get("load_s", 0.0), "setup": render.get("setup_s", 0.0),
+             "renderer": round(render.get("render_s", 0.0) - render.get("write_s", 0.0), 3),
+             "write_turns": render.get("write_s", 0.0)}
+    return {k: round(float(v), 3) for k, v in parts.items()}
 
 
 def _render_only(build: Path, env_id: str, backend: str, out: Path) -> dict:

@@ -9,11 +9,11 @@ from numba import njit
 
 @njit(cache=True, nogil=True)
 def depth_to_mm(depth, scale, out):  # pragma: no cover - compiled
-    """``out`` (uint16, depth's shape, C order) = rint(float64(depth) * scale); 0 where that exceeds 65535 or is not
-    finite. ``depth``: C-contiguous float32 or float64."""
+    """``out`` (uint16, depth's shape, C order) = rint(float64(depth) * scale); 0 where that is negative, exceeds
+    65535 or is not finite. ``depth``: C-contiguous float32 or float64."""
     d = depth.ravel()
     o = out.ravel()
     for i in range(d.size):
         v = np.rint(np.float64(d[i]) * scale)
-        o[i] = np.uint16(v) if (v <= 65535.0 and np.isfinite(v)) else 0
+        o[i] = np.uint16(v) if (0.0 <= v <= 65535.0) else 0  # NaN compares false
     return out

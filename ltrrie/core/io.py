@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
+import threading
 import uuid
 from pathlib import Path
 from typing import Iterable, Iterator, Optional, TypeVar
@@ -32,31 +32,57 @@ def default_file_mode() -> int:
     return 0o666 & ~_UMASK
 
 
-def atomic_write_bytes(path, data: bytes, sync: bool = True) -> None:
+def atomic_write_bytes(path, data: bytes, sync: bool = True) -> os.stat_result:
     """Write to a temporary file in the same folder, fsync, then rename over ``path``; a full disk is a
     :class:`~ltrrie.core.disk.DiskFull` naming the folder and its free space. ``sync=False``: no fsync here, for a
     writer of many files that makes them durable together with :func:`sync_files` before it records them as
-    written (the render stage: its views.jsonl)."""
+    written (the render stage: its views.jsonl). Returns the file's stat as written (``fstat`` before the rename,
+    which keeps its size, mtime and inode). The temporary file is made with ``O_EXCL`` under a name of this
+    process and thread (another random name where one exists), with the mode ``open()`` would give; its folder is
+    made only when it is missing: a view's three files cost no more system calls than they need."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    folder = path.parent
     try:
-        os.fchmod(fd, default_file_mode())  # mkstemp makes 0600 files; give them the mode open() would
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
+        fd, tmp = _temp_file(folder, path.name)
+    except FileNotFoundError:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = _temp_file(folder, path.name)
+    try:
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
             if sync:
-                f.flush()
-                os.fsync(f.fileno())
+                os.fsync(fd)
+            st = os.fstat(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
+        return st
     except BaseException as e:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
-        full = as_disk_full(e, path.parent)  # a write into an open file names no file: name the folder
+        full = as_disk_full(e, folder)  # a write into an open file names no file: name the folder
         if full is not None and full is not e:
             raise full from e
         raise
+
+
+_TEMP_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+
+
+def _temp_file(folder: Path, name: str) -> tuple[int, str]:
+    """(fd, path) of a new empty file beside ``folder / name``: ``.<name>.<pid>-<thread>.tmp``, or a random name
+    after it where that exists (a run before this one was stopped between the two steps)."""
+    tmp = f"{folder}{os.sep}.{name}.{os.getpid()}-{threading.get_ident()}.tmp"
+    for _ in range(100):
+        try:
+            return os.open(tmp, _TEMP_FLAGS, 0o666), tmp
+        except FileExistsError:
+            tmp = f"{folder}{os.sep}.{name}.{uuid.uuid4().hex[:12]}.tmp"
+    raise FileExistsError(tmp)  # pragma: no cover - 100 random names taken
 
 
 def sync_files(folder, paths: Iterable) -> None:

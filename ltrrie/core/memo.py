@@ -25,8 +25,14 @@ def file_stamp(paths: Iterable) -> Optional[Stamp]:
             st = os.stat(p)
         except OSError:
             return None
-        out.append((os.fspath(p), st.st_size, st.st_mtime_ns, st.st_ino))
+        out.append(stamp_of(p, st)[0])
     return tuple(out)
+
+
+def stamp_of(path, st: os.stat_result) -> Stamp:
+    """The stamp of one file from its stat (a writer's ``fstat`` of the file it has just written and renamed into
+    place: the same size, mtime and inode as ``os.stat`` of the path then)."""
+    return ((os.fspath(path), st.st_size, st.st_mtime_ns, st.st_ino),)
 
 
 class FileMemo:
@@ -38,9 +44,10 @@ class FileMemo:
         self._lock = threading.Lock()
         self.hits = self.misses = 0
 
-    def put(self, key: Hashable, paths: Iterable, value: Any, nbytes: int = 0) -> None:
-        """Remember ``value`` for ``key`` as made from ``paths`` (as they are now); too large a value is not kept."""
-        stamp = file_stamp(paths)
+    def put(self, key: Hashable, paths: Iterable, value: Any, nbytes: int = 0, stamp: Optional[Stamp] = None) -> None:
+        """Remember ``value`` for ``key`` as made from ``paths`` (as they are now, or as ``stamp`` says they are);
+        too large a value is not kept."""
+        stamp = file_stamp(paths) if stamp is None else stamp
         if stamp is None or (self.max_bytes is not None and nbytes > self.max_bytes):
             self.forget(key)
             return

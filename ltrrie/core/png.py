@@ -13,7 +13,9 @@ ones), which every PNG reader reads: the tests decode them with OpenCV (libpng) 
 from __future__ import annotations
 
 import struct
+import threading
 import zlib
+from typing import Optional
 
 import numpy as np
 
@@ -37,19 +39,75 @@ def encode_png(img: np.ndarray, filter_type: int = PAETH, level: int = 1) -> byt
         img = img[..., None]
     if img.ndim != 3 or img.shape[2] not in _COLOUR_TYPE or 0 in img.shape[:2]:
         raise ValueError(f"a PNG image is (H, W), (H, W, 1) or (H, W, 3) and not empty, not {img.shape}")
-    if filter_type not in (UP, PAETH):
-        raise ValueError(f"filter_type must be UP ({UP}) or PAETH ({PAETH}), not {filter_type}")
+    _check_filter(filter_type)
     h, w, channels = img.shape
     depth = img.dtype.itemsize * 8
     raw = img.astype(">u2") if depth == 16 else np.ascontiguousarray(img)  # PNG samples are big-endian
     raw = raw.view(np.uint8).reshape(h, -1)
     from ltrrie.core._png_kernel import filter_rows
 
-    rows = filter_rows(raw, channels * img.dtype.itemsize, filter_type, np.empty((h, raw.shape[1] + 1), np.uint8))
+    rows = filter_rows(raw, channels * img.dtype.itemsize, filter_type, _row_buffer(h, raw.shape[1] + 1))
+    return png_from_rows(rows, w, h, depth, channels, level)
+
+
+def encode_depth_mm(depth_m: np.ndarray, scale: float, filter_type: int = PAETH) -> tuple[bytes, np.ndarray]:
+    """(H, W) float32/float64 metres -> (the 16-bit grey PNG of the millimetres, the millimetres): rint(depth *
+    ``scale``) as uint16, 0 beyond 65535 or not finite, in one compiled pass with the row filter; the same bytes as
+    ``encode_png`` of those millimetres."""
+    d = np.ascontiguousarray(depth_m)
+    if d.ndim != 2 or d.dtype not in (np.float32, np.float64) or 0 in d.shape:
+        raise ValueError(f"depth in metres is a non-empty (H, W) float32 or float64 array, not {d.shape} {d.dtype}")
+    from ltrrie.core._png_kernel import depth_mm_rows
+
+    h, w = d.shape
+    mm = np.empty((h, w), np.uint16)
+    rows = depth_mm_rows(d, float(scale), _check_filter(filter_type), mm, _row_buffer(h, 2 * w + 1))
+    return png_from_rows(rows, w, h, 16, 1), mm
+
+
+def encode_ids_u16(ids: np.ndarray, filter_type: int = UP) -> Optional[tuple[bytes, np.ndarray, int, int]]:
+    """(H, W) integer ids -> (the 16-bit grey PNG of them, them as uint16, their min, their max) in one compiled
+    pass with the row filter, when every id lies in 0..65535 (the same bytes as ``encode_png`` of the uint16
+    array); else (min, max) alone is meaningful and the first two are None."""
+    a = np.ascontiguousarray(ids)
+    if a.ndim != 2 or a.dtype.kind not in "iu" or 0 in a.shape:
+        raise ValueError(f"ids are a non-empty (H, W) integer array, not {a.shape} {a.dtype}")
+    from ltrrie.core._png_kernel import ids_u16_rows
+
+    h, w = a.shape
+    stored = np.empty((h, w), np.uint16)
+    rows = _row_buffer(h, 2 * w + 1)
+    lo, hi = ids_u16_rows(a, _check_filter(filter_type), stored, rows)
+    if lo < 0 or hi > 0xFFFF:
+        return None, None, int(lo), int(hi)
+    return png_from_rows(rows, w, h, 16, 1), stored, int(lo), int(hi)
+
+
+def png_from_rows(rows: np.ndarray, w: int, h: int, bit_depth: int, channels: int, level: int = 1) -> bytes:
+    """The PNG file of ``rows`` ((H, 1 + row bytes) uint8: each row's filter-type byte, then its filtered bytes),
+    deflated at ``level`` with the RLE strategy into one IDAT."""
     z = _deflate.compressobj(level, _deflate.DEFLATED, 15, 8, _deflate.Z_RLE)
     idat = z.compress(rows) + z.flush()
-    ihdr = struct.pack(">IIBBBBB", w, h, depth, _COLOUR_TYPE[channels], 0, 0, 0)
+    ihdr = struct.pack(">IIBBBBB", w, h, bit_depth, _COLOUR_TYPE[channels], 0, 0, 0)
     return b"".join((SIGNATURE, _chunk(b"IHDR", ihdr), _chunk(b"IDAT", idat), _chunk(b"IEND", b"")))
+
+
+def _check_filter(filter_type: int) -> int:
+    if filter_type not in (UP, PAETH):
+        raise ValueError(f"filter_type must be UP ({UP}) or PAETH ({PAETH}), not {filter_type}")
+    return filter_type
+
+
+_rows = threading.local()  # each thread's buffer of filtered rows (deflated into bytes before it is used again)
+
+
+def _row_buffer(h: int, row_bytes: int) -> np.ndarray:
+    """An (h, row_bytes) uint8 buffer of this thread's, reused from one image to the next (its contents are
+    deflated into new bytes before the thread asks again), so an encode makes no image-sized temporary."""
+    buf = getattr(_rows, "buf", None)
+    if buf is None or buf.size < h * row_bytes:
+        buf = _rows.buf = np.empty(h * row_bytes, np.uint8)
+    return buf[:h * row_bytes].reshape(h, row_bytes)
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:

@@ -3,7 +3,7 @@ reader (detectors, filters, preview, the exporters) goes through it.
 
 - ``images/<view>.jpg``: RGB, JPEG (quality 95 unless asked otherwise).
 - ``depth/<view>.png``: uint16 millimetres (z along the optical axis, :mod:`ltrrie.core.frames`), 0 = no hit; depths
-  beyond 65.535 m (and non-finite ones) are stored as 0.
+  beyond 65.535 m (and negative or non-finite ones) are stored as 0.
 - ``instances/<view>.png``: ids, 0 = none. ``uint16``: one 16-bit channel, used while every id fits (<= 65535).
   ``rgb24``: an 8-bit 3-channel PNG with id = R * 65536 + G * 256 + B (R, G, B as stored in the PNG, i.e. in RGB
   order), used when an id exceeds 65535. The view record's ``instances_encoding`` names the one used (a record
@@ -31,8 +31,8 @@ from ltrrie.core import layout
 from ltrrie.core.errors import InputError
 from ltrrie.core.frames import DEPTH_SCALE_MM
 from ltrrie.core.io import atomic_write_bytes
-from ltrrie.core.memo import FileMemo
-from ltrrie.core.png import PAETH, UP, encode_png
+from ltrrie.core.memo import FileMemo, stamp_of
+from ltrrie.core.png import PAETH, UP, encode_depth_mm, encode_ids_u16, encode_png
 from ltrrie.core.records import View
 
 UINT16 = "uint16"
@@ -77,20 +77,30 @@ DEPTH_PNG, IDS_PNG = PAETH, UP
 
 
 def depth_mm(depth_m: np.ndarray) -> np.ndarray:
-    """Depth in metres -> the stored uint16 millimetres (rounded; beyond 65.535 m or not finite: 0)."""
+    """Depth in metres -> the stored uint16 millimetres (rounded; negative, beyond 65.535 m or not finite: 0)."""
     d = np.asarray(depth_m)
     if d.dtype in (np.float32, np.float64) and d.size:
         from ltrrie.core._depth_kernel import depth_to_mm
 
         return depth_to_mm(np.ascontiguousarray(d), DEPTH_SCALE_MM, np.empty(d.shape, np.uint16))
     mm = np.rint(np.asarray(d, dtype=np.float64) * DEPTH_SCALE_MM)  # other dtypes: the same formula in numpy
-    mm[(mm > 65535) | ~np.isfinite(mm)] = 0
+    mm[(mm < 0) | (mm > 65535) | ~np.isfinite(mm)] = 0
     return mm.astype(np.uint16)
 
 
 def encode_depth(depth_m: np.ndarray) -> bytes:
     """(H, W) metres -> uint16 millimetre PNG bytes."""
-    return encode_png(depth_mm(depth_m), DEPTH_PNG)
+    return _encode_depth(depth_m)[0]
+
+
+def _encode_depth(depth_m: np.ndarray) -> tuple[bytes, np.ndarray]:
+    """(PNG bytes, the millimetres :func:`read_depth_mm` gives back for them): float metres in one compiled pass
+    (:func:`ltrrie.core.png.encode_depth_mm`), other dtypes through :func:`depth_mm`."""
+    d = np.asarray(depth_m)
+    if d.ndim == 2 and d.dtype in (np.float32, np.float64) and d.size:
+        return encode_depth_mm(d, DEPTH_SCALE_MM, DEPTH_PNG)
+    mm = depth_mm(d)
+    return encode_png(mm, DEPTH_PNG), mm
 
 
 def encode_instances(ids: np.ndarray) -> tuple[bytes, str]:
@@ -100,11 +110,18 @@ def encode_instances(ids: np.ndarray) -> tuple[bytes, str]:
 
 
 def _encode_instances(ids: np.ndarray) -> tuple[bytes, str, np.ndarray]:
-    """(PNG bytes, encoding, the array :func:`read_instances` gives back for them)."""
+    """(PNG bytes, encoding, the array :func:`read_instances` gives back for them). Integer ids go through one
+    compiled pass (:func:`ltrrie.core.png.encode_ids_u16`: their range and, when they fit, the uint16 PNG)."""
     ids = np.asarray(ids)
-    top = int(ids.max()) if ids.size else 0
-    if ids.size and int(ids.min()) < 0:
-        raise ValueError(f"instance ids must not be negative (min {int(ids.min())})")
+    if ids.ndim == 2 and ids.dtype.kind in "iu" and ids.size:
+        data, stored, low, top = encode_ids_u16(ids, IDS_PNG)
+        if data is not None:
+            return data, UINT16, stored
+    else:
+        top = int(ids.max()) if ids.size else 0
+        low = int(ids.min()) if ids.size else 0
+    if low < 0:
+        raise ValueError(f"instance ids must not be negative (min {low})")
     if top <= 0xFFFF:
         stored = ids.astype(np.uint16)
         return encode_png(stored, IDS_PNG), UINT16, stored
@@ -131,15 +148,15 @@ def write_view_files(env_dir, view_id: str, rgb: Optional[np.ndarray] = None, de
                        sync)
     if depth is not None:
         out["depth"] = depth_file(view_id)
-        mm = depth_mm(depth)
-        atomic_write_bytes(env_dir / out["depth"], encode_png(mm, DEPTH_PNG), sync)
-        _remember(("depth",), env_dir / out["depth"], mm)
+        data, mm = _encode_depth(depth)
+        written = atomic_write_bytes(env_dir / out["depth"], data, sync)
+        _remember(("depth",), env_dir / out["depth"], mm, written)
     if instances is not None:
         data, enc, stored = _encode_instances(instances)
         out["instances"] = instances_file(view_id)
         out["instances_encoding"] = enc
-        atomic_write_bytes(env_dir / out["instances"], data, sync)
-        _remember(("instances", enc), env_dir / out["instances"], stored)
+        written = atomic_write_bytes(env_dir / out["instances"], data, sync)
+        _remember(("instances", enc), env_dir / out["instances"], stored, written)
     return out
 
 
@@ -174,11 +191,13 @@ def _memo_bytes() -> int:
     return max(0, int(limit))
 
 
-def _remember(kind: tuple, path: Path, arr: np.ndarray) -> None:
+def _remember(kind: tuple, path: Path, arr: np.ndarray, written: Optional[os.stat_result] = None) -> None:
+    """Keep ``arr`` as what ``path`` holds; ``written``: the file's stat as it was written (saves a stat)."""
     m = memo()
     if m.max_bytes:
         arr.setflags(write=False)
-        m.put(kind + (os.path.abspath(path),), [path], arr, arr.nbytes)
+        m.put(kind + (os.path.abspath(path),), [path], arr, arr.nbytes,
+              stamp=None if written is None else stamp_of(path, written))
 
 
 def _recall(kind: tuple, path) -> Optional[np.ndarray]:

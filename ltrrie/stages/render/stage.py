@@ -139,21 +139,27 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
         t1 = time.perf_counter()
         t_setup = t1 - t0 - t_load  # the backend built and the views planned
         batch: list = []  # rendered views whose files are not written yet
+        t_write = 0.0  # the write turns' seconds (the rest of the loop is the renderer's)
         for view, result in render_views(loaded, planned, opts, backend):
             batch.append((view, result))
             no_hit += result.no_hit_pixels
             if len(batch) >= 4 * opts.write_threads:
+                tw = time.perf_counter()
                 records.extend(_write_batch(pool, env, batch, opts.jpeg_quality))
+                t_write += time.perf_counter() - tw
                 batch = []
             if progress:
                 progress()
+        tw = time.perf_counter()
         records.extend(_write_batch(pool, env, batch, opts.jpeg_quality))
+        t_write += time.perf_counter() - tw
     # every file written, then all made durable at once (one syncfs), before views.jsonl records them
     sync_files(env, [env / rel for v in records for rel in (v.image, v.depth, v.instances) if rel])
     write_jsonl(env / layout.VIEWS, records)
     seconds = time.perf_counter() - t1
     return {"views": len(records), "renderer": opts.backend, "no_hit_pixels": no_hit,
             "load_s": round(t_load, 3), "setup_s": round(t_setup, 3), "render_s": round(seconds, 3),
+            "write_s": round(t_write, 3),
             "views_per_s": round(len(records) / seconds, 2) if seconds > 0 and records else None, **notes}
 
 
