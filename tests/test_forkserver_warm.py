@@ -62,7 +62,9 @@ def loaded(conn):
     from ltrrie.stages.render import kernels
 
     kernel = sys.modules["ltrrie.core._depth_kernel"].depth_to_mm
-    n = len(kernel.overloads)
+    from ltrrie.core.arrays import compiled
+    from ltrrie.geometry.floors import _upward_faces_kernel  # compiled at first use (arrays.kernel)
+    n = min(len(kernel.overloads), len(compiled(_upward_faces_kernel).overloads))
     # a parallel kernel runs in the worker (numba's OpenMP pool was not started before the fork, which it forbids)
     kernels.set_threads(2)
     out = np.empty((4, 6, 6), np.float32)
@@ -83,10 +85,13 @@ if __name__ == "__main__":
 
 @pytest.mark.parametrize("preload", [True, False])
 def test_workers_start_with_the_cached_kernels_loaded(tmp_path, preload):
-    """The forkserver loads the kernels numba has cached on disk (worker_setup.load_cached_kernels), so a worker has
-    them before its first call; LTRRIE_PRELOAD_KERNELS=0 leaves them to the first call."""
+    """The forkserver loads the kernels numba has cached on disk (worker_setup.load_cached_kernels), module-level
+    ones and those compiled at first use alike, so a worker has them before its first call; LTRRIE_PRELOAD_KERNELS=0
+    leaves them to the first call."""
     fill = ("import numpy as np\nfrom ltrrie.core._depth_kernel import depth_to_mm\n"
-            "depth_to_mm(np.ones((2, 2), np.float32), 1000.0, np.empty((2, 2), np.uint16))\n")
+            "depth_to_mm(np.ones((2, 2), np.float32), 1000.0, np.empty((2, 2), np.uint16))\n"
+            "from ltrrie.geometry.floors import _upward_faces\n"
+            "_upward_faces(np.zeros((3, 3)), np.array([[0, 1, 2]]), 0.9)\n")
     subprocess.run([sys.executable, "-c", fill], check=True, timeout=120)  # its cache has an entry, at least
     script = tmp_path / "kernels.py"
     script.write_text(KERNELS)

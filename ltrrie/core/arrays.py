@@ -38,6 +38,20 @@ def column_bounds(v, ignore_nan: bool = False) -> np.ndarray:
 
 
 _JIT: dict = {}
+_KERNELS: list = []  # the functions marked with kernel(), for a process that loads them ahead (the build's forkserver)
+
+
+def kernel(fn):
+    """Mark ``fn`` as a kernel that :func:`compiled` compiles at its first use (``fn`` itself is returned
+    unchanged): :func:`marked_kernels` makes them all, for a process that loads their cached code ahead."""
+    _KERNELS.append(fn)
+    return fn
+
+
+def marked_kernels() -> list:
+    """The compiled kernels (numba dispatchers, nothing compiled or loaded yet) of the :func:`kernel` functions of
+    the modules imported so far."""
+    return [compiled(fn) for fn in _KERNELS]
 
 
 def compiled(fn):

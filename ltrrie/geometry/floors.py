@@ -13,7 +13,7 @@ from typing import Optional
 
 import numpy as np
 
-from ltrrie.core.arrays import column_bounds, compiled
+from ltrrie.core.arrays import column_bounds, compiled, kernel
 from ltrrie.core.records import Floor
 from ltrrie.geometry.raycast import Caster, face_normals_areas, shared_caster
 
@@ -151,6 +151,7 @@ def _upward_faces(v: np.ndarray, f: np.ndarray, normal_z_min: float) -> tuple[np
     return z[:n].copy(), a[:n].copy()
 
 
+@kernel
 def _upward_faces_kernel(v, f, normal_z_min, z_out, a_out):  # pragma: no cover - compiled
     """:func:`_upward_faces`' loop; returns how many faces it wrote."""
     n = 0

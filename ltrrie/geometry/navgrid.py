@@ -21,7 +21,7 @@ from typing import Optional
 
 import numpy as np
 
-from ltrrie.core.arrays import compiled
+from ltrrie.core.arrays import compiled, kernel
 from ltrrie.core.records import Floor
 from ltrrie.geometry.floors import FloorParams, floor_map, nan_bounds
 from ltrrie.geometry.raycast import Caster, shared_caster
@@ -97,6 +97,7 @@ def occupancy(vertices, faces, origin, shape, resolution: float, z_lo: float, z_
     return occ
 
 
+@kernel
 def _occupancy_kernel(v, f, ox, oy, res, step, z_lo, z_hi, occ):  # pragma: no cover - compiled
     """:func:`occupancy`'s loop: per triangle whose z extent meets [z_lo, z_hi] (none with a nan z) the lattice of
     :func:`sample_triangles` (k = ceil(longest edge / step), weights (i / k, j / k), point = wa * a + wb * b +

@@ -241,7 +241,8 @@ def _gave_up(task: dict, runs: list[dict]) -> dict:
 PRELOAD = ["ltrrie.run.executors", "numpy", "cv2", "scipy.ndimage", "open3d", "numba", "ltrrie.run.worker",
            "ltrrie.stages.render.kernels", "ltrrie.stages.render.raycast", "ltrrie.stages.scan",
            "ltrrie.stages.viewpoints", "ltrrie.stages.detect", "ltrrie.stages.filters", "ltrrie.stages.pairing",
-           "ltrrie.sources.hm3d", "ltrrie.sources.mp3d", "ltrrie.core.png", "ltrrie.core._png_kernel",
+           "ltrrie.sources.hm3d", "ltrrie.sources.hm3d_kernels", "ltrrie.sources.mp3d", "ltrrie.geometry.floors",
+           "ltrrie.geometry.navgrid", "ltrrie.core.png", "ltrrie.core._png_kernel",
            "ltrrie.core._depth_kernel", "ltrrie.stages.detect.kernels", "ltrrie.run.worker_setup"]
 
 

@@ -17,8 +17,8 @@
   it replaces where the machine backs memory lazily (a VM): on the large demo home the scan's build of it took
   0.54-0.65 s with them and 0.42 s without, in fresh processes, with the same ray casts per second after (17.7-18.3
   ms a 640x480 view either way). ``LTRRIE_THP=1`` in the environment keeps the system's setting.
-- The serial compiled kernels numba has cached on disk for the ltrrie modules imported so far loaded (their cached
-  machine code, as each kernel's first call would load it; nothing is compiled; the parallel ones are left to their
+- The serial compiled kernels numba has cached on disk for the ltrrie modules imported so far loaded (module-level
+  ones and those compiled at first use, :func:`ltrrie.core.arrays.kernel`; their cached machine code, as each kernel's first call would load it; nothing is compiled; the parallel ones are left to their
   first call, in the worker: loading one starts numba's OpenMP pool, after which a fork is refused): a worker's first
   calls of them took about 0.05 s of its stages on the large demo home, in every worker.
 - The objects made so far (the imported modules: about 167k of them) frozen out of the garbage collector
@@ -57,35 +57,40 @@ if os.environ.get("LTRRIE_THP") != "1" and sys.platform.startswith("linux"):
 
 
 def load_cached_kernels(prefix: str = "ltrrie.") -> int:
-    """Load, for every serial numba kernel of the imported modules named ``prefix``..., each compiled version its
-    on-disk cache holds for this machine and this source (what the kernel's first call with those argument types
-    would load; an entry that is stale or for another CPU is passed over, so nothing is compiled). Returns how many
-    were loaded; numba without these internals: none."""
+    """Load, for every serial numba kernel of the imported modules named ``prefix``... (their module-level kernels
+    and those compiled at first use, :func:`ltrrie.core.arrays.kernel`), each compiled version its on-disk cache
+    holds for this machine and this source (what the kernel's first call with those argument types would load; an
+    entry that is stale or for another CPU is passed over, so nothing is compiled). Returns how many were loaded;
+    numba without these internals: none."""
     try:
         from numba.core.dispatcher import Dispatcher
     except ImportError:  # pragma: no cover
         return 0
-    loaded = 0
+    kernels = []
     for name, module in list(sys.modules.items()):
         if module is None or not name.startswith(prefix):
             continue
-        for obj in list(vars(module).values()):
-            if not isinstance(obj, Dispatcher) or getattr(obj.py_func, "__module__", None) != name:
-                continue
-            if obj.targetoptions.get("parallel"):  # loading one starts numba's OpenMP pool, which forbids forking
-                continue
-            cache = getattr(obj, "_cache", None)
-            index_file = getattr(cache, "_cache_file", None)
-            if index_file is None or not getattr(cache, "_enabled", False):
-                continue
-            try:
-                codegen = obj.targetctx.codegen()
-                for key in index_file._load_index():
-                    if cache._index_key(key[0], codegen) == key:  # this machine, this source: a load
-                        obj.compile(key[0])
-                        loaded += 1
-            except Exception:  # pragma: no cover - a kernel that does not load here loads at its first call
-                continue
+        kernels += [obj for obj in list(vars(module).values())
+                    if isinstance(obj, Dispatcher) and getattr(obj.py_func, "__module__", None) == name]
+    arrays = sys.modules.get("ltrrie.core.arrays")
+    if arrays is not None:
+        kernels += [k for k in arrays.marked_kernels() if k.py_func.__module__.startswith(prefix)]
+    loaded = 0
+    for obj in kernels:
+        if obj.targetoptions.get("parallel"):  # loading one starts numba's OpenMP pool, which forbids forking
+            continue
+        cache = getattr(obj, "_cache", None)
+        index_file = getattr(cache, "_cache_file", None)
+        if index_file is None or not getattr(cache, "_enabled", False):
+            continue
+        try:
+            codegen = obj.targetctx.codegen()
+            for key in index_file._load_index():
+                if cache._index_key(key[0], codegen) == key:  # this machine, this source: a load
+                    obj.compile(key[0])
+                    loaded += 1
+        except Exception:  # pragma: no cover - a kernel that does not load here loads at its first call
+            continue
     return loaded
 
 
