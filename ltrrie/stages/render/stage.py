@@ -63,6 +63,7 @@ class RenderOptions(BaseModel):
 
 
 RENDERER_SHORTHANDS = ("views", "depth_from_mesh")  # RenderOptions fields that are options of the renderer
+VIEWS_PER_WRITE_THREAD = 4  # a write turn: this many rendered views a writer thread (1 and 2 were no faster)
 
 
 def view_tag(offset: float) -> str:
@@ -143,7 +144,7 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
         for view, result in render_views(loaded, planned, opts, backend):
             batch.append((view, result))
             no_hit += result.no_hit_pixels
-            if len(batch) >= 4 * opts.write_threads:
+            if len(batch) >= VIEWS_PER_WRITE_THREAD * opts.write_threads:
                 tw = time.perf_counter()
                 records.extend(_write_batch(pool, env, batch, opts.jpeg_quality))
                 t_write += time.perf_counter() - tw
@@ -192,8 +193,10 @@ def _write_batch(pool, env, batch: list, quality: int) -> list:
     """Encode and write the files of a batch of rendered views on the writer threads, while the renderer waits; the
     view records, in order. Rendering and writing take turns instead of running at once: a writer running beside
     the renderer slowed its ray casts and parallel kernels by more than the writer's own CPU (on 2 cores, 22 -> 25
-    ms a view, against 2.8 ms of writing; at nice 19 or 0 alike), and the turns take the renderer back to its
-    speed alone. ``4 * write_threads`` views a batch bounds the results held in memory (about 3 MB a 640x480 view)."""
+    ms a view, against 2.8 ms of writing; at nice 19 or 0 alike; a writer thread or a writer process at
+    ``SCHED_IDLE`` was no faster than the turns either), and the turns take the renderer back to its speed alone.
+    ``VIEWS_PER_WRITE_THREAD * write_threads`` views a batch bounds the results held in memory (about 3 MB a
+    640x480 view)."""
     futures = [pool.submit(_finish, env, view, result, quality) for view, result in batch]
     return [f.result() for f in futures]
 
