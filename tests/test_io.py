@@ -108,3 +108,14 @@ def test_atomic_write_bytes_that_fails_leaves_no_temporary_file(tmp_path, monkey
         atomic_write_bytes(tmp_path / "f.bin", b"data")
     monkeypatch.undo()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_atomic_write_bytes_under_a_file_names_the_file_in_the_way(tmp_path):
+    """A file where the folder should be: the error is mkdir's, naming the folder (not the temporary's path)."""
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(FileExistsError) as e:
+        atomic_write_bytes(tmp_path / "file" / "f.bin", b"data")
+    assert e.value.filename == str(tmp_path / "file")
+    with pytest.raises(NotADirectoryError) as e:
+        atomic_write_bytes(tmp_path / "file" / "sub" / "f.bin", b"data")
+    assert e.value.filename == str(tmp_path / "file" / "sub")

@@ -44,7 +44,7 @@ def atomic_write_bytes(path, data: bytes, sync: bool = True) -> os.stat_result:
     folder = path.parent
     try:
         fd, tmp = _temp_file(folder, path.name)
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # no folder yet, or a file in its place: mkdir says which
         folder.mkdir(parents=True, exist_ok=True)
         fd, tmp = _temp_file(folder, path.name)
     try:
