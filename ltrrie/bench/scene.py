@@ -63,8 +63,9 @@ def _one(cfg_overrides: list[str], out: Path, workers: int | None, homes: int = 
     env = envs[0]
     if homes > 1:  # the build's throughput over all its homes: views over the build's wall time
         views_all = sum(int(e["counts"].get("views", 0)) for e in envs)
-        return {"homes": homes, "views": views_all, "seconds_wall": round(build_wall, 3),
-                "views_per_s": round(views_all / max(build_wall, 1e-9), 2),
+        wall = round(build_wall, 3)  # views_per_s from the seconds reported, so that the two printed agree
+        return {"homes": homes, "views": views_all, "seconds_wall": wall,
+                "views_per_s": round(views_all / max(wall, 1e-9), 2),
                 "workers": (json.loads((out / "report.json").read_text()).get("workers")),
                 "seconds_per_stage_summed": {k: round(sum(e.get("stage_seconds", {}).get(k, 0.0) for e in envs), 3)
                                              for k in env.get("stage_seconds", {})},
