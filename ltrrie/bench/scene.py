@@ -91,8 +91,8 @@ def _one(cfg_overrides: list[str], out: Path, workers: int | None, homes: int = 
 
 def _render_parts(render: dict) -> dict:
     """Where the render stage's seconds went: the scene's load, the backend's set-up (with the views' planning),
-    the renderer's calls and the write turns (encoding and writing the files), and the rest (the files made
-    durable, views.jsonl)."""
+    the renderer's calls and the write turns (encoding and writing the files); the stage's seconds beyond them are
+    the files made durable and views.jsonl."""
     parts = {"load": render.get("load_s", 0.0), "setup": render.get("setup_s", 0.0),
              "renderer": round(render.get("render_s", 0.0) - render.get("write_s", 0.0), 3),
              "write_turns": render.get("write_s", 0.0)}

@@ -7,6 +7,14 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True, nogil=True, inline="always")
+def millimetres(d, scale):  # pragma: no cover - compiled
+    """One depth's stored millimetres: rint(float64(d) * scale) as uint16; 0 where that is negative, exceeds 65535
+    or is not finite (NaN compares false)."""
+    v = np.rint(np.float64(d) * scale)
+    return np.uint16(v) if (0.0 <= v <= 65535.0) else np.uint16(0)
+
+
 @njit(cache=True, nogil=True)
 def depth_to_mm(depth, scale, out):  # pragma: no cover - compiled
     """``out`` (uint16, depth's shape, C order) = rint(float64(depth) * scale); 0 where that is negative, exceeds
@@ -14,6 +22,5 @@ def depth_to_mm(depth, scale, out):  # pragma: no cover - compiled
     d = depth.ravel()
     o = out.ravel()
     for i in range(d.size):
-        v = np.rint(np.float64(d[i]) * scale)
-        o[i] = np.uint16(v) if (0.0 <= v <= 65535.0) else 0  # NaN compares false
+        o[i] = millimetres(d[i], scale)
     return out

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ltrrie.core._depth_kernel import millimetres
+
 
 @njit(cache=True, nogil=True, inline="always")
 def _filter_row(cur, prev, o, bpp, kind, first):  # pragma: no cover - compiled
@@ -64,9 +66,9 @@ def filter_rows(raw, bpp, kind, out):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def depth_mm_rows(depth, scale, kind, mm, out):  # pragma: no cover - compiled
-    """``mm`` (uint16, depth's shape) = rint(float64(depth) * scale), 0 where that is negative, exceeds 65535 or is
-    not finite (:func:`ltrrie.core._depth_kernel.depth_to_mm`'s arithmetic); ``out`` (H, 2W + 1) = the rows of ``mm`` as
-    big-endian bytes filtered with ``kind``. ``depth``: (H, W) float32 or float64, C order."""
+    """``mm`` (uint16, depth's shape) = each depth's :func:`ltrrie.core._depth_kernel.millimetres`; ``out``
+    (H, 2W + 1) = the rows of ``mm`` as big-endian bytes filtered with ``kind``. ``depth``: (H, W) float32 or
+    float64, C order."""
     h, w = depth.shape
     rows = np.empty((2, 2 * w), np.uint8)  # this row's and the one above's big-endian bytes, in turn
     for y in range(h):
@@ -74,8 +76,7 @@ def depth_mm_rows(depth, scale, kind, mm, out):  # pragma: no cover - compiled
         d = depth[y]
         m = mm[y]
         for x in range(w):
-            v = np.rint(np.float64(d[x]) * scale)
-            q = np.uint16(v) if (0.0 <= v <= 65535.0) else np.uint16(0)  # NaN compares false
+            q = millimetres(d[x], scale)
             m[x] = q
             cur[2 * x] = np.uint8(q >> 8)
             cur[2 * x + 1] = np.uint8(q & 255)

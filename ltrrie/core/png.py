@@ -52,8 +52,8 @@ def encode_png(img: np.ndarray, filter_type: int = PAETH, level: int = 1) -> byt
 
 def encode_depth_mm(depth_m: np.ndarray, scale: float, filter_type: int = PAETH) -> tuple[bytes, np.ndarray]:
     """(H, W) float32/float64 metres -> (the 16-bit grey PNG of the millimetres, the millimetres): rint(depth *
-    ``scale``) as uint16, 0 beyond 65535 or not finite, in one compiled pass with the row filter; the same bytes as
-    ``encode_png`` of those millimetres."""
+    ``scale``) as uint16, 0 where negative, beyond 65535 or not finite, in one compiled pass with the row filter;
+    the same bytes as ``encode_png`` of those millimetres."""
     d = np.ascontiguousarray(depth_m)
     if d.ndim != 2 or d.dtype not in (np.float32, np.float64) or 0 in d.shape:
         raise ValueError(f"depth in metres is a non-empty (H, W) float32 or float64 array, not {d.shape} {d.dtype}")
@@ -65,7 +65,7 @@ def encode_depth_mm(depth_m: np.ndarray, scale: float, filter_type: int = PAETH)
     return png_from_rows(rows, w, h, 16, 1), mm
 
 
-def encode_ids_u16(ids: np.ndarray, filter_type: int = UP) -> Optional[tuple[bytes, np.ndarray, int, int]]:
+def encode_ids_u16(ids: np.ndarray, filter_type: int = UP) -> tuple[Optional[bytes], Optional[np.ndarray], int, int]:
     """(H, W) integer ids -> (the 16-bit grey PNG of them, them as uint16, their min, their max) in one compiled
     pass with the row filter, when every id lies in 0..65535 (the same bytes as ``encode_png`` of the uint16
     array); else (min, max) alone is meaningful and the first two are None."""

@@ -18,8 +18,9 @@
   0.54-0.65 s with them and 0.42 s without, in fresh processes, with the same ray casts per second after (17.7-18.3
   ms a 640x480 view either way). ``LTRRIE_THP=1`` in the environment keeps the system's setting.
 - The serial compiled kernels numba has cached on disk for the ltrrie modules imported so far loaded (module-level
-  ones and those compiled at first use, :func:`ltrrie.core.arrays.kernel`; their cached machine code, as each kernel's first call would load it; nothing is compiled; the parallel ones are left to their
-  first call, in the worker: loading one starts numba's OpenMP pool, after which a fork is refused): a worker's first
+  ones and those compiled at first use, :func:`ltrrie.core.arrays.kernel`; their cached machine code, as each
+  kernel's first call would load it; nothing is compiled; the parallel ones are left to their first call, in the
+  worker: loading one starts numba's OpenMP pool, after which a fork is refused): a worker's first
   calls of them took about 0.05 s of its stages on the large demo home, in every worker.
 - The objects made so far (the imported modules: about 167k of them) frozen out of the garbage collector
   (``gc.freeze``), so each full collection in a worker stops walking them: it cost 60-70 ms, and landed inside
