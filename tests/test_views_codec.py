@@ -75,8 +75,13 @@ def test_view_files_written_and_read_through_view_data(tmp_path):
     assert fields == {"image": "images/v0.jpg", "depth": "depth/v0.png", "instances": "instances/v0.png",
                       "instances_encoding": "rgb24"}
     vd = codec.ViewData(_view(**fields), tmp_path)
+    assert not vd.holds("instances") and not vd.holds("depth")
     assert (vd.instances() == ids).all()
+    assert vd.holds("instances") and not vd.holds("depth")  # what was read is kept, nothing else
     assert np.abs(vd.depth_m() - depth).max() <= 0.0005 + 1e-6
+    assert vd.holds("depth")
+    vd.drop_pixels()
+    assert not vd.holds("instances") and not vd.holds("depth")
     assert vd.rgb().shape == (4, 6, 3) and np.abs(vd.rgb().astype(int) - rgb).max() < 8  # JPEG
     # without instances and depth; an encoded JPEG kept byte for byte
     jpeg = codec.encode_jpeg(rgb, 80)

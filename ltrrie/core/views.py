@@ -326,5 +326,9 @@ class ViewData:
         return self._load("instances", lambda: read_instances(self.env_dir / self.record.instances,
                                                               self.record.instances_encoding))
 
+    def holds(self, what: str) -> bool:
+        """Whether the view has read ``what`` (``rgb``, ``depth`` or ``instances``) already and keeps it."""
+        return what in self._cache
+
     def drop_pixels(self) -> None:
         self._cache.clear()

@@ -217,7 +217,7 @@ def _region(d: Detection, o: ArtifactFilter, W: int, H: int) -> tuple[int, int, 
 def _view_depth(view: ViewData, o: ArtifactFilter) -> Optional[DepthWindows]:
     """The view's depth for :class:`DepthWindows`: the stored millimetres (no frame-sized conversion to metres, and
     the view keeps no copy) unless the view already holds its metres or is no :class:`ViewData`."""
-    if isinstance(view, ViewData) and "depth" not in view._cache:
+    if isinstance(view, ViewData) and not view.holds("depth"):
         if view.record.depth is None:
             return None
         return DepthWindows(read_depth_mm(view.path(view.record.depth)), o, millimetres=True)
