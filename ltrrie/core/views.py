@@ -191,13 +191,12 @@ def _memo_bytes() -> int:
     return max(0, int(limit))
 
 
-def _remember(kind: tuple, path: Path, arr: np.ndarray, written: Optional[os.stat_result] = None) -> None:
-    """Keep ``arr`` as what ``path`` holds; ``written``: the file's stat as it was written (saves a stat)."""
+def _remember(kind: tuple, path: Path, arr: np.ndarray, written: os.stat_result) -> None:
+    """Keep ``arr`` as what ``path`` holds; ``written``: the file's stat as it was written (its memo stamp)."""
     m = memo()
     if m.max_bytes:
         arr.setflags(write=False)
-        m.put(kind + (os.path.abspath(path),), [path], arr, arr.nbytes,
-              stamp=None if written is None else stamp_of(path, written))
+        m.put(kind + (os.path.abspath(path),), [path], arr, arr.nbytes, stamp=stamp_of(path, written))
 
 
 def _recall(kind: tuple, path) -> Optional[np.ndarray]:

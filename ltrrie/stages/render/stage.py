@@ -141,19 +141,22 @@ def render_env(build, env_id: str, opts: Optional[RenderOptions] = None, seed: i
         t_setup = t1 - t0 - t_load  # the backend built and the views planned
         batch: list = []  # rendered views whose files are not written yet
         t_write = 0.0  # the write turns' seconds (the rest of the loop is the renderer's)
+
+        def write_turn() -> None:
+            nonlocal t_write
+            tw = time.perf_counter()
+            records.extend(_write_batch(pool, env, batch, opts.jpeg_quality))
+            batch.clear()
+            t_write += time.perf_counter() - tw
+
         for view, result in render_views(loaded, planned, opts, backend):
             batch.append((view, result))
             no_hit += result.no_hit_pixels
             if len(batch) >= VIEWS_PER_WRITE_THREAD * opts.write_threads:
-                tw = time.perf_counter()
-                records.extend(_write_batch(pool, env, batch, opts.jpeg_quality))
-                t_write += time.perf_counter() - tw
-                batch = []
+                write_turn()
             if progress:
                 progress()
-        tw = time.perf_counter()
-        records.extend(_write_batch(pool, env, batch, opts.jpeg_quality))
-        t_write += time.perf_counter() - tw
+        write_turn()
     # every file written, then all made durable at once (one syncfs), before views.jsonl records them
     sync_files(env, [env / rel for v in records for rel in (v.image, v.depth, v.instances) if rel])
     write_jsonl(env / layout.VIEWS, records)
