@@ -1,6 +1,7 @@
 """The PNG row filters of :mod:`ltrrie.core.png`, compiled (numba, cached on disk). Each row is read through
 shifted views of the raw bytes (left, up, upper-left) indexed by the loop variable alone, so the loops carry no
-negative-index checks and vectorise: Paeth on a 640x480 uint16 view is about 0.2 ms (0.7 ms written with offsets).
+negative-index checks and vectorise: Paeth on a 640x480 uint16 view is about 0.5 ms (more than twice that written
+with offsets).
 
 Beside the filter of raw bytes (:func:`filter_rows`), the two view images' whole encoders up to the deflate, each one
 pass over the view with no image-sized temporaries: depth metres -> the stored millimetres and their filtered
@@ -41,18 +42,22 @@ def _filter_row(cur, prev, o, bpp, kind, first):  # pragma: no cover - compiled
     for i in range(bpp):  # no left or upper-left byte: Paeth predicts the byte above
         o[1 + i] = cur[i] - prev[i]
     left, up, upleft, here, dst = cur[:rb - bpp], prev[bpp:], prev[:rb - bpp], cur[bpp:], o[1 + bpp:]
+    # in int16 (every value fits: the differences of bytes lie in -510..510), each result cast back to int16, as
+    # numba would otherwise widen the arithmetic to int64: twice as many lanes a vector (0.53 ms a 640x480 uint16
+    # view against 0.7-0.9 ms in int32, the same bytes)
     for i in range(rb - bpp):
-        a = np.int32(left[i])
-        b = np.int32(up[i])
-        c = np.int32(upleft[i])
-        pa = b - c  # |p - a| with p = a + b - c
-        pb = a - c  # |p - b|
-        pc = pa + pb  # |p - c|
-        pa = max(pa, -pa)
-        pb = max(pb, -pb)
-        pc = max(pc, -pc)
-        pred = a if (pa <= pb) & (pa <= pc) else (b if pb <= pc else c)
-        dst[i] = np.uint8((np.int32(here[i]) - pred) & 255)
+        a = np.int16(left[i])
+        b = np.int16(up[i])
+        c = np.int16(upleft[i])
+        pa = np.int16(b - c)  # |p - a| with p = a + b - c
+        pb = np.int16(a - c)  # |p - b|
+        pc = np.int16(pa + pb)  # |p - c|
+        pa = np.int16(abs(pa))
+        pb = np.int16(abs(pb))
+        pc = np.int16(abs(pc))
+        pred = b if pb <= pc else c
+        pred = a if (pa <= pb) & (pa <= pc) else pred
+        dst[i] = np.uint8(here[i] - np.uint8(pred))
 
 
 @njit(cache=True, nogil=True)

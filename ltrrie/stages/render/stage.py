@@ -63,7 +63,8 @@ class RenderOptions(BaseModel):
 
 
 RENDERER_SHORTHANDS = ("views", "depth_from_mesh")  # RenderOptions fields that are options of the renderer
-VIEWS_PER_WRITE_THREAD = 4  # a write turn: this many rendered views a writer thread (1 and 2 were no faster)
+VIEWS_PER_WRITE_THREAD = 16  # a write turn: this many rendered views a writer thread (on the large demo home the
+# turns' 2 threads kept 1.87-1.90 cores busy at 16, against 1.73-1.74 at 4 and 1.64 at 1: fewer waits at each turn's end)
 
 
 def view_tag(offset: float) -> str:
@@ -199,7 +200,7 @@ def _write_batch(pool, env, batch: list, quality: int) -> list:
     ms a view, against 2.8 ms of writing; at nice 19 or 0 alike; a writer thread or a writer process at
     ``SCHED_IDLE`` was no faster than the turns either), and the turns take the renderer back to its speed alone.
     ``VIEWS_PER_WRITE_THREAD * write_threads`` views a batch bounds the results held in memory (about 3 MB a
-    640x480 view)."""
+    640x480 view: about 100 MB with 2 write threads)."""
     futures = [pool.submit(_finish, env, view, result, quality) for view, result in batch]
     return [f.result() for f in futures]
 
