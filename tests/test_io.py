@@ -119,3 +119,34 @@ def test_atomic_write_bytes_under_a_file_names_the_file_in_the_way(tmp_path):
     with pytest.raises(NotADirectoryError) as e:
         atomic_write_bytes(tmp_path / "file" / "sub" / "f.bin", b"data")
     assert e.value.filename == str(tmp_path / "file" / "sub")
+
+
+def test_jsonl_records_parsed_in_one_step_equal_the_two_step_parse(tmp_path):
+    """iter_jsonl parses a model's lines with pydantic's JSON parser: the records are those of json.loads then
+    model_validate (aliases, nulls, exponents, non-ASCII, NaN), and a bad line keeps the error it had."""
+    import json
+
+    from ltrrie.core.io import write_jsonl
+    from ltrrie.core.records import Detection, View
+
+    dets = [Detection(view_id=f"v{i}_c", env_id="e", class_="mug" if i % 2 else "ménage", role="target", bbox=[0.5, 1e-05,
+                      3.25e16, 4.0], score=1.0 - i * 1e-7, instance_id=i, visible_fraction=None, truncated=bool(i % 2),
+                      detector="sémantique", area_px=i) for i in range(6)]
+    p = tmp_path / "d.jsonl"
+    write_jsonl(p, dets)
+    lines = p.read_text(encoding="utf-8").splitlines()
+    lines.append(lines[0].replace('"score":1.0', '"score":NaN'))  # json.loads reads NaN; the records keep it
+    p.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    got = list(iter_jsonl(p, Detection))
+    want = [Detection.model_validate(json.loads(line)) for line in lines]
+    assert [g.model_dump() for g in got[:-1]] == [w.model_dump() for w in want[:-1]] == [d.model_dump() for d in dets]
+    assert got[-1].score != got[-1].score and want[-1].score != want[-1].score  # NaN both ways
+    assert all(type(g) is Detection for g in got)
+    bad = tmp_path / "bad.jsonl"
+    for text, line, msg in ((lines[0] + "\n" + lines[0].replace('"score":1.0', '"score":"high"') + "\n", 2,
+                             "not a valid Detection"), (lines[0] + "\n{bad\n", 2, "not valid JSON"),
+                            ('{"view_id": "v"}\n', 1, "not a valid View")):
+        bad.write_text(text, encoding="utf-8")
+        with pytest.raises(InputError) as e:
+            list(iter_jsonl(bad, View if "View" in msg else Detection))
+        assert str(e.value).startswith(f"{bad}:{line}:") and msg in str(e.value)
