@@ -54,9 +54,9 @@ def test_view_files_are_synced_once_before_views_jsonl(tmp_path, monkeypatch):
 
 
 def test_rendering_and_writing_take_turns(tmp_path, monkeypatch):
-    """The writers encode a batch of 4 * write_threads views while the renderer waits, and the renderer renders
-    the next batch while the writers wait: no file is written during a ray cast, and no more than a batch of
-    rendered views is held."""
+    """The writers encode a batch of VIEWS_PER_WRITE_THREAD * write_threads views while the renderer waits, and the
+    renderer renders the next batch while the writers wait: no file is written during a ray cast, and no more than
+    a batch of rendered views is held (batches of 4 here, for three turns of the 12 views; the default is 16)."""
     import threading
     import time
 
@@ -85,6 +85,7 @@ def test_rendering_and_writing_take_turns(tmp_path, monkeypatch):
 
     monkeypatch.setattr(raycast.RaycastBackend, "render", render)
     monkeypatch.setattr(stage, "_finish", finish)
+    monkeypatch.setattr(stage, "VIEWS_PER_WRITE_THREAD", 4)
     counts = stage.render_env(build, "synth-turns", stage.RenderOptions(backend="raycast", write_threads=1))
     renders = [e for e in log if e[0] == "render"]
     writes = [e for e in log if e[0] == "write"]
