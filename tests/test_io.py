@@ -129,9 +129,9 @@ def test_jsonl_records_parsed_in_one_step_equal_the_two_step_parse(tmp_path):
     from ltrrie.core.io import write_jsonl
     from ltrrie.core.records import Detection, View
 
-    dets = [Detection(view_id=f"v{i}_c", env_id="e", class_="mug" if i % 2 else "ménage", role="target", bbox=[0.5, 1e-05,
-                      3.25e16, 4.0], score=1.0 - i * 1e-7, instance_id=i, visible_fraction=None, truncated=bool(i % 2),
-                      detector="sémantique", area_px=i) for i in range(6)]
+    dets = [Detection(view_id=f"v{i}_c", env_id="e", class_="mug" if i % 2 else "ménage", role="target",
+                      bbox=[0.5, 1e-05, 3.25e16, 4.0], score=1.0 - i * 1e-7, instance_id=i, visible_fraction=None,
+                      truncated=bool(i % 2), detector="sémantique", area_px=i) for i in range(6)]
     p = tmp_path / "d.jsonl"
     write_jsonl(p, dets)
     lines = p.read_text(encoding="utf-8").splitlines()

@@ -63,8 +63,9 @@ class RenderOptions(BaseModel):
 
 
 RENDERER_SHORTHANDS = ("views", "depth_from_mesh")  # RenderOptions fields that are options of the renderer
-VIEWS_PER_WRITE_THREAD = 16  # a write turn: this many rendered views a writer thread (on the large demo home the
-# turns' 2 threads kept 1.87-1.90 cores busy at 16, against 1.73-1.74 at 4 and 1.64 at 1: fewer waits at each turn's end)
+# a write turn: this many rendered views a writer thread (on the large demo home the turns' 2 threads kept 1.87-1.90
+# cores busy at 16, against 1.73-1.74 at 4 and 1.64 at 1: fewer waits at each turn's end)
+VIEWS_PER_WRITE_THREAD = 16
 
 
 def view_tag(offset: float) -> str:
