@@ -132,6 +132,53 @@ def _encode_instances(ids: np.ndarray) -> tuple[bytes, str, np.ndarray]:
     return encode_png(rgb, IDS_PNG), RGB24, ids.astype(np.int32)
 
 
+@dataclass
+class EncodedView:
+    """A view's files as bytes, encoded and not yet written (:func:`encode_view_files`), with the arrays the view
+    memory keeps for the depth and id files (what :func:`read_depth_mm` and :func:`read_instances` give back)."""
+
+    view_id: str
+    image: bytes
+    depth: Optional[bytes] = None
+    depth_mm: Optional[np.ndarray] = None
+    instances: Optional[bytes] = None
+    instances_encoding: Optional[str] = None
+    instances_stored: Optional[np.ndarray] = None
+
+
+def encode_view_files(view_id: str, rgb: Optional[np.ndarray] = None, depth: Optional[np.ndarray] = None,
+                      instances: Optional[np.ndarray] = None, *, jpeg: Optional[bytes] = None,
+                      jpeg_quality: int = JPEG_QUALITY) -> EncodedView:
+    """The first half of :func:`write_view_files`: the view's files encoded (compiled code and the JPEG encoder,
+    which release the GIL: a writer thread runs it beside another)."""
+    if (rgb is None) == (jpeg is None):
+        raise ValueError("write_view_files needs exactly one of rgb and jpeg")
+    out = EncodedView(view_id, jpeg if jpeg is not None else encode_jpeg(rgb, jpeg_quality))
+    if depth is not None:
+        out.depth, out.depth_mm = _encode_depth(depth)
+    if instances is not None:
+        out.instances, out.instances_encoding, out.instances_stored = _encode_instances(instances)
+    return out
+
+
+def write_encoded(env_dir, enc: EncodedView, sync: bool = True) -> dict:
+    """The second half of :func:`write_view_files`: the encoded files written under ``env_dir``, each atomically,
+    and their depth and id arrays remembered; returns the view record's file fields."""
+    env_dir = Path(env_dir)
+    out = {"image": image_file(enc.view_id), "depth": None, "instances": None, "instances_encoding": None}
+    atomic_write_bytes(env_dir / out["image"], enc.image, sync)
+    if enc.depth is not None:
+        out["depth"] = depth_file(enc.view_id)
+        written = atomic_write_bytes(env_dir / out["depth"], enc.depth, sync)
+        _remember(("depth",), env_dir / out["depth"], enc.depth_mm, written)
+    if enc.instances is not None:
+        out["instances"] = instances_file(enc.view_id)
+        out["instances_encoding"] = enc.instances_encoding
+        written = atomic_write_bytes(env_dir / out["instances"], enc.instances, sync)
+        _remember(("instances", enc.instances_encoding), env_dir / out["instances"], enc.instances_stored, written)
+    return out
+
+
 def write_view_files(env_dir, view_id: str, rgb: Optional[np.ndarray] = None, depth: Optional[np.ndarray] = None,
                      instances: Optional[np.ndarray] = None, *, jpeg: Optional[bytes] = None,
                      jpeg_quality: int = JPEG_QUALITY, sync: bool = True) -> dict:
@@ -139,25 +186,10 @@ def write_view_files(env_dir, view_id: str, rgb: Optional[np.ndarray] = None, de
     or from ``jpeg`` bytes kept as they are, ``depth`` ((H, W) metres) and ``instances`` ((H, W) ids) where given.
     Returns the view record's fields ``image``, ``depth``, ``instances``, ``instances_encoding`` (paths relative to
     ``env_dir``; None for what was not written). ``sync=False``: the files are not fsynced one by one; the caller
-    makes them durable with :func:`ltrrie.core.io.sync_files` before it records the view."""
-    env_dir = Path(env_dir)
-    if (rgb is None) == (jpeg is None):
-        raise ValueError("write_view_files needs exactly one of rgb and jpeg")
-    out = {"image": image_file(view_id), "depth": None, "instances": None, "instances_encoding": None}
-    atomic_write_bytes(env_dir / out["image"], jpeg if jpeg is not None else encode_jpeg(rgb, jpeg_quality),
-                       sync)
-    if depth is not None:
-        out["depth"] = depth_file(view_id)
-        data, mm = _encode_depth(depth)
-        written = atomic_write_bytes(env_dir / out["depth"], data, sync)
-        _remember(("depth",), env_dir / out["depth"], mm, written)
-    if instances is not None:
-        data, enc, stored = _encode_instances(instances)
-        out["instances"] = instances_file(view_id)
-        out["instances_encoding"] = enc
-        written = atomic_write_bytes(env_dir / out["instances"], data, sync)
-        _remember(("instances", enc), env_dir / out["instances"], stored, written)
-    return out
+    makes them durable with :func:`ltrrie.core.io.sync_files` before it records the view. Encoding and writing are
+    its two halves, :func:`encode_view_files` and :func:`write_encoded`, for a writer that runs them apart."""
+    enc = encode_view_files(view_id, rgb, depth, instances, jpeg=jpeg, jpeg_quality=jpeg_quality)
+    return write_encoded(env_dir, enc, sync)
 
 
 # -- the memory of what was just written (module docstring) ------------------------------------------------------

@@ -195,20 +195,20 @@ def _clear(env, patterns) -> None:
 
 
 def _write_batch(pool, env, batch: list, quality: int) -> list:
-    """Encode and write the files of a batch of rendered views on the writer threads, while the renderer waits; the
-    view records, in order. Rendering and writing take turns instead of running at once: a writer running beside
-    the renderer slowed its ray casts and parallel kernels by more than the writer's own CPU (on 2 cores, 22 -> 25
-    ms a view, against 2.8 ms of writing; at nice 19 or 0 alike; a writer thread or a writer process at
-    ``SCHED_IDLE`` was no faster than the turns either), and the turns take the renderer back to its speed alone.
+    """Encode the files of a batch of rendered views on the writer threads and write them on this one, in view
+    order as each view's encoding is done, while the renderer waits; the view records, in order. Rendering and
+    writing take turns instead of running at once: a writer running beside the renderer slowed its ray casts and
+    parallel kernels by more than the writer's own CPU (on 2 cores, 22 -> 25 ms a view, against 2.8 ms of writing;
+    at nice 19 or 0 alike; a writer thread or a writer process at ``SCHED_IDLE`` was no faster than the turns
+    either), and the turns take the renderer back to its speed alone. The files are created by one thread: two
+    threads creating and renaming files in the same three folders at once took three times as long a file (the
+    folders' locks), while the encoders (compiled, the GIL released) scale over the writer threads.
     ``VIEWS_PER_WRITE_THREAD * write_threads`` views a batch bounds the results held in memory (about 3 MB a
     640x480 view: about 100 MB with 2 write threads)."""
-    futures = [pool.submit(_finish, env, view, result, quality) for view, result in batch]
-    return [f.result() for f in futures]
+    from ltrrie.core.views import encode_view_files, write_encoded
 
-
-def _finish(env, view: View, result, quality: int) -> View:
-    from ltrrie.core.views import write_view_files
-
-    paths = write_view_files(env, view.view_id, result.rgb, result.depth, result.instances, jpeg_quality=quality,
-                             sync=False)
-    return view.model_copy(update={**paths, "no_hit_pixels": int(result.no_hit_pixels)})
+    futures = [pool.submit(encode_view_files, view.view_id, result.rgb, result.depth, result.instances,
+                           jpeg_quality=quality) for view, result in batch]
+    return [view.model_copy(update={**write_encoded(env, f.result(), sync=False),
+                                    "no_hit_pixels": int(result.no_hit_pixels)})
+            for f, (view, result) in zip(futures, batch)]
