@@ -153,3 +153,23 @@ def test_the_same_photos_give_the_same_views_at_their_own_size(tmp_path, home):
             assert cv2.imread(str(env / v.image)).shape[:2] == (240, 320)
         outs.append([(env / f).read_bytes() for f in ["views.jsonl", *(v.image for v in views)]])
     assert outs[0] == outs[1]
+
+
+def test_quiet_leaves_colmap_errors_only(capfd):
+    """`ingest photos|colmap --quiet`: COLMAP's own log (glog, written to the process's stderr by C++) keeps its
+    errors and drops its warnings; without --quiet warnings show, with --verbose its INFO lines too; the level is
+    put back afterwards."""
+    import pycolmap
+
+    from ltrrie.sources.robot.colmap import colmap_log
+
+    assert pycolmap.logging.logtostderr or pycolmap.logging.alsologtostderr  # pycolmap: the log goes to stderr
+    before = pycolmap.logging.minloglevel
+    for kw, shown in (({"quiet": True}, {"ERROR"}), ({}, {"WARNING", "ERROR"}),
+                      ({"verbose": True, "quiet": True}, {"INFO", "WARNING", "ERROR"})):
+        with colmap_log(**kw):
+            for level in ("info", "warning", "error"):
+                getattr(pycolmap.logging, level)(f"ltrrie-test-{level.upper()}")
+        assert pycolmap.logging.minloglevel == before
+        err = capfd.readouterr().err
+        assert {lv for lv in ("INFO", "WARNING", "ERROR") if f"ltrrie-test-{lv}" in err} == shown, (kw, err)

@@ -40,7 +40,8 @@ def _common(p) -> None:
     p.add_argument("--out", required=True, metavar="BUILD", help="build folder (writes BUILD/scenes/NAME/)")
     p.add_argument("--env", required=True, metavar="NAME", help="environment name (the folder name)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing environment of that name")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--quiet", action="store_true", help="no progress lines (photos, colmap: nor COLMAP's warnings; "
+                   "its errors still show)")
 
 
 def run(args) -> int:

@@ -29,12 +29,14 @@ PINHOLE_MODELS = {"PINHOLE", "SIMPLE_PINHOLE"}
 
 
 @contextmanager
-def colmap_log(verbose: bool = False):
-    """COLMAP's INFO log is thousands of lines: only warnings and errors unless ``verbose``."""
+def colmap_log(verbose: bool = False, quiet: bool = False):
+    """COLMAP's INFO log is thousands of lines: only warnings and errors unless ``verbose``; ``quiet`` (and not
+    ``verbose``): errors only (its warnings, e.g. an image it could not register, are counted in the report's
+    ``dropped`` anyway)."""
     import pycolmap
 
     level = pycolmap.logging.minloglevel
-    pycolmap.logging.minloglevel = 0 if verbose else 1
+    pycolmap.logging.minloglevel = 0 if verbose else 2 if quiet else 1
     try:
         yield
     finally:
@@ -157,7 +159,7 @@ def keep_model(rec, name_to_view: dict, env_root: Path, env_id: str, scale_known
 
 
 def ingest_colmap(model_dir, images_dir, build, env_id: str, scale: Optional[float] = None,
-                  overwrite: bool = False) -> Path:
+                  overwrite: bool = False, quiet: bool = False) -> Path:
     rec, model_dir = read_model(model_dir)
     images_dir = src_images = Path(images_dir)
     if not images_dir.is_dir():
@@ -169,7 +171,7 @@ def ingest_colmap(model_dir, images_dir, build, env_id: str, scale: Optional[flo
     notes = []
     models = sorted({c.model.name for c in rec.cameras.values()})
     with (EnvWriter(build, env_id, overwrite=overwrite, view_prefix="image") as writer,
-          tempfile.TemporaryDirectory() as tmp, colmap_log()):
+          tempfile.TemporaryDirectory() as tmp, colmap_log(quiet=quiet)):
         if set(models) - PINHOLE_MODELS:
             notes.append(f"cameras {models} undistorted to PINHOLE with COLMAP's undistorter")
             rec, images_dir = undistort(model_dir, images_dir, Path(tmp))
@@ -199,4 +201,5 @@ class ColmapIngester(Ingester):
     def ingest(self, source, build, env_id: str, images=None, overwrite: bool = False, quiet: bool = True) -> Path:
         if not images:
             raise InputError(source, "a colmap source needs 'images': the folder of the images the model names")
-        return ingest_colmap(source, images, build, env_id, scale=self.options.scale, overwrite=overwrite)
+        return ingest_colmap(source, images, build, env_id, scale=self.options.scale, overwrite=overwrite,
+                             quiet=quiet)

@@ -124,7 +124,7 @@ def pose_photos(photo_dir: Path, names: list[str], work: Path, *, matcher: str =
 def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = None, matcher: str = "auto",
                   camera_model: str = "SIMPLE_RADIAL", upright: bool = True, num_threads: int = -1,
                   mapping_threads: int = 1, max_features: int = 8192, verbose: bool = False,
-                  overwrite: bool = False) -> Path:
+                  overwrite: bool = False, quiet: bool = False) -> Path:
     import pycolmap
 
     photo_dir = Path(photo_dir)
@@ -132,7 +132,7 @@ def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = Non
     if scale is not None and not scale > 0:
         raise InputError("--scale", f"scale must be positive (metres per model unit), got {scale}")
     with (EnvWriter(build, env_id, overwrite=overwrite, view_prefix="photo") as writer,
-          tempfile.TemporaryDirectory() as tmp, colmap_log(verbose)):
+          tempfile.TemporaryDirectory() as tmp, colmap_log(verbose, quiet)):
         work = Path(tmp)
         rec, stats = pose_photos(photo_dir, names, work, matcher=matcher, camera_model=camera_model,
                                  num_threads=num_threads, mapping_threads=mapping_threads,
@@ -172,4 +172,4 @@ class PhotosIngester(Ingester):
         o = self.options
         return ingest_photos(source, build, env_id, scale=o.scale, matcher=o.matcher, camera_model=o.camera_model,
                              upright=o.upright, num_threads=o.threads, mapping_threads=o.mapping_threads,
-                             max_features=o.max_features, verbose=o.verbose, overwrite=overwrite)
+                             max_features=o.max_features, verbose=o.verbose, overwrite=overwrite, quiet=quiet)
