@@ -196,7 +196,7 @@ def _claim_tx(s, db, study, session_id, annotator_id, now, lease_s, quota, cfg, 
         raise _rejected()
     completed = int(first[0].completed or 0)
     if any(r.id is not None for r in first):
-        resumed = _resume(s, db, session_id, now, lease_s, quota, completed)
+        resumed = _resume(s, db, session_id, now, lease_s, lease_max_seconds(cfg), quota, completed)
         if resumed is not None:
             return resumed
     if completed >= quota:
@@ -226,20 +226,23 @@ def _claim_tx(s, db, study, session_id, annotator_id, now, lease_s, quota, cfg, 
     return ClaimResult(Lease(**values), _pair(picked), completed, quota, False, None)
 
 
-def _resume(s, db, session_id, now, lease_s, quota, completed) -> Optional[ClaimResult]:
-    """The session's active lease again (a reload, a second tab), its reservation renewed if it ran out; None
-    when every active lease lost its slot (they are marked expired)."""
+def _resume(s, db, session_id, now, lease_s, max_s, quota, completed) -> Optional[ClaimResult]:
+    """The session's active lease again (a reload, a second tab), its reservation renewed if it ran out, as a
+    heartbeat renews it (:func:`renew`): to ``lease_s`` from now, never past ``max_s`` after the claim (a reload
+    does not hold a task for good; past that bound the lease is shown unrenewed and stays the worker's while nobody
+    takes its task); None when every active lease lost its slot (they are marked expired)."""
     for lease in s.scalars(select(Lease).where(Lease.session_id == session_id, Lease.state == "active")).all():
+        until = min(now + lease_s, lease.created_at + max_s)
         if lease.task_id is not None:
             task = s.get(Task, lease.task_id, **_locking(db))
             if not (task.state == "leased" and task.lease_id == lease.id):
                 lease.state = "expired"  # its slot went to someone else after it expired
                 continue
-            if task.lease_expires_at < now:
-                task.lease_expires_at = now + lease_s
-                lease.expires_at = now + lease_s
-        elif lease.expires_at < now:
-            lease.expires_at = now + lease_s
+            if task.lease_expires_at < now and until > task.lease_expires_at:
+                task.lease_expires_at = until
+                lease.expires_at = until
+        elif lease.expires_at < now and until > lease.expires_at:
+            lease.expires_at = until
         return ClaimResult(lease, s.get(Pair, lease.pair_id), completed, quota, False, None)
     s.flush()
     return None

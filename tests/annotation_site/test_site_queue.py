@@ -279,6 +279,32 @@ def test_heartbeat_renews_the_lease_within_its_bound(db_url, build):
     db.dispose()
 
 
+def test_a_reload_renews_within_the_same_bound_as_the_heartbeat(db_url, build):
+    """A reload (or a second tab) after the reservation ran out gives the worker the same task again with its
+    reservation renewed, as a heartbeat renews it: never past lease_max_seconds after the claim, so reloading does
+    not hold a task for good; past the bound the task is shown unrenewed and goes to whoever claims it next."""
+    db = make_site(db_url, build, per_pair=1, tasks_per_session=100, lease_seconds=60, lease_max_seconds=150)
+    keys, st = setup(db)
+    a, b = enter(db, keys, st, "a"), enter(db, keys, st, "b")
+    now = time.time()
+    r = queue.claim(db, st, a.session_id, a.annotator_id, now=now)
+    again = queue.claim(db, st, a.session_id, a.annotator_id, now=now + 70)  # ran out at +60: renewed
+    assert again.lease.id == r.lease.id and again.lease.expires_at == pytest.approx(now + 130)
+    late = queue.claim(db, st, a.session_id, a.annotator_id, now=now + 140)  # ran out at +130: up to the bound
+    assert late.lease.id == r.lease.id and late.lease.expires_at == pytest.approx(now + 150)
+    last = queue.claim(db, st, a.session_id, a.annotator_id, now=now + 200)  # past the bound: not renewed
+    assert last.lease.id == r.lease.id and last.lease.expires_at == pytest.approx(now + 150)
+    with db.read() as s:
+        assert s.scalar(select(Task.lease_expires_at).where(Task.lease_id == r.lease.id)) == pytest.approx(now + 150)
+    taken = [queue.claim(db, st, b.session_id, b.annotator_id, now=now + 201)]
+    while taken[-1].pair.id != r.pair.id:  # the expired task is free for b (after the never-claimed ones)
+        queue.submit(db, st, b.session_id, b.annotator_id, taken[-1].lease.id,
+                     Submission(f"b-{taken[-1].lease.id}"[:40], TEXT), now=now + 201)
+        taken.append(queue.claim(db, st, b.session_id, b.annotator_id, now=now + 201))
+        assert not taken[-1].done
+    db.dispose()
+
+
 def test_a_rejected_annotator_gets_no_more_tasks(site):
     """Issue 25.4: after "Reject" on a whole annotator, the same worker in a new session got tasks and submitted.
     Now entering, claiming, renewing and submitting are 403 annotator_rejected; the task they held goes back to the
