@@ -105,3 +105,32 @@ def test_the_kept_scene_has_the_textures(tmp_path):
     fresh = ref.load()
     assert not textures_pending(kept.color)
     _same_textures(kept.color.textures, fresh.color.textures)
+
+
+def test_the_kept_record_is_copied_only_for_callers_that_get_it(tmp_path, monkeypatch):
+    """load_scene of the kept scene: a scene.json with objects or floors is the record returned (the kept one is
+    not copied for it: the copy of a large home's record took 15-20 ms in each stage, and the kept one is
+    unchanged); a record with neither gets a copy of the kept record, which it may change without changing the
+    next caller's."""
+    from ltrrie.core.io import read_json
+    from ltrrie.core.records import Scene
+
+    ref = _ref(tmp_path / "raw")
+    write_scene(ref, tmp_path / "build")
+    path = tmp_path / "build" / "scenes" / ref.env_id / "scene.json"
+    scene = read_json(path, Scene)
+    assert scene.objects or scene.floors
+    copies = []
+    real_copy = Scene.model_copy
+    monkeypatch.setattr(Scene, "model_copy", lambda self, **kw: copies.append(kw) or real_copy(self, **kw))
+    first = load_scene(scene)
+    assert copies == []
+    assert first.record is scene and first.color is load_scene(path).color  # the kept meshes, the given record
+    scene.objects.clear()  # the caller's record is the caller's
+    bare = Scene.model_validate({**scene.model_dump(mode="json", by_alias=True), "objects": [], "floors": []})
+    a, b = load_scene(bare), load_scene(bare)
+    assert copies == [{"deep": True}] * 2
+    assert a.record is not bare and a.record is not b.record and a.record.objects  # copies of the kept record
+    n = len(b.record.objects)
+    a.record.objects.clear()
+    assert len(load_scene(bare).record.objects) == n > 0

@@ -104,7 +104,9 @@ def load_scene(scene: Union[Scene, dict, str, Path]) -> LoadedScene:
 
         files = without_semantic_files(files)
     key = _memo_key(scene.reader or scene.source, scene.env_id, files, scene.split_hint)
-    loaded = _recall(key, files)
+    given = bool(scene.objects or scene.floors)  # the record returned is the one given
+    # the kept record is copied only where the caller gets it (or hide_semantics changes it)
+    loaded = _recall(key, files, copy_record=not given or scene.semantics_hidden)
     if loaded is None:
         _LOADED.clear()  # never two scenes in memory at once
         loaded = src.ref_from_files(scene.env_id, files, scene.split_hint).load()
@@ -113,8 +115,7 @@ def load_scene(scene: Union[Scene, dict, str, Path]) -> LoadedScene:
         from ltrrie.sources.unlabeled import hide_semantics
 
         hide_semantics(loaded)
-    if scene.objects or scene.floors:
-        loaded.extras.setdefault("loaded_record", loaded.record)
+    if given:
         loaded.record = scene
     return loaded
 
@@ -128,16 +129,16 @@ def _memo_key(source: str, env_id: str, files: dict, split_hint) -> tuple:
     return (source, env_id, tuple(sorted((role, os.path.abspath(p)) for role, p in files.items())), split_hint)
 
 
-def _snapshot(loaded: LoadedScene) -> LoadedScene:
+def _snapshot(loaded: LoadedScene, copy_record: bool = True) -> LoadedScene:
     """What is kept: the meshes as they are (shared, never changed by their users); the record and extras copied,
-    which callers change."""
-    return LoadedScene(record=loaded.record.model_copy(deep=True), color=loaded.color, semantic=loaded.semantic,
-                       extras=dict(loaded.extras))
+    which callers change (``copy_record`` False: the record shared, for a caller that replaces it unread)."""
+    return LoadedScene(record=loaded.record.model_copy(deep=True) if copy_record else loaded.record,
+                       color=loaded.color, semantic=loaded.semantic, extras=dict(loaded.extras))
 
 
-def _recall(key: tuple, files: dict) -> Optional[LoadedScene]:
+def _recall(key: tuple, files: dict, copy_record: bool = True) -> Optional[LoadedScene]:
     kept = _LOADED.get(key, files.values())
-    return None if kept is None else _snapshot(kept)
+    return None if kept is None else _snapshot(kept, copy_record)
 
 
 def remember_loaded(loaded: LoadedScene) -> None:
