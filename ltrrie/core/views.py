@@ -152,7 +152,7 @@ def encode_view_files(view_id: str, rgb: Optional[np.ndarray] = None, depth: Opt
     """The first half of :func:`write_view_files`: the view's files encoded (compiled code and the JPEG encoder,
     which release the GIL: a writer thread runs it beside another)."""
     if (rgb is None) == (jpeg is None):
-        raise ValueError("write_view_files needs exactly one of rgb and jpeg")
+        raise ValueError("a view's image needs exactly one of rgb and jpeg (both or neither given)")
     out = EncodedView(view_id, jpeg if jpeg is not None else encode_jpeg(rgb, jpeg_quality))
     if depth is not None:
         out.depth, out.depth_mm = _encode_depth(depth)
