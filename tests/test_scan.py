@@ -260,3 +260,21 @@ def test_lone_named_glb_is_generic_not_mp3d(tmp_path):
     fx.write_glb(tmp_path / "raw" / "kitchen" / "kitchen.glb", [{"positions": pos, "indices": tri}])
     (r,) = scan(tmp_path / "raw", tmp_path / "build")
     assert (r["env_id"], r["source"], r["status"]) == ("generic-kitchen", "generic", "ok")
+
+
+@pytest.mark.parametrize("layout", ["folders", "downloads"])
+def test_minival_copy_of_a_val_scene_is_that_scene_once(tmp_path, layout):
+    """HM3D's minival download repeats val's scenes 00800-00809: a root holding both has each scene once, as val's
+    (its files and split from the val folder), and the minival copy is not taken for a loose mesh."""
+    root = tmp_path / "raw"
+    if layout == "folders":
+        val, minival = root / "val", root / "minival"
+    else:  # the downloads unpacked side by side; minival's glb only, val's glb and semantic annotations
+        val, minival = root / "hm3d-val-glb-v0.2", root / "hm3d-minival-glb-v0.2"
+    for split_root in (minival, val):
+        fx.write_hm3d_scene(split_root, "00800-TEEsavR23oF", split=None)
+    report = scan(root, tmp_path / "build")
+    assert [(r["env_id"], r["status"], r.get("split_hint")) for r in report] == [
+        ("hm3d-00800-TEEsavR23oF", "ok", "val")]
+    scene = json.loads((tmp_path / "build" / "scenes" / "hm3d-00800-TEEsavR23oF" / "scene.json").read_text())
+    assert all(Path(p).parent.parent == val for p in scene["files"].values())

@@ -202,6 +202,9 @@ class SceneRef:
     files: dict  # role -> Path
     split_hint: Optional[str] = None
     loader: Optional[Callable[["SceneRef"], LoadedScene]] = None
+    # other folders holding copies of this scene's files (HM3D's minival download repeats val's first scenes):
+    # claimed with it, so that no later source takes them for another scene
+    copies: tuple = ()
 
     def load(self, defer_textures: bool = False) -> LoadedScene:
         """The loaded scene. ``defer_textures``: the loader may leave the colour mesh's textures decoding in

@@ -86,15 +86,22 @@ def files_in(folder: Path, hash_: str) -> dict:
     return {role: folder / fn for role, fn in roles.items() if (folder / fn).exists()}
 
 
+def _folder_order(folder: Path) -> tuple:
+    """Merged same-named folders in this order: a split's own folders before minival's (HM3D's minival download is
+    a copy of val's first ten scenes: the scene is val's, and its files are taken from there), then by path."""
+    return (split_hint_for(folder) == "minival", folder)
+
+
 def discover(root) -> Iterator[SceneRef]:
-    """Every ``NNNNN-<hash>/`` folder under ``root`` (or ``root`` itself), same-named folders merged."""
+    """Every ``NNNNN-<hash>/`` folder under ``root`` (or ``root`` itself), same-named folders merged (the split
+    downloads of one scene, glb and semantic annotations apart; minival's copy of a val scene: the val one)."""
     root = Path(root)
     dirs = [root] if FOLDER_RE.match(root.name) else list(_iter_dirs(root))
     groups: dict[str, list[Path]] = {}
     for d in dirs:
         groups.setdefault(d.name, []).append(d)
     for name in sorted(groups):
-        folders = sorted(groups[name])
+        folders = sorted(groups[name], key=_folder_order)
         hash_ = FOLDER_RE.match(name).group(2)
         files: dict = {}
         for f in folders:
@@ -103,7 +110,8 @@ def discover(root) -> Iterator[SceneRef]:
         main = files.get("glb") or files.get("basis_glb")
         path = main.parent if main else folders[0]
         yield SceneRef(env_id=env_id_for(name), source=NAME, path=path, files=files,
-                       split_hint=split_hint_for(path), loader=load)
+                       split_hint=next((h for h in map(split_hint_for, folders) if h), None), loader=load,
+                       copies=tuple(f for f in folders if f != path))
 
 
 def read_semantic_txt(path) -> list[TxtEntry]:

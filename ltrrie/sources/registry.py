@@ -68,6 +68,7 @@ def discover(root, source: str = "auto", **options) -> list:
                 continue
             refs.append(ref)
             claimed.append(where)
+            claimed += [Path(c) for c in ref.copies]
     claimed_all = list(claimed)
     for ref in refs:
         claimed_all += [Path(p).parent for p in ref.files.values()]
