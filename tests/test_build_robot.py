@@ -4,6 +4,7 @@ like a scanned scene's."""
 from __future__ import annotations
 
 import json
+import re
 
 import yaml
 
@@ -64,7 +65,7 @@ def test_robot_log_through_the_build_runner(tmp_path, home):
     assert len(read_jsonl(env / "views.jsonl")) == 4
 
 
-def test_a_missing_or_broken_robot_source_is_reported_and_the_others_run(tmp_path, home):
+def test_a_missing_or_broken_robot_source_is_reported_and_the_others_run(tmp_path, home, capsys):
     log = tmp_path / "robot.mcap"
     write_robot_log(log, home, n_images=4, depth=False)
     broken = tmp_path / "broken.mcap"
@@ -72,7 +73,12 @@ def test_a_missing_or_broken_robot_source_is_reported_and_the_others_run(tmp_pat
     cfg = _config(tmp_path, log, extra_robot=[{"kind": "mcap", "path": str(tmp_path / "nope.mcap"), "env": "gone"},
                                               {"kind": "mcap", "path": str(broken), "env": "broken"}])
     out = tmp_path / "build"
-    assert main(["build", cfg, "--out", str(out), "--quiet"]) == 1
+    assert main(["build", cfg, "--out", str(out), "--log-json", str(tmp_path / "events.jsonl")]) == 1
+    # the progress display (stderr, not a terminal here) counts the source that was not found as the closing line
+    # does: 1 ok, 2 failed, nothing remaining
+    err = capsys.readouterr()
+    assert re.search(r"environments\s+1 done\s+2 failed\s+0 up to date\s+0 remaining", err.err), err.err
+    assert "1 environments ok, 2 failed" in err.out
     report = read_json(out / "report.json")
     text = json.dumps(report)
     assert "nope.mcap" in text and "broken.mcap" in text

@@ -278,3 +278,18 @@ def test_minival_copy_of_a_val_scene_is_that_scene_once(tmp_path, layout):
         ("hm3d-00800-TEEsavR23oF", "ok", "val")]
     scene = json.loads((tmp_path / "build" / "scenes" / "hm3d-00800-TEEsavR23oF" / "scene.json").read_text())
     assert all(Path(p).parent.parent == val for p in scene["files"].values())
+
+
+def test_progress_counts_a_failed_scene_and_ends_its_line(tmp_path, capsys):
+    """The progress display (stderr, here not a terminal) counts a scene whose scan failed as failed, as the closing
+    line does, and ends its last line, so that the next message starts a line of its own."""
+    import re
+
+    root, build = _mixed_root(tmp_path), tmp_path / "build"
+    _break(root, "truncated glb")
+    assert main(["scan", str(root), "--out", str(build), "--workers", "1"]) == 2
+    captured = capsys.readouterr()
+    assert "4 scenes: 3 ok, 1 failed" in captured.out
+    assert re.search(r"environments\s+3 done\s+1 failed", captured.err), captured.err
+    progress = [line for line in captured.err.splitlines() if "running:" in line]
+    assert progress and all(line.rstrip().endswith("running:") for line in progress), captured.err

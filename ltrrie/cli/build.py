@@ -43,10 +43,10 @@ def run(args) -> int:
         rr = run_build(cfg, Path(args.out), executor=ex.get("kind"), workers=ex.get("workers"),
                        ray_address=ex.get("ray_address"), only=args.env or None, force=args.force, display=display,
                        log=log)
-    finally:
-        if display.live is not None and display.live.is_started:
-            display.live.stop()
-    display.finish(rr)
+    except BaseException:
+        display.stop()
+        raise
+    display.finish(rr)  # its last state with what failed outside the environments too, then stopped
     if not args.quiet:
         print_summary(rr)
     else:  # no table: each failure on a line of its own

@@ -51,7 +51,7 @@ class BuildDisplay:
         self.running.discard(result["env_id"])
         if result.get("skipped"):
             self.skipped_n += 1
-        elif result.get("status") == "ok":
+        elif result.get("status") == "ok" and result.get("worked", True):
             self.done_n += 1
             self.views += int((result.get("counts") or {}).get("views", 0))
         else:
@@ -75,10 +75,24 @@ class BuildDisplay:
         if self.live is not None:
             self.live.update(self._render())
 
+    def stop(self) -> None:
+        """Stop the live display, its last state left on screen. Where stderr is not a terminal (a log file, a
+        pipe) rich ends that state without a newline, and the next line written would join it: end it here."""
+        if self.live is None or not self.live.is_started:
+            return
+        self.live.stop()
+        if not self.console.is_terminal:
+            self.console.line()
+
     def finish(self, rr):
-        if self.live is not None:
+        # what failed outside the environments (a source that could not be read, the merge, the report) counts too,
+        # as in the build's closing line
+        outside = sum(1 for p in getattr(rr, "problems", ()) if p.get("status") == "error")
+        self.failed_n += outside
+        self.total += outside
+        if self.live is not None and self.live.is_started:
             self.live.update(self._render())
-            self.live.stop()
+        self.stop()
         self._event("end", seconds=round(rr.seconds, 3), failed=len(rr.failed))
         if self.log:
             self.log.close()

@@ -83,8 +83,7 @@ def run_per_env(stage: str, func: str, args_of: Callable[[str], tuple], env_ids:
         if tasks:
             make_executor(kind, n, threads, None).run(tasks, display.started, on_done)
     finally:
-        if display.live is not None and display.live.is_started:
-            display.live.stop()
+        display.stop()
     order = {e: i for i, e in enumerate(env_ids)}
     results.sort(key=lambda r: order.get(r["env_id"], len(order)))
     display.finish(RunResult(results=results, seconds=time.time() - t0))
@@ -209,7 +208,9 @@ def run_in_place(stage: str, func: str, args_of: Callable[[str], tuple], env_ids
             else:
                 out = result["counts"]
                 result = {**result, "counts": out["counts"], "after": out["after"]}
-                if worked is None or worked(result["counts"]):
+                if worked is not None and not worked(result["counts"]):
+                    result = {**result, "worked": False}  # ran, and failed in its own terms (a scene's scan)
+                else:
                     if folder_of is None:
                         record(result["env_id"], p)
                     replace_dir(p["tmp"], p["final"], park=p["tmp_root"].parent)
