@@ -167,3 +167,19 @@ def test_topdown_picture(house_viewpoints, tmp_path):
     assert img is not None and img.shape[0] > 100
     red = (img[..., 2] > 180) & (img[..., 1] < 80) & (img[..., 0] < 80)
     assert red.sum() > 20, "viewpoints are drawn"
+
+
+def test_a_floor_without_grid_points_says_why():
+    """A storey with nothing over it (no roof) gets no grid points (a point needs something above): the counts say
+    which floor and why, and the command prints it; with the roof, no floor is empty."""
+    from ltrrie.geometry.floors import detect_floors
+
+    roofless = box_house(storeys=2, furniture=False, roof=False)
+    # the storeys as a house file gives them (MP3D's levels): floor detection itself finds no floor with nothing over
+    roofless.record.floors = detect_floors(box_house(storeys=2, furniture=False))
+    vps, grids, counts = compute_viewpoints(roofless, ViewpointOptions(per_floor=4), seed=0)
+    assert len(grids[0].points) and not len(grids[1].points)
+    assert list(counts["empty_floors"]) == ["1"] and "nothing above the floor" in counts["empty_floors"]["1"]
+    assert counts["sampled"] == 4  # floor 0's only
+    _, _, counts = compute_viewpoints(box_house(storeys=2, furniture=False), ViewpointOptions(per_floor=4), seed=0)
+    assert counts["empty_floors"] == {}

@@ -35,6 +35,8 @@ def _summary(r: dict) -> None:
     print(f"{r['env_id']}: {c['floors']} floor(s), {c['grid_points']} grid points, {c['viewpoints']} viewpoints "
           f"(aimed by {aim or 'nothing'}{seg}), {framed} ({c['no_visible_object']} sampled points saw no object)",
           file=sys.stderr)
+    for k, why in sorted((c.get("empty_floors") or {}).items(), key=lambda kv: int(kv[0])):
+        print(f"{r['env_id']}: floor {k}: no grid points, no viewpoints: {why}", file=sys.stderr)
 
 
 def run(args) -> int:

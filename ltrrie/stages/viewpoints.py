@@ -196,10 +196,12 @@ def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Option
     viewpoints: list[Viewpoint] = []
     grids: dict[int, NavGrid] = {}
     counts = {"floors": len(floors), "grid_points": 0, "sampled": 0, "no_visible_object": 0, "viewpoints": 0,
-              "framed": 0, "aim_source": {}, "segments": 0}
+              "framed": 0, "aim_source": {}, "segments": 0, "empty_floors": {}}
     for floor in floors:
         grid = navigable_grid(loaded, floor, opts.nav_params(), caster)
         grids[floor.index] = grid
+        if not len(grid.points):
+            counts["empty_floors"][str(floor.index)] = why_no_grid_points(grid)
         rng = np.random.default_rng(derive_seed(seed, scene.env_id, "viewpoints", str(floor.index)))
         idx = sample_points(grid, rng, opts.per_floor, opts.fraction)
         counts["grid_points"] += len(grid.points)
@@ -229,6 +231,20 @@ def compute_viewpoints(loaded, opts: ViewpointOptions, seed: int, caster: Option
                 aimed_box=[[round(float(v), 4) for v in row] for row in obj.aabb]))
     counts["viewpoints"] = len(viewpoints)
     return viewpoints, grids, counts
+
+
+def why_no_grid_points(grid: NavGrid) -> str:
+    """Why a floor's navigable grid has no points, in the grid rule's terms (README: Viewpoints)."""
+    if not grid.floor_mask.any():
+        return "no floor surface found at its height"
+    if not grid.indoor.any():
+        return "nothing above the floor (a grid point needs a ceiling or roof over it: an open-top storey or scan)"
+    if not grid.free.any():
+        n_floor, n_in = int(grid.floor_mask.sum()), int(grid.indoor.sum())
+        return (f"no place for the robot: {n_in} of the {n_floor} floor cells have something above them (a grid "
+                f"point needs a ceiling or roof over it), and each of those is within the robot's radius of an "
+                f"obstacle")
+    return "the free region holds no point of the grid's spacing"
 
 
 def viewpoints_env(build, env_id: str, opts: Optional[ViewpointOptions] = None, seed: int = 0) -> dict:
