@@ -1,10 +1,11 @@
 """ltrrie ingest colmap: a model written by export-colmap round-trips to the same poses; other camera models are
-undistorted to pinhole."""
+undistorted to pinhole, or taken as pinhole where their distortion is all zero."""
 from __future__ import annotations
 
 import json
 
 import numpy as np
+import pytest
 
 from ltrrie.cli import main
 from ltrrie.core.io import read_json, read_jsonl
@@ -89,3 +90,86 @@ def test_missing_model_is_a_clear_error(tmp_path, capsys):
     assert main(["ingest", "colmap", str(tmp_path / "m"), str(tmp_path), "--out", str(tmp_path / "b"),
                  "--env", "e"]) == 2
     assert "not a COLMAP model" in capsys.readouterr().err
+
+
+def _same_poses_model(tmp_path, build, name, model, params, text=False):
+    """A model of the 'home' views' poses with one camera ``model`` (``params(intrinsics)``), written as text or
+    binary, and a folder of their images; returns (model folder, images folder)."""
+    import pycolmap
+
+    from ltrrie.interop.colmap import build_reconstruction
+
+    views = read_jsonl(env_dir(build, "home") / "views.jsonl", View)
+    rec = build_reconstruction(views)
+    i = views[0].intrinsics
+    out = pycolmap.Reconstruction()
+    out.add_camera_with_trivial_rig(pycolmap.Camera(camera_id=1, model=model, width=i.width, height=i.height,
+                                                    params=params(i)))
+    for im in rec.images.values():
+        out.add_image_with_trivial_frame(pycolmap.Image(name=im.name, camera_id=1, image_id=im.image_id),
+                                         im.cam_from_world())
+    model_dir = tmp_path / name
+    model_dir.mkdir()
+    out.write_text(model_dir) if text else out.write(model_dir)
+    assert (model_dir / ("cameras.txt" if text else "cameras.bin")).exists()
+    images = tmp_path / "imgs"
+    if not images.exists():
+        images.mkdir()
+        for v in views:
+            (images / f"{v.view_id}.jpg").write_bytes((env_dir(build, "home") / v.image).read_bytes())
+    return model_dir, images
+
+
+ZERO_DISTORTION = {"OPENCV": lambda i: [i.fx, i.fy, i.cx, i.cy, 0.0, 0.0, 0.0, 0.0],
+                   "SIMPLE_RADIAL": lambda i: [i.fx, i.cx, i.cy, 0.0]}
+
+
+@pytest.mark.parametrize("text", [False, True], ids=["bin", "txt"])
+@pytest.mark.parametrize("model", sorted(ZERO_DISTORTION))
+def test_zero_distortion_cameras_are_pinhole(tmp_path, home, model, text):
+    """An OPENCV / SIMPLE_RADIAL camera with all its distortion zero is a pinhole camera: its poses, intrinsics and
+    images are taken as they are (COLMAP's undistorter would leave it under its model, and it used to fail)."""
+    import pycolmap
+
+    build = tmp_path / "b"
+    poses = write_rendered_env(build, "home", home, n=3, depth=False)
+    views = read_jsonl(env_dir(build, "home") / "views.jsonl", View)
+    pin, images = _same_poses_model(tmp_path, build, "pinhole", "PINHOLE", lambda i: [i.fx, i.fy, i.cx, i.cy], text)
+    zero, _ = _same_poses_model(tmp_path, build, "zero", model, ZERO_DISTORTION[model], text)
+    for env, m in (("p", pin), ("z", zero)):
+        assert main(["ingest", "colmap", str(m), str(images), "--out", str(build), "--env", env, "--scale", "2",
+                     "--quiet"]) == 0
+    out = read_jsonl(env_dir(build, "z") / "views.jsonl", View)
+    assert len(out) == 3
+    for v, src, T in zip(out, views, poses):
+        expect = np.array(T)
+        expect[:3, 3] *= 2.0
+        np.testing.assert_allclose(np.asarray(v.camera_to_world), expect, atol=1e-9)
+        assert v.intrinsics == src.intrinsics  # fx, fy, cx, cy as written (SIMPLE_RADIAL: fx == fy)
+    # images as they are: the same files as from the PINHOLE model (undistorting would resample them)
+    for vp, vz in zip(read_jsonl(env_dir(build, "p") / "views.jsonl", View), out):
+        assert vp.intrinsics == vz.intrinsics and vp.camera_to_world == vz.camera_to_world
+        assert (env_dir(build, "z") / vz.image).read_bytes() == (env_dir(build, "p") / vp.image).read_bytes()
+    rep = json.loads((env_dir(build, "z") / "ingest_report.json").read_text())
+    assert rep["camera_models"] == [model] and "have no distortion" in rep["notes"][0]
+    kept = pycolmap.Reconstruction(env_dir(build, "z") / "colmap")
+    assert kept.cameras[1].model.name == "PINHOLE"  # the kept model is pinhole, like the views
+    assert kept.num_reg_images() == 3
+
+
+def test_a_camera_still_not_pinhole_after_undistorting_is_an_input_error(tmp_path, home, capsys):
+    """A fisheye camera without distortion is not a pinhole one, and COLMAP's undistorter leaves it so: an input
+    error naming the cameras file and the camera, not a traceback."""
+    from ltrrie.core.errors import InputError
+    from ltrrie.sources.robot.colmap import ingest_colmap
+
+    build = tmp_path / "b"
+    write_rendered_env(build, "home", home, n=3, depth=False)
+    model, images = _same_poses_model(tmp_path, build, "fish", "OPENCV_FISHEYE",
+                                      lambda i: [i.fx, i.fy, i.cx, i.cy, 0.0, 0.0, 0.0, 0.0], text=True)
+    assert main(["ingest", "colmap", str(model), str(images), "--out", str(build), "--env", "f", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "cameras.txt" in err and "camera 1 is OPENCV_FISHEYE" in err
+    with pytest.raises(InputError) as e:
+        ingest_colmap(model, images, build, "f2", quiet=True)
+    assert e.value.path == str(model / "cameras.txt")

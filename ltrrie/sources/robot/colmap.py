@@ -3,10 +3,13 @@
 Registered images become views: intrinsics from the camera, ``camera_to_world`` the inverse of COLMAP's
 ``cam_from_world`` (same OpenCV axes and pixel convention as ltrrie, so nothing else changes). Cameras that are not
 pinhole (SIMPLE_RADIAL, OPENCV, ...) are undistorted first with COLMAP's undistorter, so every view is an honest
-pinhole image. Scale: metric when ``scale`` is given (metres per model unit) or the model was written by
-``ltrrie export-colmap`` with known scale; otherwise ``View.scale_known`` is false. The model (undistorted, scaled,
-its images named ``<view_id>.jpg``) is kept in ``scenes/<env>/colmap/``: its 3D points, where it has any, place the
-boxes of the views in 3D (:mod:`ltrrie.stages.model_points`).
+pinhole image; a perspective camera whose distortion parameters are all zero is a pinhole camera already, taken as
+PINHOLE with its images as they are (the undistorter leaves such a camera under its model). A camera that is still not
+a pinhole one after that (a fisheye model without distortion, ...) is an :class:`InputError`. Scale: metric when
+``scale`` is given (metres per model unit) or the model was written by ``ltrrie export-colmap`` with known scale;
+otherwise ``View.scale_known`` is false. The model (undistorted, scaled, its images named ``<view_id>.jpg``) is
+kept in ``scenes/<env>/colmap/``: its 3D points, where it has any, place the boxes of the views in 3D
+(:mod:`ltrrie.stages.model_points`).
 """
 from __future__ import annotations
 
@@ -26,6 +29,10 @@ from ltrrie.sources.robot.options import ColmapOptions
 from ltrrie.sources.robot.writer import EnvWriter, count_reasons
 
 PINHOLE_MODELS = {"PINHOLE", "SIMPLE_PINHOLE"}
+# perspective models that are a pinhole when their distortion (extra) parameters are all zero; fisheye and
+# equirectangular models are not, whatever their parameters
+ZERO_DISTORTION_PINHOLE_MODELS = {"SIMPLE_RADIAL", "RADIAL", "OPENCV", "FULL_OPENCV", "FOV", "SIMPLE_DIVISION",
+                                  "DIVISION"}
 
 
 @contextmanager
@@ -73,18 +80,48 @@ def project_name(model_dir: Path) -> str:
     return parts[-1]
 
 
-def camera_intrinsics(cam) -> dict:
-    name = cam.model.name
-    p = list(cam.params)
-    if name == "PINHOLE":
-        fx, fy, cx, cy = p[:4]
-    elif name == "SIMPLE_PINHOLE":
-        fx = fy = p[0]
-        cx, cy = p[1], p[2]
-    else:
-        raise ValueError(f"camera {cam.camera_id} is {name}, not a pinhole model")
-    return {"width": int(cam.width), "height": int(cam.height), "fx": float(fx), "fy": float(fy),
-            "cx": float(cx), "cy": float(cy)}
+def pinhole_params(cam) -> Optional[tuple[float, float, float, float]]:
+    """(fx, fy, cx, cy) of a pinhole camera: PINHOLE, SIMPLE_PINHOLE, or a perspective model with zero distortion
+    (SIMPLE_RADIAL f,cx,cy,k with k = 0, OPENCV fx,fy,cx,cy,k1,k2,p1,p2 with k1..p2 = 0, ...: parameter order as
+    pycolmap gives it); None for a camera that needs undistorting (or that no undistorting makes pinhole)."""
+    name, p = cam.model.name, np.asarray(cam.params, dtype=float)
+    if name not in PINHOLE_MODELS:
+        extra = p[list(cam.extra_params_idxs())]
+        if name not in ZERO_DISTORTION_PINHOLE_MODELS or np.any(extra != 0):  # a NaN counts as distortion
+            return None
+    f = [float(p[i]) for i in cam.focal_length_idxs()]
+    fx, fy = (f[0], f[0]) if len(f) == 1 else f
+    cx, cy = (float(p[i]) for i in cam.principal_point_idxs())
+    return fx, fy, cx, cy
+
+
+def cameras_file(model_dir: Path) -> Path:
+    """The cameras file pycolmap reads in ``model_dir`` (binary before text, as COLMAP does)."""
+    return model_dir / "cameras.bin" if (model_dir / "cameras.bin").exists() else model_dir / "cameras.txt"
+
+
+def camera_intrinsics(cam, model_file=None) -> dict:
+    """The pinhole intrinsics of ``cam``; :class:`InputError` naming ``model_file`` (the cameras file the camera
+    came from) and the camera if it is not a pinhole camera (see :func:`pinhole_params`)."""
+    pp = pinhole_params(cam)
+    if pp is None:
+        params = ", ".join(f"{x:g}" for x in cam.params)
+        raise InputError(model_file or "COLMAP model",
+                         f"camera {cam.camera_id} is {cam.model.name} ({cam.params_info}: {params}), not a pinhole "
+                         f"camera, and COLMAP's undistorter left it so (it leaves a camera whose distortion "
+                         f"parameters are all zero, or that has none, under its model); ltrrie needs pinhole images")
+    fx, fy, cx, cy = pp
+    return {"width": int(cam.width), "height": int(cam.height), "fx": fx, "fy": fy, "cx": cx, "cy": cy}
+
+
+def to_pinhole(rec) -> None:
+    """Turn the cameras of ``rec`` that are pinhole cameras under another model (zero distortion) into PINHOLE."""
+    import pycolmap
+
+    for cam in rec.cameras.values():
+        if cam.model.name not in PINHOLE_MODELS and (pp := pinhole_params(cam)) is not None:
+            cam.model = pycolmap.CameraModelId.PINHOLE
+            cam.params = list(pp)
 
 
 def undistort(rec_dir: Path, images_dir: Path, work: Path):
@@ -114,9 +151,10 @@ def export_marker(model_dir: Path) -> Optional[dict]:
 
 
 def write_views(rec, images_dir: Path, writer: EnvWriter, *, scale: Optional[float], scale_known: bool,
-                renderer: str) -> tuple[dict, list]:
+                renderer: str, model_file=None) -> tuple[dict, list]:
     """Add a view per registered image in image id order (export-colmap's view order, COLMAP's import order);
-    returns ({image name: view id}, [dropped])."""
+    returns ({image name: view id}, [dropped]). ``model_file``: the cameras file named by the error for a camera
+    that is not pinhole."""
     names, dropped = {}, []
     s = 1.0 if scale is None else float(scale)
     for image in sorted(rec.images.values(), key=lambda im: im.image_id):
@@ -124,7 +162,7 @@ def write_views(rec, images_dir: Path, writer: EnvWriter, *, scale: Optional[flo
             dropped.append({"image": image.name, "reason": "not registered by COLMAP"})
             continue
         cam = rec.cameras[image.camera_id]
-        intr = camera_intrinsics(cam)
+        intr = camera_intrinsics(cam, model_file)
         path = images_dir / image.name
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if bgr is None:
@@ -151,6 +189,7 @@ def keep_model(rec, name_to_view: dict, env_root: Path, env_id: str, scale_known
     for im in rec.images.values():
         if im.name in name_to_view:
             im.name = f"{name_to_view[im.name]}.jpg"
+    to_pinhole(rec)  # zero-distortion cameras, kept as the PINHOLE cameras their views are
     kept = env_root / COLMAP_MODEL_DIR
     kept.mkdir()
     rec.write(kept)
@@ -172,10 +211,13 @@ def ingest_colmap(model_dir, images_dir, build, env_id: str, scale: Optional[flo
     models = sorted({c.model.name for c in rec.cameras.values()})
     with (EnvWriter(build, env_id, overwrite=overwrite, view_prefix="image") as writer,
           tempfile.TemporaryDirectory() as tmp, colmap_log(quiet=quiet)):
-        if set(models) - PINHOLE_MODELS:
+        if any(pinhole_params(c) is None for c in rec.cameras.values()):
             notes.append(f"cameras {models} undistorted to PINHOLE with COLMAP's undistorter")
             rec, images_dir = undistort(model_dir, images_dir, Path(tmp))
-        names, dropped = write_views(rec, images_dir, writer, scale=scale, scale_known=scale_known, renderer="colmap")
+        elif set(models) - PINHOLE_MODELS:
+            notes.append(f"cameras {models} have no distortion: taken as PINHOLE, their images as they are")
+        names, dropped = write_views(rec, images_dir, writer, scale=scale, scale_known=scale_known, renderer="colmap",
+                                     model_file=cameras_file(model_dir))
         if scale is not None:
             import pycolmap
 
