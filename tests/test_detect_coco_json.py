@@ -69,3 +69,77 @@ def test_missing_inputs_are_named(tmp_path):
         detect_env(tmp_path, "e0", DetectOptions(detector="coco-json", options={"results": str(tmp_path / "x")}))
     with pytest.raises(LtrrieError, match="results"):
         DetectOptions(detector="coco-json", options={})
+
+
+def write_frames_env(build, env_id, frames=3):
+    """An environment whose views are named as a robot-log ingest names them: frame00000, frame00001, ... (the same
+    view ids, image names and base names in every environment of the build)."""
+    from ltrrie.core.io import write_jsonl
+    from ltrrie.core.records import View
+
+    synthetic.write_env(build, env_id)
+    env = layout.env_dir(build, env_id)
+    views = read_jsonl(env / layout.VIEWS, View)[:frames]
+    for k, v in enumerate(views):
+        new = f"frame{k:05d}"
+        for field in ("image", "depth", "instances"):
+            rel = getattr(v, field)
+            if rel:
+                renamed = rel.replace(v.view_id, new)
+                (env / rel).rename(env / renamed)
+                setattr(v, field, renamed)
+        v.view_id = new
+    write_jsonl(env / layout.VIEWS, views)
+    return views
+
+
+def write_boxes(path, named):
+    """A COCO dataset file: ``named`` is [(file name, x)], one cup box at x per image."""
+    images = [{"id": i + 1, "file_name": f, "width": 320, "height": 240} for i, (f, _) in enumerate(named)]
+    results = [{"image_id": i + 1, "category_id": 1, "bbox": [x, 20, 30, 40], "score": 0.9}
+               for i, (_, x) in enumerate(named)]
+    path.write_text(json.dumps({"images": images, "annotations": results,
+                                "categories": [{"id": 1, "name": "coffee_cup"}]}))
+    return path
+
+
+def boxes_of(build, env_id):
+    path = layout.env_dir(build, env_id) / layout.DETECTIONS
+    return sorted((d.view_id, d.bbox[0]) for d in read_jsonl(path, Detection)) if path.exists() else None
+
+
+def test_same_view_ids_in_two_environments(tmp_path, capsys):
+    """Robot logs name their frames alike in every environment: an image named by its path under BUILD (or an
+    absolute path inside it) gives its boxes to its own environment's view only, whatever its base name, and `--env`
+    still limits; a bare base name is looked up in each environment's own views."""
+    build = tmp_path / "robot"
+    write_frames_env(build, "bag")
+    write_frames_env(build, "mc", frames=2)  # frame00002 only in bag
+    both = write_boxes(tmp_path / "both.json", [
+        ("scenes/bag/images/frame00000.jpg", 10), ("scenes/mc/images/frame00000.jpg", 100),
+        (str(build.resolve() / "scenes/mc/images/frame00001.jpg"), 110),  # absolute, inside BUILD
+        ("./scenes/bag/images/frame00001.png", 20),  # its own environment's view by the stem
+        ("scenes/mc/images/frame00002.jpg", 120),  # mc has no frame00002: not bag's
+    ])
+    assert main(["detect", str(build), "--detector", "coco-json", "--options", f"results={both}"]) == 0
+    assert boxes_of(build, "bag") == [("frame00000", 10.0), ("frame00001", 20.0)]
+    assert boxes_of(build, "mc") == [("frame00000", 100.0), ("frame00001", 110.0)]
+
+    mc_only = write_boxes(tmp_path / "mc_only.json", [("scenes/mc/images/frame00000.jpg", 100),
+                                                      ("scenes/mc/images/frame00001.jpg", 110)])
+    assert main(["detect", str(build), "--env", "bag", "--detector", "coco-json",
+                 "--options", f"results={mc_only}"]) == 0
+    assert boxes_of(build, "bag") == []
+    assert boxes_of(build, "mc") == [("frame00000", 100.0), ("frame00001", 110.0)]  # not run again
+    assert "no result image" in capsys.readouterr().out
+
+    # names without an environment are looked up in each environment's own views (the same in any schedule)
+    unique = write_boxes(tmp_path / "unique.json", [("/data/detic/frame00002.jpg", 30)])
+    detect_env(build, "bag", DetectOptions(detector="coco-json", options={"results": str(unique)}))
+    assert boxes_of(build, "bag") == [("frame00002", 30.0)]
+    assert detect_env(build, "mc", DetectOptions(detector="coco-json", options={"results": str(unique)}))[
+        "detections"] == 0
+    bare = write_boxes(tmp_path / "bare.json", [("frame00000.jpg", 10)])
+    for env_id in ("bag", "mc"):
+        detect_env(build, env_id, DetectOptions(detector="coco-json", options={"results": str(bare)}))
+        assert boxes_of(build, env_id) == [("frame00000", 10.0)]

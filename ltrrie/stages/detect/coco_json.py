@@ -5,8 +5,13 @@ Inputs:
              COCO dataset dict (its ``annotations`` are the results; it may carry ``images`` and ``categories``).
 ``images``   a COCO file with ``images`` (id, file_name) and ``categories`` (id, name), when ``results`` has none.
 ``mapping``  optional JSON ``{file_name: view_id}``; without it an image's file name is matched to a view by its
-             path relative to the BUILD folder (``scenes/<env>/images/x.jpg``) or to the environment folder
-             (``images/x.jpg``), then by its base name, then by its stem being a view id.
+             path relative to the BUILD folder (``scenes/<env>/images/x.jpg``; an absolute path inside BUILD, or
+             any path with a ``scenes/<env>/`` part, counts as that path): such a name matches only that
+             environment's views (by the rest of the path, else its base name or stem within that environment),
+             never another's of the same view id (robot logs name their frames ``frame00000`` in each). A file
+             name that names no environment is matched, in each environment, by its path relative to the
+             environment folder (``images/x.jpg``), then by its base name, then by its stem being a view id: in a
+             build whose environments share view names, name the images by their path under BUILD.
 A result's category name goes through the vocabulary aliases (``ltrrie.vocab.lookup``); names with no class are
 skipped and counted in the stage summary's note, as are the result images that match no view of the environment
 and its views without a result; when none matches, the note says how names are matched.
@@ -14,16 +19,16 @@ and its views without a result; when none matches, the note says how names are m
 from __future__ import annotations
 
 import collections
-from pathlib import PurePosixPath
+from pathlib import Path, PurePosixPath
 from typing import Optional
 
 from pydantic import Field
 
 from ltrrie.core import layout
 from ltrrie.core.errors import InputError
-from ltrrie.core.io import read_json
+from ltrrie.core.io import read_json, read_jsonl
 from ltrrie.core.options import PATH
-from ltrrie.core.records import Detection, Scene
+from ltrrie.core.records import Detection, Scene, View
 from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData
 
 
@@ -34,9 +39,24 @@ class CocoJsonOptions(DetectorOptions):
     min_score: float = Field(0.0, ge=0, le=1)
 
 
-MATCHING = ("a result image's file name matches a view by its path under BUILD (scenes/<env>/images/<view>.jpg) "
-            "or under the environment folder (images/<view>.jpg), then by its base name, then by its stem being a "
-            "view id; or give mapping=FILE (JSON: file name -> view id)")
+MATCHING = ("a result image's file name matches a view by its path under BUILD (scenes/<env>/images/<view>.jpg: "
+            "that environment's views only) or under the environment folder (images/<view>.jpg), then by its base "
+            "name, then by its stem being a view id (names without scenes/<env>/ are looked up in each "
+            "environment); or give mapping=FILE (JSON: file name -> view id)")
+
+
+def _view_keys(image: str, view_id: str) -> set[str]:
+    rel = PurePosixPath(image)
+    return {str(rel), rel.name, view_id}
+
+
+def _build_of(env_dir: Path, env_id: str) -> Path:
+    """The BUILD folder of an environment folder: ``BUILD/scenes/<env>/``, or the private copy a stage runs in,
+    ``BUILD/.work/<env>.<nonce>/scenes/<env>/``."""
+    root = env_dir.parent.parent
+    if root.parent.name == layout.WORK_DIR and root.name.startswith(f"{env_id}."):
+        return root.parent.parent
+    return root
 
 
 class CocoJsonDetector(Detector):
@@ -47,6 +67,7 @@ class CocoJsonDetector(Detector):
         self._by_file: Optional[dict] = None
         self.unmapped: collections.Counter = collections.Counter()  # category name -> results skipped, so far
         self.matched: Optional[str] = None  # what the last environment's views matched, for the note
+        self._resolved: dict = {}  # (environment folder, env id) -> {result file name: view id}
 
     @property
     def note(self) -> Optional[str]:
@@ -95,24 +116,65 @@ class CocoJsonDetector(Detector):
         self._mapping = {str(k): v for k, v in read_json(o.mapping).items()} if o.mapping else None
         return self._by_file
 
+    @staticmethod
+    def _named_env(fname: str, roots: list[Path]) -> tuple[Optional[str], PurePosixPath]:
+        """(the environment a result file name names, the rest of its path) or (None, the path as given): a path
+        under BUILD ``scenes/<env>/...`` (an absolute one inside BUILD or the stage's private copy of it: made
+        relative first), or any path with a ``scenes/<env>/`` part (the last one)."""
+        p = PurePosixPath(fname.replace("\\", "/"))
+        if p.is_absolute():
+            for root in roots:
+                try:
+                    p = PurePosixPath(Path(str(p)).resolve().relative_to(root.resolve()).as_posix())
+                    break
+                except (ValueError, OSError):
+                    continue
+        parts = [x for x in p.parts if x not in (".", "")]
+        for i in range(len(parts) - 3, -1, -1):
+            if parts[i] == layout.SCENES:
+                return parts[i + 1], PurePosixPath(*parts[i + 2:])
+        return None, PurePosixPath(*parts) if parts else p
+
     def _match(self, views: list[ViewData], env_id: str) -> dict[str, ViewData]:
         """file name of the results -> view of this environment."""
         by_file = self._index()
+        ids = {v.view_id: v for v in views}
         if self._mapping is not None:
-            ids = {v.view_id: v for v in views}
             return {f: ids[self._mapping[f]] for f in by_file if self._mapping.get(f) in ids}
-        keys: dict[str, list[ViewData]] = collections.defaultdict(list)
-        for v in views:
-            rel = PurePosixPath(v.record.image)
-            for key in (f"{layout.SCENES}/{env_id}/{rel}", str(rel), rel.name, v.view_id):
-                keys[key].append(v)
-        out = {}
-        for f in by_file:
-            p = PurePosixPath(f.replace("\\", "/"))
-            for key in (str(p).lstrip("./"), p.name, p.stem):
-                if len(keys.get(key, [])) == 1:
-                    out[f] = keys[key][0]
+        if not views:
+            return {}
+        resolved = self._resolve(Path(views[0].env_dir), env_id, views)
+        return {f: ids[vid] for f, vid in resolved.items() if vid in ids}
+
+    def _resolve(self, env_dir: Path, env_id: str, views: list[ViewData]) -> dict[str, str]:
+        """file name of the results -> view id of this environment (all its views, not only a chunk's); once per
+        environment folder. Only this environment's own views are looked at, so the result is the same however
+        the build's environments are scheduled."""
+        cache = self._resolved
+        if (env_dir, env_id) in cache:
+            return cache[env_dir, env_id]
+        try:  # this environment as the stage sees it (its private copy)
+            own = [(v.view_id, v.image) for v in read_jsonl(env_dir / layout.VIEWS, View)]
+        except Exception:  # noqa: BLE001 - views given without a views.jsonl (a plug-in's own call)
+            own = []
+        have = {vid for vid, _ in own}
+        own += [(v.view_id, v.record.image) for v in views if v.view_id not in have]
+        mine: dict[str, list[str]] = collections.defaultdict(list)  # key -> view ids of this environment
+        for vid, image in own:
+            for key in _view_keys(image, vid):
+                mine[key].append(vid)
+        build = _build_of(env_dir, env_id)
+        roots = [build] + ([env_dir.parent.parent] if env_dir.parent.parent != build else [])
+        out: dict[str, str] = {}
+        for f in self._by_file or {}:
+            named, p = self._named_env(f, roots)
+            if named is not None and named != env_id:  # another environment's image, whatever its base name
+                continue
+            for key in (str(p), p.name, p.stem):
+                if len(mine.get(key, ())) == 1:
+                    out[f] = mine[key][0]
                     break
+        cache[env_dir, env_id] = out
         return out
 
     def detect(self, views: list[ViewData], scene: Scene) -> list[Detection]:
