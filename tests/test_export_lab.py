@@ -402,3 +402,28 @@ def test_a_split_json_from_before_groups_still_exports_consistent_lab_files(tmp_
                 assert items and all(it["environment"] in env.split("-") for it in items)
     recs = read_jsonl(out / "test.jsonl")
     assert all(r["gallery_id"] == r["env_id"].split("-")[-1] for r in recs)  # each environment its own gallery
+
+
+def test_an_empty_evaluation_list_is_warned_about(tmp_path, capsys):
+    """Their evaluate() divides by the number of environments: a source with no val (or test) environment (one MP3D
+    scan, as the demo) makes an empty list in environments.json, which the export says on stderr and in
+    lab/README.md; the export where every list has environments says nothing of it."""
+    fb = make_build(tmp_path, envs={f"hm3d-{800 + i:05d}-{h}": ("hm3d", 3) for i, h in enumerate(HM3D[:4])}
+                    | {f"mp3d-{MP3D[0]}": ("mp3d", 4)}, views_per_env=7, per_pair=2, seed=3)
+    targets = {"val": {"sources": {"hm3d": {"environments": 1}, "mp3d": {"environments": 0}}},
+               "test": {"sources": {"hm3d": {"environments": 1}, "mp3d": {"environments": 1}}}}
+    (tmp_path / "t.json").write_text(json.dumps(targets))
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", str(tmp_path / "t.json"),
+                 "--seed", "1"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "ds"
+    assert main(["export", str(fb.build), "--out", str(out), "--formats", "jsonl,lab"]) == 0
+    err = capsys.readouterr().err
+    assert _load(out / "lab" / "environments.json")["ltrpo"]["val_unseen"] == []
+    assert "MP3D-FC (ltrpo) has no val_unseen environment" in err and "ZeroDivisionError" in err
+    assert "HM3D-FC" not in err and "no test environment" not in err
+    assert "**warning**: MP3D-FC (ltrpo) has no val_unseen environment" in (out / "lab" / "README.md").read_text()
+
+
+def test_no_warning_where_every_list_has_environments(exported):
+    assert "**warning**" not in (exported / "lab" / "README.md").read_text()

@@ -30,7 +30,10 @@ STEPS = """\
 5. GPT-4V image embeddings: their `src/save_gpt4v_embeddings.py` (edit its absolute paths) saves them at the
    `gpt4v_embeddings` paths of `*_id2path.json` (their `edit_gpt4v_embedding_path.py` rule). Their model needs them.
 6. Pseudo labels (optional): their `--pseudo_gt_with_llava` looks HM3D images up under `data/hm3d/ver.3` and
-   `ver.4` only; without it every record gets `pseudo_gt: []` (no semi-positives) in step 7.
+   `ver.4` only, and for MP3D splits each image id on `_` into environment, waypoint and view
+   (`image_{env}_{pano}_idNN`: the skybox panoramas' views; a view rendered from the mesh, `image_{env}_{img}`,
+   has no waypoint part there and stops it); without it every record gets `pseudo_gt: []` (no semi-positives) in
+   step 7.
 7. `python /path/to/DATASET/lab/finish.py [--no-gpt]`: copies `noun_phrases` (step 4), the GPT fields (step 3) and
    `pseudo_gt` into the per-split files by (instruction_id, mode), sets `gpt4v_embeddings`, and stacks
    `eval_features_{split}_{env}_full / _full_2d / _llava / _gpt4v_embeddings.npy` in `bboxId_list` order.
@@ -96,5 +99,8 @@ def readme(tree, image_methods: list[str]) -> str:
                      "only; they are in the jsonl export)")
     lines.append(f"- images: {', '.join(image_methods) or 'none'} (hardlink = the BUILD's file, jpeg = re-encoded "
                  "at quality 95 from another format)")
+    from ltrrie.dataset.export.lab import empty_lists
+
+    lines += [f"- **warning**: {w}" for w in empty_lists(tree)]
     lines += ["", STEPS]
     return "\n".join(lines)
