@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from ltrrie.cli import main
+from ltrrie.core.frames import intrinsics_from_hfov
 from ltrrie.core.io import read_json, read_jsonl
 from ltrrie.sources.robot.mcap_ros2 import ingest_mcap
 from ltrrie.sources.robot.options import McapIngestOptions
@@ -204,3 +205,115 @@ def test_protobuf_channels_are_named_not_misread(tmp_path, capsys):
         w.finish()
     err = _ingest_error(tmp_path, log, capsys)
     assert "/cam/image: message encoding 'protobuf'" in err
+
+
+# -- image header stamps out of log order ----------------------------------------------------------------------
+T0 = 1_700_000_000_000_000_000  # stamps in wall-clock seconds, as a robot's
+SMALL = (64, 48)
+
+
+def stamped_frames(kind: str) -> list[tuple[int, int, int]]:
+    """(log time, image stamp, depth stamp) of 12 frames, in log order, each depth frame logged right after its
+    colour frame. 'in order': 10 Hz, the depth 2 ms after the image; 'swapped': neighbours' stamps swapped (100 ms
+    apart), the depth carrying exactly its image's stamp; 'jitter': 30 Hz, each two neighbours logged in the other's
+    order (a stamp 33 ms off its log time) with up to 6 ms of noise, the depth 1 ms after the image (a neighbour's
+    depth may be within 25 ms too)."""
+    if kind == "in order":
+        return [(T0 + 113_000_000 + k * 100_000_000,) * 2 + (T0 + 115_000_000 + k * 100_000_000,) for k in range(12)]
+    if kind == "swapped":
+        stamps = [T0 + 200_000_000 + k * 100_000_000 for k in range(12)]
+        return [(stamps[j], stamps[j ^ 1], stamps[j ^ 1]) for j in range(12)]
+    stamps = [T0 + 200_000_000 + round(k * 1e9 / 30) for k in range(12)]
+    noise = np.random.default_rng(3).integers(-6_000_000, 6_000_001, 12)
+    return [(stamps[j], stamps[j ^ 1] + int(noise[j]), stamps[j ^ 1] + int(noise[j]) + 1_000_000) for j in range(12)]
+
+
+def frame_pictures(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Frame k's picture (a sharp checkerboard of its own colours and offset) and depth (k's own constant, mm)."""
+    w, h = SMALL
+    yy, xx = np.mgrid[:h, :w]
+    board = (((xx + 2 * k) // 8 + yy // 8) % 2).astype(bool)
+    rgb = np.where(board[..., None], [40 + 15 * k, 200, 90], [220, 30 + 12 * k, 160]).astype(np.uint8)
+    return rgb, np.full((h, w), 1000 + 37 * k, np.uint16)
+
+
+def stamped_events(frames) -> list[tuple]:
+    """The log's messages in log order: (log time, topic, kind, stamp, k or transform)."""
+    from test_ingest_fixtures import Robot, T_BASE_HEAD, T_HEAD_OPTICAL
+
+    events = [(T0, 0, "/tf_static", "tf_static", T0, [("base_link", "head_camera", T_BASE_HEAD),
+                                                      ("head_camera", "head_camera_optical", T_HEAD_OPTICAL)])]
+    end = max(max(f[1], f[2]) for f in frames) + 300_000_000
+    for i in range((end - T0) * 30 // 10**9 + 1):
+        t = T0 + round(i * 1e9 / 30)
+        events.append((t, 1, "/tf", "tf", t, [("odom", "base_link", Robot.odom_base((t - T0) / 1e9))]))
+    for k, (log_t, t_img, t_dep) in enumerate(frames):
+        events += [(log_t, 2, "/head_camera/image_raw", "image", t_img, k),
+                   (log_t, 3, "/head_camera/camera_info", "info", t_img, k),
+                   (log_t, 4, "/head_camera/depth/image_raw", "depth", t_dep, k)]
+    events.sort(key=lambda e: (e[0], e[1]))
+    return [(e[0], *e[2:]) for e in events]
+
+
+def write_stamped_mcap(path, frames) -> None:
+    from mcap_ros2.writer import Writer
+
+    from test_ingest_fixtures import camera_info_msg, image_msg, msgdef, tf_msg
+
+    intr = intrinsics_from_hfov(*SMALL, 60.0)
+    with open(path, "wb") as f:
+        w = Writer(f)
+        schemas = {n: w.register_msgdef(n, msgdef(n)) for n in
+                   ("sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo", "tf2_msgs/msg/TFMessage")}
+        for log_t, topic, kind, t, x in stamped_events(frames):
+            if kind in ("tf", "tf_static"):
+                name, msg = "tf2_msgs/msg/TFMessage", {"transforms": [tf_msg(t, p, c, T) for p, c, T in x]}
+            elif kind == "info":
+                name, msg = "sensor_msgs/msg/CameraInfo", camera_info_msg(t, "head_camera_optical", intr)
+            else:
+                name = "sensor_msgs/msg/Image"
+                rgb, mm = frame_pictures(x)
+                msg = image_msg(t, "head_camera_optical", rgb, "rgb8") if kind == "image" \
+                    else image_msg(t, "head_camera_optical", mm, "16UC1")
+            w.write_message(topic, schemas[name], msg, log_time=log_t, publish_time=log_t)
+        w.finish()
+
+
+def check_stamped_views(env, frames) -> None:
+    """Every frame is kept, in stamp order, with its own pose, picture and depth frame."""
+    from test_ingest_fixtures import Robot, T_BASE_HEAD, T_HEAD_OPTICAL
+
+    by_stamp = {t_img: k for k, (_, t_img, _) in enumerate(frames)}
+    views = read_jsonl(env / "views.jsonl", View)
+    assert [v.timestamp_ns for v in views] == sorted(by_stamp)
+    assert [v.view_id for v in views] == [f"frame{i:05d}" for i in range(len(frames))]  # numbered in stamp order
+    for v in views:
+        k = by_stamp[v.timestamp_ns]
+        rgb, mm = frame_pictures(k)
+        T = Robot.odom_base((v.timestamp_ns - T0) / 1e9) @ T_BASE_HEAD @ T_HEAD_OPTICAL
+        np.testing.assert_allclose(np.asarray(v.camera_to_world), T, atol=1e-9)
+        img = read_rgb(env / v.image).astype(int)
+        errs = [np.abs(img - frame_pictures(j)[0]).mean() for j in range(len(frames))]
+        assert int(np.argmin(errs)) == k  # its own picture (a JPEG of it)
+        assert v.depth is not None, f"frame {k} lost its depth"
+        np.testing.assert_array_equal(read_depth_mm(env / v.depth), mm)  # its own depth frame, not a neighbour's
+    report = json.loads((env / "ingest_report.json").read_text())
+    assert report["kept"] == len(frames) and not any("depth" in n for n in report["notes"])
+
+
+@pytest.mark.parametrize("kind", ["in order", "swapped", "jitter"])
+def test_each_frame_gets_its_own_depth_whatever_the_order_of_stamps(tmp_path, kind):
+    frames = stamped_frames(kind)
+    stamps = [f[1] for f in frames]
+    assert (stamps == sorted(stamps)) == (kind == "in order")
+    for k, (_, t_img, t_dep) in enumerate(frames):  # its own depth frame is the nearest by far
+        others = [abs(f[2] - t_img) for j, f in enumerate(frames) if j != k]
+        assert abs(t_dep - t_img) <= 2_000_000 and min(others) > abs(t_dep - t_img) + 10_000_000
+        if kind == "swapped":
+            assert min(others) > 25_000_000
+    if kind == "jitter":  # the nearest one, not the only one within 25 ms
+        assert any(abs(f[2] - t_img) <= 25_000_000 for _, t_img, _ in frames for f in frames if f[1] != t_img)
+    log = tmp_path / "s.mcap"
+    write_stamped_mcap(log, frames)
+    env = ingest_mcap(log, tmp_path / "b", "s", KEEP_ALL, quiet=True)
+    check_stamped_views(env, frames)

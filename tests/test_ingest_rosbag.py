@@ -99,6 +99,33 @@ def test_ros2_bag_folder_or_its_metadata_yaml(tmp_path, home, storage):
     _check_views(tmp_path, truth, intr, env="m", depth=False)
 
 
+@pytest.mark.parametrize("kind", ["swapped", "jitter"])
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3"])
+def test_each_frame_gets_its_own_depth_whatever_the_order_of_stamps(tmp_path, storage, kind):
+    """Image header stamps out of log order (test_ingest_mcap's logs, written with rosbags' writers)."""
+    from test_ingest_mcap import T0, SMALL, check_stamped_views, frame_pictures, stamped_events, stamped_frames
+
+    frames = stamped_frames(kind)
+    intr = intrinsics_from_hfov(*SMALL, 60.0)
+    out = tmp_path / ("s.bag" if storage == "ros1" else "s")
+    bag = hsr_log._Bag(out, storage, None, 1, 10**9, None)
+    m = hsr_log._Msgs(bag.ts, bag.ros1)
+    for log_t, topic, what, t, x in stamped_events(frames):
+        assert t >= T0
+        if what in ("tf", "tf_static"):
+            msg = m.tf(t, x)
+        elif what == "info":
+            msg = m.camera_info(t, "head_camera_optical", intr)
+        else:
+            rgb, mm = frame_pictures(x)
+            msg = m.image(t, "head_camera_optical", rgb, "rgb8") if what == "image" \
+                else m.image(t, "head_camera_optical", mm, "16UC1")
+        bag.write(log_t, topic, msg)
+    bag.close()
+    assert _ingest(tmp_path, [out], "s", *EVERY) == 0
+    check_stamped_views(env_dir(tmp_path / "b", "s"), frames)
+
+
 def test_motion_thresholds_decode_only_the_frames_they_keep(tmp_path, home, monkeypatch):
     from ltrrie.sources.robot import log_ingest
 

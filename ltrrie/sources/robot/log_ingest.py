@@ -5,17 +5,18 @@ selection, undistortion and the writer.
 
 One pass over the log, streaming: tf (``/tf``, ``/tf_static``) and camera info fill their buffers as they come;
 each colour frame waits (with its message, not decoded) until tf has samples past its stamp and the depth frames
-around it have been read, then gets its pose (the tf chain from the world frame to the camera frame of the image
-header, interpolated at the image stamp) and goes to keyframe selection, which decodes its image only when the
-motion thresholds (or the stops) would keep it. Kept frames are written at once, with the registered depth frame
-nearest in time. What is held at any moment is a few frames of waiting messages and tf samples of the last seconds,
-whatever the length of the log.
+around it have been read (all those logged before images or depth frames stamped DEPTH_WAIT_NS after it: header
+stamps need not come in log order), then gets its pose (the tf chain from the world frame to the camera frame of
+the image header, interpolated at the image stamp) and goes to keyframe selection, which decodes its image only
+when the motion thresholds (or the stops) would keep it. Kept frames are written at once, with the registered depth
+frame whose header stamp is nearest the image's, at most DEPTH_MAX_DT_NS away. What is held at any moment is the
+waiting messages and depth frames of half a second and tf samples of the last seconds, whatever the length of the
+log.
 """
 from __future__ import annotations
 
 import bisect
 import heapq
-from collections import deque
 from pathlib import Path
 from typing import Iterator, Optional
 
@@ -31,9 +32,10 @@ from ltrrie.sources.robot.options import McapIngestOptions
 from ltrrie.sources.robot.tf import TfBuffer, TfError, TfNoPath
 from ltrrie.sources.robot.writer import EnvWriter, count_reasons
 
-DEPTH_MAX_DT_NS = 25_000_000  # a depth frame pairs with the colour frame nearest in time, at most 25 ms away
+DEPTH_MAX_DT_NS = 25_000_000  # a colour frame pairs with the depth frame of the nearest stamp, at most 25 ms away
 TF_WAIT_NS = 2_000_000_000  # a frame waits for tf samples after its stamp until images this much later are read
-DEPTH_WAIT_NS = 500_000_000  # ... and for a depth frame after it until images this much later are read
+DEPTH_WAIT_NS = 500_000_000  # ... and for depth frames around it (logged in any order) until images or depth
+# frames stamped this much later are read; depth frames are kept that long behind the newest image too
 TF_KEEP_NS = 10_000_000_000  # tf samples older than this before the oldest waiting frame are dropped
 KEYFRAME_OPTIONS = ("blur_threshold", "min_translation", "min_rotation", "stop_radius", "stop_yaw_tolerance")
 
@@ -255,7 +257,7 @@ class _Ingest:
         self.undistort = Undistorter()
         self.waiting: list = []  # heap of (t_ns, index, _Frame)
         self.held: dict[int, _Frame] = {}  # frames the selector may still keep
-        self.depths: deque = deque()  # (t_ns, meta, msg) of recent depth frames
+        self.depths: list = []  # (t_ns, read number, meta, msg) of recent depth frames, in stamp order
         self.depth_frame_checked = False
         self.depth_seen = 0
         self.n_images = 0
@@ -324,7 +326,7 @@ class _Ingest:
         self.depth_seen += 1
         self._last_depth_t = max(self._last_depth_t, t_ns)
         if self.depth_topic:
-            self.depths.append((t_ns, meta, msg))
+            bisect.insort(self.depths, (t_ns, self.depth_seen, meta, msg))  # (t_ns, n) unique: meta never compared
 
     def _depth_problem(self, problem: str) -> None:
         if not self.auto_depth:
@@ -335,14 +337,15 @@ class _Ingest:
 
     def _ready(self, f: _Frame, done: bool) -> bool:
         """Whether a waiting frame can get its pose and depth now. Times are the logged stamps (the log's own
-        clock may differ from them): tf has samples past the frame's stamp, a depth frame after it was read; or
+        clock may differ from them): tf has samples past the frame's stamp and, with depth, images or depth frames
+        stamped DEPTH_WAIT_NS later were read (stamps may come out of log order: a depth frame stamped past it says
+        nothing of those logged after it; waiting that long also hands frames to the selection in stamp order); or
         images TF_WAIT_NS later have been read (then the pose is looked up as far as tf goes)."""
         if done or self._last_t >= f.t_ns + TF_WAIT_NS:
             return True
         if not self.cams.models:
             return False
-        if self.depth_topic and self._last_depth_t < f.t_ns + DEPTH_MAX_DT_NS \
-                and self._last_t < f.t_ns + DEPTH_WAIT_NS:
+        if self.depth_topic and max(self._last_t, self._last_depth_t) < f.t_ns + DEPTH_WAIT_NS:
             return False
         cf = f.camera_frame or self.cams.at(f.t_ns).frame_id
         return bool(cf) and self.tf.covers(cf, f.t_ns) and (not self.world or self.tf.covers(self.world, f.t_ns))
@@ -352,9 +355,9 @@ class _Ingest:
             _, _, f = heapq.heappop(self.waiting)
             self._select(f)
             self.advance()
-        keep_from = (self.waiting[0][0] if self.waiting else self._last_t) - 2 * DEPTH_MAX_DT_NS
-        while self.depths and self.depths[0][0] < keep_from:
-            self.depths.popleft()
+        # a frame still to come may be stamped up to DEPTH_WAIT_NS before the newest image (as the wait allows)
+        oldest = min(self.waiting[0][0] if self.waiting else self._last_t, self._last_t - DEPTH_WAIT_NS)
+        del self.depths[:bisect.bisect_left(self.depths, (oldest - DEPTH_MAX_DT_NS,))]
 
     def _select(self, f: _Frame) -> None:
         if not self.cams.models:
@@ -409,14 +412,21 @@ class _Ingest:
             return
         if not self.depth_frame_checked:
             self.depth_frame_checked = True
-            frame = self.depths[0][1].frame_id
+            frame = self.depths[0][2].frame_id
             if frame and frame != self.camera_frame:
                 self._depth_problem(f"{self.depth_topic} is in frame {frame!r}, not the colour camera's "
                                     f"{self.camera_frame!r}: only depth registered to the colour image is supported")
                 return
-        best = min(self.depths, key=lambda d: abs(d[0] - f.t_ns))
-        if abs(best[0] - f.t_ns) <= DEPTH_MAX_DT_NS:
-            f.depth_msg = best
+        # the nearest stamp; of two as near the earlier, of equal stamps the first read
+        i = bisect.bisect_left(self.depths, (f.t_ns,))
+        best = None
+        if i > 0:
+            before = self.depths[i - 1][0]
+            best = self.depths[bisect.bisect_left(self.depths, (before,))]
+        if i < len(self.depths) and (best is None or self.depths[i][0] - f.t_ns < f.t_ns - best[0]):
+            best = self.depths[i]
+        if best is not None and abs(best[0] - f.t_ns) <= DEPTH_MAX_DT_NS:
+            f.depth_msg = (best[0], best[2], best[3])
 
     def _write(self, f: _Frame, k: Keyframe) -> None:
         cam = f.cam
