@@ -287,29 +287,13 @@ def _place_image(e, dst: Path) -> str:
     return "copy"
 
 
-def empty_lists(tree: "LabTree") -> list[str]:
-    """Warnings for each part (HM3D-FC, MP3D-FC) of the tree whose val_unseen or test environment list is empty: their
-    ``evaluate`` returns the sums over ``len(environments)``, a ZeroDivisionError for an empty list (and their
-    ``scripts/train.sh`` evaluates val_unseen after every epoch)."""
-    names = {"hm3d": "HM3D-FC (hm3d)", "ltrpo": "MP3D-FC (ltrpo)"}
-    out = []
-    for part, lists in sorted(tree.environments.items()):
-        for split in ("val_unseen", "test"):
-            if not lists.get(split):
-                out.append(f"{names.get(part, part)} has no {split} environment: their evaluate() divides by the "
-                           f"number of environments (ZeroDivisionError on an empty list; train.sh evaluates "
-                           f"val_unseen every epoch): give this source {split} environments (`ltrrie split`), or "
-                           f"leave its evaluation out of their main.py")
-    return out
-
-
 def write(data: DatasetRecords, out: Path) -> list[str]:
     import sys
 
     from ltrrie.dataset.export import lab_readme
 
     tree = LabTree(data)
-    for w in empty_lists(tree):
+    for w in lab_readme.empty_lists(tree):
         print(f"lab export: warning: {w}", file=sys.stderr)
     root = out / DIR
     files = []

@@ -45,6 +45,22 @@ tokens raises there.
 """
 
 
+def empty_lists(tree) -> list[str]:
+    """Warnings for each part (HM3D-FC, MP3D-FC) of the tree whose val_unseen or test environment list is empty: their
+    ``evaluate`` returns the sums over ``len(environments)``, a ZeroDivisionError for an empty list (and their
+    ``scripts/train.sh`` evaluates val_unseen after every epoch)."""
+    names = {"hm3d": "HM3D-FC (hm3d)", "ltrpo": "MP3D-FC (ltrpo)"}
+    out = []
+    for part, lists in sorted(tree.environments.items()):
+        for split in ("val_unseen", "test"):
+            if not lists.get(split):
+                out.append(f"{names.get(part, part)} has no {split} environment: their evaluate() divides by the "
+                           f"number of environments (ZeroDivisionError on an empty list; train.sh evaluates "
+                           f"val_unseen every epoch): give this source {split} environments (`ltrrie split`), or "
+                           f"leave its evaluation out of their main.py")
+    return out
+
+
 def readme(tree, image_methods: list[str]) -> str:
     lines = ["# lab/: this dataset for the DM2RM lab's code (RelaX-Former)", "",
              "`data/` here is their repository's `data/` folder: every path in these files is relative to their "
@@ -99,8 +115,6 @@ def readme(tree, image_methods: list[str]) -> str:
                      "only; they are in the jsonl export)")
     lines.append(f"- images: {', '.join(image_methods) or 'none'} (hardlink = the BUILD's file, jpeg = re-encoded "
                  "at quality 95 from another format)")
-    from ltrrie.dataset.export.lab import empty_lists
-
     lines += [f"- **warning**: {w}" for w in empty_lists(tree)]
     lines += ["", STEPS]
     return "\n".join(lines)
