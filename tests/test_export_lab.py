@@ -427,3 +427,32 @@ def test_an_empty_evaluation_list_is_warned_about(tmp_path, capsys):
 
 def test_no_warning_where_every_list_has_environments(exported):
     assert "**warning**" not in (exported / "lab" / "README.md").read_text()
+
+
+def test_clip_token_floor_counts_as_their_tokenizer_splits():
+    """CLIP's tokenizer splits lower-cased, whitespace-cleaned text into pieces of at least one token each (letters,
+    single digits, runs of other characters, contractions): the floor here counts the same pieces, plus its start
+    and end tokens."""
+    from ltrrie.dataset.export.lab_readme import clip_tokens_at_least
+
+    assert clip_tokens_at_least("<target> carry the wooden utensils on the shelf") == 2 + 3 + 7
+    assert clip_tokens_at_least("it's 3.5m,  don't __x__") == 2 + len(["it", "'s", "3", ".", "5", "m", ",", "don",
+                                                                       "'t", "__", "x", "__"])
+    assert clip_tokens_at_least("salt &amp; pepper") == 2 + 3
+
+
+def test_an_instruction_their_clip_tokenizer_refuses_is_named(tmp_path, capsys):
+    fb = make_build(tmp_path, envs={f"hm3d-{800 + i:05d}-{h}": ("hm3d", 3) for i, h in enumerate(HM3D[:3])},
+                    views_per_env=7, per_pair=2, seed=3)
+    rows = [json.loads(x) for x in fb.annotations.read_text().splitlines()]
+    rows[0]["instruction"] = " ".join(["move the small red cup"] * 16)  # 80 words: more than 77 tokens
+    fb.annotations.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    targets = {"val": {"sources": {"hm3d": {"environments": 1}}}, "test": {"sources": {"hm3d": {"environments": 1}}}}
+    (tmp_path / "t.json").write_text(json.dumps(targets))
+    assert main(["split", str(fb.build), "--annotations", str(fb.annotations), "--targets", str(tmp_path / "t.json"),
+                 "--seed", "1"]) == 0
+    capsys.readouterr()
+    assert main(["export", str(fb.build), "--out", str(tmp_path / "ds"), "--formats", "jsonl,lab"]) == 0
+    err = capsys.readouterr().err
+    assert "1 instruction(s) are longer than CLIP's 77 tokens" in err, err
+    assert "longer than CLIP's 77 tokens" in (tmp_path / "ds" / "lab" / "README.md").read_text()

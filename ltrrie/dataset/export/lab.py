@@ -293,7 +293,7 @@ def write(data: DatasetRecords, out: Path) -> list[str]:
     from ltrrie.dataset.export import lab_readme
 
     tree = LabTree(data)
-    for w in lab_readme.empty_lists(tree):
+    for w in lab_readme.empty_lists(tree) + lab_readme.too_long(tree):
         print(f"lab export: warning: {w}", file=sys.stderr)
     root = out / DIR
     files = []

@@ -1,6 +1,7 @@
 """lab/README.md (what is in the lab tree and which of the lab's steps fill the rest) and lab/finish.py."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 
@@ -43,6 +44,32 @@ STEPS = """\
 Their loader tokenizes `"<target> " + instruction` with CLIP without truncation: an instruction longer than 77 CLIP
 tokens raises there.
 """
+
+
+# CLIP's tokenizer (their loader's clip.tokenize, context 77 with its start and end tokens, no truncation) splits the
+# lower-cased text into these pieces before byte-pair encoding, each one token at least: letters, one digit, a run of
+# other non-space characters, and its contractions ('s 't 're 've 'm 'll 'd) first
+_CLIP_PIECES = re.compile(r"'s|'t|'re|'ve|'m|'ll|'d|[^\W\d_]+|\d|(?:[^\s\w]|_)+")
+CLIP_CONTEXT = 77
+
+
+def clip_tokens_at_least(text: str) -> int:
+    """A lower bound of the CLIP tokens of ``text``, the start and end tokens included."""
+    import html
+
+    return 2 + len(_CLIP_PIECES.findall(" ".join(html.unescape(html.unescape(text)).split()).lower()))
+
+
+def too_long(tree) -> list[str]:
+    """Warnings naming the instructions that CLIP's tokenizer certainly cannot take in their loader
+    (``"<target> " + instruction`` longer than 77 tokens even counted at one token a piece)."""
+    ids = sorted({r["instruction_id"] for rel, records in tree.files.items() if rel.endswith("_database.json")
+                  for r in records if clip_tokens_at_least(f"{r['mode']} {r['instruction']}") > CLIP_CONTEXT})
+    if not ids:
+        return []
+    return [f"{len(ids)} instruction(s) are longer than CLIP's {CLIP_CONTEXT} tokens (their loader's clip.tokenize "
+            f"raises on them): {', '.join(ids[:5])}{', ...' if len(ids) > 5 else ''} (see ids.json for their "
+            f"instruction ids in the jsonl export)"]
 
 
 def empty_lists(tree) -> list[str]:
@@ -115,6 +142,6 @@ def readme(tree, image_methods: list[str]) -> str:
                      "only; they are in the jsonl export)")
     lines.append(f"- images: {', '.join(image_methods) or 'none'} (hardlink = the BUILD's file, jpeg = re-encoded "
                  "at quality 95 from another format)")
-    lines += [f"- **warning**: {w}" for w in empty_lists(tree)]
+    lines += [f"- **warning**: {w}" for w in empty_lists(tree) + too_long(tree)]
     lines += ["", STEPS]
     return "\n".join(lines)
