@@ -293,7 +293,8 @@ def write(data: DatasetRecords, out: Path) -> list[str]:
     from ltrrie.dataset.export import lab_readme
 
     tree = LabTree(data)
-    for w in lab_readme.empty_lists(tree) + lab_readme.too_long(tree):
+    warnings = lab_readme.empty_lists(tree) + lab_readme.too_long(tree)
+    for w in warnings:
         print(f"lab export: warning: {w}", file=sys.stderr)
     root = out / DIR
     files = []
@@ -306,6 +307,6 @@ def write(data: DatasetRecords, out: Path) -> list[str]:
     write_json(root / "ids.json", {k: dict(sorted(v.items())) for k, v in tree.ids.items()})
     write_json(root / "environments.json", tree.environments)
     atomic_write_text(root / "finish.py", lab_readme.finish_script())
-    atomic_write_text(root / "README.md", lab_readme.readme(tree, sorted(methods)))
+    atomic_write_text(root / "README.md", lab_readme.readme(tree, sorted(methods), warnings))
     files += [f"{DIR}/ids.json", f"{DIR}/environments.json", f"{DIR}/finish.py", f"{DIR}/README.md"]
     return files

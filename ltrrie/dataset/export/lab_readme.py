@@ -88,7 +88,9 @@ def empty_lists(tree) -> list[str]:
     return out
 
 
-def readme(tree, image_methods: list[str]) -> str:
+def readme(tree, image_methods: list[str], warnings: list[str] = ()) -> str:
+    """lab/README.md; ``warnings``: what stops their code (:func:`empty_lists`, :func:`too_long`), listed under the
+    counts."""
     lines = ["# lab/: this dataset for the DM2RM lab's code (RelaX-Former)", "",
              "`data/` here is their repository's `data/` folder: every path in these files is relative to their "
              "repository root. Written by ltrrie's `export --formats lab`; the facts about their code are in "
@@ -142,6 +144,6 @@ def readme(tree, image_methods: list[str]) -> str:
                      "only; they are in the jsonl export)")
     lines.append(f"- images: {', '.join(image_methods) or 'none'} (hardlink = the BUILD's file, jpeg = re-encoded "
                  "at quality 95 from another format)")
-    lines += [f"- **warning**: {w}" for w in empty_lists(tree) + too_long(tree)]
+    lines += [f"- **warning**: {w}" for w in warnings]
     lines += ["", STEPS]
     return "\n".join(lines)
