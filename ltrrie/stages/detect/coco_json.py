@@ -26,9 +26,9 @@ from pydantic import Field
 
 from ltrrie.core import layout
 from ltrrie.core.errors import InputError
-from ltrrie.core.io import read_json, read_jsonl
+from ltrrie.core.io import read_json
 from ltrrie.core.options import PATH
-from ltrrie.core.records import Detection, Scene, View
+from ltrrie.core.records import Detection, Scene
 from ltrrie.stages.detect.base import Detector, DetectorOptions, ViewData
 
 
@@ -67,7 +67,7 @@ class CocoJsonDetector(Detector):
         self._by_file: Optional[dict] = None
         self.unmapped: collections.Counter = collections.Counter()  # category name -> results skipped, so far
         self.matched: Optional[str] = None  # what the last environment's views matched, for the note
-        self._resolved: dict = {}  # (environment folder, env id) -> {result file name: view id}
+        self._names_of: Optional[tuple] = None  # (environment folder, its _names)
 
     @property
     def note(self) -> Optional[str]:
@@ -143,39 +143,28 @@ class CocoJsonDetector(Detector):
             return {f: ids[self._mapping[f]] for f in by_file if self._mapping.get(f) in ids}
         if not views:
             return {}
-        resolved = self._resolve(Path(views[0].env_dir), env_id, views)
-        return {f: ids[vid] for f, vid in resolved.items() if vid in ids}
-
-    def _resolve(self, env_dir: Path, env_id: str, views: list[ViewData]) -> dict[str, str]:
-        """file name of the results -> view id of this environment (all its views, not only a chunk's); once per
-        environment folder. Only this environment's own views are looked at, so the result is the same however
-        the build's environments are scheduled."""
-        cache = self._resolved
-        if (env_dir, env_id) in cache:
-            return cache[env_dir, env_id]
-        try:  # this environment as the stage sees it (its private copy)
-            own = [(v.view_id, v.image) for v in read_jsonl(env_dir / layout.VIEWS, View)]
-        except Exception:  # noqa: BLE001 - views given without a views.jsonl (a plug-in's own call)
-            own = []
-        have = {vid for vid, _ in own}
-        own += [(v.view_id, v.record.image) for v in views if v.view_id not in have]
-        mine: dict[str, list[str]] = collections.defaultdict(list)  # key -> view ids of this environment
-        for vid, image in own:
-            for key in _view_keys(image, vid):
-                mine[key].append(vid)
-        build = _build_of(env_dir, env_id)
-        roots = [build] + ([env_dir.parent.parent] if env_dir.parent.parent != build else [])
-        out: dict[str, str] = {}
-        for f in self._by_file or {}:
-            named, p = self._named_env(f, roots)
+        keys: dict[str, list[ViewData]] = collections.defaultdict(list)
+        for v in views:
+            for key in _view_keys(v.record.image, v.view_id):
+                keys[key].append(v)
+        out = {}
+        for f, (named, p) in self._names(Path(views[0].env_dir), env_id).items():
             if named is not None and named != env_id:  # another environment's image, whatever its base name
                 continue
             for key in (str(p), p.name, p.stem):
-                if len(mine.get(key, ())) == 1:
-                    out[f] = mine[key][0]
+                if len(keys.get(key, [])) == 1:
+                    out[f] = keys[key][0]
                     break
-        cache[env_dir, env_id] = out
         return out
+
+    def _names(self, env_dir: Path, env_id: str) -> dict[str, tuple[Optional[str], PurePosixPath]]:
+        """result file name -> (the environment it names, the rest of its path): :meth:`_named_env` of each, once
+        per environment folder (absolute paths are made relative to its BUILD or the stage's private copy)."""
+        if self._names_of is None or self._names_of[0] != env_dir:
+            build = _build_of(env_dir, env_id)
+            roots = [build] + ([env_dir.parent.parent] if env_dir.parent.parent != build else [])
+            self._names_of = (env_dir, {f: self._named_env(f, roots) for f in self._by_file or {}})
+        return self._names_of[1]
 
     def detect(self, views: list[ViewData], scene: Scene) -> list[Detection]:
         from ltrrie import vocab
