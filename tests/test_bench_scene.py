@@ -8,12 +8,17 @@ import cv2
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_bench_scene_prints_one_json_object():
+def test_bench_scene_prints_one_json_object(tmp_path):
     out = subprocess.run([sys.executable, "-m", "ltrrie", "bench", "scene", "--size", "small", "--per-floor", "2",
-                          "--width", "160", "--height", "120", "--compare", "filament", "--json"],
-                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+                          "--width", "160", "--height", "120", "--compare", "filament", "--out", str(tmp_path),
+                          "--json"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     r = json.loads(out.stdout)  # stdout is exactly the JSON (native libraries' prints go to stderr)
+    # the untimed warm-up build ran first (the small home, the timed build's camera), in a folder of its own
+    warm = json.loads((tmp_path / "warmup" / "report.json").read_text())["per_environment"]
+    assert [e["status"] for e in warm] == ["ok"] and r["warmup_seconds"] > 0
+    warm_cam = json.loads(next((tmp_path / "warmup" / "scenes").glob("*/camera.json")).read_text())
+    assert (warm_cam["width"], warm_cam["height"]) == (160, 120)
     assert r["views"] > 0 and r["views"] % 3 == 0
     assert set(r["seconds_per_stage"]) == {"scan", "viewpoints", "render", "detect", "filter", "pair"}
     assert r["seconds_total"] >= sum(r["seconds_per_stage"].values()) * 0.99
@@ -65,11 +70,11 @@ def test_bench_scene_homes_reports_the_builds_throughput():
     """--homes N: N homes in one build with its default workers; views over the build's wall time against the
     renderer alone on the first home."""
     out = subprocess.run([sys.executable, "-m", "ltrrie", "bench", "scene", "--size", "small", "--per-floor", "2",
-                          "--width", "160", "--height", "120", "--homes", "2", "--alone-views", "3", "--json"],
+                          "--width", "160", "--height", "120", "--homes", "2", "--alone-views", "3", "--no-warmup", "--json"],
                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     r = json.loads(out.stdout)
-    assert r["homes"] == 2 and r["views"] >= 2 * 6 and r["views"] % 3 == 0
+    assert r["homes"] == 2 and r["views"] >= 2 * 6 and r["views"] % 3 == 0 and r["warmup_seconds"] is None
     assert r["workers"] >= 1 and r["seconds_wall"] > 0
     assert r["views_per_s"] == round(r["views"] / r["seconds_wall"], 2)
     assert set(r["seconds_per_stage_summed"]) == {"scan", "viewpoints", "render", "detect", "filter", "pair"}
@@ -81,7 +86,8 @@ def test_bench_scene_runs_reports_every_pair_and_the_median():
     """--runs N (one home): N builds, each with the renderer alone timed after it; every pair's ratio and their
     median, min and max. With several homes it is refused."""
     cmd = [sys.executable, "-m", "ltrrie", "bench", "scene", "--size", "small", "--per-floor", "2", "--width", "160",
-           "--height", "120", "--compare", "none", "--alone-views", "3", "--alone-repeat", "1", "--json"]
+           "--height", "120", "--compare", "none", "--alone-views", "3", "--alone-repeat", "1", "--no-warmup",
+           "--json"]
     out = subprocess.run(cmd + ["--runs", "2"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     r = json.loads(out.stdout)

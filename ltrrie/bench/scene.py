@@ -40,6 +40,9 @@ def add_arguments(p) -> None:
     p.add_argument("--runs", type=int, default=1, help="one home: build it and time the renderer alone this many "
                    "times, one after the other (default %(default)s); more than one adds the ratio's median, min and "
                    "max over the pairs (`vs_render_alone_runs`), for shared machines whose speed drifts between runs")
+    p.add_argument("--no-warmup", action="store_true", help="leave out the untimed warm-up build (the small demo "
+                   "home, 2 viewpoints a floor) that runs first, so that the timed builds do not include numba "
+                   "compiling the kernels a fresh install has not cached yet (about 20 s, once per install)")
     p.add_argument("--out", help="keep the build folders here (default: a temporary folder)")
 
 
@@ -213,12 +216,14 @@ def run(args) -> dict:
             raise SystemExit("bench scene: --homes must be at least 1")
         if args.runs < 1:
             raise SystemExit("bench scene: --runs must be at least 1")
+        if args.homes > 1 and args.runs > 1:
+            raise SystemExit("bench scene: --runs is for one home (--homes 1)")
+        warmup = None if args.no_warmup else _warmup(args, root / "warmup")
         if args.homes > 1:
-            if args.runs > 1:
-                raise SystemExit("bench scene: --runs is for one home (--homes 1)")
-            return _many(args, base, root)
+            return {**_many(args, base, root), "warmup_seconds": warmup}
         result = _one(base + ["render.backend=raycast"], root / "raycast", args.workers)
-        result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast"})
+        result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast",
+                       "warmup_seconds": warmup})
         env_id = json.loads((root / "raycast" / "report.json").read_text())["per_environment"][0]["env_id"]
         alone = _render_alone(root / "raycast", env_id, args.alone_views, args.alone_repeat)
         if args.runs > 1:
@@ -240,6 +245,17 @@ def run(args) -> dict:
             result[f"seconds_total_with_{args.compare}_render"] = round(
                 result["seconds_total"] - ours + other["render_seconds"], 3)
     return result
+
+
+def _warmup(args, out: Path) -> float:
+    """The untimed warm-up: the small demo home through the whole build with the timed builds' camera, 2 viewpoints a
+    floor, in a worker as theirs. A fresh install's first build compiles the numba kernels it has not cached on disk
+    yet (about 20 s on 2 cores; the same build with the kernels cached takes about 1 s); the timed builds then load
+    them from that cache, as every build after a user's first does. Returns its wall seconds."""
+    t0 = time.time()
+    _one(["demo.size=small", "viewpoints.per_floor=2", f"camera.width={args.width}", f"camera.height={args.height}",
+          "render.backend=raycast"], out, args.workers)
+    return round(time.time() - t0, 3)
 
 
 def _runs(args, base: list[str], root: Path, first: dict, first_alone: dict) -> dict:
