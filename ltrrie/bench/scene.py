@@ -8,7 +8,8 @@ the sum of the stage seconds, scan to pair) over the renderer's, ``render_stage_
 render stage (encoding and writing the files, the scene load and the backend's set-up included). The best pass over
 a few views again and again runs warmer than one pass over all of them, as the build makes: the renderer alone on
 each of the build's views once is ``render_alone_every_view_per_s``, the build's share of it
-``vs_render_alone_every_view``."""
+``vs_render_alone_every_view``. An untimed warm-up build of the small demo home runs first (``--no-warmup`` leaves it
+out), so that no timed build includes numba compiling the kernels of a fresh install."""
 from __future__ import annotations
 
 import json
@@ -42,7 +43,7 @@ def add_arguments(p) -> None:
                    "max over the pairs (`vs_render_alone_runs`), for shared machines whose speed drifts between runs")
     p.add_argument("--no-warmup", action="store_true", help="leave out the untimed warm-up build (the small demo "
                    "home, 2 viewpoints a floor) that runs first, so that the timed builds do not include numba "
-                   "compiling the kernels a fresh install has not cached yet (about 20 s, once per install)")
+                   "compiling the kernels a fresh install has not cached yet (about 27 s on 2 cores, once per install)")
     p.add_argument("--out", help="keep the build folders here (default: a temporary folder)")
 
 
@@ -250,8 +251,9 @@ def run(args) -> dict:
 def _warmup(args, out: Path) -> float:
     """The untimed warm-up: the small demo home through the whole build with the timed builds' camera, 2 viewpoints a
     floor, in a worker as theirs. A fresh install's first build compiles the numba kernels it has not cached on disk
-    yet (about 20 s on 2 cores; the same build with the kernels cached takes about 1 s); the timed builds then load
-    them from that cache, as every build after a user's first does. Returns its wall seconds."""
+    yet (27 s on 2 cores; with them cached the warm-up takes about 5 s, most of it generating the home and starting
+    the worker); the timed builds then load them from that cache, as every build after a user's first does. Returns
+    its wall seconds."""
     t0 = time.time()
     _one(["demo.size=small", "viewpoints.per_floor=2", f"camera.width={args.width}", f"camera.height={args.height}",
           "render.backend=raycast"], out, args.workers)
