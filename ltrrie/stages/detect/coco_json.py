@@ -138,8 +138,8 @@ class CocoJsonDetector(Detector):
     def _match(self, views: list[ViewData], env_id: str) -> dict[str, ViewData]:
         """file name of the results -> view of this environment."""
         by_file = self._index()
-        ids = {v.view_id: v for v in views}
         if self._mapping is not None:
+            ids = {v.view_id: v for v in views}
             return {f: ids[self._mapping[f]] for f in by_file if self._mapping.get(f) in ids}
         if not views:
             return {}
