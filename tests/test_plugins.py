@@ -195,7 +195,7 @@ def test_a_renderer_given_an_option_it_does_not_have_is_an_error_naming_it(tmp_p
         RenderOptions(backend="filament", options={"texture_filter": "bilinear"})
     msg = str(e.value)
     assert "renderer 'filament'" in msg and "key 'texture_filter': Extra inputs are not permitted" in msg
-    assert "attempts, start_timeout_s, timeout_s" in msg  # the options it has
+    assert "attempts, max_edge_m, start_timeout_s, timeout_s" in msg  # the options it has
     with pytest.raises(InputError, match="key 'texture_filter'"):
         RENDERERS.create("filament", {"texture_filter": "bilinear"}, box_house(1))
     cfg = tmp_path / "c.yaml"

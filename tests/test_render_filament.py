@@ -107,3 +107,29 @@ def test_the_engine_log_stays_out_of_the_output_and_a_failure_shows_it(capfd):
     import os
 
     assert not os.path.exists(log)  # the log goes with its engine
+
+
+def test_huge_triangles_are_split_before_the_upload_and_their_uvs_and_colours_follow():
+    from ltrrie.stages.render.filament import _split_large
+
+    # a 4 m x 2 m quad of two triangles, uv = (x / 4, y / 2), colour = (x / 4, y / 2, 0.5): both linear in position
+    quad = np.array([[0, 0, 0], [4, 0, 0], [4, 2, 0], [0, 0, 0], [4, 2, 0], [0, 2, 0]], float)
+    lin = lambda v: np.c_[v[:, 0] / 4, v[:, 1] / 2]  # noqa: E731
+    part = {"name": "p", "vertices": quad, "uv": lin(quad), "colors": np.c_[lin(quad), np.full(6, 0.5)]}
+    out = _split_large(part, 1.0)
+    tri = out["vertices"].reshape(-1, 3, 3)
+    assert len(tri) == 2 * 4 ** 3  # the 4.47 m diagonal needs three halvings to be under 1 m
+    assert np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).max() <= 1.0
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    assert np.isclose(area.sum(), 8.0) and area.min() > 0
+    assert np.allclose(out["uv"], lin(out["vertices"]))
+    assert np.allclose(out["colors"], np.c_[lin(out["vertices"]), np.full(len(out["vertices"]), 0.5)])
+    assert _split_large(part, 0) is part  # 0: as it is
+    assert len(_split_large(part, 1e-6, levels=2)["vertices"]) == 6 * 16  # never more than `levels` times
+
+    fil = _filament(box_house(1), max_edge_m=0.5)  # the backend uploads its scene split
+    T = camera_to_world_from_yaw([2.0, 1.5, 1.0], math.radians(30))
+    assert (fil.render(intrinsics_from_hfov(W, H, 60), T).depth > 0).mean() > 0.9
+    v = np.concatenate([p["vertices"] for p in fil._parts]).reshape(-1, 3, 3)
+    assert np.linalg.norm(v - np.roll(v, -1, axis=1), axis=2).max() <= 0.5
+    fil.close()

@@ -12,7 +12,8 @@ first frame sometimes never ends (on llvmpipe, 2 cores: 2 of 15 fresh engines wa
 ``FilamentRenderer::BeginFrame``; CI once timed out after 300 s there), so no wait is unbounded: the scene upload
 is given ``start_timeout_s``, each view ``timeout_s``; an engine that does not answer in time, or dies, is killed
 and a fresh one asked again, up to ``attempts`` engines, then the view fails with a clear error. A different image size
-starts a fresh engine. Everything is drawn unlit, as the raycast backend does, with post-processing off; the colour
+starts a fresh engine. Triangles longer than ``max_edge_m`` are split before the upload (see ``_split_large``:
+llvmpipe's frames stall on a few huge ones). Everything is drawn unlit, as the raycast backend does, with post-processing off; the colour
 response is undone by a table (see ``_UNLIT_SCALE``), so the two backends' RGB agree up to filtering and 8-bit
 rounding in the darks.
 """
@@ -43,6 +44,9 @@ class FilamentOptions(BackendOptions):
     timeout_s: float = Field(30.0, gt=0, description="seconds an engine is given for a view")
     start_timeout_s: float = Field(300.0, gt=0, description="seconds an engine is given to take the scene")
     attempts: int = Field(3, ge=1, description="engines tried (a fresh one after no answer or a dead one)")
+    max_edge_m: float = Field(1.0, ge=0, description="triangles with a longer edge are split in four (again and "
+                              "again, at most 8 times) before the upload: llvmpipe's frames stall for tens of seconds "
+                              "on a few huge triangles; 0 uploads the mesh as it is")
 
 
 class FilamentBackend(Backend):
@@ -65,7 +69,7 @@ class FilamentBackend(Backend):
         """Start an engine of this size with the scene: ``_ask``'s (answer, why not)."""
         self._stop()
         if self._parts is None:
-            self._parts = _parts(self.loaded)
+            self._parts = [_split_large(p, self.options.max_edge_m) for p in _parts(self.loaded)]
         fd, self._log = tempfile.mkstemp(prefix="ltrrie-filament-", suffix=".log")
         ours, theirs = socket.socketpair()
         with ours, theirs, os.fdopen(fd, "wb") as log:
@@ -184,6 +188,32 @@ def _parts(loaded) -> list[dict]:
             part["colors"] = _UNLIT_SCALE * srgb_to_linear(c)
         out.append(part)
     return out
+
+
+def _split_large(part: dict, max_edge: float, levels: int = 8) -> dict:
+    """``part`` with every triangle whose longest edge is over ``max_edge`` split in four at its edges' midpoints,
+    up to ``levels`` times; the corners' uvs and colours are interpolated (exact: both are linear across a
+    triangle), so the picture is the same and only the triangles are smaller. On 2 loaded cores a plain box house
+    (walls and floors of 2 triangles) gave frames of 5-66 s, or none in 90 s, in about 1 of 4 fresh engines, where
+    the same house with 1 m triangles gave none over 5 s in 40 engines."""
+    if max_edge <= 0:
+        return part
+    keys = [k for k in ("vertices", "uv", "colors") if k in part]
+    tri = {k: np.asarray(part[k], dtype=np.float64).reshape(-1, 3, np.shape(part[k])[-1]) for k in keys}
+    for _ in range(levels):
+        v = tri["vertices"]
+        longest = np.linalg.norm(v - np.roll(v, -1, axis=1), axis=2).max(axis=1)
+        big = longest > max_edge
+        if not big.any():
+            break
+        for k in keys:
+            t = tri[k][big]
+            a, b, c = t[:, 0], t[:, 1], t[:, 2]
+            ab, bc, ca = (a + b) / 2, (b + c) / 2, (c + a) / 2
+            four = np.stack([np.stack(x, axis=1) for x in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))],
+                            axis=1).reshape(-1, 3, t.shape[-1])
+            tri[k] = np.concatenate([tri[k][~big], four])
+    return {**part, **{k: tri[k].reshape(-1, tri[k].shape[-1]) for k in keys}}
 
 
 def _serve(fd: int, W: int, H: int) -> None:  # pragma: no cover - runs in the child process

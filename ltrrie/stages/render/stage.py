@@ -37,7 +37,7 @@ class RenderOptions(BaseModel):
     jpeg_quality: int = Field(95, ge=1, le=100, description="quality of the JPEG images")
     write_threads: int = Field(2, ge=1, description="threads encoding and writing files")
     options: dict[str, Any] = Field(default_factory=dict, description="the renderer's own options (raycast: "
-                                    "texture_filter; filament: timeout_s, start_timeout_s, attempts)")
+                                    "texture_filter; filament: timeout_s, start_timeout_s, attempts, max_edge_m)")
     camera: Optional[Camera] = Field(None, description="the camera (in a build: the config's `camera:` section); "
                                      "unset: the one the viewpoints were aimed with (camera.json); one that differs "
                                      "from that is an error")
