@@ -127,9 +127,8 @@ def similar_sets(sets: list, threshold: float) -> list[tuple[int, int]]:
     and only partners of at least threshold * n tokens are checked exactly. Instructions written from one template
     share their common 4-grams, which then sit at the end of the order and are never indexed: their candidates are
     the few sets that share a rare 4-gram, where comparing every pair (or MinHash banding, which makes candidates of
-    Jaccard 0.6-0.7 pairs) is quadratic."""
-    from scipy import sparse
-
+    Jaccard 0.6-0.7 pairs) is quadratic. The join itself is compiled (:func:`annotation_site.qc_kernels.all_pairs`:
+    a candidate's overlap by merging the two sets' sorted token ranks); the pairs come back sorted."""
     t = float(threshold)
     if t <= 0:
         raise ValueError("threshold must be > 0")
@@ -137,34 +136,18 @@ def similar_sets(sets: list, threshold: float) -> list[tuple[int, int]]:
     for st in sets:
         for tok in st:
             freq[tok] += 1
-    ids = {tok: k for k, tok in enumerate(freq)}
+    from annotation_site.qc_kernels import all_pairs
+
+    rank = {tok: r for r, tok in enumerate(sorted(freq, key=lambda x: (freq[x], x)))}  # rarest first
     sizes = np.array([len(st) for st in sets], np.int64)
-    # the sets as rows of a 0/1 matrix: a candidate batch's overlaps with one set are one sparse product
-    rows = np.repeat(np.arange(len(sets)), sizes)
-    cols = np.fromiter((ids[tok] for st in sets for tok in st), np.int64, count=int(sizes.sum()))
-    m = sparse.csr_matrix((np.ones(len(cols), np.int32), (rows, cols)), shape=(len(sets), max(1, len(ids))))
-    index: dict = defaultdict(list)
-    out = []
-    for i in np.argsort(sizes, kind="stable").tolist():
-        n = int(sizes[i])
-        if not n:
-            continue  # an empty set is similar to no non-empty one (two empty ones are the same text)
-        toks = sorted(sets[i], key=lambda x: (freq[x], x))
-        prefix = toks[:n - math.ceil(t * n - 1e-9) + 1]
-        postings = [index[tok] for tok in prefix]
-        total = sum(len(x) for x in postings)
-        for x in postings:
-            x.append(i)
-        if not total:
-            continue
-        cands = np.unique(np.fromiter(itertools.chain.from_iterable(postings), np.int64, count=total + len(prefix)))
-        cands = cands[(cands != i) & (sizes[cands] >= t * n - 1e-9)]
-        if not len(cands):
-            continue
-        inter = np.asarray((m[cands] @ m[i].T).todense()).ravel()
-        keep = cands[inter / (n + sizes[cands] - inter) >= t]
-        out.extend((min(i, j), max(i, j)) for j in keep.tolist())
-    return out
+    rows = np.repeat(np.arange(len(sets), dtype=np.int64), sizes)
+    cols = np.fromiter((rank[tok] for st in sets for tok in st), np.int64, count=int(sizes.sum()))
+    cols = cols[np.argsort(rows * max(1, len(rank)) + cols, kind="stable")]  # each set's ranks ascending
+    starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    prefix = np.minimum(sizes - np.ceil(t * sizes - 1e-9).astype(np.int64) + 1, sizes)
+    a, b = all_pairs(cols, starts, prefix, np.argsort(sizes, kind="stable").astype(np.int64), t)
+    keep = np.lexsort((b, a))
+    return list(zip(a[keep].tolist(), b[keep].tolist()))
 
 
 def near_duplicate_pairs(texts: dict[str, str], threshold: float) -> list[tuple[str, str]]:

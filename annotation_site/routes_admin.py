@@ -174,8 +174,9 @@ def admin_study(study: str, request: Request, status: Optional[str] = None, page
     per_page = 20
     with request.app.state.site.db.read() as s:
         overview = review.overview(s, st)
-        annotators = review.annotators(s, st)
-        recent = review.annotation_rows(s, st, per_page, page * per_page, status, for_admin_page=True)
+        result = review.study_qc(s, st)  # once for the page: the annotators' rows and the annotations' flags
+        annotators = review.annotators(s, st, result)
+        recent = review.annotation_rows(s, st, per_page, page * per_page, status, result=result, for_admin_page=True)
     return render(request, "admin_study.html", study=st, overview=overview, annotators=annotators, recent=recent,
                   status=status, page=page, per_page=per_page, csrf=request.app.state.site.keys().csrf(a.csrf_scope),
                   outage=request.app.state.site.db.probe())

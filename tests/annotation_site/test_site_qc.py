@@ -89,6 +89,24 @@ def test_near_duplicates_are_exact_on_template_instructions():
         assert brute  # the case is not empty
 
 
+def test_the_compiled_join_equals_the_brute_force_on_random_sets():
+    """similar_sets (the compiled join, whose merges stop once a pair cannot reach the threshold) against every pair
+    compared, on random sets of small vocabularies (many ties at the threshold) and at thresholds whose boundary
+    Jaccards (2/3, 3/4, 4/5) occur exactly."""
+    import random
+
+    rng = random.Random(7)
+    for trial in range(300):
+        sets = []
+        for _ in range(rng.randint(0, 40)):
+            pop = rng.randint(2, 20)
+            sets.append(frozenset(rng.sample(range(pop), rng.randint(0, min(10, pop)))))
+        t = rng.choice([0.01, 0.2, 0.5, 2 / 3, 0.75, 0.8, 1.0])
+        brute = [(i, j) for i in range(len(sets)) for j in range(i + 1, len(sets))
+                 if sets[i] and sets[j] and len(sets[i] & sets[j]) / len(sets[i] | sets[j]) >= t]
+        assert qc.similar_sets(sets, t) == brute, (trial, t)
+
+
 def test_study_qc_flags_equal_the_pairwise_definition():
     texts = _template_texts(300, seed=4)
     items = [qc.Item(k, int(k[1:]) % 7, v, 30.0) for k, v in texts.items()]
