@@ -9,9 +9,10 @@ from numba import njit
 def all_pairs(cols, starts, prefix, order, t):  # pragma: no cover - compiled
     """The AllPairs join on sets given as ascending token ranks (``cols[starts[k]:starts[k + 1]]``, rarest first):
     sets are taken in ``order`` (smallest first); each one's candidates are the sets taken before it that indexed one
-    of its first ``prefix[k]`` tokens, have at least ``t`` times its size and enough tokens after the first shared one; each candidate's overlap is counted by
-    merging the two sorted rows (stopped once it can no longer reach what the Jaccard needs), and the pair kept when the Jaccard is >= ``t``. Returns the pairs (i < j), as two
-    arrays, in no particular order."""
+    of its first ``prefix[k]`` tokens, have at least ``t`` times its size and enough tokens after the first shared
+    one; each candidate's overlap is counted by merging the two sorted rows (stopped once it can no longer reach what
+    the Jaccard needs), and the pair kept when the Jaccard is >= ``t``. Returns the pairs (i < j), as two arrays, in
+    no particular order."""
     n_sets = len(starts) - 1
     n_tokens = 0
     for k in range(len(cols)):

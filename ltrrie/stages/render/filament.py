@@ -12,10 +12,10 @@ first frame sometimes never ends (on llvmpipe, 2 cores: 2 of 15 fresh engines wa
 ``FilamentRenderer::BeginFrame``; CI once timed out after 300 s there), so no wait is unbounded: the scene upload
 is given ``start_timeout_s``, each view ``timeout_s``; an engine that does not answer in time, or dies, is killed
 and a fresh one asked again, up to ``attempts`` engines, then the view fails with a clear error. A different image size
-starts a fresh engine. Triangles longer than ``max_edge_m`` are split before the upload (see ``_split_large``:
-llvmpipe's frames stall on a few huge ones). Everything is drawn unlit, as the raycast backend does, with post-processing off; the colour
-response is undone by a table (see ``_UNLIT_SCALE``), so the two backends' RGB agree up to filtering and 8-bit
-rounding in the darks.
+starts a fresh engine. Triangles longer than ``max_edge_m`` are split before the upload (see ``_split_large``: the
+slow first frames came from a few huge triangles; gdb showed llvmpipe's threads rasterising, not a deadlock).
+Everything is drawn unlit, as the raycast backend does, with post-processing off; the colour response is undone by a
+table (see ``_UNLIT_SCALE``), so the two backends' RGB agree up to filtering and 8-bit rounding in the darks.
 """
 from __future__ import annotations
 
@@ -194,8 +194,8 @@ def _split_large(part: dict, max_edge: float, levels: int = 8) -> dict:
     """``part`` with every triangle whose longest edge is over ``max_edge`` split in four at its edges' midpoints,
     up to ``levels`` times; the corners' uvs and colours are interpolated (exact: both are linear across a
     triangle), so the picture is the same and only the triangles are smaller. On 2 loaded cores a plain box house
-    (walls and floors of 2 triangles) gave frames of 5-66 s, or none in 90 s, in about 1 of 4 fresh engines, where
-    the same house with 1 m triangles gave none over 5 s in 40 engines."""
+    (walls and floors of 2 triangles) gave frames of 5-66 s, or none in 90 s, in 18 of 125 fresh engines; split, it
+    gave none over 5 s in 80."""
     if max_edge <= 0:
         return part
     keys = [k for k in ("vertices", "uv", "colors") if k in part]
