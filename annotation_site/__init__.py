@@ -9,6 +9,6 @@ HTTP: ``app`` (the factory: routers, error handlers, middleware) includes the ro
 ``routes_pages``, ``routes_admin`` and ``routes_docs``; they share ``site`` (per-process state), ``auth`` (who is
 asking), ``web`` (pages, error answers, form values), ``views`` (tasks as shown) and never import each other or
 ``app``; ``middleware`` (security headers, the last-resort 500, the body limit)."""
-from ltrrie import _numba_cache
+from ltrrie.core import numba_cache
 
-_numba_cache.ensure()  # QC's kernel (qc_kernels) imports on a read-only install with no writable home
+numba_cache.ensure()  # QC's kernel (qc_kernels) imports on a read-only install with no writable home

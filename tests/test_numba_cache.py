@@ -9,7 +9,7 @@ from pathlib import Path
 
 from fault_fixtures import Tmpfs
 
-from ltrrie import _numba_cache
+from ltrrie.core import numba_cache as _numba_cache
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -44,8 +44,8 @@ def test_a_read_only_install_with_a_read_only_home_imports_and_runs_its_kernels(
         # and the same without the fallback: numba's own refusal (so the test shows what it guards against)
         env["NUMBA_CACHE_DIR"] = ""
         bare = code.replace("import annotation_site.qc as qc", "import os; os.environ.pop('NUMBA_CACHE_DIR'); "
-                            "sys.modules['ltrrie._numba_cache'] = type(sys)('stub'); "
-                            "sys.modules['ltrrie._numba_cache'].ensure = lambda *a: None; "
+                            "sys.modules['ltrrie.core.numba_cache'] = type(sys)('stub'); "
+                            "sys.modules['ltrrie.core.numba_cache'].ensure = lambda *a: None; "
                             "import annotation_site.qc as qc")
         r = subprocess.run([sys.executable, "-c", bare], env=env, capture_output=True, text=True, timeout=240)
         assert r.returncode != 0 and "no locator available" in r.stderr, r.stderr[-2000:]

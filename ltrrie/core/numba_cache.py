@@ -23,16 +23,21 @@ def _writable(folder: Path) -> bool:
     return False
 
 
-def _user_cache() -> Path:
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path("~/.cache").expanduser()) / "numba"
+def _user_cache() -> Path | None:
+    try:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    except (RuntimeError, KeyError):  # no home to be found
+        return None
+    return base / "numba" if base.is_absolute() else None
 
 
 def ensure(package_dir: Path | None = None) -> str | None:
     """Set ``NUMBA_CACHE_DIR`` (returned) where numba could cache nowhere; None where it can, or the user chose."""
     if os.environ.get("NUMBA_CACHE_DIR"):
         return None
-    package_dir = Path(package_dir or Path(__file__).resolve().parent)
-    if _writable(package_dir / "__pycache__") or _writable(_user_cache()):
+    package_dir = Path(package_dir or Path(__file__).resolve().parents[1])  # ltrrie/
+    user = _user_cache()
+    if _writable(package_dir / "__pycache__") or (user is not None and _writable(user)):
         return None
     uid = os.getuid() if hasattr(os, "getuid") else "user"
     folder = str(Path(tempfile.gettempdir()) / f"ltrrie-numba-cache-{uid}")
