@@ -25,8 +25,6 @@ Annotator flags (with at least ``qc.annotator_min_annotations`` annotations, exc
 from __future__ import annotations
 
 import hashlib
-import itertools
-import math
 import re
 import unicodedata
 from collections import Counter, defaultdict
