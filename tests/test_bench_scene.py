@@ -70,7 +70,8 @@ def test_bench_scene_homes_reports_the_builds_throughput():
     """--homes N: N homes in one build with its default workers; views over the build's wall time against the
     renderer alone on the first home."""
     out = subprocess.run([sys.executable, "-m", "ltrrie", "bench", "scene", "--size", "small", "--per-floor", "2",
-                          "--width", "160", "--height", "120", "--homes", "2", "--alone-views", "3", "--no-warmup", "--json"],
+                          "--width", "160", "--height", "120", "--homes", "2", "--alone-views", "3", "--no-warmup",
+                          "--json"],
                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     r = json.loads(out.stdout)
