@@ -36,6 +36,18 @@ def test_bench_scene_prints_one_json_object(tmp_path):
     assert rp["renderer"] > 0 and rp["write_turns"] > 0 and rp["setup"] > 0
     assert sum(rp.values()) <= r["seconds_per_stage"]["render"] + 0.005
     assert r["vs_render_alone_every_view"] == round(r["views_per_s"] / r["render_alone_every_view_per_s"], 3)
+    # where the cores went: each stage's CPU seconds and busy cores, the idle core-seconds, the CPU beyond the
+    # renderer's own on the same views, and the ratio had no core idled (the same CPU seconds packed onto the cores)
+    wall, cpu, cores = r["seconds_per_stage"], r["cpu_seconds_per_stage"], r["cores"]
+    assert set(cpu) == set(wall) and cores >= 1 and cpu["render"] > 0
+    assert r["cores_busy_per_stage"] == {k: round(cpu[k] / max(wall[k], 1e-9), 2) for k in wall}
+    assert abs(r["idle_core_seconds"] - (cores * sum(wall.values()) - sum(cpu.values()))) < 0.002
+    assert abs(r["core_use"] - sum(cpu.values()) / (cores * sum(wall.values()))) < 0.001 and 0 < r["core_use"] <= 1.02
+    assert r["render_alone_every_view_cpu_seconds"] > 0
+    assert abs(r["cpu_seconds_beyond_renderer"]
+               - (sum(cpu.values()) - r["render_alone_every_view_cpu_seconds"])) < 0.002
+    assert abs(r["vs_render_alone_if_no_core_idled"] - r["vs_render_alone"] / r["core_use"]) < 0.003
+    assert r["vs_render_alone_if_no_core_idled"] >= r["vs_render_alone"]
     # an environment's fixed cost: the stages and set-up before its first view
     parts = r["fixed_seconds_parts"]
     assert set(parts) == {"scan", "viewpoints", "render_load", "render_setup"}
@@ -100,8 +112,12 @@ def test_bench_scene_runs_reports_every_pair_and_the_median():
     for p in runs["pairs"]:
         assert p["vs_render_alone"] == round(p["views_per_s"] / p["render_alone_views_per_s"], 3)
         assert set(p["seconds_per_stage"]) == {"scan", "viewpoints", "render", "detect", "filter", "pair"}
+        assert set(p["cpu_seconds_per_stage"]) == set(p["seconds_per_stage"])
+        assert abs(p["vs_render_alone_if_no_core_idled"] - p["vs_render_alone"] / p["core_use"]) < 0.003
     assert (runs["min"], runs["max"]) == (ratios[0], ratios[-1])
     assert runs["median"] == round((ratios[0] + ratios[1]) / 2, 3)
+    assert runs["median_if_no_core_idled"] == round(sum(p["vs_render_alone_if_no_core_idled"]
+                                                        for p in runs["pairs"]) / 2, 3)
     refused = subprocess.run(cmd + ["--runs", "2", "--homes", "2"], cwd=ROOT, capture_output=True, text=True,
                              timeout=120)
     assert refused.returncode != 0 and "--runs is for one home" in refused.stderr

@@ -45,6 +45,11 @@ def test_build_leaves_pairs_report_and_markers(clean_build):
     assert report["environments"]["failed"] == 0
     for env in report["per_environment"]:
         assert env["counts"]["views"] > 0 and env["peak_rss_mb"] > 0 and "render" in env["stage_seconds"]
+        # each stage's CPU seconds beside its wall seconds (the worker process, all its threads)
+        assert set(env["stage_cpu_seconds"]) == set(env["stage_seconds"])
+        assert env["stage_cpu_seconds"]["render"] > 0
+        assert all(cpu <= (report["threads_per_worker"] + 0.05) * env["stage_seconds"][k] + 0.02
+                   for k, cpu in env["stage_cpu_seconds"].items())
     assert "<table" in (out / "report.html").read_text()
     m = markers(out)
     assert set(m) == {e["env_id"] for e in report["per_environment"]}

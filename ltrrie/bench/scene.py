@@ -78,6 +78,7 @@ def _one(cfg_overrides: list[str], out: Path, workers: int | None, homes: int = 
     stage_s = env.get("stage_seconds", {})
     views = int(env["counts"].get("views", 0))
     work = sum(stage_s.values())
+    cores = int(json.loads((out / "report.json").read_text()).get("threads_per_worker") or 1)
     render = (env.get("stage_info") or {}).get("render") or {}
     before_views = {"scan": stage_s.get("scan", 0.0), "viewpoints": stage_s.get("viewpoints", 0.0),
                     "render_load": render.get("load_s", 0.0), "render_setup": render.get("setup_s", 0.0)}
@@ -90,7 +91,19 @@ def _one(cfg_overrides: list[str], out: Path, workers: int | None, homes: int = 
             "seconds_per_stage": stage_s,
             "views_per_s": round(views / max(work, 1e-9), 2), "peak_rss_mb": env.get("peak_rss_mb"),
             "render_stage_parts": _render_parts(render),
+            **_core_use(stage_s, env.get("stage_cpu_seconds") or {}, cores),
             "pairs": env["counts"].get("pairs")}
+
+
+def _core_use(wall: dict, cpu: dict, cores: int) -> dict:
+    """Where the stages' core-seconds went: each stage's CPU seconds (the worker process, all its threads) and the
+    cores it kept busy (CPU over wall seconds), the core-seconds left idle over all the stages (``cores`` x their
+    wall seconds - their CPU seconds) and the share of the core-seconds used (``core_use``)."""
+    total_cpu, total_wall = sum(cpu.values()), sum(wall.values())
+    use = total_cpu / max(cores * total_wall, 1e-9)
+    return {"cores": cores, "cpu_seconds_per_stage": cpu,
+            "cores_busy_per_stage": {k: round(cpu[k] / max(wall[k], 1e-9), 2) for k in wall if k in cpu},
+            "idle_core_seconds": round(cores * total_wall - total_cpu, 3), "core_use": round(use, 3)}
 
 
 def _render_parts(render: dict) -> dict:
@@ -127,6 +140,7 @@ def _render_alone(build: Path, env_id: str, n_views: int, repeat: int) -> dict:
     from ltrrie.core import layout
     from ltrrie.core.io import read_json, read_jsonl
     from ltrrie.core.records import Scene, View
+    from ltrrie.run.worker import cpu_seconds
     from ltrrie.sources import load_scene
     from ltrrie.stages.render.raycast import RaycastBackend
 
@@ -138,14 +152,14 @@ def _render_alone(build: Path, env_id: str, n_views: int, repeat: int) -> dict:
     every = [(r.intrinsics.model_dump(), np.asarray(r.camera_to_world)) for r in records]
     try:
         rates, _ = timed({"raycast": lambda K, T: backend.render(K, T)}, views, repeat)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_seconds()
         for K, T in every:  # each of the build's views once, as the render stage sees them
             backend.render(K, T)
-        every_s = time.perf_counter() - t0
+        every_s, every_cpu = time.perf_counter() - t0, cpu_seconds() - c0
     finally:
         backend.close()
     return {"views": len(views), "views_per_s": round(rates["raycast"], 2),
-            "every_view_per_s": round(len(every) / max(every_s, 1e-9), 2)}
+            "every_view_per_s": round(len(every) / max(every_s, 1e-9), 2), "every_view_cpu_seconds": round(every_cpu, 3)}
 
 
 def _encode(build: Path, env_id: str, n_views: int) -> dict:
@@ -232,6 +246,7 @@ def run(args) -> dict:
         result["encode"] = _encode(root / "raycast", env_id, args.alone_views)
         render_s = result["seconds_per_stage"].get("render", 0.0)
         result.update(_against_alone(result["views_per_s"], alone))
+        result.update(_beyond_renderer(result, alone))
         result.update({
             "render_stage_views_per_s": round(result["views"] / max(render_s, 1e-9), 2),
             "render_stage_vs_render_alone": round(result["views"] / max(render_s, 1e-9)
@@ -273,13 +288,19 @@ def _runs(args, base: list[str], root: Path, first: dict, first_alone: dict) -> 
         pairs.append(_pair(r, _render_alone(out, env_id, args.alone_views, args.alone_repeat)))
     ratios = [p["vs_render_alone"] for p in pairs]
     return {"runs": len(pairs), "median": round(statistics.median(ratios), 3), "min": min(ratios),
-            "max": max(ratios), "pairs": pairs}
+            "max": max(ratios),
+            "median_if_no_core_idled": round(statistics.median(p["vs_render_alone_if_no_core_idled"]
+                                                               for p in pairs), 3), "pairs": pairs}
 
 
 def _pair(build: dict, alone: dict) -> dict:
+    ratio = _against_alone(build["views_per_s"], alone)["vs_render_alone"]
+    beyond = _beyond_renderer({**build, "vs_render_alone": ratio}, alone)
     return {"views_per_s": build["views_per_s"], "render_alone_views_per_s": alone["views_per_s"],
-            "vs_render_alone": _against_alone(build["views_per_s"], alone)["vs_render_alone"],
-            "seconds_per_stage": build["seconds_per_stage"]}
+            "vs_render_alone": ratio, "seconds_per_stage": build["seconds_per_stage"],
+            "cpu_seconds_per_stage": build["cpu_seconds_per_stage"], "core_use": build["core_use"],
+            "cpu_seconds_beyond_renderer": beyond["cpu_seconds_beyond_renderer"],
+            "vs_render_alone_if_no_core_idled": beyond["vs_render_alone_if_no_core_idled"]}
 
 
 def _many(args, base: list[str], root: Path) -> dict:
@@ -291,6 +312,18 @@ def _many(args, base: list[str], root: Path) -> dict:
     result.update({"size": args.size, "width": args.width, "height": args.height, "backend": "raycast"})
     result.update(_against_alone(result["views_per_s"], alone))
     return result
+
+
+def _beyond_renderer(build: dict, alone: dict) -> dict:
+    """What keeps one home's build under the renderer's speed, in two parts: the CPU seconds its stages spend beyond
+    the renderer's own work on the same views (the renderer alone on each of them once, in this process) and the
+    core-seconds they leave idle (``idle_core_seconds``); and the build's share of the renderer's speed had its
+    stages kept every core busy (the same CPU seconds, no idle core: ``vs_render_alone / core_use``), this design's
+    ceiling on this machine in this minute."""
+    return {"render_alone_every_view_cpu_seconds": alone["every_view_cpu_seconds"],
+            "cpu_seconds_beyond_renderer": round(sum(build["cpu_seconds_per_stage"].values())
+                                                 - alone["every_view_cpu_seconds"], 3),
+            "vs_render_alone_if_no_core_idled": round(build["vs_render_alone"] / max(build["core_use"], 1e-9), 3)}
 
 
 def _against_alone(views_per_s: float, alone: dict) -> dict:

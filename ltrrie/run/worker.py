@@ -85,14 +85,23 @@ def peak_rss_mb() -> float:
     return round(r / 1024.0, 1)
 
 
+def cpu_seconds() -> float:
+    """This process's CPU seconds so far, user and system, all its threads."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def run_env_task(task: dict) -> dict:
-    """Run scan (when needed) and the stages from ``task['first_stage']`` for one environment."""
+    """Run scan (when needed) and the stages from ``task['first_stage']`` for one environment. Each stage's wall
+    seconds (``stage_seconds``) and the worker process's CPU seconds meanwhile (``stage_cpu_seconds``, all its
+    threads: over the wall seconds, the cores the stage kept busy) are in the result."""
     t_start = time.time()
     env_id = task["env_id"]
     build = Path(task["build"])
     tmp_build = Path(task["tmp_build"])
     tmp_env = layout.env_dir(tmp_build, env_id)
     stage_seconds: dict = {}
+    stage_cpu: dict = {}
     stage_info: dict = {}
     current = "setup"
     try:
@@ -108,19 +117,21 @@ def run_env_task(task: dict) -> dict:
                 clear_outputs(tmp_env, stage)
         else:
             current = "ingest" if ingested(task["ref"]) else "scan"
-            t0 = time.time()
+            t0, c0 = time.time(), cpu_seconds()
             from ltrrie.run.sources import scan_into
 
             if current == "ingest":
                 tmp_env.rmdir()  # ingestion writes the environment folder itself
             scan_into(task["ref"], tmp_build)
             stage_seconds[current] = round(time.time() - t0, 3)
+            stage_cpu[current] = round(cpu_seconds() - c0, 3)
         for stage in stages[max(first, 1) - 1:]:
             current = stage.name
-            t0 = time.time()
+            t0, c0 = time.time(), cpu_seconds()
             opts = stage.make_options(task["options"].get(stage.name) or {})
             out = stage.load_func()(tmp_build, env_id, opts, int(task["seed"]))
             stage_seconds[stage.name] = round(time.time() - t0, 3)
+            stage_cpu[stage.name] = round(cpu_seconds() - c0, 3)
             if isinstance(out, dict):  # the stage's own counts and timings (bench scene reads the render's)
                 stage_info[stage.name] = {k: v for k, v in out.items()
                                           if isinstance(v, (int, float, str, type(None)))}
@@ -142,7 +153,7 @@ def run_env_task(task: dict) -> dict:
         }
         write_json(tmp_env / MARKER, marker)
         return {"env_id": env_id, "status": "ok", "counts": counts, "stage_seconds": stage_seconds,
-                "stage_info": stage_info,
+                "stage_cpu_seconds": stage_cpu, "stage_info": stage_info,
                 "seconds": round(time.time() - t_start, 3), "peak_rss_mb": peak_rss_mb(), "tmp_env": str(tmp_env)}
     except BaseException as e:  # one bad scene never stops the run: report it
         if isinstance(e, KeyboardInterrupt):
