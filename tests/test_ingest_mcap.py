@@ -142,12 +142,37 @@ def _ingest_error(tmp_path, log, capsys, *extra):
     return capsys.readouterr().err
 
 
-def test_truncated_log_names_the_last_good_message(tmp_path, home, capsys):
+def test_a_log_cut_off_while_recording_gives_the_frames_before_the_cut(tmp_path, home, capsys):
+    """No summary or footer, the last chunk unfinished (a crash, the power lost): the complete chunks are read in
+    file order, as a ROS 1 bag without its index is, and the report says so and how to make an indexed copy."""
     log = tmp_path / "t.mcap"
-    write_robot_log(log, home, n_images=6, truncate=0.6)
+    truth, intr = write_robot_log(log, home, n_images=10, truncate=0.6)
+    rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "e", "--min-translation", "0",
+               "--min-rotation", "0"])
+    assert rc == 0
+    env = env_dir(tmp_path / "b", "e")
+    views = _views(tmp_path / "b", "e")
+    stamps = sorted(truth)
+    assert 3 <= len(views) < len(stamps)
+    assert [v.timestamp_ns for v in views] == stamps[:len(views)]  # the frames before the cut, in order
+    for v in views:
+        T, rgb, dep = truth[v.timestamp_ns]
+        np.testing.assert_allclose(np.asarray(v.camera_to_world), T, atol=1e-9)
+        assert v.intrinsics.model_dump() == pytest.approx(intr)
+        assert_same_picture(env / v.image, rgb)
+        np.testing.assert_array_equal(read_depth_mm(env / v.depth), np.round(dep * 1000).astype(np.uint16))
+    note = json.loads((env / "ingest_report.json").read_text())["notes"][0]
+    assert "truncated MCAP" in note and "up to the cut" in note and "mcap recover t.mcap" in note
+    assert str(log) in note and " at t=" in note
+    assert "note: " in capsys.readouterr().out
+
+
+def test_a_log_cut_before_its_first_message_names_the_file_and_the_fix(tmp_path, home, capsys):
+    log = tmp_path / "t.mcap"
+    write_robot_log(log, home, n_images=6, truncate=0.05)  # inside the first chunk: no message is readable
     err = _ingest_error(tmp_path, log, capsys)
     assert "truncated" in err and "mcap recover" in err and str(log) in err
-    assert " at t=" in err and "messages are readable" in err
+    assert "no message is readable" in err and "Traceback" not in err
 
 
 def test_missing_camera_info(tmp_path, home, capsys):

@@ -206,6 +206,52 @@ def test_bag_cut_off_while_recording_gives_the_frames_before_the_cut(tmp_path, h
     assert "note: " in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("split", [False, True])
+def test_ros2_mcap_bag_cut_off_while_recording_gives_the_frames_before_the_cut(tmp_path, home, capsys, split):
+    """A ROS 2 recording cut off (a crash, the power lost): no metadata.yaml, the last MCAP storage file without
+    summary or footer, which rosbags refuses. Its storage files are read as MCAP logs: the complete one through its
+    index, the cut one up to the cut; split files in their numbered order, run_2 before run_10."""
+    files, truth, intr = _log(tmp_path, home, name="run", storage="mcap", n_frames=10)
+    (folder,) = files
+    (folder / "metadata.yaml").unlink()
+    (storage,) = folder.glob("*.mcap")
+    data = storage.read_bytes()
+    if split:  # the same recording as a complete first file and a cut second one (ROS 2 numbers them)
+        from mcap.reader import make_reader
+        from mcap.writer import Writer
+
+        first, second = folder / "run_2.mcap", folder / "run_10.mcap"
+        stamps = sorted(truth)
+        with open(storage, "rb") as f:
+            msgs = list(make_reader(f).iter_messages())
+        for out, keep in ((first, lambda t: t < stamps[4]), (second, lambda t: t >= stamps[4])):
+            with open(out, "wb") as f:
+                w = Writer(f, chunk_size=200_000)  # several chunks: the cut leaves some whole
+                w.start("ros2", "ltrrie-test")
+                ids: dict = {}
+                for schema, channel, message in msgs:
+                    if channel.id not in ids:
+                        sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                        ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding, sid)
+                    if keep(message.log_time) or channel.topic == "/tf_static":
+                        w.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
+                w.finish()
+        storage.unlink()
+        data = second.read_bytes()
+        second.write_bytes(data[: int(len(data) * 0.5)])
+    else:  # rosbags closes a chunk at 1 MiB: the first one is whole, the second cut
+        storage.write_bytes(data[: int(len(data) * 0.9)])
+    assert _ingest(tmp_path, [folder], "e", *EVERY) == 0
+    views = _check_views(tmp_path, truth, intr)
+    stamps = sorted(truth)
+    assert 3 <= len(views) < len(truth) and [v.timestamp_ns for v in views] == stamps[:len(views)]
+    if split:
+        assert len(views) > 4  # the first file's frames and some of the cut one's
+    notes = " | ".join(_report(tmp_path)["notes"])
+    assert "no metadata.yaml and rosbags cannot read this ROS 2 bag" in notes and str(folder) in notes
+    assert "truncated MCAP" in notes and "up to the cut" in notes and "mcap recover" in notes
+
+
 def test_unreadable_bags_are_one_error_naming_the_file_and_the_fix(tmp_path, home, capsys):
     files, _, _ = _log(tmp_path, home, n_frames=3)
     early = _cut(files[0], tmp_path / "early.bag", size=4200)  # cut in the first chunk's header: nothing to read

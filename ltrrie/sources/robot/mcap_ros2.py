@@ -1,6 +1,11 @@
 """``ltrrie ingest mcap``: an environment from a robot's MCAP log (ROS 2, or the Foxglove JSON channels that
 ``ltrrie export-mcap`` writes). The reader: one pass in log order through the MCAP index, with errors that say how
 far a damaged file is readable; the ingest itself is :mod:`ltrrie.sources.robot.log_ingest`'s, shared with ROS bags.
+
+A log cut off while recording (a crash, the power lost: no summary or footer, the last chunk unfinished) is read as
+a ROS 1 bag without its index is: its records in file order up to the cut (the complete chunks), and the ingest
+report says so, how far it got and how to make an indexed copy (``mcap recover``). A file with no readable message
+is refused with that advice.
 """
 from __future__ import annotations
 
@@ -39,39 +44,42 @@ class _Log(RobotLog):
         self.path = path
         if not path.exists():
             raise InputError(path, "file not found")
+        self.files, self.scene_id, self.notes = {"mcap": path.resolve()}, path.stem, []
+        self._topics = None
+        self._factories = [Ros2DecoderFactory(), JsonDecoderFactory()]
+        self.cut = None  # a log cut off while recording: what the stream scan found before the cut
         self._f = open(path, "rb")
         try:
-            self.reader = make_reader(self._f, decoder_factories=[Ros2DecoderFactory(), JsonDecoderFactory()])
+            self.reader = make_reader(self._f, decoder_factories=self._factories)
             summary = self.reader.get_summary()
         except (McapError, ValueError, EOFError, OSError):
+            summary = None
+        if summary is None:  # no summary or footer: read it as a stream up to the cut, if anything is readable
             self._f.close()
-            raise InputError(path, self._damage_report()) from None
-        if summary is None:
-            self._f.close()
-            raise InputError(path, self._damage_report())
+            self._read_to_the_cut()
+            return
         self.summary = summary
         self.channels = {c.id: c for c in summary.channels.values()}
         self.schemas = summary.schemas
         self.counts = dict(summary.statistics.channel_message_counts) if summary.statistics else {}
-        self._topics = None
-        self.files, self.scene_id, self.notes = {"mcap": path.resolve()}, path.stem, []
 
-    def _damage_report(self) -> str:
-        """Scan the file as a stream to say how far it is readable (topic and time of the last good message)."""
-        from mcap.stream_reader import StreamReader
-        from mcap.records import Channel, Message
+    def _read_to_the_cut(self) -> None:
+        """A log without summary or footer: its schemas, channels and message counts from one pass as a stream,
+        which stops at the damage; messages are then read in file order up to there (:meth:`iter`)."""
+        scan = _scan_stream(self.path)
+        if not scan["messages"]:
+            raise InputError(self.path, self._damage_report(scan))
+        self.summary = None
+        self.channels, self.schemas, self.counts = scan["channels"], scan["schemas"], scan["counts"]
+        self.cut = scan
+        last = scan["last"]
+        self.notes.append(f"{self.path}: truncated MCAP (no summary or footer: a recording cut off?): read in file "
+                          f"order up to the cut, {scan['messages']} messages, the last on {last[0]} at "
+                          f"{_t(last[1])}; `mcap recover {self.path.name} -o recovered.mcap` writes an indexed copy")
 
-        n, last, channels = 0, None, {}
-        try:
-            with open(self.path, "rb") as f:
-                for rec in StreamReader(f, skip_magic=False).records:
-                    if isinstance(rec, Channel):
-                        channels[rec.id] = rec.topic
-                    elif isinstance(rec, Message):
-                        n += 1
-                        last = (channels.get(rec.channel_id, f"channel {rec.channel_id}"), rec.log_time)
-        except Exception:  # noqa: BLE001 - the damage itself; what matters is how far we got
-            pass
+    def _damage_report(self, scan: dict) -> str:
+        """How far a damaged file is readable (topic and time of the last good message) and what to do."""
+        n, last = scan["messages"], scan["last"]
         where = (f"{n} messages are readable, the last on {last[0]} at {_t(last[1])}" if last
                  else "no message is readable")
         return (f"truncated or damaged MCAP: no valid summary/footer; {where}. "
@@ -100,6 +108,9 @@ class _Log(RobotLog):
         topic and time of the last good message."""
         from mcap.exceptions import McapError
 
+        if self.cut is not None:
+            yield from self._iter_to_the_cut(topics)
+            return
         last = None
         try:
             for schema, channel, message, decoded in self.reader.iter_decoded_messages(topics=topics):
@@ -109,8 +120,67 @@ class _Log(RobotLog):
             after = f" after the message on {last[0]} at {_t(last[1])}" if last else ""
             raise InputError(self.path, f"damaged MCAP: cannot read further{after} ({type(e).__name__}: {e})") from None
 
+    def _iter_to_the_cut(self, topics: list[str]):
+        """A cut-off log's messages on ``topics``, decoded, in file order up to the cut the scan found."""
+        from mcap.exceptions import DecoderNotFoundError
+        from mcap.records import Message
+
+        want = {cid for cid, c in self.channels.items() if c.topic in set(topics)}
+        decoders: dict = {}
+        for rec in _stream_records(self.path, self.cut["messages"]):
+            if not isinstance(rec, Message) or rec.channel_id not in want:
+                continue
+            channel = self.channels[rec.channel_id]
+            schema = self.schemas.get(channel.schema_id)
+            decoder = decoders.get(rec.channel_id)
+            if decoder is None:
+                decoder = next((d for f in self._factories
+                                if (d := f.decoder_for(channel.message_encoding, schema)) is not None), None)
+                if decoder is None:
+                    raise DecoderNotFoundError(f"no decoder for message encoding {channel.message_encoding}")
+                decoders[rec.channel_id] = decoder
+            yield channel.topic, schema.name if schema else "", rec.log_time, decoder(rec.data)
+
     def close(self):
         self._f.close()
+
+
+def _stream_records(path: Path, max_messages: Optional[int] = None):
+    """The file's records as a stream (the records inside chunks included), ending quietly at damage or after
+    ``max_messages`` messages."""
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    n = 0
+    with open(path, "rb") as f:
+        try:
+            for rec in StreamReader(f, skip_magic=False).records:
+                yield rec
+                if isinstance(rec, Message):
+                    n += 1
+                    if max_messages is not None and n >= max_messages:
+                        return
+        except Exception:  # noqa: BLE001 - the damage itself: the records before it are what the file holds
+            return
+
+
+def _scan_stream(path: Path) -> dict:
+    """One pass over a file as a stream up to its damage: schemas and channels by id, messages per channel, the
+    message count and the last message's (topic, log time)."""
+    from mcap.records import Channel, Message, Schema
+
+    schemas, channels, counts, n, last = {}, {}, {}, 0, None
+    for rec in _stream_records(path):
+        if isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            channels[rec.id] = rec
+        elif isinstance(rec, Message):
+            n += 1
+            counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
+            c = channels.get(rec.channel_id)
+            last = (c.topic if c else f"channel {rec.channel_id}", rec.log_time)
+    return {"schemas": schemas, "channels": channels, "counts": counts, "messages": n, "last": last}
 
 
 def ingest_mcap(log_path, build, env_id: str, opt: Optional[McapIngestOptions] = None, overwrite: bool = False,

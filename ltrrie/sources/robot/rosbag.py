@@ -4,13 +4,16 @@ together: read as one), a ROS 2 bag folder (sqlite3 or mcap storage) or its ``me
 Reading and deserialisation are the ``rosbags`` library's (ROS 1 and CDR messages from the definitions stored in
 the bag; ROS 2 bags without them with the Humble definitions). The ingest is :mod:`ltrrie.sources.robot.log_ingest`'s,
 shared with MCAP logs. A ROS 1 bag cut off while recording has no index (rosbags refuses it): its records are read
-in file order up to the cut, and the report says so and how to index it (``rosbag reindex``).
+in file order up to the cut, and the report says so and how to index it (``rosbag reindex``). A ROS 2 bag with MCAP
+storage cut off while recording (rosbags refuses it: no metadata.yaml, the last file without summary or footer) is
+read through its storage files as MCAP logs (:class:`_Ros2McapFiles`), the cut one up to the cut.
 """
 from __future__ import annotations
 
 import bz2
 import heapq
 import os
+import re
 from io import BytesIO
 from pathlib import Path
 from typing import Iterator, Optional
@@ -72,7 +75,7 @@ def open_bag(paths) -> RobotLog:
     if dirs:
         if len(paths) > 1:
             raise InputError(dirs[0], "a ROS 2 bag folder is one recording: give it alone")
-        return _Ros2Bag(dirs[0])
+        return _ros2(dirs[0])
     kinds = {p: _magic(p) for p in paths}
     bad = [p for p, k in kinds.items() if not k]
     if bad:
@@ -82,7 +85,24 @@ def open_bag(paths) -> RobotLog:
         return _Ros1Bag(paths)
     if "ros1" in kinds.values():
         raise InputError(paths[0], "ROS 1 and ROS 2 files given together: give the split files of one recording")
-    return _Ros2Bag(paths[0].parent, storage_files=paths)
+    return _ros2(paths[0].parent, paths)
+
+
+def _ros2(folder: Path, storage_files: Optional[list[Path]] = None) -> RobotLog:
+    """A ROS 2 bag through rosbags; where rosbags refuses a bag whose storage is MCAP (a recording cut off while
+    writing: the last file has no summary or footer), its storage files as MCAP logs (:class:`_Ros2McapFiles`)."""
+    try:
+        return _Ros2Bag(folder, storage_files)
+    except InputError:
+        files = storage_files or sorted(folder.glob("*.mcap"), key=_natural)
+        if not files or any(_magic(f) != "mcap" for f in files):
+            raise
+        return _Ros2McapFiles(folder, sorted(files, key=_natural))
+
+
+def _natural(path: Path) -> list:
+    """A sort key that puts ``run_2.mcap`` before ``run_10.mcap`` (ROS 2 numbers its split files)."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
 
 
 def _default_typestore(ros1: bool):
@@ -389,3 +409,50 @@ def _record_head(stream):
         return header, header.get_uint8("op"), int.from_bytes(stream.read(4), "little")
     except (ReaderError, ValueError):
         return None
+
+
+class _Ros2McapFiles(_Bag):
+    """A ROS 2 bag's MCAP storage files read as MCAP logs (:mod:`ltrrie.sources.robot.mcap_ros2`), one after the
+    other in their numbered order, where rosbags refuses the bag: a recording cut off while writing leaves its last
+    file without summary or footer (and the folder without metadata.yaml). Each complete file is read through its
+    index, the cut one in file order up to the cut; a split file with no readable message is left out with a note."""
+
+    def __init__(self, folder: Path, storage_files: list[Path]):
+        from ltrrie.sources.robot.mcap_ros2 import _Log
+
+        self._setup(folder, storage_files)
+        self.logs: list = []
+        refused: list[InputError] = []
+        for f in storage_files:
+            try:
+                self.logs.append(_Log(f))
+            except InputError as e:
+                refused.append(e)
+        if not self.logs:
+            raise refused[0]
+        missing = "" if (folder / "metadata.yaml").exists() else "no metadata.yaml and "
+        self.notes.append(f"{folder}: {missing}rosbags cannot read this ROS 2 bag (a recording cut off?): its MCAP "
+                          f"storage files {[f.name for f in storage_files]} are read directly")
+        self.notes += [n for log in self.logs for n in log.notes]
+        self.notes += [f"{e.path}: left out, {e.reason}" for e in refused]
+        for log in self.logs:
+            for topic, kind in log.topics().items():
+                self._types.setdefault(topic, kind)
+                n = log.count(topic)
+                if n is not None:
+                    self._counts[topic] = self._counts.get(topic, 0) + n
+
+    def check_encoding(self, topic: str) -> None:
+        for log in self.logs:
+            if topic in log.topics():
+                log.check_encoding(topic)
+
+    def iter(self, topics: list[str]) -> Iterator[tuple[str, str, int, object]]:
+        for log in self.logs:
+            have = [t for t in topics if t in log.topics()]
+            if have:
+                yield from log.iter(have)
+
+    def close(self) -> None:
+        for log in self.logs:
+            log.close()
