@@ -121,6 +121,47 @@ def test_scale_upright_and_the_kept_model(tmp_path, monkeypatch, home):
         assert b.scale_known
 
 
+def test_a_damaged_photo_is_left_out_and_other_files_are_named(tmp_path, monkeypatch, home, capsys):
+    """One unreadable photo among the others (a file cut off while copying, another format under .jpg) is left out
+    with its reason, and files that are not photos ltrrie reads (an iPhone's .heic) are named in a note; COLMAP is
+    replaced by the known model, as above. With fewer than 3 readable photos it is one error naming them."""
+    from ltrrie.interop.colmap import build_reconstruction
+    from ltrrie.sources.robot import photos
+
+    from test_ingest_fixtures import write_rendered_env
+
+    write_rendered_env(tmp_path / "src", "r", home, n=4, depth=False)
+    views = read_jsonl(env_dir(tmp_path / "src", "r") / "views.jsonl", View)
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    for v in views:
+        (folder / f"{v.view_id}.jpg").write_bytes((env_dir(tmp_path / "src", "r") / v.image).read_bytes())
+    (folder / "zz_cut.jpg").write_bytes(b"\xff\xd8\xff\xe0 not the rest of a JPEG")
+    for name in ("IMG_1.HEIC", "IMG_2.heic", "notes.txt"):
+        (folder / name).write_bytes(b"x")
+    asked = []
+
+    def fake_pose(photo_dir, names, work, **kw):
+        asked.append(list(names))
+        return build_reconstruction(views), {"registered": len(views)}
+
+    monkeypatch.setattr(photos, "pose_photos", fake_pose)
+    build = tmp_path / "b"
+    assert main(["ingest", "photos", str(folder), "--out", str(build), "--env", "m", "--quiet"]) == 0
+    assert asked == [sorted(f"{v.view_id}.jpg" for v in views)]  # COLMAP never sees the damaged file
+    rep = json.loads((env_dir(build, "m") / "ingest_report.json").read_text())
+    assert rep["photos"] == 5 and rep["views"] == 4
+    assert {"image": "zz_cut.jpg", "reason": "not a readable image"} in rep["dropped"]
+    notes = " | ".join(rep["notes"])
+    assert "1 of 5 photos are not readable images and were left out: zz_cut.jpg" in notes
+    assert ".heic 2" in notes and ".txt 1" in notes and "convert HEIC photos to JPEG" in notes
+    for v in views[1:]:
+        (folder / f"{v.view_id}.jpg").write_bytes(b"")
+    assert main(["ingest", "photos", str(folder), "--out", str(build), "--env", "n", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "1 of 5 photos are readable images" in err and "zz_cut.jpg" in err and str(folder) in err
+
+
 def test_too_few_photos_is_a_clear_error(tmp_path, capsys):
     (tmp_path / "p").mkdir()
     assert main(["ingest", "photos", str(tmp_path / "p"), "--out", str(tmp_path / "b"), "--env", "e"]) == 2

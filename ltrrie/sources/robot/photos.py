@@ -27,14 +27,47 @@ EXHAUSTIVE_MAX = 120  # more photos than this: sequential matching (photos in ca
 
 
 def list_photos(folder: Path) -> list[str]:
+    names, _ = find_photos(folder)
+    return names
+
+
+def find_photos(folder: Path) -> tuple[list[str], dict[str, int]]:
+    """The photos under ``folder`` (paths relative to it, sorted) and the other files it holds by suffix (e.g.
+    ``.heic``, which OpenCV and COLMAP do not read: convert them to JPEG), hidden files left out."""
     if not folder.is_dir():
         raise InputError(folder, "photo folder not found")
-    names = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")
-                   if p.is_file() and p.suffix.lower() in PHOTO_SUFFIXES and not p.name.startswith("."))
+    names, others = [], {}
+    for p in folder.rglob("*"):
+        if not p.is_file() or p.name.startswith("."):
+            continue
+        if p.suffix.lower() in PHOTO_SUFFIXES:
+            names.append(p.relative_to(folder).as_posix())
+        else:
+            suffix = p.suffix.lower() or "(none)"
+            others[suffix] = others.get(suffix, 0) + 1
+    names.sort()
     if len(names) < 3:
-        raise InputError(folder, f"found {len(names)} photos ({', '.join(sorted(PHOTO_SUFFIXES))}); "
+        also = f"; also there: {_suffixes(others)}" if others else ""
+        raise InputError(folder, f"found {len(names)} photos ({', '.join(sorted(PHOTO_SUFFIXES))}){also}; "
                                  "posing needs at least 3 overlapping photos")
-    return names
+    return names, dict(sorted(others.items()))
+
+
+def _suffixes(counts: dict[str, int]) -> str:
+    return ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
+def photo_sizes(photo_dir: Path, names: list[str]) -> tuple[dict[str, tuple[int, int]], list[str]]:
+    """Each readable photo's (height, width), and the names OpenCV cannot read (an empty or damaged file, another
+    format under a photo's suffix)."""
+    sizes, unreadable = {}, []
+    for n in names:
+        img = cv2.imread(str(photo_dir / n), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            unreadable.append(n)
+        else:
+            sizes[n] = img.shape[:2]
+    return sizes, unreadable
 
 
 def upright_rotation(rec) -> np.ndarray:
@@ -66,19 +99,21 @@ def upright_rotation(rec) -> np.ndarray:
 
 def pose_photos(photo_dir: Path, names: list[str], work: Path, *, matcher: str = "auto",
                 camera_model: str = "SIMPLE_RADIAL", num_threads: int = -1, mapping_threads: int = 1,
-                max_features: int = 8192, max_image_size: int = 3200, seed: int = 0):
+                max_features: int = 8192, max_image_size: int = 3200, seed: int = 0,
+                sizes: Optional[dict] = None):
     """Run COLMAP; returns (largest reconstruction, stats). The same photos give the same model with any
-    ``num_threads`` (extraction, matching); COLMAP's mapping is reproducible with ``mapping_threads`` 1 only."""
+    ``num_threads`` (extraction, matching); COLMAP's mapping is reproducible with ``mapping_threads`` 1 only.
+    ``sizes``: the photos' sizes where :func:`photo_sizes` has read them (else read here; an unreadable photo is
+    an error naming it)."""
     import pycolmap
 
     pycolmap.set_random_seed(seed)
     db = work / "database.db"
-    sizes = set()
-    for n in names:
-        img = cv2.imread(str(photo_dir / n), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise InputError(photo_dir / n, "not a readable image")
-        sizes.add(img.shape[:2])
+    if sizes is None:
+        sizes, unreadable = photo_sizes(photo_dir, names)
+        if unreadable:
+            raise InputError(photo_dir / unreadable[0], "not a readable image")
+    sizes = {sizes[n] for n in names}
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = camera_model
     camera_mode = pycolmap.CameraMode.SINGLE if len(sizes) == 1 else pycolmap.CameraMode.AUTO
@@ -128,15 +163,29 @@ def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = Non
     import pycolmap
 
     photo_dir = Path(photo_dir)
-    names = list_photos(photo_dir)
+    found, others = find_photos(photo_dir)
     if scale is not None and not scale > 0:
         raise InputError("--scale", f"scale must be positive (metres per model unit), got {scale}")
+    sizes, unreadable = photo_sizes(photo_dir, found)
+    names = [n for n in found if n in sizes]
+    if len(names) < 3:
+        raise InputError(photo_dir, f"{len(names)} of {len(found)} photos are readable images (unreadable: "
+                                    f"{', '.join(unreadable[:5])}{' ...' if len(unreadable) > 5 else ''}); "
+                                    "posing needs at least 3 overlapping photos")
+    notes = []
+    if unreadable:  # one damaged file among many photos does not stop the ingest: it is left out and named
+        notes.append(f"{len(unreadable)} of {len(found)} photos are not readable images and were left out: "
+                     f"{', '.join(unreadable[:10])}{' ...' if len(unreadable) > 10 else ''}")
+    if others:
+        notes.append(f"files under {photo_dir} not read as photos (not {', '.join(sorted(PHOTO_SUFFIXES))}): "
+                     f"{_suffixes(others)}" + ("; convert HEIC photos to JPEG to use them" if ".heic" in others
+                                               or ".heif" in others else ""))
     with (EnvWriter(build, env_id, overwrite=overwrite, view_prefix="photo") as writer,
           tempfile.TemporaryDirectory() as tmp, colmap_log(verbose, quiet)):
         work = Path(tmp)
         rec, stats = pose_photos(photo_dir, names, work, matcher=matcher, camera_model=camera_model,
                                  num_threads=num_threads, mapping_threads=mapping_threads,
-                                 max_features=max_features)
+                                 max_features=max_features, sizes=sizes)
         R = upright_rotation(rec) if upright else np.eye(3)
         s = 1.0 if scale is None else float(scale)
         rec.transform(pycolmap.Sim3d(s, pycolmap.Rotation3d(R), np.zeros(3)))
@@ -150,12 +199,13 @@ def ingest_photos(photo_dir, build, env_id: str, *, scale: Optional[float] = Non
                                             renderer="photos")
         accounted = set(name_to_view) | {d["image"] for d in dropped}
         dropped += [{"image": n, "reason": "not in the largest COLMAP model"} for n in names if n not in accounted]
+        dropped += [{"image": n, "reason": "not a readable image"} for n in unreadable]
         keep_model(rec, name_to_view, writer.root, env_id, scale_known)
-        report = {"source": str(photo_dir.resolve()), "photos": len(names), **stats,
+        report = {"source": str(photo_dir.resolve()), "photos": len(found), **stats,
                   "views": len(name_to_view), "upright_rotation": R.tolist(), "scale": scale,
                   "scale_known": scale_known, "image_to_view": name_to_view, "dropped": dropped,
                   "dropped_by_reason": count_reasons(d["reason"] for d in dropped),
-                  "notes": [] if scale_known else ["scale unknown: pass --scale (metres per model unit)"]}
+                  "notes": notes + ([] if scale_known else ["scale unknown: pass --scale (metres per model unit)"])}
         world = ("world: COLMAP model of the photos, turned so the mean camera up is +Z"
                  + (f", scaled by {s:g} to metres" if scale_known else ", scale unknown"))
         return writer.finish(scene_id=photo_dir.resolve().name, files={"photos": photo_dir.resolve()},
