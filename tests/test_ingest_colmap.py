@@ -52,6 +52,32 @@ def test_project_folder_and_scale(tmp_path, home):
     np.testing.assert_allclose(np.asarray(vs[1].camera_to_world)[:3, 3], 2.0 * poses[1][:3, 3], atol=1e-9)
 
 
+def test_missing_images_are_left_out_and_none_is_an_error(tmp_path, home, capsys):
+    """A model whose images were culled afterwards: the missing one is left out with its reason and a note, the
+    others ingest as before; a folder holding none of the model's images is one error naming it."""
+    build = tmp_path / "b"
+    poses = write_rendered_env(build, "home", home, n=4, depth=False)
+    proj = tmp_path / "proj"
+    assert main(["export-colmap", str(build), "home", "--out", str(proj)]) == 0
+    views = read_jsonl(env_dir(build, "home") / "views.jsonl", View)
+    gone = f"{views[1].view_id}.jpg"
+    (proj / "images" / gone).unlink()
+    assert main(["ingest", "colmap", str(proj), str(proj / "images"), "--out", str(build), "--env", "c",
+                 "--quiet"]) == 0
+    got = read_jsonl(env_dir(build, "c") / "views.jsonl", View)
+    assert len(got) == 3
+    for v, T in zip(got, [poses[0], poses[2], poses[3]]):
+        np.testing.assert_allclose(np.asarray(v.camera_to_world), T, atol=1e-9)
+    rep = json.loads((env_dir(build, "c") / "ingest_report.json").read_text())
+    assert {"image": gone, "reason": "image file missing or unreadable"} in rep["dropped"]
+    assert any("1 registered images are missing or unreadable" in n and gone in n for n in rep["notes"])
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["ingest", "colmap", str(proj), str(empty), "--out", str(build), "--env", "d", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert str(empty) in err and "none of the COLMAP model's 4 registered images is readable" in err
+
+
 def test_non_pinhole_cameras_are_undistorted(tmp_path, home):
     import pycolmap
 

@@ -153,9 +153,11 @@ def export_marker(model_dir: Path) -> Optional[dict]:
 def write_views(rec, images_dir: Path, writer: EnvWriter, *, scale: Optional[float], scale_known: bool,
                 renderer: str, model_file=None) -> tuple[dict, list]:
     """Add a view per registered image in image id order (export-colmap's view order, COLMAP's import order);
-    returns ({image name: view id}, [dropped]). ``model_file``: the cameras file named by the error for a camera
-    that is not pinhole."""
+    returns ({image name: view id}, [dropped]). An image file that is missing or unreadable is left out (dropped,
+    with its reason: a model whose images were culled afterwards keeps the rest); none readable at all is an error
+    naming the folder. ``model_file``: the cameras file named by the error for a camera that is not pinhole."""
     names, dropped = {}, []
+    unreadable: list[Path] = []
     s = 1.0 if scale is None else float(scale)
     for image in sorted(rec.images.values(), key=lambda im: im.image_id):
         if not image.has_pose:
@@ -164,9 +166,11 @@ def write_views(rec, images_dir: Path, writer: EnvWriter, *, scale: Optional[flo
         cam = rec.cameras[image.camera_id]
         intr = camera_intrinsics(cam, model_file)
         path = images_dir / image.name
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
         if bgr is None:
-            raise InputError(path, f"image {image.name} of the COLMAP model is missing or unreadable")
+            unreadable.append(path)
+            dropped.append({"image": image.name, "reason": "image file missing or unreadable"})
+            continue
         if bgr.shape[:2] != (intr["height"], intr["width"]):
             raise InputError(path, f"image is {bgr.shape[1]}x{bgr.shape[0]}, its COLMAP camera {cam.camera_id} "
                                    f"says {intr['width']}x{intr['height']}")
@@ -177,6 +181,9 @@ def write_views(rec, images_dir: Path, writer: EnvWriter, *, scale: Optional[flo
         v = writer.add_view(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), intr, c2w, scale_known=scale_known,
                             renderer=renderer)
         names[image.name] = v.view_id
+    if unreadable and not names:
+        raise InputError(images_dir, f"none of the COLMAP model's {len(unreadable)} registered images is readable "
+                                     f"there (the first: {unreadable[0].name}): is it the model's images folder?")
     return names, dropped
 
 
@@ -218,6 +225,10 @@ def ingest_colmap(model_dir, images_dir, build, env_id: str, scale: Optional[flo
             notes.append(f"cameras {models} have no distortion: taken as PINHOLE, their images as they are")
         names, dropped = write_views(rec, images_dir, writer, scale=scale, scale_known=scale_known, renderer="colmap",
                                      model_file=cameras_file(model_dir))
+        missing = [d["image"] for d in dropped if d["reason"] == "image file missing or unreadable"]
+        if missing:
+            notes.append(f"{len(missing)} registered images are missing or unreadable in {src_images} and were left "
+                         f"out: {', '.join(missing[:10])}{' ...' if len(missing) > 10 else ''}")
         if scale is not None:
             import pycolmap
 
