@@ -167,6 +167,48 @@ def test_a_log_cut_off_while_recording_gives_the_frames_before_the_cut(tmp_path,
     assert "note: " in capsys.readouterr().out
 
 
+def _damage_chunk(log, which):
+    """Zero 64 bytes in the middle of the log's chunk ``which`` (in file order): its zstd data no longer
+    decompresses."""
+    from mcap.reader import make_reader
+
+    with open(log, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    c = chunks[which]
+    data = bytearray(log.read_bytes())
+    mid = c.chunk_start_offset + c.chunk_length // 2
+    data[mid:mid + 64] = bytes(64)
+    log.write_bytes(bytes(data))
+    return len(chunks)
+
+
+def test_a_damaged_chunk_ends_the_log_there_with_a_note(tmp_path, home, capsys):
+    """A chunk in the middle that does not decompress (zstd's error, which used to end the ingest with a
+    traceback): the messages before it are ingested, as a damaged ROS bag is read as far as it goes, and the note
+    names the last good message; a damaged first chunk is one error."""
+    log = tmp_path / "d.mcap"
+    truth, intr = write_robot_log(log, home, n_images=10)
+    assert _damage_chunk(log, 2) >= 3
+    rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "e", "--min-translation", "0",
+               "--min-rotation", "0"])
+    assert rc == 0
+    env = env_dir(tmp_path / "b", "e")
+    views = _views(tmp_path / "b", "e")
+    stamps = sorted(truth)
+    assert 2 <= len(views) < len(stamps) and [v.timestamp_ns for v in views] == stamps[:len(views)]
+    for v in views:
+        np.testing.assert_allclose(np.asarray(v.camera_to_world), truth[v.timestamp_ns][0], atol=1e-9)
+    note = json.loads((env / "ingest_report.json").read_text())["notes"][0]
+    assert "damaged, read as far as it goes" in note and "ZstdError" in note and " at t=" in note
+    assert "note: " in capsys.readouterr().out
+    (tmp_path / "again").mkdir()
+    first = tmp_path / "again" / "f.mcap"
+    write_robot_log(first, home, n_images=6)
+    _damage_chunk(first, 0)
+    err = _ingest_error(tmp_path / "again", first, capsys)
+    assert str(first) in err and "is readable" in err and "Traceback" not in err
+
+
 def test_a_log_cut_before_its_first_message_names_the_file_and_the_fix(tmp_path, home, capsys):
     log = tmp_path / "t.mcap"
     write_robot_log(log, home, n_images=6, truncate=0.05)  # inside the first chunk: no message is readable

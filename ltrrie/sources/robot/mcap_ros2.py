@@ -37,7 +37,6 @@ class _Log(RobotLog):
     renderer = "mcap"
 
     def __init__(self, path: Path):
-        from mcap.exceptions import McapError
         from mcap.reader import make_reader
         from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
@@ -52,7 +51,7 @@ class _Log(RobotLog):
         try:
             self.reader = make_reader(self._f, decoder_factories=self._factories)
             summary = self.reader.get_summary()
-        except (McapError, ValueError, EOFError, OSError):
+        except Exception:  # noqa: BLE001 - McapError, struct.error, ...: no usable summary; read as a stream
             summary = None
         if summary is None:  # no summary or footer: read it as a stream up to the cut, if anything is readable
             self._f.close()
@@ -104,10 +103,9 @@ class _Log(RobotLog):
         return sum(self.counts.get(i, 0) for i in ids) if self.counts else None
 
     def iter(self, topics: list[str]):
-        """Yield (topic, schema name, log_time, decoded message); damage mid-file raises InputError naming the
-        topic and time of the last good message."""
-        from mcap.exceptions import McapError
-
+        """Yield (topic, schema name, log_time, decoded message). Damage mid-file (a chunk that does not decompress
+        or decode) ends the messages there with a note naming the topic and time of the last good one, as a damaged
+        ROS bag is read as far as it goes; damage before any message on ``topics`` is an InputError."""
         if self.cut is not None:
             yield from self._iter_to_the_cut(topics)
             return
@@ -116,9 +114,14 @@ class _Log(RobotLog):
             for schema, channel, message, decoded in self.reader.iter_decoded_messages(topics=topics):
                 last = (channel.topic, message.log_time)
                 yield channel.topic, schema.name if schema else "", message.log_time, decoded
-        except (McapError, ValueError, EOFError, OSError, KeyError) as e:
-            after = f" after the message on {last[0]} at {_t(last[1])}" if last else ""
-            raise InputError(self.path, f"damaged MCAP: cannot read further{after} ({type(e).__name__}: {e})") from None
+        except Exception as e:  # noqa: BLE001 - damage: a chunk that does not decompress (ZstdError, lz4's
+            # RuntimeError), McapError, a message that does not decode; the consumer's errors never come in here
+            if last is None:
+                raise InputError(self.path, f"damaged MCAP: no message on {', '.join(topics)} is readable "
+                                            f"({type(e).__name__}: {e})") from None
+            self.notes.append(f"{self.path}: damaged, read as far as it goes, up to the message on {last[0]} at "
+                              f"{_t(last[1])} ({type(e).__name__}: {e}); `mcap doctor {self.path.name}` checks it, "
+                              f"`mcap recover` copies what is readable")
 
     def _iter_to_the_cut(self, topics: list[str]):
         """A cut-off log's messages on ``topics``, decoded, in file order up to the cut the scan found."""
