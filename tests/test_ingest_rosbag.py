@@ -206,6 +206,20 @@ def test_bag_cut_off_while_recording_gives_the_frames_before_the_cut(tmp_path, h
     assert "note: " in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_ros2_bag_with_a_damaged_metadata_yaml_is_read_through_its_storage_files(tmp_path, home, storage):
+    """A metadata.yaml rosbags cannot read (cut off, bytes lost) beside intact storage: the storage files are read
+    directly, as for a folder without one, and the report says so."""
+    files, truth, intr = _log(tmp_path, home, name="run", storage=storage, n_frames=5)
+    (folder,) = files
+    meta = folder / "metadata.yaml"
+    meta.write_bytes(meta.read_bytes()[:200] + b"\x00\x89 cut")
+    assert _ingest(tmp_path, [folder], "e", *EVERY) == 0
+    assert len(_check_views(tmp_path, truth, intr)) == len(truth)
+    note = _report(tmp_path)["notes"][0]
+    assert f"{meta}: not readable" in note and "read directly" in note and "ros2 bag reindex" in note
+
+
 @pytest.mark.parametrize("split", [False, True])
 def test_ros2_mcap_bag_cut_off_while_recording_gives_the_frames_before_the_cut(tmp_path, home, capsys, split):
     """A ROS 2 recording cut off (a crash, the power lost): no metadata.yaml, the last MCAP storage file without

@@ -89,15 +89,28 @@ def open_bag(paths) -> RobotLog:
 
 
 def _ros2(folder: Path, storage_files: Optional[list[Path]] = None) -> RobotLog:
-    """A ROS 2 bag through rosbags; where rosbags refuses a bag whose storage is MCAP (a recording cut off while
-    writing: the last file has no summary or footer), its storage files as MCAP logs (:class:`_Ros2McapFiles`)."""
+    """A ROS 2 bag through rosbags. Where rosbags refuses it: with a metadata.yaml it cannot read (damaged, cut
+    off), the storage files directly, as for a folder without one; a bag whose storage is MCAP (a recording cut
+    off while writing: the last file has no summary or footer), its storage files as MCAP logs
+    (:class:`_Ros2McapFiles`). The first refusal is the error where none of these reads it."""
     try:
         return _Ros2Bag(folder, storage_files)
-    except InputError:
-        files = storage_files or sorted(folder.glob("*.mcap"), key=_natural)
-        if not files or any(_magic(f) != "mcap" for f in files):
-            raise
-        return _Ros2McapFiles(folder, sorted(files, key=_natural))
+    except InputError as refused:
+        first = refused
+    direct = storage_files or sorted(folder.glob("*.db3"), key=_natural) + sorted(folder.glob("*.mcap"), key=_natural)
+    if storage_files is None and direct and (folder / "metadata.yaml").exists():
+        try:
+            bag = _Ros2Bag(folder, direct)
+            bag.notes.insert(0, f"{folder / 'metadata.yaml'}: not readable ({first.reason.split(';')[0]}): the "
+                                f"storage files {[f.name for f in direct]} are read directly; `ros2 bag reindex "
+                                f"{folder}` rewrites it")
+            return bag
+        except InputError:
+            pass
+    mcaps = [f for f in direct if f.suffix == ".mcap"]
+    if not mcaps or len(mcaps) != len(direct) or any(_magic(f) != "mcap" for f in mcaps):
+        raise first
+    return _Ros2McapFiles(folder, sorted(mcaps, key=_natural))
 
 
 def _natural(path: Path) -> list:
