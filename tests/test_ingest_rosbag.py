@@ -273,6 +273,12 @@ def test_unreadable_bags_are_one_error_naming_the_file_and_the_fix(tmp_path, hom
     err = capsys.readouterr().err
     assert str(early) in err and "rosbag reindex early.bag" in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
+    ros2, _, _ = _log(tmp_path, home, name="r2", storage="sqlite3", n_frames=3)
+    db = next(ros2[0].glob("*.db3"))
+    db.write_bytes(db.read_bytes()[:3000])  # a copy cut off: SQLite finds the database malformed
+    assert _ingest(tmp_path, ros2) == 2
+    err = capsys.readouterr().err
+    assert "malformed" in err and f"sqlite3 {db.name} .recover" in err and "reindex" not in err
     junk = tmp_path / "junk.bag"
     junk.write_bytes(b"not a bag at all")
     assert _ingest(tmp_path, [junk]) == 2

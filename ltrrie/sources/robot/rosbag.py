@@ -377,8 +377,14 @@ class _Ros2Bag(_Bag):
             self.reader = AnyReader(inputs, default_typestore=_default_typestore(ros1=False))
             self.reader.open()
         except (AnyReaderError, FileNotFoundError, OSError, ValueError, KeyError) as e:
-            raise InputError(self.path, f"not a readable ROS 2 bag ({type(e).__name__}: {e}); if the recording was "
-                                        f"cut off, `ros2 bag reindex {folder}` rewrites its metadata.yaml") from None
+            if "malformed" in str(e):  # SQLite's word for a damaged or cut-off database file
+                db = next((f for f in (storage_files or sorted(folder.glob("*.db3")))
+                           if f.suffix == ".db3"), None)
+                fix = (f"its sqlite3 storage is damaged (a copy cut off?): copy it again, or recover what SQLite can "
+                       f"read with `sqlite3 {db.name if db else 'FILE.db3'} .recover | sqlite3 recovered.db3`")
+            else:
+                fix = f"if the recording was cut off, `ros2 bag reindex {folder}` rewrites its metadata.yaml"
+            raise InputError(self.path, f"not a readable ROS 2 bag ({type(e).__name__}: {e}); {fix}") from None
         for topic, info in self.reader.topics.items():
             self._types[topic] = info.msgtype or ""
             self._counts[topic] = info.msgcount
