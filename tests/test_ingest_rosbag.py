@@ -273,6 +273,17 @@ def test_unreadable_bags_are_one_error_naming_the_file_and_the_fix(tmp_path, hom
     err = capsys.readouterr().err
     assert str(early) in err and "rosbag reindex early.bag" in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
+    lz4, _, _ = _log(tmp_path, home, name="lz4.bag", n_frames=3, compression="lz4")
+    from rosbags.rosbag1 import Reader
+
+    with Reader(lz4[0]) as r:
+        pos = r.chunk_infos[0].pos  # the first chunk, which holds every frame: its data no longer decompresses
+    data = bytearray(lz4[0].read_bytes())
+    data[pos + 2000:pos + 22000] = bytes(20000)
+    lz4[0].write_bytes(bytes(data))
+    assert _ingest(tmp_path, lz4) == 2
+    err = capsys.readouterr().err
+    assert "has no messages that can be read" in err and "damaged, read as far as it goes" in err
     ros2, _, _ = _log(tmp_path, home, name="r2", storage="sqlite3", n_frames=3)
     db = next(ros2[0].glob("*.db3"))
     db.write_bytes(db.read_bytes()[:3000])  # a copy cut off: SQLite finds the database malformed

@@ -462,10 +462,14 @@ class _Ingest:
     # -- the report -------------------------------------------------------------------------------------------
     def _finish(self) -> Path:
         path = self.path
+        # where the reader stopped at damage, the topic's messages may all lie beyond it: say so
+        damage = "".join(f"; {n}" for n in self.log.notes if "damaged" in n or "cut" in n)
         if not self.n_images:
-            raise InputError(path, f"{self.image_topic} has no messages")
+            raise InputError(path, f"{self.image_topic} has no messages{' that can be read' if damage else ''}"
+                                   f"{damage}")
         if self.opt.depth_topic and self.depth_topic and not self.depth_seen:
-            raise InputError(path, f"{self.depth_topic} has no messages")
+            raise InputError(path, f"{self.depth_topic} has no messages{' that can be read' if damage else ''}"
+                                   f"{damage}")
         notes = list(self.log.notes) + self.notes
         if self.unstamped:
             notes.append(f"{self.unstamped} images have no header stamp: their log time is used")
