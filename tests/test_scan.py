@@ -158,6 +158,12 @@ def test_bad_scene_is_reported_and_the_others_still_load(tmp_path, how):
     assert len(rep) == 3 and all(r["status"] == "ok" for r in rep.values())
     for e in rep:
         assert (build / "scenes" / e / "scene.json").exists()
+    # a broken label file says how to use the scene without its labels, and that way it loads
+    hint = "to use the scene without its labels: `ltrrie scan --no-semantics`"
+    assert (hint in bad["error"]["reason"]) == (how == "malformed semantic.txt")
+    if how == "malformed semantic.txt":
+        assert main(["scan", str(root), "--out", str(tmp_path / "plain"), "--quiet", "--no-semantics"]) == 0
+        assert (tmp_path / "plain" / "scenes" / env / "scene.json").exists()
 
 
 def test_cli_ok_exit_and_source_filter(tmp_path, capsys):

@@ -69,7 +69,10 @@ def write_scene(ref: SceneRef, out, semantics: bool = True) -> tuple:
         ref.files = without_semantic_files(dict(ref.files))
         loaded = hide_semantics(ref.load(defer_textures=True))
     else:
-        loaded = ref.load(defer_textures=True)
+        try:
+            loaded = ref.load(defer_textures=True)
+        except InputError as e:
+            raise _with_unlabelled_hint(e, ref) from None
     remember_loaded(loaded)  # the later stages of this worker load it from memory (ltrrie.sources.load_scene)
     try:
         rec = loaded.record
@@ -82,6 +85,18 @@ def write_scene(ref: SceneRef, out, semantics: bool = True) -> tuple:
     _settle(loaded)
     write_json(layout.env_dir(out, ref.env_id) / layout.SCENE_JSON, rec.to_dict())
     return rec, warnings
+
+
+def _with_unlabelled_hint(e: InputError, ref: SceneRef) -> InputError:
+    """An error in one of the scene's label files (a semantic mesh or its table) says how to use the scene without
+    its labels, as the unlabelled scenes are."""
+    from ltrrie.sources.unlabeled import SEMANTIC_ROLES
+
+    labels = {str(Path(p)) for role, p in (ref.files or {}).items() if role in SEMANTIC_ROLES and p}
+    if str(Path(e.path)) not in labels:
+        return e
+    return InputError(e.path, f"{e.reason}; to use the scene without its labels: `ltrrie scan --no-semantics` "
+                              f"(build config: `scenes[].semantics: false`)", e.line)
 
 
 def _settle(loaded: LoadedScene) -> None:
