@@ -78,6 +78,27 @@ def test_missing_images_are_left_out_and_none_is_an_error(tmp_path, home, capsys
     assert str(empty) in err and "none of the COLMAP model's 4 registered images is readable" in err
 
 
+@pytest.mark.parametrize("name, how, n", [("cameras.bin", "keep", 40), ("cameras.bin", "keep", 4),
+                                          ("images.bin", "drop", 30), ("points3D.bin", "drop", 5),
+                                          ("images.bin", "pad", 3)])
+def test_a_cut_or_padded_binary_model_file_is_an_error_naming_it(tmp_path, home, capsys, name, how, n):
+    """COLMAP's reader does not check its binary files' lengths: a cameras.bin cut inside the parameters loaded
+    with cy made equal to cx, silently. The records are walked first; a file that ends inside one, or goes on
+    after the last, is one error naming it."""
+    build = tmp_path / "b"
+    write_rendered_env(build, "home", home, n=3, depth=False)
+    proj = tmp_path / "proj"
+    assert main(["export-colmap", str(build), "home", "--out", str(proj)]) == 0
+    f = proj / "sparse" / "0" / name
+    data = f.read_bytes()
+    f.write_bytes({"keep": data[:n], "drop": data[:-n], "pad": data + bytes(n)}[how])
+    assert main(["ingest", "colmap", str(proj), str(proj / "images"), "--out", str(build), "--env", "c",
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert str(f) in err and ("bytes after its" in err if how == "pad" else "truncated: it ends" in err)
+    assert not (build / "scenes" / "c").exists()
+
+
 def test_non_pinhole_cameras_are_undistorted(tmp_path, home):
     import pycolmap
 

@@ -64,10 +64,80 @@ def read_model(model_dir):
     else:
         raise InputError(model_dir, "not a COLMAP model: no cameras.bin or cameras.txt "
                                     "(looked in the folder, sparse/0 and sparse)")
+    check_binary_model(model_dir)
     try:
         return pycolmap.Reconstruction(model_dir), model_dir
     except Exception as e:  # noqa: BLE001 - pycolmap raises plain RuntimeError / ValueError for damaged models
         raise InputError(model_dir, f"cannot read the COLMAP model ({type(e).__name__}: {e})") from None
+
+
+def _num_params(model_id: int) -> Optional[int]:
+    """The parameter count of COLMAP camera model ``model_id`` (pycolmap's models), None for an unknown id."""
+    import pycolmap
+
+    try:
+        model = pycolmap.CameraModelId(model_id)
+        if model == pycolmap.CameraModelId.INVALID:
+            return None
+        return len(pycolmap.Camera.create_from_model_id(1, model, 1.0, 1, 1).params)
+    except Exception:  # noqa: BLE001 - not a model id pycolmap knows
+        return None
+
+
+def check_binary_model(model_dir: Path) -> None:
+    """The binary model files' records walked as COLMAP's binary format lays them out (cameras.bin, images.bin,
+    points3D.bin): a file that ends before its last record or goes on after it is an InputError naming it. COLMAP's
+    reader does not check: a cameras.bin cut inside a camera's parameters loads with the missing ones made up (a
+    principal point cy equal to cx, say), and the views would get those intrinsics."""
+    import struct
+
+    def walk(name: str, record) -> None:
+        path = model_dir / name
+        if not path.exists():
+            return
+        data = path.read_bytes()
+        n = i = 0
+        try:
+            (n,) = struct.unpack_from("<Q", data, 0)
+            pos = 8
+            for i in range(n):
+                pos = record(data, pos, i)
+        except struct.error:
+            where = f"inside record {i + 1} of {n}" if len(data) >= 8 else "before its record count"
+            raise InputError(path, f"truncated: it ends {where} (a copy cut off?)") from None
+        if pos != len(data):
+            raise InputError(path, f"damaged: {len(data) - pos} bytes after its {n} records" if pos < len(data)
+                             else f"truncated: it ends inside record {n} of {n} (a copy cut off?)")
+
+    def camera(data: bytes, pos: int, i: int) -> int:
+        _, model_id, _, _ = struct.unpack_from("<iiQQ", data, pos)
+        k = _num_params(model_id)
+        if k is None:
+            raise InputError(model_dir / "cameras.bin", f"camera record {i + 1}: unknown camera model id {model_id}")
+        struct.unpack_from(f"<{k}d", data, pos + 24)
+        return pos + 24 + 8 * k
+
+    def image(data: bytes, pos: int, i: int) -> int:
+        struct.unpack_from("<I7dI", data, pos)
+        end = data.find(b"\0", pos + 64)
+        if end < 0:
+            raise struct.error("no end to the image name")
+        (n2d,) = struct.unpack_from("<Q", data, end + 1)
+        pos = end + 9 + 24 * n2d
+        if pos > len(data):
+            raise struct.error("the image's points run past the end")
+        return pos
+
+    def point(data: bytes, pos: int, i: int) -> int:
+        (track,) = struct.unpack_from("<Q", data, pos + 43)
+        pos += 51 + 8 * track
+        if pos > len(data):
+            raise struct.error("the point's track runs past the end")
+        return pos
+
+    walk("cameras.bin", camera)
+    walk("images.bin", image)
+    walk("points3D.bin", point)
 
 
 def project_name(model_dir: Path) -> str:
