@@ -125,11 +125,11 @@ class _Log(RobotLog):
 
     def _iter_to_the_cut(self, topics: list[str]):
         """A cut-off log's messages on ``topics``, decoded, in file order up to the cut the scan found."""
-        from mcap.exceptions import DecoderNotFoundError
         from mcap.records import Message
 
         want = {cid for cid, c in self.channels.items() if c.topic in set(topics)}
         decoders: dict = {}
+        last = None
         for rec in _stream_records(self.path, self.cut["messages"]):
             if not isinstance(rec, Message) or rec.channel_id not in want:
                 continue
@@ -140,9 +140,20 @@ class _Log(RobotLog):
                 decoder = next((d for f in self._factories
                                 if (d := f.decoder_for(channel.message_encoding, schema)) is not None), None)
                 if decoder is None:
-                    raise DecoderNotFoundError(f"no decoder for message encoding {channel.message_encoding}")
+                    raise InputError(self.path, f"{channel.topic}: no decoder for message encoding "
+                                                f"{channel.message_encoding!r} (schema {schema.name if schema else None})")
                 decoders[rec.channel_id] = decoder
-            yield channel.topic, schema.name if schema else "", rec.log_time, decoder(rec.data)
+            try:
+                decoded = decoder(rec.data)
+            except Exception as e:  # noqa: BLE001 - a message that does not decode: the log ends there, as above
+                if last is None:
+                    raise InputError(self.path, f"damaged MCAP: the first message on {channel.topic} does not "
+                                                f"decode ({type(e).__name__}: {e})") from None
+                self.notes.append(f"{self.path}: damaged, read as far as it goes, up to the message on {last[0]} "
+                                  f"at {_t(last[1])} ({type(e).__name__}: {e})")
+                return
+            last = (channel.topic, rec.log_time)
+            yield channel.topic, schema.name if schema else "", rec.log_time, decoded
 
     def close(self):
         self._f.close()

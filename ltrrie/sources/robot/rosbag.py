@@ -470,7 +470,9 @@ class _Ros2McapFiles(_Bag):
         for log in self.logs:
             have = [t for t in topics if t in log.topics()]
             if have:
+                seen = len(log.notes)
                 yield from log.iter(have)
+                self.notes += log.notes[seen:]  # damage found while reading (the file read as far as it goes)
 
     def close(self) -> None:
         for log in self.logs:
