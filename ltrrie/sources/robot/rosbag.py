@@ -467,11 +467,22 @@ class _Ros2McapFiles(_Bag):
                 log.check_encoding(topic)
 
     def iter(self, topics: list[str]) -> Iterator[tuple[str, str, int, object]]:
+        read = False
         for log in self.logs:
             have = [t for t in topics if t in log.topics()]
-            if have:
-                seen = len(log.notes)
-                yield from log.iter(have)
+            if not have:
+                continue
+            seen = len(log.notes)
+            try:
+                for item in log.iter(have):
+                    read = True
+                    yield item
+            except InputError as e:  # a later file damaged from its start: the recording ends before it
+                if not read:
+                    raise
+                self.notes.append(f"{e.path}: {e.reason}; the recording is read up to the file before it")
+                return
+            finally:
                 self.notes += log.notes[seen:]  # damage found while reading (the file read as far as it goes)
 
     def close(self) -> None:
