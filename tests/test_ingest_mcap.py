@@ -142,19 +142,25 @@ def _ingest_error(tmp_path, log, capsys, *extra):
     return capsys.readouterr().err
 
 
+def _ingest_a_prefix(tmp_path, log, truth, at_least):
+    """``ingest mcap`` of a damaged log with every frame kept: it succeeds with the first frames only (at least
+    ``at_least``, not all), in order. Returns the environment folder and its views."""
+    rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "e", "--min-translation", "0",
+               "--min-rotation", "0"])
+    assert rc == 0
+    views = _views(tmp_path / "b", "e")
+    stamps = sorted(truth)
+    assert at_least <= len(views) < len(stamps)
+    assert [v.timestamp_ns for v in views] == stamps[:len(views)]  # the frames before the damage, in order
+    return env_dir(tmp_path / "b", "e"), views
+
+
 def test_a_log_cut_off_while_recording_gives_the_frames_before_the_cut(tmp_path, home, capsys):
     """No summary or footer, the last chunk unfinished (a crash, the power lost): the complete chunks are read in
     file order, as a ROS 1 bag without its index is, and the report says so and how to make an indexed copy."""
     log = tmp_path / "t.mcap"
     truth, intr = write_robot_log(log, home, n_images=10, truncate=0.6)
-    rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "e", "--min-translation", "0",
-               "--min-rotation", "0"])
-    assert rc == 0
-    env = env_dir(tmp_path / "b", "e")
-    views = _views(tmp_path / "b", "e")
-    stamps = sorted(truth)
-    assert 3 <= len(views) < len(stamps)
-    assert [v.timestamp_ns for v in views] == stamps[:len(views)]  # the frames before the cut, in order
+    env, views = _ingest_a_prefix(tmp_path, log, truth, at_least=3)
     for v in views:
         T, rgb, dep = truth[v.timestamp_ns]
         np.testing.assert_allclose(np.asarray(v.camera_to_world), T, atol=1e-9)
@@ -189,13 +195,7 @@ def test_a_damaged_chunk_ends_the_log_there_with_a_note(tmp_path, home, capsys):
     log = tmp_path / "d.mcap"
     truth, intr = write_robot_log(log, home, n_images=10)
     assert _damage_chunk(log, 2) >= 3
-    rc = main(["ingest", "mcap", str(log), "--out", str(tmp_path / "b"), "--env", "e", "--min-translation", "0",
-               "--min-rotation", "0"])
-    assert rc == 0
-    env = env_dir(tmp_path / "b", "e")
-    views = _views(tmp_path / "b", "e")
-    stamps = sorted(truth)
-    assert 2 <= len(views) < len(stamps) and [v.timestamp_ns for v in views] == stamps[:len(views)]
+    env, views = _ingest_a_prefix(tmp_path, log, truth, at_least=2)
     for v in views:
         np.testing.assert_allclose(np.asarray(v.camera_to_world), truth[v.timestamp_ns][0], atol=1e-9)
     note = json.loads((env / "ingest_report.json").read_text())["notes"][0]

@@ -220,6 +220,9 @@ def export_marker(model_dir: Path) -> Optional[dict]:
     return None
 
 
+MISSING_IMAGE = "image file missing or unreadable"  # a registered image left out (write_views' dropped reason)
+
+
 def write_views(rec, images_dir: Path, writer: EnvWriter, *, scale: Optional[float], scale_known: bool,
                 renderer: str, model_file=None) -> tuple[dict, list]:
     """Add a view per registered image in image id order (export-colmap's view order, COLMAP's import order);
@@ -239,7 +242,7 @@ def write_views(rec, images_dir: Path, writer: EnvWriter, *, scale: Optional[flo
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
         if bgr is None:
             unreadable.append(path)
-            dropped.append({"image": image.name, "reason": "image file missing or unreadable"})
+            dropped.append({"image": image.name, "reason": MISSING_IMAGE})
             continue
         if bgr.shape[:2] != (intr["height"], intr["width"]):
             raise InputError(path, f"image is {bgr.shape[1]}x{bgr.shape[0]}, its COLMAP camera {cam.camera_id} "
@@ -295,7 +298,7 @@ def ingest_colmap(model_dir, images_dir, build, env_id: str, scale: Optional[flo
             notes.append(f"cameras {models} have no distortion: taken as PINHOLE, their images as they are")
         names, dropped = write_views(rec, images_dir, writer, scale=scale, scale_known=scale_known, renderer="colmap",
                                      model_file=cameras_file(model_dir))
-        missing = [d["image"] for d in dropped if d["reason"] == "image file missing or unreadable"]
+        missing = [d["image"] for d in dropped if d["reason"] == MISSING_IMAGE]
         if missing:
             notes.append(f"{len(missing)} registered images are missing or unreadable in {src_images} and were left "
                          f"out: {', '.join(missing[:10])}{' ...' if len(missing) > 10 else ''}")

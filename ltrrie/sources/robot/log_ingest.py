@@ -72,6 +72,11 @@ class RobotLog:
     def close(self) -> None:
         pass
 
+    def note_damage(self, where, last, e: Exception, fix: str) -> None:
+        """A note that damage ended the log at ``where`` after the message ``last`` ((topic, log time) or None)."""
+        after = f" after the message on {last[0]} at {_t(last[1])}" if last else ""
+        self.notes.append(f"{where}: damaged, read as far as it goes{after} ({type(e).__name__}: {e}); {fix}")
+
 
 def _t(t_ns: int) -> str:
     return f"t={t_ns / 1e9:.6f}s"
@@ -464,12 +469,11 @@ class _Ingest:
         path = self.path
         # where the reader stopped at damage, the topic's messages may all lie beyond it: say so
         damage = "".join(f"; {n}" for n in self.log.notes if "damaged" in n or "cut" in n)
+        none = f"has no messages{' that can be read' if damage else ''}{damage}"
         if not self.n_images:
-            raise InputError(path, f"{self.image_topic} has no messages{' that can be read' if damage else ''}"
-                                   f"{damage}")
+            raise InputError(path, f"{self.image_topic} {none}")
         if self.opt.depth_topic and self.depth_topic and not self.depth_seen:
-            raise InputError(path, f"{self.depth_topic} has no messages{' that can be read' if damage else ''}"
-                                   f"{damage}")
+            raise InputError(path, f"{self.depth_topic} {none}")
         notes = list(self.log.notes) + self.notes
         if self.unstamped:
             notes.append(f"{self.unstamped} images have no header stamp: their log time is used")

@@ -119,15 +119,18 @@ class _Log(RobotLog):
             if last is None:
                 raise InputError(self.path, f"damaged MCAP: no message on {', '.join(topics)} is readable "
                                             f"({type(e).__name__}: {e})") from None
-            self.notes.append(f"{self.path}: damaged, read as far as it goes, up to the message on {last[0]} at "
-                              f"{_t(last[1])} ({type(e).__name__}: {e}); `mcap doctor {self.path.name}` checks it, "
-                              f"`mcap recover` copies what is readable")
+            self.note_damage(self.path, last, e, self._repair)
+
+    @property
+    def _repair(self) -> str:
+        return f"`mcap doctor {self.path.name}` checks it, `mcap recover` copies what is readable"
 
     def _iter_to_the_cut(self, topics: list[str]):
         """A cut-off log's messages on ``topics``, decoded, in file order up to the cut the scan found."""
         from mcap.records import Message
 
-        want = {cid for cid, c in self.channels.items() if c.topic in set(topics)}
+        wanted = set(topics)
+        want = {cid for cid, c in self.channels.items() if c.topic in wanted}
         decoders: dict = {}
         last = None
         for rec in _stream_records(self.path, self.cut["messages"]):
@@ -149,8 +152,7 @@ class _Log(RobotLog):
                 if last is None:
                     raise InputError(self.path, f"damaged MCAP: the first message on {channel.topic} does not "
                                                 f"decode ({type(e).__name__}: {e})") from None
-                self.notes.append(f"{self.path}: damaged, read as far as it goes, up to the message on {last[0]} "
-                                  f"at {_t(last[1])} ({type(e).__name__}: {e})")
+                self.note_damage(self.path, last, e, self._repair)
                 return
             last = (channel.topic, rec.log_time)
             yield channel.topic, schema.name if schema else "", rec.log_time, decoded

@@ -142,10 +142,6 @@ class _Bag(RobotLog):
     def count(self, topic: str) -> Optional[int]:
         return self._counts.get(topic)
 
-    def _damaged(self, where: Path, last, e: Exception, fix: str) -> None:
-        after = f" after the message on {last[0]} at {_t(last[1])}" if last else ""
-        self.notes.append(f"{where}: damaged, read as far as it goes{after} ({type(e).__name__}: {e}); {fix}")
-
 
 # -- ROS 1 ------------------------------------------------------------------------------------------------------
 class _Ros1Bag(_Bag):
@@ -216,7 +212,7 @@ class _Ros1Bag(_Bag):
                 last = (c.topic, t)
                 yield t, order, p, c.topic, c.msgtype, raw
         except (ReaderError, OSError, ValueError, RuntimeError, EOFError) as e:
-            self._damaged(p, last, e, f"check it with `rosbag check {p.name}`")
+            self.note_damage(p, last, e, f"check it with `rosbag check {p.name}`")
 
     def close(self) -> None:
         for kind, _, reader, _ in self.sources:
@@ -404,7 +400,7 @@ class _Ros2Bag(_Bag):
             except StopIteration:
                 return
             except Exception as e:  # noqa: BLE001 - storage damage (sqlite, mcap chunk) mid-file
-                self._damaged(self.path, last, e, f"check it with `ros2 bag info {self.path}`")
+                self.note_damage(self.path, last, e, f"check it with `ros2 bag info {self.path}`")
                 return
             try:
                 msg = self.reader.deserialize(raw, c.msgtype)
